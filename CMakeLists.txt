@@ -1,0 +1,44 @@
+cmake_minimum_required(VERSION 3.25)
+project(skill_server VERSION 0.1.0 LANGUAGES CXX)
+
+option(SKILL_BUILD_TESTS "Build the test suite" ON)
+option(SKILL_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
+option(SKILL_ENABLE_ASAN "Build with AddressSanitizer and UBSan" OFF)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+# Project-wide settings live on one interface target that every project target links,
+# so that nothing is set directory-wide.
+add_library(skill_options INTERFACE)
+add_library(skill::options ALIAS skill_options)
+target_compile_features(skill_options INTERFACE cxx_std_17)
+target_compile_options(skill_options INTERFACE -Wall -Wextra -Wpedantic)
+if(SKILL_ENABLE_ASAN)
+  target_compile_options(skill_options INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer)
+  target_link_options(skill_options INTERFACE -fsanitize=address,undefined)
+endif()
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(Protobuf REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+
+add_subdirectory(proto)
+add_subdirectory(learning)
+add_subdirectory(sim)
+add_subdirectory(client)
+
+if(SKILL_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_subdirectory(tests)
+endif()
+
+if(SKILL_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED)
+  add_subdirectory(bench)
+endif()

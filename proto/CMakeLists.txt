@@ -1,0 +1,14 @@
+# The contract: one generated-code library for skill.v1, linked by server, clients and tests.
+add_library(skill_proto STATIC skill/v1/skill.proto)
+add_library(skill::proto ALIAS skill_proto)
+target_link_libraries(skill_proto PUBLIC protobuf::libprotobuf)
+target_include_directories(skill_proto PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
+protobuf_generate(TARGET skill_proto LANGUAGE cpp
+                  IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
+                  PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
+
+# Conversion between the learning library's values and the skill.v1 messages.
+add_library(skill_proto_codec STATIC codec/skill_codec.cc)
+add_library(skill::proto_codec ALIAS skill_proto_codec)
+target_include_directories(skill_proto_codec PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(skill_proto_codec PUBLIC skill::proto skill::learning PRIVATE skill::options)

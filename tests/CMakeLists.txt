@@ -1,0 +1,18 @@
+include(GoogleTest)
+
+# One test program per part of the architecture; every *_test.cc in the folder belongs to it.
+function(skill_add_test_program name folder)
+  file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*_test.cc)
+  add_executable(${name} ${sources})
+  target_link_libraries(${name} PRIVATE ${ARGN} GTest::gtest GTest::gtest_main skill::options)
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR})
+  target_compile_definitions(${name} PRIVATE
+    SKILL_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+    SKILL_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+endfunction()
+
+skill_add_test_program(learning_tests learning skill::learning skill::sim)
+skill_add_test_program(sim_tests sim skill::sim)
+skill_add_test_program(client_tests client skill::client_io skill::learning skill::sim)
+add_dependencies(client_tests skillctl)
