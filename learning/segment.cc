@@ -1,0 +1,234 @@
+#include "learning/segment.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+#include "learning/error.h"
+#include "learning/preprocess.h"
+
+namespace skill::learning {
+namespace {
+
+struct Crossing {
+  Eigen::Index index;  // rounded position of the crossing (paper: "rounded off")
+  bool rising;         // speed goes from below to above the threshold
+};
+
+// Threshold crossings of v, with their direction, at the rounded linear-interpolated position.
+std::vector<Crossing> FindCrossings(const Eigen::VectorXd& v, double threshold) {
+  std::vector<Crossing> out;
+  for (Eigen::Index i = 0; i + 1 < v.size(); ++i) {
+    const bool below_now = v(i) < threshold;
+    const bool below_next = v(i + 1) < threshold;
+    if (below_now == below_next) continue;
+    const double f = (threshold - v(i)) / (v(i + 1) - v(i));
+    out.push_back({static_cast<Eigen::Index>(std::lround(static_cast<double>(i) + f)), below_now});
+  }
+  return out;
+}
+
+// Beyond the paper: an excursion above the threshold shorter than min_steps is not a movement.
+void DropShortExcursions(std::vector<Crossing>* crossings, Eigen::Index min_steps) {
+  std::vector<Crossing> kept;
+  for (std::size_t i = 0; i < crossings->size(); ++i) {
+    const Crossing& c = (*crossings)[i];
+    if (c.rising && i + 1 < crossings->size() && (*crossings)[i + 1].index - c.index < min_steps) {
+      ++i;  // skip the rising crossing and its falling partner
+      continue;
+    }
+    kept.push_back(c);
+  }
+  *crossings = std::move(kept);
+}
+
+PhaseSpan MakeSpan(Phase phase, Eigen::Index start, Eigen::Index end, const Eigen::VectorXd& timeline_s) {
+  return PhaseSpan{phase, start, end, timeline_s(start), timeline_s(end)};
+}
+
+}  // namespace
+
+const char* PhaseName(Phase phase) {
+  switch (phase) {
+    case Phase::kApproachPick: return "approach-pick";
+    case Phase::kArrivePlace: return "arrive-place";
+    case Phase::kWithdraw: return "withdraw";
+  }
+  return "unknown";
+}
+
+Phase ParsePhase(const std::string& name) {
+  for (Phase p : kPhases) {
+    if (name == PhaseName(p)) return p;
+  }
+  SKILL_THROW_UNLESS(false, "unknown phase '" << name << "' (expected approach-pick, arrive-place or withdraw)");
+  return Phase::kApproachPick;
+}
+
+Eigen::VectorXd NormalisedSquaredSpeed(const Trajectory& demonstration, const SegmentationParams& params) {
+  ValidateTrajectory(demonstration, 4, "segmentation");
+  SKILL_THROW_UNLESS(params.steps >= 10, "segmentation: steps " << params.steps << ", must be >= 10");
+  SKILL_THROW_UNLESS(params.threshold > 0.0 && params.threshold < 1.0,
+                     "segmentation: threshold " << params.threshold << ", must be in (0, 1)");
+  const Eigen::Index n = demonstration.size();
+  const Eigen::VectorXd& t = demonstration.t;
+  const Positions x = params.remove_glitches ? RemoveGlitches(demonstration.x) : demonstration.x;
+  // Line 3: velocities by differences. Central differences belong to the sample instant itself (a forward
+  // difference belongs to the midpoint between two samples and would shift every boundary by half a
+  // sample); one-sided at the two ends.
+  Eigen::MatrixXd velocity(n, 3);
+  velocity.row(0) = (x.row(1) - x.row(0)) / (t(1) - t(0));
+  velocity.row(n - 1) = (x.row(n - 1) - x.row(n - 2)) / (t(n - 1) - t(n - 2));
+  for (Eigen::Index i = 1; i + 1 < n; ++i) velocity.row(i) = (x.row(i + 1) - x.row(i - 1)) / (t(i + 1) - t(i - 1));
+  // Line 4: moving average twice (centred, see MovingAverage), spline-normalised to `steps`.
+  const Eigen::MatrixXd smoothed =
+      MovingAverage(MovingAverage(velocity, params.first_window), params.second_window);
+  const CubicSpline spline(t, smoothed);
+  Eigen::MatrixXd resampled;
+  spline.EvaluateInto(UniformTimeline(t(0), t(n - 1), params.steps), &resampled);
+  // Line 6: squared speed, normalised to [0, 1] by its maximum (zero speed stays zero).
+  Eigen::VectorXd v = resampled.rowwise().squaredNorm();
+  const double peak = v.maxCoeff();
+  if (peak > 0.0) v /= peak;
+  return v;
+}
+
+Segmentation Segment(const Trajectory& demonstration, const SegmentationParams& params) {
+  Segmentation s;
+  s.speed = NormalisedSquaredSpeed(demonstration, params);
+  const Eigen::VectorXd& v = s.speed;
+  const Eigen::Index m = v.size();
+  s.timeline_s = UniformTimeline(0.0, demonstration.duration(), m);
+
+  // Line 8: local minima (interior; the first sample of a flat bottom).
+  for (Eigen::Index i = 1; i + 1 < m; ++i) {
+    if (v(i) < v(i - 1) && v(i) <= v(i + 1)) s.local_minima.push_back(i);
+  }
+  // Line 9: eliminate minima above the threshold (hand quiver during a movement, not a switch).
+  for (Eigen::Index i : s.local_minima) {
+    (v(i) < params.threshold ? s.minima : s.eliminated_minima).push_back(i);
+  }
+  // Line 10: threshold intersections, rounded.
+  std::vector<Crossing> crossings = FindCrossings(v, params.threshold);
+  if (params.min_motion_steps > 0) DropShortExcursions(&crossings, params.min_motion_steps);
+  for (const Crossing& c : crossings) s.intersections.push_back(c.index);
+
+  auto fail = [&](const std::string& why) {
+    s.ok = false;
+    s.problem = why;
+    return s;
+  };
+  if (s.minima.empty()) return fail("the hand never comes to rest (no speed minimum below the threshold)");
+  if (crossings.empty()) return fail("the speed never crosses the threshold");
+
+  // Lines 11-12. Paper: delete the first intersection when it lies closer to t_start than to the first
+  // local minimum, i.e. when it is the onset of the approach movement rather than its arrival at the pick
+  // point. Read literally, the test fails on a demonstration that starts at rest (the first minimum then
+  // lies in the initial rest, next to t_start). The reading that segments correctly tests what the rule
+  // means: the first intersection is deleted when it is a rising one (the hand sets off), so the start
+  // point stays the first segment point; a recording that starts in motion keeps its first (falling) one.
+  if (crossings.front().rising) {
+    crossings.erase(crossings.begin());
+    s.first_intersection_deleted = true;
+  }
+
+  // Line 14: for each intersection the nearest remaining local minimum. Taken on the side of the pause:
+  // after a falling intersection (the hand is coming to rest), before a rising one (it sets off); the
+  // paper's plain nearest minimum where that side has none.
+  for (const Crossing& c : crossings) {
+    Eigen::Index best = -1;
+    Eigen::Index best_distance = std::numeric_limits<Eigen::Index>::max();
+    for (Eigen::Index mi : s.minima) {
+      const bool on_side = c.rising ? mi <= c.index : mi >= c.index;
+      if (on_side && std::abs(mi - c.index) < best_distance) {
+        best = mi;
+        best_distance = std::abs(mi - c.index);
+      }
+    }
+    if (best < 0) {
+      for (Eigen::Index mi : s.minima) {
+        if (std::abs(mi - c.index) < best_distance) {
+          best = mi;
+          best_distance = std::abs(mi - c.index);
+        }
+      }
+    }
+    s.chosen.push_back(best);
+  }
+  if (s.chosen.size() < 4) {
+    std::ostringstream why;
+    why << "found " << s.chosen.size() << " phase switches, 4 needed for three phases (is the recording "
+        << "too short, or does it hold no complete pick and place?)";
+    return fail(why.str());
+  }
+  // Lines 15-25.
+  const Eigen::Index first = s.chosen[0], second = s.chosen[1], third = s.chosen[2], fourth = s.chosen[3];
+  Eigen::Index withdraw_end = m - 1;
+  if (s.chosen.size() >= 5) {
+    const Eigen::Index int_last = crossings.back().index, index_last = s.chosen.back();
+    withdraw_end = int_last > index_last ? int_last : index_last;
+  }
+  if (!(first < second && second < third && third < fourth && fourth < withdraw_end)) {
+    std::ostringstream why;
+    why << "phase switches out of order (" << first << ", " << second << ", " << third << ", " << fourth
+        << ", end " << withdraw_end << ")";
+    return fail(why.str());
+  }
+  s.phases[0] = MakeSpan(Phase::kApproachPick, 0, first, s.timeline_s);
+  s.phases[1] = MakeSpan(Phase::kArrivePlace, second, third, s.timeline_s);
+  s.phases[2] = MakeSpan(Phase::kWithdraw, fourth, withdraw_end, s.timeline_s);
+  s.ok = true;
+  return s;
+}
+
+Segmentation SegmentOrThrow(const Trajectory& demonstration, const SegmentationParams& params, const char* what) {
+  Segmentation s = Segment(demonstration, params);
+  SKILL_THROW_UNLESS(s.ok, what << ": cannot segment into approach-pick, arrive-place and withdraw: " << s.problem);
+  return s;
+}
+
+ZcvSegmentation SegmentZcv(const Trajectory& demonstration, const SegmentationParams& params) {
+  ZcvSegmentation z;
+  z.speed = NormalisedSquaredSpeed(demonstration, params);
+  const Eigen::VectorXd& v = z.speed;
+  const Eigen::Index m = v.size();
+  for (Eigen::Index i = 0; i + 1 < m; ++i) {
+    const bool on = v(i) >= params.threshold, next_on = v(i + 1) >= params.threshold;
+    if (!on && next_on) z.rising_edges.push_back(i);
+    if (on && !next_on) z.falling_edges.push_back(i);
+  }
+  const Eigen::VectorXd timeline = UniformTimeline(0.0, demonstration.duration(), m);
+  // Walk the edges in time order: falling (end of a movement), then the next rising (start of the next).
+  auto next_after = [](const std::vector<Eigen::Index>& edges, Eigen::Index after) -> Eigen::Index {
+    for (Eigen::Index e : edges) {
+      if (e > after) return e;
+    }
+    return -1;
+  };
+  const Eigen::Index f1 = next_after(z.falling_edges, -1);
+  const Eigen::Index r2 = f1 < 0 ? -1 : next_after(z.rising_edges, f1);
+  const Eigen::Index f2 = r2 < 0 ? -1 : next_after(z.falling_edges, r2);
+  const Eigen::Index r3 = f2 < 0 ? -1 : next_after(z.rising_edges, f2);
+  if (r3 < 0) {
+    z.problem = "fewer than three movements above the threshold";
+    return z;
+  }
+  const Eigen::Index f3 = next_after(z.falling_edges, r3);
+  z.phases[0] = MakeSpan(Phase::kApproachPick, 0, f1, timeline);
+  z.phases[1] = MakeSpan(Phase::kArrivePlace, r2, f2, timeline);
+  z.phases[2] = MakeSpan(Phase::kWithdraw, r3, f3 < 0 ? m - 1 : f3, timeline);
+  z.ok = true;
+  return z;
+}
+
+Trajectory ExtractPhase(const Trajectory& preprocessed, const PhaseSpan& span) {
+  SKILL_THROW_UNLESS(span.start_index >= 0 && span.end_index < preprocessed.size() &&
+                         span.end_index > span.start_index,
+                     "phase " << PhaseName(span.phase) << ": steps " << span.start_index << ".." << span.end_index
+                              << " do not fit a trajectory of " << preprocessed.size() << " steps");
+  const Eigen::Index len = span.end_index - span.start_index + 1;
+  return Trajectory{preprocessed.t.segment(span.start_index, len), preprocessed.x.middleRows(span.start_index, len)};
+}
+
+}  // namespace skill::learning

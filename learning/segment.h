@@ -1,0 +1,94 @@
+// Heuristic movement segmentation, paper section 2.2, Algorithm 1, and the ZCV-like baseline of section 4.1.
+#pragma once
+
+#include <array>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "learning/trajectory.h"
+
+namespace skill::learning {
+
+/// The three movement primitives of a pick-and-place operation (paper 2.2).
+enum class Phase { kApproachPick = 0, kArrivePlace = 1, kWithdraw = 2 };
+inline constexpr std::array<Phase, 3> kPhases = {Phase::kApproachPick, Phase::kArrivePlace, Phase::kWithdraw};
+/// "approach-pick", "arrive-place", "withdraw".
+const char* PhaseName(Phase phase);
+/// Parses a phase name; throws LearningError naming the text and the valid names.
+Phase ParsePhase(const std::string& name);
+
+/// Every parameter of Algorithm 1, defaulting to the paper's values (section 3.2).
+struct SegmentationParams {
+  /// Paper: velocities by Euler differences at 15 Hz. Velocities here are divided by the recorded time
+  /// steps, which equals the paper's differences for a recording sampled at rate_hz; since the squared
+  /// speed is then normalised to [0, 1] a constant rate cancels. The readers of recordings without
+  /// timestamps use this rate to make them.
+  double rate_hz = 15.0;
+  int first_window = 5;       ///< first moving average over the velocities
+  int second_window = 2;      ///< second moving average over the velocities
+  Eigen::Index steps = 100;   ///< normalised time steps (cubic-spline resampling)
+  double threshold = 0.1;     ///< theta, on the squared speed normalised to [0, 1]
+  /// Beyond the paper: single-frame tracking glitches are removed from the positions before
+  /// differencing (see RemoveGlitches), and an excursion above the threshold shorter than this many
+  /// normalised steps is not a movement (a glitch the filter missed, or a twitch during a pause).
+  bool remove_glitches = true;
+  Eigen::Index min_motion_steps = 3;
+};
+
+/// A phase as an inclusive range of normalised steps and of seconds from the recording's first sample.
+struct PhaseSpan {
+  Phase phase;
+  Eigen::Index start_index;
+  Eigen::Index end_index;
+  double start_s;
+  double end_s;
+};
+
+/// The result of Algorithm 1 with its intermediate sets, enough to draw the paper's Figure 6.
+struct Segmentation {
+  Eigen::VectorXd speed;                   ///< normalised squared speed v on the `steps` timeline (line 6)
+  Eigen::VectorXd timeline_s;              ///< seconds from the first sample of every normalised step
+  std::vector<Eigen::Index> local_minima;  ///< FindLocalMins (line 8)
+  std::vector<Eigen::Index> eliminated_minima;  ///< minima removed by ThresholdElimination (line 9)
+  std::vector<Eigen::Index> minima;        ///< S_min after elimination
+  std::vector<Eigen::Index> intersections; ///< FindIntersection, rounded (line 10), before line 11
+  bool first_intersection_deleted = false; ///< lines 11-12
+  std::vector<Eigen::Index> chosen;        ///< S_distmin-index (line 14)
+  std::array<PhaseSpan, 3> phases{};       ///< lines 15-25
+  bool ok = false;                         ///< false when the recording does not hold three phases
+  std::string problem;                     ///< why not, when !ok
+};
+
+/// Algorithm 1 on one demonstration. Never throws on a recording that cannot be segmented: `ok` is false
+/// and `problem` says why. Throws LearningError on invalid input (see ValidateTrajectory).
+Segmentation Segment(const Trajectory& demonstration, const SegmentationParams& params = {});
+
+/// Throws LearningError naming `what` and the problem unless `Segment` succeeded.
+Segmentation SegmentOrThrow(const Trajectory& demonstration, const SegmentationParams& params = {},
+                            const char* what = "demonstration");
+
+/// The ZCV-like baseline of section 4.1: the normalised speed binarised at theta; rising edges (v(i) = 0,
+/// v(i+1) = 1) and falling edges (v(i) = 1, v(i+1) = 0); the timesteps between a falling and the next
+/// rising edge delimit the phases: approach-pick ends at the first falling edge, arrive-place spans the
+/// first rising edge after it to the next falling edge, withdraw starts at the next rising edge.
+struct ZcvSegmentation {
+  Eigen::VectorXd speed;
+  std::vector<Eigen::Index> rising_edges;
+  std::vector<Eigen::Index> falling_edges;
+  std::array<PhaseSpan, 3> phases{};
+  bool ok = false;
+  std::string problem;
+};
+ZcvSegmentation SegmentZcv(const Trajectory& demonstration, const SegmentationParams& params = {});
+
+/// Lines 1-6 of Algorithm 1: velocities by differences, moving averages, spline to `steps`, squared-speed
+/// sum normalised to [0, 1]. Exposed for the baseline, the operation splitter and tests.
+Eigen::VectorXd NormalisedSquaredSpeed(const Trajectory& demonstration, const SegmentationParams& params);
+
+/// Rows `span.start_index`..`span.end_index` of a recording preprocessed to the same normalised timeline
+/// (paper 2.2: the segmentation points index the whole trajectory). Throws if the span does not fit.
+Trajectory ExtractPhase(const Trajectory& preprocessed, const PhaseSpan& span);
+
+}  // namespace skill::learning

@@ -1,0 +1,109 @@
+// The skill learner: N pick-and-place demonstrations -> three phase primitives (paper 2.1-2.4), and the
+// task generator that composes them into a whole trajectory (paper 2.5, step 9 of DESIGN.md's pipeline).
+#pragma once
+
+#include <array>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "learning/dmp.h"
+#include "learning/dtw.h"
+#include "learning/gmm.h"
+#include "learning/gmr.h"
+#include "learning/preprocess.h"
+#include "learning/segment.h"
+#include "learning/trajectory.h"
+
+namespace skill::learning {
+
+struct SkillLearningParams {
+  PreprocessParams preprocess;
+  SegmentationParams segmentation;
+  DtwParams dtw;
+  GmmParams gmm;
+  int k_min = 1;   ///< paper 2.3: K from 1 to 10 by BIC
+  int k_max = 10;
+  DmpParams dmp;
+  int fixed_basis_count = 10;  ///< the paper's fixed count, learned too for the report
+};
+
+/// One learned phase: its GMM, the GMR reference and the DMP learned on it.
+struct Primitive {
+  Phase phase = Phase::kApproachPick;
+  GmmSelection selection;  ///< the chosen mixture and the BIC of every candidate K
+  GmrResult gmr;           ///< reference trajectory, t in seconds from the phase start
+  DmpModel dmp;
+  ReproductionError reproduction;        ///< DMP vs GMR with the chosen basis count
+  ReproductionError reproduction_fixed;  ///< DMP vs GMR with fixed_basis_count
+  double duration_s = 0.0;               ///< mean demonstrated duration of the phase
+  Eigen::Index aligned_steps = 0;
+
+  const Gmm& gmm() const { return selection.best.model; }
+};
+
+struct StageTiming {
+  std::string stage;
+  double seconds;
+};
+
+struct SkillModel {
+  std::array<Primitive, 3> primitives;  ///< indexed by Phase
+  SkillLearningParams params;
+  std::vector<Segmentation> segmentations;  ///< one per demonstration, in input order
+  std::vector<double> durations_s;          ///< recording durations
+  std::vector<Eigen::Index> samples;
+  std::vector<StageTiming> timings;
+
+  const Primitive& primitive(Phase phase) const { return primitives[static_cast<int>(phase)]; }
+  /// Throws LearningError naming the phase and the problem if a primitive is inconsistent.
+  void CheckInvariants() const;
+};
+
+/// Learns the three-phase skill. `names` (optional, same size) name the demonstrations in messages.
+/// Throws LearningError if fewer than 2 demonstrations are given or one cannot be segmented.
+SkillModel LearnSkill(const std::vector<Trajectory>& demonstrations, const SkillLearningParams& params = {},
+                      const std::vector<std::string>& names = {});
+
+/// Rollout of one phase from `start` to `goal` sampled every dt seconds (temporal scaling: duration <= 0
+/// keeps the demonstrated duration).
+Trajectory GeneratePhase(const SkillModel& skill, Phase phase, const Eigen::Vector3d& start,
+                         const Eigen::Vector3d& goal, double dt, double duration = 0.0);
+
+/// The pick and place points of every operation, with the initial and final points of the whole task.
+struct TaskPoints {
+  Eigen::Vector3d initial = Eigen::Vector3d::Zero();
+  std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> operations;  ///< (pick, place) in task order
+  Eigen::Vector3d final_point = Eigen::Vector3d::Zero();
+};
+
+enum class GripperAction { kClose, kOpen };
+
+struct GripperEvent {
+  double t;  ///< seconds from the task start
+  GripperAction action;
+  int operation;  ///< 1-based
+};
+
+/// One phase of one operation inside the concatenated task trajectory.
+struct TaskSegment {
+  int operation;  ///< 1-based
+  Phase phase;
+  Eigen::Index first_row;
+  Eigen::Index last_row;  ///< inclusive
+};
+
+struct TaskTrajectory {
+  Trajectory trajectory;
+  std::vector<TaskSegment> segments;
+  std::vector<GripperEvent> gripper;
+};
+
+/// Paper 2.5: for operation i, approach-pick from the initial point to pick(i), arrive-place from pick(i)
+/// to place(i), withdraw from place(i) to the final point; concatenated in task order (the first sample of
+/// each phase after the first is dropped, it repeats the previous phase's last), gripper closing at each
+/// pick and opening at each place. Sampled every dt seconds, or at each phase's demonstrated step count
+/// when dt <= 0 (the resolution of the GMR reference, as the paper's metrics use).
+TaskTrajectory GenerateTask(const SkillModel& skill, const TaskPoints& points, double dt);
+
+}  // namespace skill::learning
