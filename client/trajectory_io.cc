@@ -169,15 +169,20 @@ class SampleCollector {
     }
   }
 
-  // `time_text` names the time in a message: the field as written, or the computed value.
-  void Add(std::size_t line, double time, std::string time_text, const Eigen::Vector3d& position) {
+  // `time_text` is the time as written in the file (a view into it) or empty for a computed time; it only
+  // serves a message, so nothing is formatted or copied while all is well.
+  void Add(std::size_t line, double time, std::string_view time_text, const Eigen::Vector3d& position) {
     if (!t_.empty() && !(time > t_.back())) {
+      const auto shown = [](std::string_view text, double value) {
+        return text.empty() ? FormatDouble(value) : std::string(text);
+      };
       FailAt(path_, line,
-             "time " + time_text + " s does not increase (previous sample " + previous_time_text_ + " s)");
+             "time " + shown(time_text, time) + " s does not increase (previous sample " +
+                 shown(previous_time_text_, t_.back()) + " s)");
     }
     t_.push_back(time);
     xyz_.insert(xyz_.end(), position.data(), position.data() + 3);
-    previous_time_text_ = std::move(time_text);
+    previous_time_text_ = time_text;
     last_sample_line_ = line;
   }
 
@@ -195,7 +200,7 @@ class SampleCollector {
   const std::string& path_;
   std::vector<double> t_;
   std::vector<double> xyz_;  // row-major N x 3
-  std::string previous_time_text_;
+  std::string_view previous_time_text_;
   std::size_t first_blank_line_ = 0;
   std::size_t last_sample_line_ = 0;
 };
@@ -261,7 +266,7 @@ learning::Trajectory ReadCsv(const std::string& path, std::string_view text) {
                         fields[j], /*finite_required=*/true);
       if (!problem.empty()) FailAt(path, number, problem);
     }
-    samples.Add(number, values[0], std::string(fields[0]), Eigen::Vector3d(values[1], values[2], values[3]));
+    samples.Add(number, values[0], fields[0], Eigen::Vector3d(values[1], values[2], values[3]));
   }
   return std::move(samples).Finish();
 }
@@ -320,7 +325,7 @@ learning::Trajectory ReadHumanAssembly(const std::string& path, std::string_view
              "time " + std::to_string(sample) + " / " + FormatDouble(rate_hz) + " Hz is not finite: '" +
                  FormatDouble(time) + "' (rate too small)");
     }
-    samples.Add(number, time, FormatDouble(time),
+    samples.Add(number, time, {},
                 Eigen::Vector3d(values[3 * column], values[3 * column + 1], values[3 * column + 2]));
     ++sample;
   }
