@@ -310,14 +310,21 @@ learning::Trajectory ReadHumanAssembly(const std::string& path, std::string_view
       FailAt(path, number,
              "trailing text after " + std::to_string(kHumanAssemblyFields) + " fields: " + Quoted(trailing));
     }
+    bool lost = false;
     for (int j = 0; j < kHumanAssemblyFields; ++j) {
       const NumberStatus status = ParseNumber(fields[j], &values[j]);
       if (status == NumberStatus::kOk) continue;
-      // Tracking loss elsewhere in the line (the other arm's NaN) does not spoil the column asked for.
       const std::string name = "field " + std::to_string(j + 1) + " (" +
                                std::string(kHumanAssemblyColumns[j / 3]) + " " + "xyz"[j % 3] + ")";
-      const std::string problem = NumberProblem(status, name, fields[j], /*finite_required=*/j / 3 == column);
+      // OpenPose writes NaN for a joint it did not detect in a frame: a lost frame of that joint, not a
+      // malformed file. Such a frame is left out (its instant still passes); anything else is an error.
+      const std::string problem = NumberProblem(status, name, fields[j], /*finite_required=*/false);
       if (!problem.empty()) FailAt(path, number, problem);
+      if (j / 3 == column) lost = true;
+    }
+    if (lost) {
+      ++sample;
+      continue;
     }
     const double time = static_cast<double>(sample) / rate_hz;
     if (!std::isfinite(time)) {

@@ -37,7 +37,8 @@ struct ReadOptions {
 ///
 /// CSV: line 1 is the header `t,x,y,z`; fields may be surrounded by spaces or tabs, lines may end in CRLF,
 /// a UTF-8 byte-order mark and blank lines at the end are accepted. Human-assembly: every line holds exactly
-/// 18 numbers; all must parse, only the three of the selected column must be finite.
+/// 18 numbers; all must parse. A frame whose selected
+/// joint is NaN or Inf (the tracker lost it) is left out; its instant i / rate_hz passes all the same.
 ///
 /// Throws InputError, with a message of the form "demo.csv:3: field 'y' is not a number: 'abc'", for: a
 /// missing or unreadable file, an empty file, a missing or wrong header, a line with too few or too many

@@ -214,9 +214,12 @@ TEST_F(TrajectoryIoTest, RejectsBadHumanAssemblyInput) {
   // A malformed field is an error even when its column is not the one read.
   ExpectInputError(path_bad, HumanAssembly("right-shoulder"), {"bad_number.txt:2:", "field 1", "'0.0x1'"});
 
-  // NaN in the right wrist (fields 4-6): fatal for right-wrist, irrelevant for left-wrist.
+  // NaN in the right wrist (fields 4-6): a lost right-wrist frame, left out with its instant skipped;
+  // irrelevant for left-wrist.
   const std::string path_nan = WriteFile("nan.txt", good_line + make_line(18, 3, "nan") + good_line);
-  ExpectInputError(path_nan, HumanAssembly("right-wrist"), {"nan.txt:2:", "right-wrist x", "'nan'"});
+  const learning::Trajectory right = ReadTrajectory(path_nan, HumanAssembly("right-wrist"));
+  ASSERT_EQ(right.size(), 2);
+  EXPECT_DOUBLE_EQ(right.t(1), 2.0 / 15.0);
   const learning::Trajectory left = ReadTrajectory(path_nan, HumanAssembly("left-wrist"));
   EXPECT_EQ(left.size(), 3);
   EXPECT_TRUE(left.x.allFinite());
@@ -259,7 +262,7 @@ std::vector<std::array<double, 18>> ParseReference(const std::string& path) {
 
 // Verifies that every one of the 20 real trials reads with every column: all lines kept (repeated samples
 // included), the right three columns, finite values and t(i) = i / rate; where the reference parse finds a
-// non-finite value in the column, the reader must refuse and name that line.
+// non-finite value in the column (a lost frame), that frame is left out.
 TEST_F(TrajectoryIoTest, ReadsEveryRealHumanAssemblyTrialAndColumn) {
   const std::array<std::string, 6> columns = {"left-wrist",  "right-wrist",   "left-elbow",
                                               "right-elbow", "left-shoulder", "right-shoulder"};
@@ -287,26 +290,29 @@ TEST_F(TrajectoryIoTest, ReadsEveryRealHumanAssemblyTrialAndColumn) {
               if (!std::isfinite(reference[i][3 * c + j])) first_bad_line = i + 1;
             }
           }
-          if (first_bad_line != 0) {
-            ++refused;
-            ExpectInputError(path, HumanAssembly(columns[c], rate),
-                             {relative + ":" + std::to_string(first_bad_line) + ":", columns[c], "'nan'"});
-            continue;
-          }
+          if (first_bad_line != 0) ++refused;
           const learning::Trajectory read = ReadTrajectory(path, HumanAssembly(columns[c], rate));
-          ASSERT_EQ(read.size(), static_cast<Eigen::Index>(reference.size()));
           ASSERT_TRUE(read.x.allFinite());
-          for (Eigen::Index i = 0; i < read.size(); ++i) {
-            ASSERT_EQ(read.t(i), static_cast<double>(i) / rate) << "row " << i;
-            for (int j = 0; j < 3; ++j) ASSERT_EQ(read.x(i, j), reference[i][3 * c + j]) << "row " << i;
-            if (i > 0 && read.x.row(i) == read.x.row(i - 1)) ++repeated;
+          // Lost frames (non-finite in this column) are left out; every other line is a sample, in order.
+          Eigen::Index row = 0;
+          for (std::size_t i = 0; i < reference.size(); ++i) {
+            bool finite = true;
+            for (int j = 0; j < 3; ++j) finite = finite && std::isfinite(reference[i][3 * c + j]);
+            if (!finite) continue;
+            ASSERT_LT(row, read.size());
+            ASSERT_EQ(read.t(row), static_cast<double>(i) / rate) << "line " << i + 1;
+            for (int j = 0; j < 3; ++j) ASSERT_EQ(read.x(row, j), reference[i][3 * c + j]) << "line " << i + 1;
+            if (row > 0 && read.x.row(row) == read.x.row(row - 1)) ++repeated;
+            ++row;
           }
+          ASSERT_EQ(row, read.size());
         }
       }
     }
   }
   EXPECT_EQ(files, 20);
-  // The data's known tracking loss: NaN right wrist and right elbow in Task3/Human2/trial2 (lines 212-213).
+  // The data's known tracking loss, read with its frames left out: NaN right wrist and right elbow in
+  // Task3/Human2/trial2 (lines 212-213).
   EXPECT_EQ(refused, 2);
   // Repeated samples are data, not filtered away (thousands of them, shoulders are nearly constant).
   EXPECT_GT(repeated, 1000);
