@@ -72,10 +72,12 @@ struct DemonstratorParams {
   // --- Hand quiver while at rest (part of the clean, physical motion) ---
   /// RMS of the quiver per axis, m (>= 0): a sum of three sinusoids per axis with random phases.
   double quiver_std_m = 0.001;
-  UniformRange quiver_frequency_hz{0.5, 2.5};  ///< frequency of each sinusoid, Hz (>= 0)
+  /// Frequency of each sinusoid, Hz (>= 0): a slow sway; physiological tremor (8-12 Hz) is above the tracker's
+  /// Nyquist frequency and averaged away by it.
+  UniformRange quiver_frequency_hz{0.3, 1.5};
   /// Raised-cosine fade of the quiver at the ends of a rest, s (>= 0; at most half a pause), so that the hand is
   /// exactly at the rest point, with zero velocity, at the instants it arrives and leaves.
-  double quiver_ramp_s = 0.15;
+  double quiver_ramp_s = 0.25;
 
   // --- Tracker ---
   /// Stationary standard deviation of the tracker noise per axis, m (>= 0).

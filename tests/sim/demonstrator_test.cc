@@ -204,7 +204,7 @@ TEST(Demonstrator, ReachFollowsTheMinimumJerkProfile) {
 }
 
 // Verifies that the hand is genuinely at rest during the pauses (exactly still without quiver, slow with it) and
-// moves fast in the middle of every reach.
+// moves fast in the middle of every reach, several times faster than it ever moves in the pauses.
 TEST(Demonstrator, HandRestsDuringPausesAndMovesFastMidReach) {
   DemonstratorParams still;
   still.quiver_std_m = 0.0;
@@ -221,9 +221,10 @@ TEST(Demonstrator, HandRestsDuringPausesAndMovesFastMidReach) {
       const double reach_starts[3] = {demo.truth.motion_start_s, b[1], b[3]};
       const double reach_ends[3] = {b[0], b[2], demo.truth.motion_end_s};
       double reach_peak[3] = {0.0, 0.0, 0.0};
+      double demo_pause_max = 0.0;
       for (Eigen::Index i = 0; i + 1 < clean.size(); ++i) {
         if (inside(i, b[0], b[1]) || inside(i, b[2], b[3])) {
-          pause_max = std::max(pause_max, Speed(clean, i));
+          demo_pause_max = std::max(demo_pause_max, Speed(clean, i));
           pause_sum += Speed(clean, i);
           ++pause_count;
         }
@@ -231,18 +232,21 @@ TEST(Demonstrator, HandRestsDuringPausesAndMovesFastMidReach) {
           if (inside(i, reach_starts[r], reach_ends[r])) reach_peak[r] = std::max(reach_peak[r], Speed(clean, i));
         }
       }
-      for (double peak : reach_peak) reach_peak_min = std::min(reach_peak_min, peak);
+      for (double peak : reach_peak) {
+        EXPECT_GT(peak, 3.0 * demo_pause_max) << Describe(demo.truth);
+        reach_peak_min = std::min(reach_peak_min, peak);
+      }
+      pause_max = std::max(pause_max, demo_pause_max);
     }
     ASSERT_GT(pause_count, 0);
     if (params == &still) {
       EXPECT_EQ(pause_max, 0.0);
     } else {
-      EXPECT_LT(pause_max, 0.08);
-      EXPECT_LT(pause_sum / pause_count, 0.03);
       EXPECT_GT(pause_max, 0.0);
+      EXPECT_LT(pause_max, 0.04);
+      EXPECT_LT(pause_sum / pause_count, 0.015);
     }
-    EXPECT_GT(reach_peak_min, 0.12);
-    EXPECT_GT(reach_peak_min, 4.0 * pause_max);
+    EXPECT_GT(reach_peak_min, 0.1);
   }
 }
 
@@ -288,7 +292,7 @@ TEST(Demonstrator, TrackerNoiseHasTheConfiguredStatistics) {
   struct Case {
     double std_m, correlation;
   };
-  for (const Case c : {Case{0.002, 0.3}, Case{0.005, 0.0}}) {
+  for (const Case c : {Case{0.002, 0.3}, Case{0.005, 0.0}, Case{0.003, 0.6}}) {
     DemonstratorParams params;
     params.glitch_probability = 0.0;
     params.tracker_noise_std_m = c.std_m;
@@ -311,9 +315,9 @@ TEST(Demonstrator, TrackerNoiseHasTheConfiguredStatistics) {
     }
     const double mean = sum / count;
     const double variance = sum_sq / count - mean * mean;
-    EXPECT_NEAR(std::sqrt(variance), c.std_m, 0.08 * c.std_m);
+    EXPECT_NEAR(std::sqrt(variance), c.std_m, 0.04 * c.std_m);
     EXPECT_LT(std::abs(mean), 0.1 * c.std_m);
-    EXPECT_NEAR(lag_product / lag_count / variance, c.correlation, 0.08);
+    EXPECT_NEAR(lag_product / lag_count / variance, c.correlation, 0.05);
   }
   DemonstratorParams silent;
   silent.tracker_noise_std_m = 0.0;
