@@ -100,7 +100,7 @@ Eigen::VectorXd UniformTimeline(double first, double last, Eigen::Index steps) {
   return Eigen::VectorXd::LinSpaced(steps, first, last);
 }
 
-Eigen::MatrixXd MovingAverage(const Eigen::Ref<const Eigen::MatrixXd>& values, int window) {
+Eigen::MatrixXd MovingAverage(const Eigen::Ref<const Eigen::MatrixXd>& values, int window, FilterEdges edges) {
   SKILL_THROW_UNLESS(window >= 1, "moving average: window " << window << ", must be >= 1");
   const Eigen::Index n = values.rows();
   Eigen::MatrixXd out(n, values.cols());
@@ -108,21 +108,20 @@ Eigen::MatrixXd MovingAverage(const Eigen::Ref<const Eigen::MatrixXd>& values, i
     out = values;
     return out;
   }
-  const int half = window / 2;  // odd window: n = 2 half + 1 taps; even: 2 half + 1 taps, end taps halved
+  const Eigen::Index half = window / 2;  // odd window: 2 half + 1 taps; even: 2 half + 1 taps, end taps halved
   const bool even = window % 2 == 0;
   for (Eigen::Index i = 0; i < n; ++i) {
-    // Shrink symmetrically near the ends so the window stays centred on i.
-    const Eigen::Index reach = std::min<Eigen::Index>({static_cast<Eigen::Index>(half), i, n - 1 - i});
-    if (reach == 0) {
-      out.row(i) = values.row(i);
-      continue;
+    Eigen::Index lo = i - half, hi = i + half;
+    if (edges == FilterEdges::kShrink) {
+      const Eigen::Index reach = std::min<Eigen::Index>({half, i, n - 1 - i});
+      lo = i - reach;
+      hi = i + reach;
     }
-    const bool halve_ends = even && reach == half;
     double weight_sum = 0.0;
     out.row(i).setZero();
-    for (Eigen::Index k = -reach; k <= reach; ++k) {
-      const double w = (halve_ends && (k == -reach || k == reach)) ? 0.5 : 1.0;
-      out.row(i) += w * values.row(i + k);
+    for (Eigen::Index k = std::max<Eigen::Index>(lo, 0); k <= std::min<Eigen::Index>(hi, n - 1); ++k) {
+      const double w = (even && (k == i - half || k == i + half)) ? 0.5 : 1.0;
+      out.row(i) += w * values.row(k);
       weight_sum += w;
     }
     out.row(i) /= weight_sum;
@@ -134,23 +133,36 @@ Positions RemoveGlitches(const Eigen::Ref<const Positions>& x, double threshold_
   SKILL_THROW_UNLESS(threshold_m > 0.0, "glitch removal: threshold " << threshold_m << " m, must be > 0");
   const Eigen::Index n = x.rows();
   Positions out = x;
-  if (n < 3) return out;
-  // Deviation of each sample from what its neighbours predict.
-  Eigen::VectorXd deviation(n);
-  deviation(0) = (x.row(0) - (2.0 * x.row(1) - x.row(2))).norm();
-  deviation(n - 1) = (x.row(n - 1) - (2.0 * x.row(n - 2) - x.row(n - 3))).norm();
+  if (n < 4) return out;
+  // Interior samples first: deviation from the midpoint of the two neighbours. A glitch at i also
+  // displaces the midpoints of i - 1 and i + 1, by half as much, so the glitch is the local peak.
+  Eigen::VectorXd deviation = Eigen::VectorXd::Zero(n);
   for (Eigen::Index i = 1; i + 1 < n; ++i) deviation(i) = (x.row(i) - 0.5 * (x.row(i - 1) + x.row(i + 1))).norm();
-  for (Eigen::Index i = 0; i < n; ++i) {
-    if (deviation(i) <= threshold_m) continue;
-    if ((i > 0 && deviation(i - 1) >= deviation(i)) || (i + 1 < n && deviation(i + 1) > deviation(i))) continue;
-    if (i == 0) {
-      out.row(0) = 2.0 * x.row(1) - x.row(2);
-    } else if (i == n - 1) {
-      out.row(i) = 2.0 * x.row(i - 1) - x.row(i - 2);
-    } else {
-      out.row(i) = 0.5 * (x.row(i - 1) + x.row(i + 1));
+  // A glitch also jumps away from both neighbours (a neighbour of a glitch at the end of the recording is
+  // off its own midpoint too, but close to its other neighbour).
+  auto jumps = [&](Eigen::Index i, Eigen::Index j) { return (x.row(i) - x.row(j)).norm() > threshold_m; };
+  for (Eigen::Index i = 1; i + 1 < n; ++i) {
+    if (deviation(i) <= threshold_m || deviation(i - 1) >= deviation(i) || deviation(i + 1) > deviation(i)) continue;
+    if (!jumps(i, i - 1) || !jumps(i, i + 1)) continue;
+    out.row(i) = 0.5 * (x.row(i - 1) + x.row(i + 1));
+  }
+  // Then pairs of consecutive glitches: both samples far off the straight line between the samples
+  // around them, and jumping away from those.
+  for (Eigen::Index i = 1; i + 2 < n; ++i) {
+    const Eigen::RowVector3d a = out.row(i - 1), b = out.row(i + 2);
+    const Eigen::RowVector3d p = (2.0 * a + b) / 3.0, q = (a + 2.0 * b) / 3.0;
+    if ((out.row(i) - p).norm() > threshold_m && (out.row(i + 1) - q).norm() > threshold_m &&
+        (out.row(i) - a).norm() > threshold_m && (out.row(i + 1) - b).norm() > threshold_m &&
+        (a - b).norm() < threshold_m) {
+      out.row(i) = p;
+      out.row(i + 1) = q;
     }
   }
+  // Then the two ends, against the straight-line extrapolation of the cleaned next two samples.
+  const Eigen::RowVector3d first = 2.0 * out.row(1) - out.row(2);
+  const Eigen::RowVector3d last = 2.0 * out.row(n - 2) - out.row(n - 3);
+  if ((out.row(0) - first).norm() > threshold_m && jumps(0, 1)) out.row(0) = first;
+  if ((out.row(n - 1) - last).norm() > threshold_m && jumps(n - 1, n - 2)) out.row(n - 1) = last;
   return out;
 }
 

@@ -35,11 +35,16 @@ Eigen::VectorXd UniformTimeline(double first, double last, Eigen::Index steps);
 /// then n = 2 on velocities). Alignment: the paper does not say; a trailing window would delay every
 /// segmentation point by (n - 1) / 2 samples, so the window is centred. An even window is centred by
 /// giving its two end taps half weight over n + 1 samples (the mean of the two n-windows around the sample),
-/// so no filter shifts the signal in time. Near the ends the window shrinks symmetrically, so the first and
-/// last samples are kept and the ends are not biased towards the interior.
-Eigen::MatrixXd MovingAverage(const Eigen::Ref<const Eigen::MatrixXd>& values, int window);
+/// so no filter shifts the signal in time. Near the ends, `edges` says what the window does.
+enum class FilterEdges {
+  kShrink,    ///< shrinks symmetrically: the first and last samples are kept (positions: start and goal)
+  kTruncate,  ///< keeps the samples it still covers: the ends are smoothed too (velocities: no noisy spike)
+};
+Eigen::MatrixXd MovingAverage(const Eigen::Ref<const Eigen::MatrixXd>& values, int window,
+                              FilterEdges edges = FilterEdges::kShrink);
 
-/// Replaces single-sample outliers (tracking glitches) by the mean of their two neighbours. A sample is a
+/// Replaces single-sample outliers (tracking glitches) by the mean of their two neighbours, then pairs of
+/// consecutive outliers (during a pause) by the straight line between the samples around them. A sample is a
 /// glitch when it lies more than `threshold_m` from the midpoint of its neighbours and further from it than
 /// either neighbour from theirs (a smooth hand movement at 15 Hz stays within a few millimetres of that
 /// midpoint; a glitch sits alone far off it). The end samples are tested against the straight-line

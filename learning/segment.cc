@@ -43,6 +43,52 @@ void DropShortExcursions(std::vector<Crossing>* crossings, Eigen::Index min_step
   *crossings = std::move(kept);
 }
 
+// Where the speed crosses `level` between steps `from` and `to` (either order), searched from `from`;
+// fractional by linear interpolation. Returns `fallback` if it stays above.
+double LevelCrossing(const Eigen::VectorXd& v, Eigen::Index from, Eigen::Index to, double level, double fallback) {
+  const Eigen::Index step = to >= from ? 1 : -1;
+  if (v(from) < level) return static_cast<double>(from);
+  for (Eigen::Index i = from; i != to; i += step) {
+    const Eigen::Index j = i + step;
+    if (v(j) < level) {
+      const double f = (v(i) - level) / (v(i) - v(j));
+      return static_cast<double>(i) + static_cast<double>(step) * f;
+    }
+  }
+  return fallback;
+}
+
+// Moves each of the four internal boundaries from the chosen minimum to the edge of the rest band of its
+// pause (see SegmentationParams::refine_boundaries). Boundary k belongs to crossing k: 0 and 2 are the
+// hand arriving (falling crossings), 1 and 3 leaving (rising crossings); pause 1 lies between crossings 0
+// and 1, pause 2 between 2 and 3. The band is relative to the adjacent movement's own peak, so that a
+// slow reach is judged like a fast one.
+void RefineBoundaries(const Eigen::VectorXd& v, const std::vector<Crossing>& c, double rest_fraction,
+                      std::array<double, 4>* boundaries) {
+  const Eigen::Index m = v.size();
+  const Eigen::Index end_of_withdraw = c.size() >= 5 ? c[4].index : m - 1;
+  // The movement each boundary ends or starts: approach, transport (twice), withdraw.
+  const std::array<std::pair<Eigen::Index, Eigen::Index>, 4> movement = {
+      std::make_pair(Eigen::Index{0}, c[0].index), std::make_pair(c[1].index, c[2].index),
+      std::make_pair(c[1].index, c[2].index), std::make_pair(c[3].index, end_of_withdraw)};
+  for (int k = 0; k < 4; ++k) {
+    const auto [lo, hi] = movement[k];
+    const double level = rest_fraction * v.segment(lo, hi - lo + 1).maxCoeff();
+    const bool arriving = k % 2 == 0;
+    // Arriving: from the falling crossing forward into the pause; leaving: from the rising crossing back.
+    const Eigen::Index from = c[k].index;
+    const Eigen::Index to = arriving ? c[k + 1].index : c[k - 1].index;
+    (*boundaries)[k] = LevelCrossing(v, from, to, level, (*boundaries)[k]);
+  }
+  // The two boundaries of one pause never cross.
+  for (int k : {0, 2}) {
+    if ((*boundaries)[k] > (*boundaries)[k + 1]) {
+      const double mid = 0.5 * ((*boundaries)[k] + (*boundaries)[k + 1]);
+      (*boundaries)[k] = (*boundaries)[k + 1] = mid;
+    }
+  }
+}
+
 PhaseSpan MakeSpan(Phase phase, Eigen::Index start, Eigen::Index end, const Eigen::VectorXd& timeline_s) {
   return PhaseSpan{phase, start, end, timeline_s(start), timeline_s(end)};
 }
@@ -81,9 +127,11 @@ Eigen::VectorXd NormalisedSquaredSpeed(const Trajectory& demonstration, const Se
   velocity.row(0) = (x.row(1) - x.row(0)) / (t(1) - t(0));
   velocity.row(n - 1) = (x.row(n - 1) - x.row(n - 2)) / (t(n - 1) - t(n - 2));
   for (Eigen::Index i = 1; i + 1 < n; ++i) velocity.row(i) = (x.row(i + 1) - x.row(i - 1)) / (t(i + 1) - t(i - 1));
-  // Line 4: moving average twice (centred, see MovingAverage), spline-normalised to `steps`.
+  // Line 4: moving average twice (centred, see MovingAverage), spline-normalised to `steps`. The windows
+  // keep smoothing at the two ends: an unsmoothed end difference is noisy enough to cross the threshold.
   const Eigen::MatrixXd smoothed =
-      MovingAverage(MovingAverage(velocity, params.first_window), params.second_window);
+      MovingAverage(MovingAverage(velocity, params.first_window, FilterEdges::kTruncate), params.second_window,
+                    FilterEdges::kTruncate);
   const CubicSpline spline(t, smoothed);
   Eigen::MatrixXd resampled;
   spline.EvaluateInto(UniformTimeline(t(0), t(n - 1), params.steps), &resampled);
@@ -163,13 +211,20 @@ Segmentation Segment(const Trajectory& demonstration, const SegmentationParams& 
     return fail(why.str());
   }
   // Lines 15-25.
-  const Eigen::Index first = s.chosen[0], second = s.chosen[1], third = s.chosen[2], fourth = s.chosen[3];
+  std::array<Eigen::Index, 4> b = {s.chosen[0], s.chosen[1], s.chosen[2], s.chosen[3]};
+  for (int k = 0; k < 4; ++k) s.refined[k] = static_cast<double>(b[k]);
+  if (params.refine_boundaries) {
+    RefineBoundaries(v, crossings, params.rest_fraction, &s.refined);
+    for (int k = 0; k < 4; ++k) b[k] = static_cast<Eigen::Index>(std::lround(s.refined[k]));
+  }
+  const Eigen::Index first = b[0], second = b[1], third = b[2], fourth = b[3];
   Eigen::Index withdraw_end = m - 1;
   if (s.chosen.size() >= 5) {
     const Eigen::Index int_last = crossings.back().index, index_last = s.chosen.back();
     withdraw_end = int_last > index_last ? int_last : index_last;
   }
-  if (!(first < second && second < third && third < fourth && fourth < withdraw_end)) {
+  // A pause may be a single step (the hand turns round at once): then one phase ends where the next starts.
+  if (!(first <= second && second < third && third <= fourth && fourth < withdraw_end)) {
     std::ostringstream why;
     why << "phase switches out of order (" << first << ", " << second << ", " << third << ", " << fourth
         << ", end " << withdraw_end << ")";

@@ -35,6 +35,14 @@ struct SegmentationParams {
   /// normalised steps is not a movement (a glitch the filter missed, or a twitch during a pause).
   bool remove_glitches = true;
   Eigen::Index min_motion_steps = 3;
+  /// Beyond the paper: Algorithm 1 puts each boundary on a local speed minimum, but during a pause the
+  /// speed is hand quiver and tracker noise, so where its minima fall is chance (a pause may hold one
+  /// minimum, which then ends one phase and starts the next). With refinement each boundary moves to
+  /// where the speed enters (or leaves) the rest band: below `rest_fraction` of the adjacent movement's
+  /// peak squared speed, searched between the intersection and the far end of the pause. Off reproduces
+  /// the paper's Algorithm 1 exactly.
+  bool refine_boundaries = true;
+  double rest_fraction = 0.006;
 };
 
 /// A phase as an inclusive range of normalised steps and of seconds from the recording's first sample.
@@ -56,6 +64,7 @@ struct Segmentation {
   std::vector<Eigen::Index> intersections; ///< FindIntersection, rounded (line 10), before line 11
   bool first_intersection_deleted = false; ///< lines 11-12
   std::vector<Eigen::Index> chosen;        ///< S_distmin-index (line 14)
+  std::array<double, 4> refined{};         ///< the four internal boundaries after refinement (fractional)
   std::array<PhaseSpan, 3> phases{};       ///< lines 15-25
   bool ok = false;                         ///< false when the recording does not hold three phases
   std::string problem;                     ///< why not, when !ok
