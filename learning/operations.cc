@@ -20,6 +20,8 @@ OperationSplit SplitOperations(const Trajectory& recording, const OperationSplit
   ValidateTrajectory(recording, 4, "recording");
   SKILL_THROW_UNLESS(params.peak_quantile > 0.5 && params.peak_quantile <= 1.0,
                      "operation split: peak quantile " << params.peak_quantile << ", must be in (0.5, 1]");
+  SKILL_THROW_UNLESS(params.peak_window_s > 0.0, "operation split: peak window " << params.peak_window_s
+                                                                                 << " s, must be > 0");
   OperationSplit out;
   const Eigen::Index n = recording.size();
   // The speed at the recording's own resolution (one step a sample).
@@ -29,9 +31,18 @@ OperationSplit SplitOperations(const Trajectory& recording, const OperationSplit
   std::vector<double> sorted(v.data(), v.data() + v.size());
   const auto q = static_cast<std::size_t>(params.peak_quantile * static_cast<double>(sorted.size() - 1));
   std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(q), sorted.end());
-  if (sorted[q] > 0.0) v /= sorted[q];
   const Eigen::VectorXd timeline = UniformTimeline(0.0, recording.duration(), v.size());
   const double step_s = timeline(1) - timeline(0);
+  const double floor = params.floor_fraction * sorted[q];
+  if (floor > 0.0) {
+    const auto w = static_cast<Eigen::Index>(std::ceil(params.peak_window_s / step_s));
+    Eigen::VectorXd local(v.size());
+    for (Eigen::Index i = 0; i < v.size(); ++i) {
+      const Eigen::Index lo = std::max<Eigen::Index>(0, i - w), hi = std::min<Eigen::Index>(v.size() - 1, i + w);
+      local(i) = v(i) / std::max(v.segment(lo, hi - lo + 1).maxCoeff(), floor);
+    }
+    v = local;
+  }
 
   // Intervals below the threshold; short excursions above it are merged into the pause around them.
   std::vector<std::pair<Eigen::Index, Eigen::Index>> low;
@@ -50,9 +61,20 @@ OperationSplit SplitOperations(const Trajectory& recording, const OperationSplit
     i = j + 1;
   }
   // Pauses: long enough, and not the rest before the first or after the last movement.
+  std::vector<std::pair<Eigen::Index, Eigen::Index>> pauses;
   for (const auto& [a, b] : low) {
     if (a == 0 || b == v.size() - 1) continue;
-    if (static_cast<double>(b - a + 1) * step_s >= params.min_pause_s) out.pauses.emplace_back(a, b);
+    if (static_cast<double>(b - a + 1) * step_s >= params.min_pause_s) pauses.emplace_back(a, b);
+  }
+  // Pick and place pauses are the ones at the work surface (speed steps and samples share indices here,
+  // one step a sample).
+  const bool by_height = params.up.norm() > 0.0;
+  const Eigen::Vector3d up = by_height ? params.up.normalized() : Eigen::Vector3d::Zero();
+  std::vector<double> height;
+  for (const auto& [a, b] : pauses) height.push_back(recording.x.middleRows(a, b - a + 1).colwise().mean().dot(up));
+  const double lowest = height.empty() ? 0.0 : *std::min_element(height.begin(), height.end());
+  for (std::size_t i = 0; i < pauses.size(); ++i) {
+    (!by_height || height[i] <= lowest + params.contact_band_m ? out.pauses : out.rests).push_back(pauses[i]);
   }
   out.speed = v;
   const std::size_t count = out.pauses.size() / 2;

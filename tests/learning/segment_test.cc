@@ -1,0 +1,170 @@
+#include "learning/segment.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <gtest/gtest.h>
+
+#include "learning/error.h"
+#include "learning/operations.h"
+#include "sim/demonstrator.h"
+#include "tests/test_util.h"
+
+namespace skill::learning {
+namespace {
+
+std::array<Eigen::Index, 4> Boundaries(const Segmentation& s) {
+  return {s.phases[0].end_index, s.phases[1].start_index, s.phases[1].end_index, s.phases[2].start_index};
+}
+
+sim::DemonstratorParams Quiet() {
+  sim::DemonstratorParams p;
+  p.tracker_noise_std_m = 0.0;
+  p.glitch_probability = 0.0;
+  p.quiver_std_m = 0.0;
+  return p;
+}
+
+// Verifies that a noise-free demonstration is cut within two steps of the physical truth, with the three
+// phases in order and their seconds matching their steps.
+TEST(SegmentTest, CleanDemonstrationAtTruth) {
+  for (const sim::SimulatedDemo& d : sim::SimulateDemonstrations(20, 11, Quiet())) {
+    const Segmentation s = Segment(d.trajectory);
+    ASSERT_TRUE(s.ok) << s.problem;
+    const auto b = Boundaries(s);
+    for (int k = 0; k < 4; ++k) EXPECT_NEAR(b[k], d.truth.NormalisedBoundary(k), 2.0) << "boundary " << k;
+    EXPECT_EQ(s.phases[0].start_index, 0);
+    for (const PhaseSpan& p : s.phases) {
+      EXPECT_LT(p.start_index, p.end_index);
+      EXPECT_NEAR(p.start_s, d.trajectory.duration() * p.start_index / 99.0, 1e-12);
+    }
+  }
+}
+
+// Verifies the acceptance figure: on 200 simulated demonstrations (noise, quiver, glitches, optional
+// rests) at least 95% of the four internal boundaries lie within 2 of the 100 steps of the truth.
+TEST(SegmentTest, AccuracyOnSimulatedDemonstrations) {
+  const int count = std::max(200, skill::testing::PropertyCount(200));
+  int within = 0, total = 0;
+  for (const sim::SimulatedDemo& d : sim::SimulateDemonstrations(count, skill::testing::PropertySeed(1))) {
+    const Segmentation s = Segment(d.trajectory);
+    total += 4;
+    if (!s.ok) continue;
+    const auto b = Boundaries(s);
+    for (int k = 0; k < 4; ++k) within += std::abs(b[k] - d.truth.NormalisedBoundary(k)) <= 2.0 ? 1 : 0;
+  }
+  EXPECT_GE(static_cast<double>(within) / total, 0.95) << within << " of " << total;
+}
+
+// Verifies the intermediate sets of Algorithm 1 (what Figure 6 draws): the kept and eliminated minima
+// partition the local minima by the threshold, every chosen index is a kept minimum, and a demonstration
+// that starts at rest loses its first (rising) intersection.
+TEST(SegmentTest, IntermediateSetsAreConsistent) {
+  SegmentationParams paper;
+  paper.refine_boundaries = false;
+  sim::DemonstratorParams rest;
+  rest.initial_rest_probability = 1.0;
+  for (const sim::SimulatedDemo& d : sim::SimulateDemonstrations(30, 5, rest)) {
+    const Segmentation s = Segment(d.trajectory, paper);
+    ASSERT_TRUE(s.ok) << s.problem;
+    EXPECT_EQ(s.minima.size() + s.eliminated_minima.size(), s.local_minima.size());
+    for (Eigen::Index i : s.minima) EXPECT_LT(s.speed(i), paper.threshold);
+    for (Eigen::Index i : s.eliminated_minima) EXPECT_GE(s.speed(i), paper.threshold);
+    for (Eigen::Index i : s.chosen) {
+      EXPECT_NE(std::find(s.minima.begin(), s.minima.end(), i), s.minima.end()) << i;
+    }
+    EXPECT_TRUE(s.first_intersection_deleted);
+    EXPECT_GE(s.chosen.size(), 4u);
+    // Without refinement the boundaries are the chosen minima themselves (paper lines 15-16).
+    EXPECT_EQ(s.phases[0].end_index, s.chosen[0]);
+    EXPECT_EQ(s.phases[1].start_index, s.chosen[1]);
+    EXPECT_NEAR(s.speed.maxCoeff(), 1.0, 1e-12);
+    EXPECT_GE(s.speed.minCoeff(), 0.0);
+  }
+}
+
+// Verifies that the same input gives the same segmentation, bit for bit.
+TEST(SegmentTest, Deterministic) {
+  const auto d = sim::SimulateDemonstrations(3, 9);
+  for (const auto& demo : d) {
+    const Segmentation a = Segment(demo.trajectory), b = Segment(demo.trajectory);
+    EXPECT_EQ(a.speed, b.speed);
+    EXPECT_EQ(a.chosen, b.chosen);
+    EXPECT_EQ(Boundaries(a), Boundaries(b));
+  }
+}
+
+// Verifies that the ZCV baseline runs and finds its edges; its accuracy is reported by skill-report.
+TEST(SegmentTest, ZcvBaselineFindsEdges) {
+  for (const sim::SimulatedDemo& d : sim::SimulateDemonstrations(10, 3, Quiet())) {
+    const ZcvSegmentation z = SegmentZcv(d.trajectory);
+    ASSERT_TRUE(z.ok) << z.problem;
+    EXPECT_GE(z.rising_edges.size(), 3u);
+    EXPECT_GE(z.falling_edges.size(), 2u);
+    EXPECT_LT(z.phases[0].end_index, z.phases[1].start_index);
+    EXPECT_LT(z.phases[1].end_index, z.phases[2].start_index);
+  }
+}
+
+// Verifies that recordings that hold no complete pick and place are reported, not mis-segmented: a
+// hand at rest, a single reach, and a recording of two samples (invalid input).
+TEST(SegmentTest, ReportsWhatCannotBeSegmented) {
+  Trajectory still;
+  still.t = Eigen::VectorXd::LinSpaced(60, 0.0, 59.0 / 15.0);
+  still.x = Positions::Constant(60, 3, 0.1);
+  EXPECT_FALSE(Segment(still).ok);
+  Trajectory reach = still;
+  for (int i = 0; i < 60; ++i) {
+    const double s = i / 59.0;
+    reach.x(i, 0) = 0.1 + 0.3 * (10 * std::pow(s, 3) - 15 * std::pow(s, 4) + 6 * std::pow(s, 5));
+  }
+  const Segmentation one = Segment(reach);
+  EXPECT_FALSE(one.ok);
+  EXPECT_FALSE(one.problem.empty());
+  try {
+    SegmentOrThrow(reach, {}, "reach.csv");
+    FAIL() << "no throw";
+  } catch (const LearningError& e) {
+    EXPECT_NE(std::string(e.what()).find("reach.csv"), std::string::npos) << e.what();
+  }
+  Trajectory two;
+  two.t = Eigen::Vector2d(0.0, 0.1);
+  two.x = Positions::Zero(2, 3);
+  EXPECT_THROW(Segment(two), LearningError);
+}
+
+// Verifies phase names round-trip and an unknown name is refused with the valid ones listed.
+TEST(SegmentTest, PhaseNames) {
+  for (Phase p : kPhases) EXPECT_EQ(ParsePhase(PhaseName(p)), p);
+  try {
+    ParsePhase("grasp");
+    FAIL();
+  } catch (const LearningError& e) {
+    EXPECT_NE(std::string(e.what()).find("'grasp'"), std::string::npos);
+    EXPECT_NE(std::string(e.what()).find("arrive-place"), std::string::npos);
+  }
+}
+
+// Verifies that a long simulated recording of several operations is split into exactly those
+// operations, each segmented into three phases close to its truth.
+TEST(OperationsTest, SplitsSimulatedRecording) {
+  for (int ops : {1, 3, 6}) {
+    const sim::SimulatedRecording rec = sim::SimulateRecording(ops, 100 + ops);
+    const OperationSplit split = SplitOperations(rec.trajectory);
+    ASSERT_EQ(split.operations.size(), static_cast<std::size_t>(ops)) << "pauses " << split.pauses.size();
+    for (int k = 0; k < ops; ++k) {
+      const Operation& op = split.operations[k];
+      const sim::DemoTruth& truth = rec.operations[k];
+      // The pick pause found contains the truth's rest at the pick point (within a sample).
+      EXPECT_LE(op.pick_pause_s[0], truth.boundaries_s[0] + 0.2) << "operation " << k + 1;
+      EXPECT_GE(op.pick_pause_s[1], truth.boundaries_s[1] - 0.2) << "operation " << k + 1;
+      EXPECT_LE(op.place_pause_s[0], truth.boundaries_s[2] + 0.2) << "operation " << k + 1;
+      EXPECT_GE(op.place_pause_s[1], truth.boundaries_s[3] - 0.2) << "operation " << k + 1;
+      EXPECT_TRUE(op.segmentation.ok) << "operation " << k + 1 << ": " << op.segmentation.problem;
+      if (k > 0) EXPECT_EQ(op.first_sample, split.operations[k - 1].last_sample);
+    }
+  }
+}
+
+}  // namespace
+}  // namespace skill::learning
