@@ -1,0 +1,709 @@
+#include "learning/dmp.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <limits>
+
+#include <Eigen/Cholesky>
+
+#include "learning/error.h"
+#include "learning/metrics.h"
+
+namespace skill::learning {
+namespace {
+
+// The integrator works in normalised time u = t / tau, where the transformation system (paper eq. 9) reads
+//   e'' = -omega^2 e - 2 omega e' + F(u),   e = y - G, ' = d/du, omega = alpha_z / 2,
+// because critical damping means K = alpha_z beta_z = omega^2 and D = alpha_z = 2 omega. The path in u is
+// then the same for every duration: temporal scaling only rescales the clock.
+//
+// The three axes are packed into 4-wide arrays (last lane unused) so that Eigen vectorises them.
+using Lanes = Eigen::Array4d;
+
+Lanes ToLanes(const Eigen::Vector3d& v) { return Lanes(v(0), v(1), v(2), 0.0); }
+
+// Goal shift p(u) and dp/du of the shape-preserving form (see DmpGoalShift::kMinimumJerk).
+void MinimumJerkShift(double u, double inverse_stiffness, double damping, double* p, double* dp) {
+  if (u > 1.0) {
+    *p = 0.0;
+    *dp = 0.0;
+    return;
+  }
+  u = std::max(u, 0.0);
+  const double u2 = u * u;
+  const double u3 = u2 * u;
+  const double s = u3 * (10.0 + u * (-15.0 + 6.0 * u));
+  const double s1 = 30.0 * u2 * (1.0 + u * (-2.0 + u));
+  const double s2 = 60.0 * u * (1.0 + u * (-3.0 + 2.0 * u));
+  const double s3 = 60.0 + u * (-360.0 + 360.0 * u);
+  *p = 1.0 - s - (s2 + damping * s1) * inverse_stiffness;
+  *dp = -s1 - (s3 + damping * s2) * inverse_stiffness;
+}
+
+// Per-axis scale of paper eq. 10, guarded as kDmpMinDisplacementM describes.
+double GuardedDisplacement(double displacement, double demonstrated) {
+  if (std::abs(displacement) >= kDmpMinDisplacementM) return displacement;
+  return demonstrated < 0.0 ? -kDmpMinDisplacementM : kDmpMinDisplacementM;
+}
+
+Eigen::Array3d PaperScale(const Eigen::Vector3d& displacement, const Eigen::Vector3d& demonstrated) {
+  Eigen::Array3d d;
+  for (int j = 0; j < 3; ++j) d(j) = GuardedDisplacement(displacement(j), demonstrated(j));
+  return d;
+}
+
+// Centres and widths of the basis functions (paper eq. 11).
+void MakeBasis(int count, const DmpParams& params, Eigen::VectorXd* centers, Eigen::VectorXd* widths) {
+  centers->resize(count);
+  widths->resize(count);
+  const double x_end = std::exp(-params.alpha_x);
+  for (int i = 0; i < count; ++i) {
+    const double f = count == 1 ? 0.0 : static_cast<double>(i) / static_cast<double>(count - 1);
+    (*centers)(i) =
+        params.spacing == DmpBasisSpacing::kTime ? std::exp(-params.alpha_x * f) : 1.0 - f * (1.0 - x_end);
+  }
+  for (int i = 0; i < count; ++i) {
+    double gap;
+    if (count == 1) {
+      gap = 1.0 - x_end;
+    } else if (i == 0) {
+      gap = (*centers)(0) - (*centers)(1);
+    } else if (i == count - 1) {
+      gap = (*centers)(i - 1) - (*centers)(i);
+    } else {
+      gap = 0.5 * ((*centers)(i - 1) - (*centers)(i + 1));
+    }
+    (*widths)(i) = params.width_scale * gap;
+  }
+}
+
+// The basis mixture g(u) = x phi(x) of paper eq. 10-11 (without the (G - y0) of kPaper) and dg/du, per
+// axis; it depends on the model only. One exp per basis function and evaluation.
+class BasisMixture {
+ public:
+  explicit BasisMixture(const DmpModel& model) : count_(model.basis_count()), alpha_x_(model.params.alpha_x) {
+    double finest = 1.0;  // narrowest basis width in u: a Gaussian of width sigma in x spans sigma/(alpha_x c)
+    for (int i = 0; i < count_; ++i) {
+      centers_[i] = model.centers(i);
+      inverse_two_sigma2_[i] = 0.5 / (model.widths(i) * model.widths(i));
+      weights_[i] = ToLanes(model.weights.row(i).transpose());
+      finest = std::min(finest, model.widths(i) / (alpha_x_ * model.centers(i)));
+    }
+    const double knots = std::ceil(model.params.knots_per_width / finest - 1e-9);
+    knot_spacing_ = 1.0 / std::max(1.0, knots);
+  }
+
+  double knot_spacing() const { return knot_spacing_; }
+
+  void Evaluate(double u, Lanes* g, Lanes* dg) const {
+    const double x = std::exp(-alpha_x_ * u);
+    // Shifting every exponent by the largest keeps the normalised mixture exact where all would underflow;
+    // terms below exp(-40) of the largest are negligible.
+    std::array<double, kMaxDmpBasisCount> exponent;
+    double top = -std::numeric_limits<double>::infinity();
+    for (int i = 0; i < count_; ++i) {
+      const double d = x - centers_[i];
+      exponent[i] = -d * d * inverse_two_sigma2_[i];
+      top = std::max(top, exponent[i]);
+    }
+    double s0 = 0.0, ds0 = 0.0;
+    Lanes s1 = Lanes::Zero(), ds1 = Lanes::Zero();
+    for (int i = 0; i < count_; ++i) {
+      const double shifted = exponent[i] - top;
+      if (shifted < -40.0) continue;
+      const double psi = std::exp(shifted);
+      const double dpsi = -2.0 * inverse_two_sigma2_[i] * (x - centers_[i]) * psi;  // d psi / dx
+      s0 += psi;
+      ds0 += dpsi;
+      s1 += weights_[i] * psi;
+      ds1 += weights_[i] * dpsi;
+    }
+    const Lanes phi = s1 / s0;
+    const Lanes dphi = (ds1 - phi * ds0) / s0;
+    *g = x * phi;
+    *dg = (phi + x * dphi) * (-alpha_x_ * x);
+  }
+
+ private:
+  int count_;
+  double alpha_x_;
+  std::array<double, kMaxDmpBasisCount> centers_;
+  std::array<double, kMaxDmpBasisCount> inverse_two_sigma2_;
+  std::array<Lanes, kMaxDmpBasisCount> weights_;
+  double knot_spacing_ = 1.0;
+};
+
+// The basis mixture as a C1 piecewise cubic (Hermite) through uniform knots j * H; a cursor that moves
+// forward, evaluating each knot once.
+class MixtureInterpolant {
+ public:
+  explicit MixtureInterpolant(const BasisMixture& mixture)
+      : mixture_(mixture), h_(mixture.knot_spacing()), inverse_h_(1.0 / h_) {}
+
+  void Evaluate(double u, Lanes* g, Lanes* dg) {
+    // A knot belongs to the interval on its left, so u = 1 does not need the knot after it.
+    const long j = std::max(0L, static_cast<long>(std::ceil(u * inverse_h_)) - 1);
+    if (j != interval_) {
+      if (j == interval_ + 1) {
+        g_a_ = g_b_;
+        hdg_a_ = hdg_b_;
+      } else {
+        mixture_.Evaluate(static_cast<double>(j) * h_, &g_a_, &hdg_a_);
+        hdg_a_ *= h_;
+      }
+      mixture_.Evaluate(static_cast<double>(j + 1) * h_, &g_b_, &hdg_b_);
+      hdg_b_ *= h_;
+      interval_ = j;
+    }
+    const double s = u * inverse_h_ - static_cast<double>(j);
+    const double s2 = s * s;
+    const double s3 = s2 * s;
+    *g = (2.0 * s3 - 3.0 * s2 + 1.0) * g_a_ + (s3 - 2.0 * s2 + s) * hdg_a_ + (3.0 * s2 - 2.0 * s3) * g_b_ +
+         (s3 - s2) * hdg_b_;
+    *dg = ((6.0 * s2 - 6.0 * s) * inverse_h_) * (g_a_ - g_b_) +
+          (3.0 * s2 - 4.0 * s + 1.0) * inverse_h_ * hdg_a_ + (3.0 * s2 - 2.0 * s) * inverse_h_ * hdg_b_;
+  }
+
+ private:
+  const BasisMixture& mixture_;
+  double h_;
+  double inverse_h_;
+  long interval_ = -2;
+  Lanes g_a_, hdg_a_, g_b_, hdg_b_;  // values and h * derivatives at the interval's knots
+};
+
+// The forcing input F(u) of the normalised transformation system and dF/du, for one start and goal.
+class Forcing {
+ public:
+  Forcing(const DmpModel& model, const BasisMixture& mixture, const Eigen::Vector3d& start,
+          const Eigen::Vector3d& goal)
+      : params_(model.params),
+        stiffness_(model.params.alpha_z * model.params.beta_z),
+        shift_(ToLanes(goal - start)),
+        paper_scale_(ToLanes(PaperScale(goal - start, model.goal - model.y0).matrix())),
+        mixture_(mixture) {}
+
+  void Evaluate(double u, Lanes* f, Lanes* df) {
+    Lanes g, dg;
+    mixture_.Evaluate(u, &g, &dg);
+    if (params_.formulation == DmpFormulation::kPaper) {
+      *f = g * paper_scale_;
+      *df = dg * paper_scale_;
+      return;
+    }
+    double p, dp;
+    if (params_.goal_shift == DmpGoalShift::kMinimumJerk) {
+      MinimumJerkShift(u, 1.0 / stiffness_, params_.alpha_z, &p, &dp);
+    } else {
+      p = std::exp(-params_.alpha_x * u);
+      dp = -params_.alpha_x * p;
+    }
+    *f = stiffness_ * (g - shift_ * p);
+    *df = stiffness_ * (dg - shift_ * dp);
+  }
+
+ private:
+  const DmpParams& params_;
+  double stiffness_;
+  Lanes shift_;
+  Lanes paper_scale_;
+  MixtureInterpolant mixture_;
+};
+
+// Exact propagation of the critically damped spring-damper over one sub-step of length h (in u) with the
+// forcing input a cubic Hermite polynomial: e_B = phi_ee e_A + phi_ev v_A + we . c, v_B likewise, with
+// c = (F_A, h F'_A, F_B, h F'_B).
+struct SubStep {
+  double h = -1.0;
+  double phi_ee = 0.0, phi_ev = 0.0, phi_ve = 0.0, phi_vv = 0.0;
+  std::array<double, 4> we{}, wv{};
+};
+
+SubStep MakeSubStep(double h, double omega) {
+  SubStep step;
+  step.h = h;
+  const double mu = omega * h;
+  const double decay = std::exp(-mu);
+  // m_k = int_0^1 q^k exp(-mu q) dq, k = 0..4: the power series for small mu (the upward recurrence
+  // cancels catastrophically there), the recurrence m_k = (k m_{k-1} - exp(-mu)) / mu otherwise.
+  std::array<double, 5> m{};
+  if (mu < 2.0) {
+    double term = 1.0;  // (-mu)^j / j!
+    for (int j = 0; j < 60; ++j) {
+      for (int k = 0; k < 5; ++k) m[k] += term / (k + j + 1);
+      term *= -mu / (j + 1);
+      if (std::abs(term) < 1e-18) break;
+    }
+  } else {
+    m[0] = (1.0 - decay) / mu;
+    for (int k = 1; k < 5; ++k) m[k] = (k * m[k - 1] - decay) / mu;
+  }
+  // The response to input a over [0, h] is int_0^h Phi(r) (0, 1)^T a(h - r) dr with r = h q the time left:
+  // e gets h^2 int q e^{-mu q} a, v gets h int (1 - mu q) e^{-mu q} a. The Hermite basis polynomials in q
+  // (q = 0 at the sub-step's end B, q = 1 at its start A), coefficients of q^0..q^3:
+  static constexpr double kHermite[4][4] = {
+      {0.0, 0.0, 3.0, -2.0},   // value at A
+      {0.0, 0.0, 1.0, -1.0},   // h * derivative at A
+      {1.0, 0.0, -3.0, 2.0},   // value at B
+      {0.0, -1.0, 2.0, -1.0},  // h * derivative at B
+  };
+  for (int b = 0; b < 4; ++b) {
+    double ie = 0.0, iv = 0.0;
+    for (int k = 0; k < 4; ++k) {
+      ie += kHermite[b][k] * m[k + 1];
+      iv += kHermite[b][k] * (m[k] - mu * m[k + 1]);
+    }
+    // The derivative coefficients absorb their factor h.
+    const double scale = (b == 1 || b == 3) ? h : 1.0;
+    step.we[b] = h * h * ie * scale;
+    step.wv[b] = h * iv * scale;
+  }
+  // Phi(h) = exp(-mu) [[1 + mu, h], [-omega^2 h, 1 - mu]] for e'' + 2 omega e' + omega^2 e = 0.
+  step.phi_ee = decay * (1.0 + mu);
+  step.phi_ev = decay * h;
+  step.phi_ve = -decay * omega * omega * h;
+  step.phi_vv = decay * (1.0 - mu);
+  return step;
+}
+
+// Integrates the DMP from `start` to `goal` and writes the position at normalised times u_at(0..count-1)
+// (u_at(0) = 0, increasing) into out->row(k). Allocation-free.
+template <typename TimeAt>
+void Integrate(const DmpModel& model, const Eigen::Vector3d& start, const Eigen::Vector3d& goal,
+               Eigen::Index count, const TimeAt& u_at, Positions* out) {
+  const BasisMixture mixture(model);
+  Forcing forcing(model, mixture, start, goal);
+  const double omega = 0.5 * model.params.alpha_z;
+  Lanes e = ToLanes(start - goal);
+  // e' = tau dy/dt at u = 0, the same for every duration.
+  Lanes v = Lanes::Zero();
+  if (!model.params.start_at_rest) {
+    v = model.tau * ToLanes(model.start_velocity);
+    if (model.params.formulation == DmpFormulation::kPaper) {
+      const Eigen::Array3d ratio = PaperScale(goal - start, model.goal - model.y0) /
+                                   PaperScale(model.goal - model.y0, model.goal - model.y0);
+      v *= ToLanes(ratio.matrix());
+    }
+  }
+  out->row(0) = start.transpose();
+  Lanes f_a, df_a, f_b, df_b;
+  forcing.Evaluate(u_at(0), &f_a, &df_a);
+  SubStep step;
+  const double longest = std::min(mixture.knot_spacing(), 1.0 / 16.0);
+  double last_span = -1.0;
+  int substeps = 1;
+  for (Eigen::Index k = 0; k + 1 < count; ++k) {
+    const double u_a = u_at(k);
+    const double u_b = u_at(k + 1);
+    const double span = u_b - u_a;
+    if (std::abs(span - last_span) > 1e-12 * span) {  // uniform grids: once
+      last_span = span;
+      substeps = std::max(1, static_cast<int>(std::ceil(span / longest - 1e-9)));
+      step = MakeSubStep(span / substeps, omega);
+    }
+    const double h = step.h;
+    for (int j = 1; j <= substeps; ++j) {
+      const double u = j == substeps ? u_b : u_a + j * h;
+      forcing.Evaluate(u, &f_b, &df_b);
+      const Lanes e_next = step.phi_ee * e + step.phi_ev * v + step.we[0] * f_a + step.we[1] * df_a +
+                           step.we[2] * f_b + step.we[3] * df_b;
+      v = step.phi_ve * e + step.phi_vv * v + step.wv[0] * f_a + step.wv[1] * df_a + step.wv[2] * f_b +
+          step.wv[3] * df_b;
+      e = e_next;
+      f_a = f_b;
+      df_a = df_b;
+    }
+    for (int axis = 0; axis < 3; ++axis) (*out)(k + 1, axis) = goal(axis) + e(axis);
+  }
+}
+
+void CheckFinite(const Eigen::Vector3d& p, const char* what) {
+  SKILL_THROW_UNLESS(p.allFinite(), "DMP rollout: " << what << " is not finite (" << p.transpose() << ")");
+}
+
+double ResolveDuration(const DmpModel& model, double duration) {
+  SKILL_THROW_UNLESS(std::isfinite(duration), "DMP rollout: duration is not finite (" << duration << ")");
+  return duration > 0.0 ? duration : model.tau;
+}
+
+void ValidateDemonstration(const Eigen::Ref<const Eigen::VectorXd>& t, const Eigen::Ref<const Positions>& y,
+                           const char* what) {
+  SKILL_THROW_UNLESS(t.size() == y.rows(),
+                     what << ": " << t.size() << " timestamps but " << y.rows() << " positions");
+  SKILL_THROW_UNLESS(t.size() >= kMinDmpSamples,
+                     what << ": " << t.size() << " samples, at least " << kMinDmpSamples << " needed");
+  for (Eigen::Index i = 0; i < t.size(); ++i) {
+    SKILL_THROW_UNLESS(std::isfinite(t(i)),
+                       what << ": sample " << i << ": time is not finite (" << t(i) << ")");
+    for (int j = 0; j < 3; ++j) {
+      SKILL_THROW_UNLESS(std::isfinite(y(i, j)), what << ": sample " << i << ": "
+                                                      << "xyz"[j] << " is not finite (" << y(i, j) << ")");
+    }
+    if (i > 0) {
+      SKILL_THROW_UNLESS(t(i) > t(i - 1), what << ": sample " << i << ": time " << t(i)
+                                               << " s does not increase (previous " << t(i - 1) << " s)");
+    }
+  }
+}
+
+// Fornberg's recursion for finite-difference weights: c(j, d) weights sample j of the stencil `nodes`
+// (n <= 6 of them) for the d-th derivative at z, d = 0..2.
+using StencilWeights = Eigen::Matrix<double, 6, 3>;
+void FiniteDifferenceWeights(double z, const double* nodes, int n, StencilWeights* c) {
+  c->setZero();
+  (*c)(0, 0) = 1.0;
+  double c1 = 1.0;
+  double c4 = nodes[0] - z;
+  for (int i = 1; i < n; ++i) {
+    const int top = std::min(i, 2);
+    double c2 = 1.0;
+    const double c5 = c4;
+    c4 = nodes[i] - z;
+    for (int j = 0; j < i; ++j) {
+      const double c3 = nodes[i] - nodes[j];
+      c2 *= c3;
+      if (j == i - 1) {
+        for (int d = top; d >= 1; --d) {
+          (*c)(i, d) = c1 * (d * (*c)(i - 1, d - 1) - c5 * (*c)(i - 1, d)) / c2;
+        }
+        (*c)(i, 0) = -c1 * c5 * (*c)(i - 1, 0) / c2;
+      }
+      for (int d = top; d >= 1; --d) (*c)(j, d) = (c4 * (*c)(j, d) - d * (*c)(j, d - 1)) / c3;
+      (*c)(j, 0) = c4 * (*c)(j, 0) / c3;
+    }
+    c1 = c2;
+  }
+}
+
+// First and second derivatives of y with respect to u by fourth-order finite differences: five-point
+// stencils, centred inside and shifted to one side near the ends, where the second derivative takes six
+// points to stay fourth order (fewer when the demonstration is shorter). The ends matter: the forcing term
+// there decides how precisely the rollout reaches the goal, and a low-order one-sided stencil is an order
+// of magnitude less accurate than a centred one.
+void Differentiate(const Eigen::VectorXd& u, const Eigen::Ref<const Positions>& y, Positions* dy,
+                   Positions* ddy) {
+  const Eigen::Index n = u.size();
+  dy->resize(n, 3);
+  ddy->resize(n, 3);
+  StencilWeights c;
+  auto apply = [&](Eigen::Index at, int width, int order, Positions* out) {
+    width = static_cast<int>(std::min<Eigen::Index>(width, n));
+    const Eigen::Index first = std::clamp<Eigen::Index>(at - (width - 1) / 2, 0, n - width);
+    FiniteDifferenceWeights(u(at), u.data() + first, width, &c);
+    Eigen::RowVector3d sum = Eigen::RowVector3d::Zero();
+    for (int j = 0; j < width; ++j) sum += c(j, order) * y.row(first + j);
+    out->row(at) = sum;
+  };
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const bool centred = i >= 2 && i + 2 < n;
+    apply(i, 5, 1, dy);
+    apply(i, centred ? 5 : 6, 2, ddy);
+  }
+}
+
+// What LearnDmp fits: target(n, j) ~ x_n phi_j(x_n), paper eq. 10 without its (G - y0).
+struct RegressionData {
+  Eigen::VectorXd u;      // normalised sample times
+  Eigen::VectorXd phase;  // x(u)
+  Positions target;       // x phi(x) the demonstration needs (kPaper: divided by its displacement scale)
+};
+
+// Normalised basis activations Psi_i(x) / sum_k Psi_k(x) (paper eq. 10), one row per sample.
+Eigen::MatrixXd NormalisedActivations(const Eigen::VectorXd& phase, const DmpModel& model) {
+  const Eigen::Index n = phase.size();
+  const int count = model.basis_count();
+  const Eigen::ArrayXd inverse_two_sigma2 = 0.5 / model.widths.array().square();
+  Eigen::MatrixXd activations(n, count);
+  Eigen::ArrayXd exponent(count);
+  for (Eigen::Index k = 0; k < n; ++k) {
+    exponent = -(phase(k) - model.centers.array()).square() * inverse_two_sigma2;
+    const Eigen::ArrayXd psi = (exponent - exponent.maxCoeff()).exp();
+    activations.row(k) = (psi / psi.sum()).matrix().transpose();
+  }
+  return activations;
+}
+
+void FitWeights(const RegressionData& data, DmpModel* model) {
+  const int count = model->basis_count();
+  const Eigen::ArrayXd x = data.phase.array();
+  if (model->params.regression == DmpRegression::kLeastSquares) {
+    // Features x Psi_i / sum Psi of the target x phi(x); a tiny ridge keeps the normal equations solvable
+    // when the count approaches the sample count.
+    const Eigen::MatrixXd features = NormalisedActivations(data.phase, *model).array().colwise() * x;
+    Eigen::MatrixXd normal = features.transpose() * features;
+    normal.diagonal().array() += 1e-8 * normal.trace() / count + std::numeric_limits<double>::min();
+    model->weights = normal.ldlt().solve(features.transpose() * data.target);
+    return;
+  }
+  // LWR: each weight a local regression through the origin of the target on s = x, weighted by Psi_i.
+  model->weights.setZero(count, 3);
+  const Eigen::ArrayXd x2 = x.square();
+  for (int i = 0; i < count; ++i) {
+    const double sigma = model->widths(i);
+    const Eigen::ArrayXd psi = (-(x - model->centers(i)).square() / (2.0 * sigma * sigma)).exp();
+    const double denominator = (psi * x2).sum();
+    if (!(denominator > 1e-300)) continue;  // no sample near this basis function: leave it at zero
+    const Eigen::ArrayXd psi_x = psi * x;
+    for (int j = 0; j < 3; ++j) model->weights(i, j) = (psi_x * data.target.col(j).array()).sum() / denominator;
+  }
+}
+
+double MotionRange(const Eigen::Ref<const Positions>& y) {
+  return (y.colwise().maxCoeff() - y.colwise().minCoeff()).maxCoeff();
+}
+
+ReproductionError CompareWithDemonstration(const DmpModel& model, const Eigen::VectorXd& u,
+                                           const Eigen::Ref<const Positions>& y, Positions* rollout) {
+  rollout->resize(y.rows(), 3);
+  const Eigen::Vector3d start = y.row(0).transpose();
+  const Eigen::Vector3d goal = y.row(y.rows() - 1).transpose();
+  Integrate(
+      model, start, goal, y.rows(), [&u](Eigen::Index k) { return u(k); }, rollout);
+  ReproductionError result;
+  result.max_abs_m = (*rollout - y).cwiseAbs().maxCoeff();
+  result.rms_m = std::sqrt((*rollout - y).rowwise().squaredNorm().mean());
+  const double range = MotionRange(y);
+  if (range > 1e-12) {
+    result.fraction_of_range = result.max_abs_m / range;
+  } else {
+    result.fraction_of_range = result.max_abs_m == 0.0 ? 0.0 : std::numeric_limits<double>::infinity();
+  }
+  return result;
+}
+
+Eigen::VectorXd NormalisedTimes(const Eigen::Ref<const Eigen::VectorXd>& t) {
+  const double duration = t(t.size() - 1) - t(0);
+  return (t.array() - t(0)) / duration;
+}
+
+}  // namespace
+
+void ValidateDmpParams(const DmpParams& params) {
+  const int formulation = static_cast<int>(params.formulation);
+  SKILL_THROW_UNLESS(formulation == 0 || formulation == 1, "DmpParams: unknown formulation " << formulation);
+  const int shift = static_cast<int>(params.goal_shift);
+  SKILL_THROW_UNLESS(shift == 0 || shift == 1, "DmpParams: unknown goal_shift " << shift);
+  const int regression = static_cast<int>(params.regression);
+  SKILL_THROW_UNLESS(regression == 0 || regression == 1, "DmpParams: unknown regression " << regression);
+  const int spacing = static_cast<int>(params.spacing);
+  SKILL_THROW_UNLESS(spacing == 0 || spacing == 1, "DmpParams: unknown spacing " << spacing);
+  SKILL_THROW_UNLESS(
+      params.basis_count >= 0 && params.basis_count <= kMaxDmpBasisCount,
+      "DmpParams: basis_count must be in [0, " << kMaxDmpBasisCount << "], got " << params.basis_count);
+  SKILL_THROW_UNLESS(
+      params.max_basis_count >= 1 && params.max_basis_count <= kMaxDmpBasisCount,
+      "DmpParams: max_basis_count must be in [1, " << kMaxDmpBasisCount << "], got " << params.max_basis_count);
+  SKILL_THROW_UNLESS(std::isfinite(params.auto_tolerance) && params.auto_tolerance > 0.0,
+                     "DmpParams: auto_tolerance must be > 0, got " << params.auto_tolerance);
+  SKILL_THROW_UNLESS(
+      std::isfinite(params.auto_smoothness_tolerance) && params.auto_smoothness_tolerance > 0.0,
+      "DmpParams: auto_smoothness_tolerance must be > 0, got " << params.auto_smoothness_tolerance);
+  SKILL_THROW_UNLESS(std::isfinite(params.auto_goal_tolerance) && params.auto_goal_tolerance > 0.0,
+                     "DmpParams: auto_goal_tolerance must be > 0, got " << params.auto_goal_tolerance);
+  SKILL_THROW_UNLESS(std::isfinite(params.alpha_z) && params.alpha_z > 0.0,
+                     "DmpParams: alpha_z must be > 0, got " << params.alpha_z);
+  SKILL_THROW_UNLESS(
+      std::isfinite(params.beta_z) && std::abs(params.beta_z - 0.25 * params.alpha_z) <= 1e-9 * params.alpha_z,
+      "DmpParams: beta_z must be alpha_z / 4 = " << 0.25 * params.alpha_z << " (critically damped), got "
+                                                 << params.beta_z);
+  SKILL_THROW_UNLESS(std::isfinite(params.alpha_x) && params.alpha_x > 0.0 && params.alpha_x <= 50.0,
+                     "DmpParams: alpha_x must be in (0, 50], got " << params.alpha_x);
+  SKILL_THROW_UNLESS(std::isfinite(params.width_scale) && params.width_scale >= 0.1 && params.width_scale <= 10.0,
+                     "DmpParams: width_scale must be in [0.1, 10], got " << params.width_scale);
+  SKILL_THROW_UNLESS(params.knots_per_width >= 1 && params.knots_per_width <= 64,
+                     "DmpParams: knots_per_width must be in [1, 64], got " << params.knots_per_width);
+}
+
+void DmpModel::CheckInvariants() const {
+  ValidateDmpParams(params);
+  SKILL_THROW_UNLESS(std::isfinite(tau) && tau > 0.0, "DmpModel: tau must be > 0 s, got " << tau);
+  const Eigen::Index count = centers.size();
+  SKILL_THROW_UNLESS(count >= 1 && count <= kMaxDmpBasisCount,
+                     "DmpModel: basis count must be in [1, " << kMaxDmpBasisCount << "], got " << count);
+  SKILL_THROW_UNLESS(widths.size() == count,
+                     "DmpModel: " << widths.size() << " widths for " << count << " centres");
+  SKILL_THROW_UNLESS(weights.rows() == count,
+                     "DmpModel: " << weights.rows() << " weight rows for " << count << " centres");
+  for (Eigen::Index i = 0; i < count; ++i) {
+    SKILL_THROW_UNLESS(std::isfinite(centers(i)) && centers(i) > 0.0 && centers(i) <= 1.0,
+                       "DmpModel: centre " << i << " must be in (0, 1], got " << centers(i));
+    SKILL_THROW_UNLESS(std::isfinite(widths(i)) && widths(i) > 0.0,
+                       "DmpModel: width " << i << " must be > 0, got " << widths(i));
+    for (int j = 0; j < 3; ++j) {
+      SKILL_THROW_UNLESS(std::isfinite(weights(i, j)), "DmpModel: weight " << i << " of "
+                                                                           << "xyz"[j] << " is not finite ("
+                                                                           << weights(i, j) << ")");
+    }
+  }
+  SKILL_THROW_UNLESS(y0.allFinite(), "DmpModel: y0 is not finite (" << y0.transpose() << ")");
+  SKILL_THROW_UNLESS(goal.allFinite(), "DmpModel: goal is not finite (" << goal.transpose() << ")");
+  SKILL_THROW_UNLESS(start_velocity.allFinite(),
+                     "DmpModel: start_velocity is not finite (" << start_velocity.transpose() << ")");
+  SKILL_THROW_UNLESS(samples >= kMinDmpSamples,
+                     "DmpModel: samples must be >= " << kMinDmpSamples << ", got " << samples);
+}
+
+DmpModel LearnDmp(const Eigen::Ref<const Eigen::VectorXd>& t, const Eigen::Ref<const Positions>& y,
+                  const DmpParams& params) {
+  ValidateDmpParams(params);
+  ValidateDemonstration(t, y, "LearnDmp");
+  const Eigen::Index n = t.size();
+
+  DmpModel model;
+  model.params = params;
+  model.tau = t(n - 1) - t(0);
+  model.y0 = y.row(0).transpose();
+  model.goal = y.row(n - 1).transpose();
+  model.samples = n;
+
+  RegressionData data;
+  data.u = NormalisedTimes(t);
+  data.phase = (-params.alpha_x * data.u.array()).exp();
+  Positions dy, ddy;  // d/du and d^2/du^2: tau dy/dt and tau^2 d^2y/dt^2
+  Differentiate(data.u, y, &dy, &ddy);
+  model.start_velocity = dy.row(0).transpose() / model.tau;
+
+  // The forcing term the demonstration needs, from paper eq. 9 solved for f at every sample (in u).
+  const double stiffness = params.alpha_z * params.beta_z;
+  const Eigen::RowVector3d goal_row = model.goal.transpose();
+  const Eigen::RowVector3d shift = (model.goal - model.y0).transpose();
+  const Positions spring = ddy + params.alpha_z * dy - stiffness * (goal_row.replicate(n, 1) - y);  // = F
+  if (params.formulation == DmpFormulation::kPaper) {
+    // F = x phi d: regress F / d on x (the same weights as regressing F on x d).
+    const Eigen::Array3d scale = PaperScale(model.goal - model.y0, model.goal - model.y0);
+    data.target = (spring.array().rowwise() / scale.transpose()).matrix();
+  } else {
+    // F = K (x phi - (G - y0) p): regress F / K + (G - y0) p on x.
+    data.target = spring / stiffness;
+    for (Eigen::Index k = 0; k < n; ++k) {
+      double p = data.phase(k), dp;
+      if (params.goal_shift == DmpGoalShift::kMinimumJerk) {
+        MinimumJerkShift(data.u(k), 1.0 / stiffness, params.alpha_z, &p, &dp);
+      }
+      data.target.row(k) += shift * p;
+    }
+  }
+
+  if (params.basis_count > 0) {
+    MakeBasis(params.basis_count, params, &model.centers, &model.widths);
+    FitWeights(data, &model);
+    return model;
+  }
+  // The smallest count that reproduces the demonstration within the tolerances (the paper's fixed 10
+  // underfits its withdraw phase). The criteria as ratios to their allowance, passing at <= 1.
+  const double demonstrated_smoothness = Smoothness(y);
+  const double smoothness_allowance =
+      params.auto_smoothness_tolerance * demonstrated_smoothness + 1e-7 * MotionRange(y);
+  const double goal_allowance = std::max(params.auto_goal_tolerance * MotionRange(y), 1e-12);
+  Positions rollout;
+  DmpModel best;
+  double best_score = std::numeric_limits<double>::infinity();
+  auto passes = [&](int count) {
+    MakeBasis(count, params, &model.centers, &model.widths);
+    FitWeights(data, &model);
+    const double error = CompareWithDemonstration(model, data.u, y, &rollout).fraction_of_range;
+    const double roughness = (Smoothness(rollout) - demonstrated_smoothness) / smoothness_allowance;
+    const double miss = (rollout.row(n - 1) - y.row(n - 1)).norm() / goal_allowance;
+    const double score = std::max({error / params.auto_tolerance, roughness, miss});
+    const bool ok = error < params.auto_tolerance && roughness <= 1.0 && miss <= 1.0;
+    // Keep the smallest passing count, or else the best-scoring one.
+    const bool best_passes = best.basis_count() > 0 && best_score <= 1.0;
+    if (best.basis_count() == 0 || (ok && (!best_passes || count < best.basis_count())) ||
+        (!ok && !best_passes && score < best_score)) {
+      best_score = ok ? std::min(score, 1.0) : score;
+      best = model;
+    }
+    return ok;
+  };
+  // Galloping (1, 2, 4, ...) to the first passing count, then bisection below it: O(log K) fits of cost
+  // O(n K^2) each instead of K of them; it relies on the error falling with the count, which least squares
+  // does up to the finite-difference floor (an exception only costs a slightly larger count).
+  int failed = 0;
+  int count = 1;
+  while (true) {
+    if (passes(count)) break;
+    failed = count;
+    if (count == params.max_basis_count) return best;
+    count = std::min(2 * count, params.max_basis_count);
+  }
+  int passed = count;
+  while (passed - failed > 1) {
+    const int middle = failed + (passed - failed) / 2;
+    if (passes(middle)) {
+      passed = middle;
+    } else {
+      failed = middle;
+    }
+  }
+  return best;
+}
+
+void RolloutInto(const DmpModel& model, const Eigen::Vector3d& start, const Eigen::Vector3d& goal,
+                 Eigen::Index steps, double duration, Positions* out) {
+  SKILL_THROW_UNLESS(out != nullptr, "RolloutInto: out is null");
+  SKILL_THROW_UNLESS(steps >= 2, "RolloutInto: steps must be >= 2, got " << steps);
+  SKILL_THROW_UNLESS(steps <= 10'000'000, "RolloutInto: steps must be <= 10^7, got " << steps);
+  model.CheckInvariants();
+  CheckFinite(start, "start");
+  CheckFinite(goal, "goal");
+  ResolveDuration(model, duration);  // the path in normalised time does not depend on it
+  if (out->rows() != steps) out->resize(steps, 3);
+  const double du = 1.0 / static_cast<double>(steps - 1);
+  Integrate(
+      model, start, goal, steps,
+      [du, steps](Eigen::Index k) { return k == steps - 1 ? 1.0 : static_cast<double>(k) * du; }, out);
+}
+
+Trajectory Rollout(const DmpModel& model, const Eigen::Vector3d& start, const Eigen::Vector3d& goal, double dt,
+                   double duration) {
+  SKILL_THROW_UNLESS(std::isfinite(dt) && dt > 0.0, "Rollout: dt must be > 0 s, got " << dt);
+  model.CheckInvariants();
+  CheckFinite(start, "start");
+  CheckFinite(goal, "goal");
+  const double total = ResolveDuration(model, duration);
+  const double ratio = total / dt;
+  SKILL_THROW_UNLESS(ratio < 1e7,
+                     "Rollout: duration " << total << " s / dt " << dt << " s gives more than 10^7 samples");
+  Eigen::Index intervals = static_cast<Eigen::Index>(std::floor(ratio + 1e-9));
+  const bool remainder = total - static_cast<double>(intervals) * dt > 1e-9 * total;
+  const Eigen::Index count = std::max<Eigen::Index>(intervals + 1 + (remainder ? 1 : 0), 2);
+  Trajectory result;
+  result.t.resize(count);
+  for (Eigen::Index k = 0; k < count; ++k) result.t(k) = std::min(static_cast<double>(k) * dt, total);
+  result.t(count - 1) = total;
+  result.x.resize(count, 3);
+  const Eigen::VectorXd& times = result.t;
+  Integrate(
+      model, start, goal, count, [&times, total](Eigen::Index k) { return times(k) / total; }, &result.x);
+  return result;
+}
+
+Positions RolloutAt(const DmpModel& model, const Eigen::Vector3d& start, const Eigen::Vector3d& goal,
+                    const Eigen::Ref<const Eigen::VectorXd>& t, double duration) {
+  model.CheckInvariants();
+  CheckFinite(start, "start");
+  CheckFinite(goal, "goal");
+  const double total = ResolveDuration(model, duration);
+  SKILL_THROW_UNLESS(t.size() >= 1, "RolloutAt: no instants given");
+  SKILL_THROW_UNLESS(t(0) == 0.0, "RolloutAt: t(0) must be 0 s, got " << t(0));
+  for (Eigen::Index k = 1; k < t.size(); ++k) {
+    SKILL_THROW_UNLESS(
+        std::isfinite(t(k)) && t(k) > t(k - 1),
+        "RolloutAt: t(" << k << ") = " << t(k) << " s does not increase (previous " << t(k - 1) << " s)");
+  }
+  Positions out(t.size(), 3);
+  Integrate(
+      model, start, goal, t.size(), [&t, total](Eigen::Index k) { return t(k) / total; }, &out);
+  return out;
+}
+
+ReproductionError MeasureReproduction(const DmpModel& model, const Eigen::Ref<const Eigen::VectorXd>& t,
+                                      const Eigen::Ref<const Positions>& y) {
+  model.CheckInvariants();
+  ValidateDemonstration(t, y, "MeasureReproduction");
+  Positions buffer;
+  return CompareWithDemonstration(model, NormalisedTimes(t), y, &buffer);
+}
+
+}  // namespace skill::learning
