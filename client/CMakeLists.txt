@@ -8,3 +8,8 @@ file(GLOB skillctl_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/skillct
 add_executable(skillctl ${skillctl_sources})
 target_link_libraries(skillctl PRIVATE skill::client_io skill::learning skill::sim skill::proto_codec
                       CLI11::CLI11 nlohmann_json::nlohmann_json skill::options)
+
+# The README's main job (deploy/demo.sh).
+add_executable(skill-demo demo/main.cc)
+target_link_libraries(skill-demo PRIVATE skill::learning skill::sim skill::proto_codec CLI11::CLI11
+                      nlohmann_json::nlohmann_json skill::options)

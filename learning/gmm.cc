@@ -2,7 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <limits>
+#include <numeric>
 #include <type_traits>
 #include <utility>
 
@@ -24,6 +27,13 @@ constexpr double kLog2Pi = 1.8378770664093454836;
 // M-step would divide by (nearly) zero.
 constexpr double kCollapsedWeight = 1e-3;
 constexpr int kKMeansIterations = 100;
+// k-means only initialises EM, which refines the partition anyway: stop once an iteration gains < 0.01 %.
+constexpr double kKMeansTolerance = 1e-4;
+// SQUAREM halves its step towards the plain EM step at most this many times to find a valid mixture.
+constexpr int kExtrapolationAttempts = 4;
+// exp(-40) = 4e-18: a mixture term this far below the largest one of its row is below double precision.
+constexpr double kNegligibleLog = -40.0;
+constexpr double kExpFloor = -100.0;
 
 using Chunk = Eigen::Array<double, kChunk, 1>;
 using ConstChunkMap = Eigen::Map<const Chunk>;
@@ -76,8 +86,15 @@ PaddedData Pad(const Eigen::Ref<const Eigen::MatrixXd>& data, bool standardise) 
       if (variance > 0.0 && std::isfinite(1.0 / std::sqrt(variance))) out.scale(d) = std::sqrt(variance);
     }
   }
+  // Rows sorted by the first column (time, for the paper's data) so that a chunk of rows is local and meets
+  // few components; the log-likelihood and EM do not depend on the order of rows.
+  std::vector<Eigen::Index> order(static_cast<std::size_t>(out.n));
+  std::iota(order.begin(), order.end(), Eigen::Index{0});
+  std::stable_sort(order.begin(), order.end(), [&](Eigen::Index a, Eigen::Index b) { return data(a, 0) < data(b, 0); });
   for (Eigen::Index d = 0; d < data.cols(); ++d) {
-    out.values.col(d).head(out.n) = (data.col(d).array() - out.center(d)) / out.scale(d);
+    for (Eigen::Index i = 0; i < out.n; ++i) {
+      out.values(i, d) = (data(order[static_cast<std::size_t>(i)], d) - out.center(d)) / out.scale(d);
+    }
   }
   return out;
 }
@@ -121,51 +138,199 @@ struct Component {
 
   void UpdateLogConstant() {
     log_constant = std::log(prior) - 0.5 * static_cast<double>(mean.size()) * kLog2Pi - half_log_det;
+    half_inverse_variance_0 = 0.5 / covariance(0, 0);
   }
+
+  double half_inverse_variance_0 = 0.0;  // for the bound in EvaluateMixture
 };
 
-// log(p(k) N(x_i; k)) for every padded row i, paper eq. 2-3, written to out[0, padded_rows).
-template <int D>
-void LogDensities(const PaddedData& x, const Component<D>& c, double* out) {
-  const int dim = D == Eigen::Dynamic ? x.dim() : D;
-  const Eigen::Index rows = x.padded_rows();
-  const double* base = x.values.data();
-  for (Eigen::Index i0 = 0; i0 < rows; i0 += kChunk) {
-    Chunk squared_norm = Chunk::Zero();
-    for (int d = 0; d < dim; ++d) {
-      Chunk y = Chunk::Constant(-c.whitened_mean(d));
-      for (int j = 0; j <= d; ++j) y += c.inverse_cholesky(d, j) * ConstChunkMap(base + j * rows + i0);
-      squared_norm += y.square();
-    }
-    ChunkMap(out + i0) = c.log_constant - 0.5 * squared_norm;
+// exp(x) for x in [-708, 0]. Eigen's generic exp is the largest single cost of EM on SSE2; this one has
+// no division, table or branch, so the compiler vectorises the loop. Cody-Waite reduction x = n ln2 + r
+// with |r| <= ln2 / 2, degree-12 Taylor polynomial (truncation error 2e-16), 2^n assembled in the
+// exponent bits: accurate to a few ulp.
+Chunk ExpNonPositive(const Chunk& x) {
+  constexpr double kLog2e = 1.4426950408889634074;
+  constexpr double kLn2Hi = 6.93145751953125e-1;  // few mantissa bits: n * kLn2Hi is exact
+  constexpr double kLn2Lo = 1.42860682030941723212e-6;
+  constexpr double kShifter = 0x1.8p52;            // adding it rounds to an integer, kept in the low bits
+  Chunk out;
+  const double* in = x.data();
+  double* result = out.data();
+  for (int i = 0; i < kChunk; ++i) {
+    const double shifted = in[i] * kLog2e + kShifter;
+    const double n = shifted - kShifter;
+    const double r = (in[i] - n * kLn2Hi) - n * kLn2Lo;
+    double p = 1.0 / 479001600.0;
+    p = p * r + 1.0 / 39916800.0;
+    p = p * r + 1.0 / 3628800.0;
+    p = p * r + 1.0 / 362880.0;
+    p = p * r + 1.0 / 40320.0;
+    p = p * r + 1.0 / 5040.0;
+    p = p * r + 1.0 / 720.0;
+    p = p * r + 1.0 / 120.0;
+    p = p * r + 1.0 / 24.0;
+    p = p * r + 1.0 / 6.0;
+    p = p * r + 0.5;
+    p = p * r + 1.0;
+    p = p * r + 1.0;
+    std::uint64_t bits;
+    std::memcpy(&bits, &shifted, sizeof bits);
+    bits = (bits + 1023) << 52;  // the low bits of `shifted` hold n; n + 1023 in [1, 1023] is the exponent
+    double scale;
+    std::memcpy(&scale, &bits, sizeof scale);
+    result[i] = p * scale;
   }
+  return out;
 }
 
-// Turns the first k columns of `buffer` from log(p(k) p(x_i | k)) into responsibilities p(k | x_i), with
-// log-sum-exp per row, and stores log p(x_i) in `row_log_likelihood`. Padded rows get zero
-// responsibility. Returns the total log-likelihood of the n real rows.
-double Normalise(Eigen::Index n, int k, bool responsibilities, Eigen::MatrixXd& buffer,
-                 Eigen::VectorXd& row_log_likelihood) {
-  const Eigen::Index rows = buffer.rows();
+// log(x) for positive normal x, the per-row log of log-sum-exp, in the same vectorisable style as
+// ExpNonPositive (twice as fast as Eigen's on SSE2): x = 2^e m with m in [sqrt(1/2), sqrt(2)) from the bits,
+// log m = 2 atanh(s) with s = (m - 1) / (m + 1), |s| <= 0.172, as its odd series to s^19: within 2 ulp.
+Chunk LogPositive(const Chunk& x) {
+  constexpr std::uint64_t kSqrtHalfBits = 0x3fe6a09e667f3bcdULL;
+  constexpr std::uint64_t kOneBits = 0x3ff0000000000000ULL;
+  constexpr std::uint64_t kMantissa = 0x000fffffffffffffULL;
+  constexpr std::uint64_t kTwo52Bits = 0x4330000000000000ULL;  // 2^52: an integer u < 2^52 ORed in is 2^52 + u
+  constexpr double kLn2Hi = 6.93147180369123816490e-01;
+  constexpr double kLn2Lo = 1.90821492927058770002e-10;
+  Chunk out;
+  const double* in = x.data();
+  double* result = out.data();
+  for (int i = 0; i < kChunk; ++i) {
+    std::uint64_t bits;
+    std::memcpy(&bits, &in[i], sizeof bits);
+    bits += kOneBits - kSqrtHalfBits;  // moves the exponent boundary from 1 to sqrt(1/2)
+    const std::uint64_t mantissa_bits = (bits & kMantissa) + kSqrtHalfBits;
+    const std::uint64_t exponent_bits = kTwo52Bits | (bits >> 52);
+    double m;
+    double e;
+    std::memcpy(&m, &mantissa_bits, sizeof m);
+    std::memcpy(&e, &exponent_bits, sizeof e);
+    e -= 0x1p52 + 1023.0;
+    const double s = (m - 1.0) / (m + 1.0);
+    const double z = s * s;
+    double p = 1.0 / 19.0;
+    p = p * z + 1.0 / 17.0;
+    p = p * z + 1.0 / 15.0;
+    p = p * z + 1.0 / 13.0;
+    p = p * z + 1.0 / 11.0;
+    p = p * z + 1.0 / 9.0;
+    p = p * z + 1.0 / 7.0;
+    p = p * z + 1.0 / 5.0;
+    p = p * z + 1.0 / 3.0;
+    result[i] = e * kLn2Hi + (e * kLn2Lo + 2.0 * s * z * p + 2.0 * s);
+  }
+  return out;
+}
+
+// log(p(k) N(x_i; k)) (paper eq. 2-3) for the kChunk padded rows from i0, into `out`. The squared
+// Mahalanobis distance is a sum over the rows of L^-1 (x - mu), so each partial sum bounds the term from
+// above: with kPrune, returns false (leaving `out` unspecified) as soon as every row of the chunk is below
+// `floor`.
+template <int D, bool kPrune>
+bool ChunkLogTerm(const PaddedData& x, Eigen::Index i0, const Component<D>& c, double floor, Chunk& out) {
+  const int dim = D == Eigen::Dynamic ? x.dim() : D;
+  const Eigen::Index rows = x.padded_rows();
+  const double* base = x.values.data() + i0;
+  const double limit = 2.0 * (c.log_constant - floor);  // squared distances beyond it are negligible
+  Chunk squared_norm = Chunk::Zero();
+  for (int d = 0; d < dim; ++d) {
+    Chunk y = Chunk::Constant(-c.whitened_mean(d));
+    for (int j = 0; j <= d; ++j) y += c.inverse_cholesky(d, j) * ConstChunkMap(base + j * rows);
+    squared_norm += y.square();
+    if (kPrune && squared_norm.minCoeff() > limit) return false;
+  }
+  out = c.log_constant - 0.5 * squared_norm;
+  return true;
+}
+
+// Buffers of EvaluateMixture, allocated once per fit.
+struct MixtureScratch {
+  MixtureScratch(Eigen::Index rows, int k)
+      : terms(rows, k), row_log_likelihood(rows), upper_bound(static_cast<std::size_t>(k)),
+        active(static_cast<std::size_t>(k)) {}
+
+  Eigen::MatrixXd terms;               // one column per component: responsibilities p(k | x_i) after an E-step
+  Eigen::VectorXd row_log_likelihood;  // log p(x_i)
+  std::vector<double> upper_bound;
+  std::vector<int> active;
+};
+
+// The E-step: log p(x_i) for every row with log-sum-exp (paper eq. 1), and, if `responsibilities`, the
+// responsibilities p(k | x_i) in scratch.terms (zero on padded rows). Returns the total log-likelihood.
+//
+// A term more than e^40 below the largest of its row cannot change the sum in double precision, so when
+// that holds for a whole chunk of rows the component gets exactly 0 there, without an exp and, where a
+// bound shows it early, without the full quadratic form. The first bound is from the first column alone,
+// (x - mu)^T Sigma^-1 (x - mu) >= (x_0 - mu_0)^2 / Sigma_00, evaluated first so that the component nearest
+// in time sets the floor; rows are sorted by that column (time), so a chunk is local. Exact zeros also
+// let the M-step skip chunks.
+template <int D>
+double EvaluateMixture(const PaddedData& x, const std::vector<Component<D>>& components, bool responsibilities,
+                       MixtureScratch& s) {
+  const auto k = static_cast<int>(components.size());
+  const Eigen::Index rows = x.padded_rows();
   const Chunk lowest = Chunk::Constant(std::numeric_limits<double>::lowest());
   for (Eigen::Index i0 = 0; i0 < rows; i0 += kChunk) {
-    Chunk peak = lowest;  // keeps exp(-inf - peak) at 0 rather than NaN when every density underflows
-    for (int j = 0; j < k; ++j) peak = peak.max(ConstChunkMap(buffer.col(j).data() + i0));
-    Chunk sum = Chunk::Zero();
+    const ConstChunkMap first(x.values.data() + i0);
+    const double lo = first.minCoeff();
+    const double hi = first.maxCoeff();
+    int best = 0;
     for (int j = 0; j < k; ++j) {
-      ChunkMap column(buffer.col(j).data() + i0);
-      const Chunk e = (column - peak).exp();
-      if (responsibilities) column = e;
+      const Component<D>& c = components[static_cast<std::size_t>(j)];
+      const double gap = std::max({0.0, lo - c.mean(0), c.mean(0) - hi});
+      s.upper_bound[static_cast<std::size_t>(j)] = c.log_constant - gap * gap * c.half_inverse_variance_0;
+      if (s.upper_bound[static_cast<std::size_t>(j)] > s.upper_bound[static_cast<std::size_t>(best)]) best = j;
+    }
+    Chunk best_terms;
+    ChunkLogTerm<D, false>(x, i0, components[static_cast<std::size_t>(best)], 0.0, best_terms);
+    ChunkMap(s.terms.col(best).data() + i0) = best_terms;
+    Chunk peak = best_terms.max(lowest);  // keeps exp(-inf - peak) at 0 rather than NaN
+    const double negligible = best_terms.minCoeff() + kNegligibleLog;
+    int active_count = 0;
+    s.active[static_cast<std::size_t>(active_count++)] = best;
+    for (int j = 0; j < k; ++j) {
+      if (j == best) continue;
+      ChunkMap terms(s.terms.col(j).data() + i0);
+      Chunk value;
+      if (s.upper_bound[static_cast<std::size_t>(j)] < negligible ||
+          !ChunkLogTerm<D, true>(x, i0, components[static_cast<std::size_t>(j)], negligible, value)) {
+        if (responsibilities) terms.setZero();
+        continue;
+      }
+      terms = value;
+      peak = peak.max(value);
+      s.active[static_cast<std::size_t>(active_count++)] = j;
+    }
+    Chunk sum = Chunk::Zero();
+    for (int a = 0; a < active_count; ++a) {
+      ChunkMap terms(s.terms.col(s.active[static_cast<std::size_t>(a)]).data() + i0);
+      const Chunk shifted = terms - peak;
+      // Terms below kExpFloor are raised to it: a relative change below e^-100 that keeps slow subnormal
+      // numbers out of the M-step. A component that is the largest term of every row needs no exp.
+      Chunk e;
+      if (shifted.maxCoeff() < kNegligibleLog) {
+        e.setZero();
+      } else if (shifted.minCoeff() == 0.0) {
+        e.setOnes();
+      } else {
+        e = ExpNonPositive(shifted.max(kExpFloor));
+      }
+      if (responsibilities) terms = e;
       sum += e;
     }
-    ChunkMap(row_log_likelihood.data() + i0) = peak + sum.log();
+    // sum >= 1 (the largest term is exp(0)) unless every term underflowed, which only a far-off model
+    // evaluated by Gmm::LogLikelihood can do.
+    ChunkMap(s.row_log_likelihood.data() + i0) = peak + (sum.minCoeff() > 0.0 ? LogPositive(sum) : sum.log());
     if (responsibilities) {
       const Chunk inverse = sum.inverse();
-      for (int j = 0; j < k; ++j) ChunkMap(buffer.col(j).data() + i0) *= inverse;
+      for (int a = 0; a < active_count; ++a) {
+        ChunkMap(s.terms.col(s.active[static_cast<std::size_t>(a)]).data() + i0) *= inverse;
+      }
     }
   }
-  if (responsibilities) buffer.block(n, 0, rows - n, k).setZero();
-  return row_log_likelihood.head(n).sum();
+  if (responsibilities) s.terms.block(x.n, 0, rows - x.n, k).setZero();
+  return s.row_log_likelihood.head(x.n).sum();
 }
 
 // EM on padded (standardised) data, paper section 2.3. All buffers are allocated by the constructor;
@@ -175,20 +340,26 @@ class EmSolver {
  public:
   using Vec = typename Component<D>::Vec;
   using Mat = typename Component<D>::Mat;
+  using FirstMoments = Eigen::Array<double, kAccumulateChunk, D>;
+  using SecondMoments = Eigen::Array<double, kAccumulateChunk, D == Eigen::Dynamic ? Eigen::Dynamic : D * (D + 1) / 2>;
 
   EmSolver(const PaddedData& x, const GmmParams& params, std::vector<Component<D>> components)
       : x_(x),
         params_(params),
         dim_(D == Eigen::Dynamic ? x.dim() : D),
-        components_(std::move(components)),
-        buffer_(x.padded_rows(), static_cast<Eigen::Index>(components_.size())),
-        row_log_likelihood_(x.padded_rows()),
+        current_(std::move(components)),
+        previous_(current_),
+        middle_(current_),
+        trial_(current_),
+        scratch_(x.padded_rows(), static_cast<int>(current_.size())),
         first_moments_(kAccumulateChunk, dim_),
         second_moments_(kAccumulateChunk, dim_ * (dim_ + 1) / 2),
         centred_(kAccumulateChunk, dim_),
+        first_(Vec::Zero(dim_)),
+        second_(Mat::Zero(dim_, dim_)),
         pooled_(Mat::Zero(dim_, dim_)) {
-    collapsed_.reserve(components_.size());
-    reseed_rows_.reserve(components_.size());
+    collapsed_.reserve(current_.size());
+    reseed_rows_.reserve(current_.size());
   }
 
   GmmFit Run() {
@@ -197,24 +368,58 @@ class EmSolver {
     // Initial covariances that are not positive-definite (only possible without a regulariser) are
     // handled as collapsed components, exactly as after an M-step.
     collapsed_.clear();
-    for (int j = 0; j < size(); ++j) {
-      if (!components_[static_cast<std::size_t>(j)].Factorise()) collapsed_.push_back(j);
+    for (int j = 0; j < static_cast<int>(current_.size()); ++j) {
+      if (!current_[static_cast<std::size_t>(j)].Factorise()) collapsed_.push_back(j);
     }
-    bool disrupted = !collapsed_.empty() && HandleCollapsed(fit);
-    double previous = 0.0;
-    for (int iteration = 0;; ++iteration) {
-      const double log_likelihood = EStep();
-      fit.log_likelihood_history.push_back(log_likelihood + x_.log_likelihood_offset());
-      const double change = std::abs(log_likelihood - previous);
-      if (iteration > 0 && !disrupted &&
-          change <= params_.tolerance * std::max(std::abs(previous), static_cast<double>(x_.n))) {
+    if (!collapsed_.empty()) HandleCollapsed(fit, current_);
+    double log_likelihood = EStep(current_);
+    fit.log_likelihood_history.push_back(log_likelihood + x_.log_likelihood_offset());
+
+    // Takes `candidate` (E-step done, log-likelihood `value`) as the new model; returns true on convergence.
+    const auto accept = [&](std::vector<Component<D>>& candidate, double value, bool disrupted) {
+      std::swap(current_, candidate);
+      fit.log_likelihood_history.push_back(value + x_.log_likelihood_offset());
+      const double scale = std::max(std::abs(log_likelihood), static_cast<double>(x_.n));
+      const bool converged = !disrupted && std::abs(value - log_likelihood) <= params_.tolerance * scale;
+      log_likelihood = value;
+      return converged;
+    };
+    while (fit.iterations < params_.max_iterations) {
+      // Two plain EM steps theta0 -> theta1 -> theta2 (paper section 2.3); theta0 and theta1 are kept in
+      // previous_ and middle_ for the extrapolation.
+      bool disrupted = MStep(fit, current_, middle_);
+      if (accept(middle_, EStep(middle_), disrupted)) {
         fit.converged = true;
         break;
       }
-      if (iteration == params_.max_iterations) break;
-      disrupted = MStep(fit);
-      previous = log_likelihood;
-      fit.iterations = iteration + 1;
+      std::swap(previous_, middle_);  // previous_ = theta0, current_ = theta1
+      if (!params_.accelerate || disrupted || fit.iterations >= params_.max_iterations) continue;
+      disrupted = MStep(fit, current_, middle_);
+      if (accept(middle_, EStep(middle_), disrupted)) {
+        fit.converged = true;
+        break;
+      }
+      // middle_ = theta1, current_ = theta2.
+      if (disrupted || fit.iterations >= params_.max_iterations) continue;
+      // SQUAREM (Varadhan and Roland 2008, scheme S3), beyond the paper: extrapolate along the EM path,
+      // then take one EM step from there, and keep the result only if it beats theta2.
+      if (!Extrapolate()) continue;
+      const double theta2_log_likelihood = log_likelihood;
+      const int reseeds = fit.reseeds;
+      const int dropped = fit.dropped;
+      EStep(trial_);
+      disrupted = MStep(fit, trial_, previous_);  // previous_ (theta0) is no longer needed
+      const double value = disrupted ? -std::numeric_limits<double>::infinity() : EStep(previous_);
+      fit.reseeds = reseeds;  // a discarded candidate's re-seeds and drops do not count
+      fit.dropped = dropped;
+      if (value >= theta2_log_likelihood) {
+        if (accept(previous_, value, false)) {
+          fit.converged = true;
+          break;
+        }
+      } else {
+        EStep(current_);  // back to theta2's responsibilities
+      }
     }
     fit.log_likelihood = fit.log_likelihood_history.back();
     fit.model = ToModel();
@@ -222,82 +427,143 @@ class EmSolver {
   }
 
  private:
-  int size() const { return static_cast<int>(components_.size()); }
-
-  double EStep() {
-    for (int j = 0; j < size(); ++j) {
-      Component<D>& c = components_[static_cast<std::size_t>(j)];
-      c.UpdateLogConstant();
-      LogDensities<D>(x_, c, buffer_.col(j).data());
-    }
-    return Normalise(x_.n, size(), /*responsibilities=*/true, buffer_, row_log_likelihood_);
+  // Responsibilities and log-likelihood of `components` in scratch_.
+  double EStep(std::vector<Component<D>>& components) {
+    for (Component<D>& c : components) c.UpdateLogConstant();
+    return EvaluateMixture<D>(x_, components, /*responsibilities=*/true, scratch_);
   }
+
+  // SQUAREM S3 step from theta0 = previous_, theta1 = middle_, theta2 = current_ into trial_:
+  // theta' = theta0 - 2 alpha r + alpha^2 v with r = theta1 - theta0, v = theta2 - 2 theta1 + theta0 and
+  // alpha = -|r| / |v| (all parameters in the standardised frame). alpha = -1 would give theta2; when
+  // theta' is not a valid mixture (a prior <= 0 or a covariance not positive-definite) alpha is moved
+  // halfway towards -1, a few times. Returns false if no useful valid step was found.
+  bool Extrapolate() {
+    double r2 = 0.0;
+    double v2 = 0.0;
+    for (std::size_t j = 0; j < current_.size(); ++j) {
+      const Component<D>& a = previous_[j];
+      const Component<D>& b = middle_[j];
+      const Component<D>& c = current_[j];
+      r2 += Square(b.prior - a.prior) + (b.mean - a.mean).squaredNorm() + (b.covariance - a.covariance).squaredNorm();
+      v2 += Square(c.prior - 2.0 * b.prior + a.prior) + (c.mean - 2.0 * b.mean + a.mean).squaredNorm() +
+            (c.covariance - 2.0 * b.covariance + a.covariance).squaredNorm();
+    }
+    if (!(v2 > 0.0)) return false;
+    double alpha = -std::sqrt(r2 / v2);
+    for (int attempt = 0; attempt < kExtrapolationAttempts && alpha < -1.0; ++attempt) {
+      if (BuildExtrapolated(alpha)) return true;
+      alpha = 0.5 * (alpha - 1.0);
+    }
+    return false;
+  }
+
+  bool BuildExtrapolated(double alpha) {
+    trial_ = current_;  // same size: no allocation
+    const double cr = -2.0 * alpha;
+    const double cv = alpha * alpha;
+    double prior_sum = 0.0;
+    for (std::size_t j = 0; j < trial_.size(); ++j) {
+      const Component<D>& a = previous_[j];
+      const Component<D>& b = middle_[j];
+      const Component<D>& c = current_[j];
+      Component<D>& t = trial_[j];
+      t.prior = a.prior + cr * (b.prior - a.prior) + cv * (c.prior - 2.0 * b.prior + a.prior);
+      if (!(t.prior > 0.0)) return false;
+      prior_sum += t.prior;
+      t.mean = a.mean + cr * (b.mean - a.mean) + cv * (c.mean - 2.0 * b.mean + a.mean);
+      t.covariance = a.covariance + cr * (b.covariance - a.covariance) +
+                     cv * (c.covariance - 2.0 * b.covariance + a.covariance);
+      if (!t.Factorise()) return false;
+    }
+    for (Component<D>& t : trial_) t.prior /= prior_sum;  // 1 up to rounding
+    return true;
+  }
+
+  static double Square(double v) { return v * v; }
 
   // Weighted moments of the rows about `shift` (the previous mean, close to the new one, which keeps the
   // one-pass second moment accurate): returns the total weight.
   double Accumulate(const double* weights, const Vec& shift, Vec& first, Mat& second) {
+    if constexpr (D == Eigen::Dynamic) {
+      return AccumulateWith(weights, shift, first, second, first_moments_, second_moments_, centred_);
+    } else {
+      // Local accumulators: the compiler knows that nothing else writes them and keeps them in registers.
+      FirstMoments first_moments;
+      SecondMoments second_moments;
+      FirstMoments centred;
+      return AccumulateWith(weights, shift, first, second, first_moments, second_moments, centred);
+    }
+  }
+
+  double AccumulateWith(const double* weights, const Vec& shift, Vec& first, Mat& second, FirstMoments& first_moments,
+                        SecondMoments& second_moments, FirstMoments& centred) const {
     using Small = Eigen::Array<double, kAccumulateChunk, 1>;
     using SmallMap = Eigen::Map<const Small>;
     const Eigen::Index rows = x_.padded_rows();
     const double* base = x_.values.data();
     Small weight = Small::Zero();
-    first_moments_.setZero();
-    second_moments_.setZero();
+    first_moments.setZero();
+    second_moments.setZero();
     for (Eigen::Index i0 = 0; i0 < rows; i0 += kAccumulateChunk) {
       const SmallMap r(weights + i0);
+      if ((r == 0.0).all()) continue;  // rows this component does not explain (see EvaluateMixture)
       weight += r;
       int pair = 0;
       for (int d = 0; d < dim_; ++d) {
-        centred_.col(d) = SmallMap(base + d * rows + i0) - shift(d);
-        const Small weighted = r * centred_.col(d);
-        first_moments_.col(d) += weighted;
-        for (int e = 0; e <= d; ++e) second_moments_.col(pair++) += weighted * centred_.col(e);
+        centred.col(d) = SmallMap(base + d * rows + i0) - shift(d);
+        const Small weighted = r * centred.col(d);
+        first_moments.col(d) += weighted;
+        for (int e = 0; e <= d; ++e) second_moments.col(pair++) += weighted * centred.col(e);
       }
     }
     int pair = 0;
     for (int d = 0; d < dim_; ++d) {
-      first(d) = first_moments_.col(d).sum();
-      for (int e = 0; e <= d; ++e) second(d, e) = second(e, d) = second_moments_.col(pair++).sum();
+      first(d) = first_moments.col(d).sum();
+      for (int e = 0; e <= d; ++e) second(d, e) = second(e, d) = second_moments.col(pair++).sum();
     }
     return weight.sum();
   }
 
-  // M-step of EM with the covariance regulariser; returns whether a component was re-seeded or dropped.
-  bool MStep(GmmFit& fit) {
-    Vec first = Vec::Zero(dim_);
-    Mat second = Mat::Zero(dim_, dim_);
+  // M-step of EM with the covariance regulariser (paper section 2.3), from the responsibilities of `from`
+  // (the latest E-step) into `to`. Returns whether a component was re-seeded or dropped.
+  bool MStep(GmmFit& fit, const std::vector<Component<D>>& from, std::vector<Component<D>>& to) {
+    ++fit.iterations;
+    to = from;  // the vectors keep their capacity: no allocation
     collapsed_.clear();
     const auto n = static_cast<double>(x_.n);
-    for (int j = 0; j < size(); ++j) {
-      Component<D>& c = components_[static_cast<std::size_t>(j)];
-      const double weight = Accumulate(buffer_.col(j).data(), c.mean, first, second);
+    for (int j = 0; j < static_cast<int>(to.size()); ++j) {
+      Component<D>& c = to[static_cast<std::size_t>(j)];
+      const double weight = Accumulate(scratch_.terms.col(j).data(), c.mean, first_, second_);
       if (!(weight >= kCollapsedWeight)) {
         collapsed_.push_back(j);
         continue;
       }
-      const Vec offset = first / weight;
-      c.mean += offset;
-      c.covariance = second / weight - offset * offset.transpose();
+      first_ /= weight;  // the shift of the mean
+      c.mean += first_;
+      c.covariance = second_ / weight;
+      c.covariance.noalias() -= first_ * first_.transpose();
       c.covariance.diagonal().array() += params_.regularization;
       c.prior = weight / n;
       if (!c.mean.allFinite() || !c.Factorise()) collapsed_.push_back(j);
     }
     if (collapsed_.empty()) return false;
-    return HandleCollapsed(fit);
+    HandleCollapsed(fit, to);
+    return true;
   }
 
   // Re-seeds (while the budget lasts) or drops the components listed in collapsed_, then renormalises the
   // priors. A re-seeded component sits on the row the mixture explains worst, with the pooled covariance
-  // of the healthy components and the weight of one row. Returns true.
-  bool HandleCollapsed(GmmFit& fit) {
+  // of the healthy components and the weight of one row.
+  void HandleCollapsed(GmmFit& fit, std::vector<Component<D>>& components) {
     pooled_.setZero();
     double pooled_weight = 0.0;
-    for (int j = 0, next = 0; j < size(); ++j) {
+    for (int j = 0, next = 0; j < static_cast<int>(components.size()); ++j) {
       if (next < static_cast<int>(collapsed_.size()) && collapsed_[static_cast<std::size_t>(next)] == j) {
         ++next;
         continue;
       }
-      const Component<D>& c = components_[static_cast<std::size_t>(j)];
+      const Component<D>& c = components[static_cast<std::size_t>(j)];
       pooled_ += c.prior * c.covariance;
       pooled_weight += c.prior;
     }
@@ -307,7 +573,7 @@ class EmSolver {
     const bool have_likelihoods = !fit.log_likelihood_history.empty();
     reseed_rows_.clear();
     for (auto it = collapsed_.rbegin(); it != collapsed_.rend(); ++it) {
-      Component<D>& c = components_[static_cast<std::size_t>(*it)];
+      Component<D>& c = components[static_cast<std::size_t>(*it)];
       bool reseeded = false;
       if (fit.reseeds < params_.max_reseeds) {
         const Eigen::Index row = WorstExplainedRow(have_likelihoods);
@@ -320,14 +586,13 @@ class EmSolver {
       if (reseeded) {
         ++fit.reseeds;
       } else {
-        components_.erase(components_.begin() + *it);
+        components.erase(components.begin() + *it);
         ++fit.dropped;
       }
     }
     double total = 0.0;
-    for (const Component<D>& c : components_) total += c.prior;
-    for (Component<D>& c : components_) c.prior /= total;
-    return true;
+    for (const Component<D>& c : components) total += c.prior;
+    for (Component<D>& c : components) c.prior /= total;
   }
 
   // The row with the smallest log-likelihood under the mixture (the first row before any E-step), not
@@ -336,16 +601,18 @@ class EmSolver {
     Eigen::Index worst = -1;
     for (Eigen::Index i = 0; i < x_.n; ++i) {
       if (std::find(reseed_rows_.begin(), reseed_rows_.end(), i) != reseed_rows_.end()) continue;
-      if (worst < 0 || (have_likelihoods && row_log_likelihood_(i) < row_log_likelihood_(worst))) worst = i;
+      if (worst < 0 || (have_likelihoods && scratch_.row_log_likelihood(i) < scratch_.row_log_likelihood(worst))) {
+        worst = i;
+      }
     }
     return worst >= 0 ? worst : 0;
   }
 
   Gmm ToModel() const {
     Gmm model;
-    model.components.reserve(components_.size());
+    model.components.reserve(current_.size());
     const Eigen::MatrixXd scale_outer = x_.scale * x_.scale.transpose();
-    for (const Component<D>& c : components_) {
+    for (const Component<D>& c : current_) {
       GaussianComponent out;
       out.prior = c.prior;
       out.mean = x_.scale.cwiseProduct(Eigen::VectorXd(c.mean)) + x_.center;
@@ -359,12 +626,16 @@ class EmSolver {
   const PaddedData& x_;
   const GmmParams& params_;
   const int dim_;
-  std::vector<Component<D>> components_;
-  Eigen::MatrixXd buffer_;  // log densities, then responsibilities, one column per component
-  Eigen::VectorXd row_log_likelihood_;
-  Eigen::Array<double, kAccumulateChunk, D> first_moments_;
-  Eigen::Array<double, kAccumulateChunk, D == Eigen::Dynamic ? Eigen::Dynamic : D * (D + 1) / 2> second_moments_;
-  Eigen::Array<double, kAccumulateChunk, D> centred_;
+  std::vector<Component<D>> current_;   // the accepted model
+  std::vector<Component<D>> previous_;  // SQUAREM's theta0
+  std::vector<Component<D>> middle_;    // SQUAREM's theta1, or the EM step being computed
+  std::vector<Component<D>> trial_;     // SQUAREM's extrapolated model
+  MixtureScratch scratch_;
+  FirstMoments first_moments_;  // M-step accumulators of the dynamic-size path
+  SecondMoments second_moments_;
+  FirstMoments centred_;
+  Vec first_;  // M-step moments
+  Mat second_;
   Mat pooled_;
   std::vector<int> collapsed_;  // increasing
   std::vector<Eigen::Index> reseed_rows_;
@@ -377,7 +648,7 @@ template <int D>
 std::vector<Component<D>> InitialComponents(const PaddedData& x, int k, const GmmParams& params) {
   const int dim = x.dim();
   const auto view = x.values.topRows(x.n);
-  const KMeansResult clusters = KMeans(view, k, params.seed, kKMeansIterations);
+  const KMeansResult clusters = KMeans(view, k, params.seed, kKMeansIterations, kKMeansTolerance);
   std::vector<Component<D>> components(static_cast<std::size_t>(k), Component<D>(dim));
   std::vector<int> counts(static_cast<std::size_t>(k), 0);
   for (Eigen::Index i = 0; i < x.n; ++i) {
@@ -473,8 +744,8 @@ double Gmm::LogLikelihood(const Eigen::Ref<const Eigen::MatrixXd>& data) const {
   const PaddedData x = Pad(data, /*standardise=*/false);
   return WithDimension(dimension(), [&](auto tag) {
     constexpr int D = decltype(tag)::value;
-    Eigen::MatrixXd buffer(x.padded_rows(), size());
-    Eigen::VectorXd row_log_likelihood(x.padded_rows());
+    std::vector<Component<D>> factored;
+    factored.reserve(components.size());
     for (int k = 0; k < size(); ++k) {
       const GaussianComponent& in = components[static_cast<std::size_t>(k)];
       Component<D> c(dimension());
@@ -483,9 +754,10 @@ double Gmm::LogLikelihood(const Eigen::Ref<const Eigen::MatrixXd>& data) const {
       c.covariance = in.covariance;
       SKILL_THROW_UNLESS(c.Factorise(), "GMM log-likelihood: component " << k << " covariance is numerically singular");
       c.UpdateLogConstant();
-      LogDensities<D>(x, c, buffer.col(k).data());
+      factored.push_back(std::move(c));
     }
-    return Normalise(x.n, size(), /*responsibilities=*/false, buffer, row_log_likelihood);
+    MixtureScratch scratch(x.padded_rows(), size());
+    return EvaluateMixture<D>(x, factored, /*responsibilities=*/false, scratch);
   });
 }
 

@@ -26,7 +26,8 @@ struct Gmm {
   int size() const;
 
   /// Total log-likelihood sum_i log p(xi_i) of the rows of `data` (N x D), paper eq. 1-3, evaluated with
-  /// Cholesky factors and log-sum-exp so that it stays finite far from every component.
+  /// Cholesky factors and log-sum-exp so that it stays finite far from every component (terms more than
+  /// e^40 below the largest of their row, which cannot change it in double precision, are skipped).
   /// @throws LearningError if the model breaks its invariants, data.cols() != dimension() or data has a
   /// non-finite entry.
   double LogLikelihood(const Eigen::Ref<const Eigen::MatrixXd>& data) const;
@@ -50,8 +51,13 @@ struct GmmParams {
   /// dimension d (EM runs on standardised data, where this is a plain ridge). A dimension with zero
   /// variance gets the absolute value instead. Keeps covariances positive-definite; 0 disables it.
   double regularization = 1e-6;
-  /// Seed of the k-means++ initialisation.
+  /// Seed of the (greedy) k-means++ initialisation.
   std::uint64_t seed = 1;
+  /// SQUAREM acceleration (Varadhan and Roland 2008, scheme S3; beyond the paper): after two EM steps,
+  /// extrapolate along them and take one EM step from there, kept only if its likelihood beats the second
+  /// EM step. Same fixed points as EM and the likelihood history still never decreases, in several times
+  /// fewer iterations where EM is slow (overlapping components). false gives plain EM.
+  bool accelerate = true;
   /// A component whose total responsibility falls below 1e-3 rows (or whose covariance is not
   /// positive-definite) is re-seeded at the worst-explained row, at most this many times per fit; after
   /// that, collapsed components are dropped, so the model may end with fewer components than asked for.
@@ -62,20 +68,25 @@ struct GmmParams {
 struct GmmFit {
   Gmm model;
   double log_likelihood = 0.0;  ///< total log-likelihood of the data under `model`
-  int iterations = 0;           ///< EM iterations (M-steps) performed
+  int iterations = 0;           ///< EM iterations (M-steps, SQUAREM's stabilising ones included) performed
   bool converged = false;       ///< whether the tolerance test passed before max_iterations
   int reseeds = 0;              ///< collapsed components re-seeded
   int dropped = 0;              ///< collapsed components dropped (model.size() = k - dropped)
-  /// Total log-likelihood after the initialisation and after every iteration (iterations + 1 entries, the
-  /// last equal to log_likelihood). Non-decreasing for plain EM; the regulariser and a re-seed can lower it
-  /// slightly.
+  /// Total log-likelihood of the initial model and of every model accepted after it (at most
+  /// iterations + 1 entries, the last equal to log_likelihood). EM and the accepted SQUAREM steps never
+  /// lower it in exact arithmetic without a regulariser; the regulariser can lower it by a negligible
+  /// amount, a re-seed by more.
   std::vector<double> log_likelihood_history;
 };
 
 /// Fits a K-component full-covariance GMM to the rows of `data` (N x D) by EM (paper section 2.3):
-/// the columns are standardised, k-means++/Lloyd (seeded with params.seed) gives the initial clusters, the
-/// E-step uses Cholesky factors and log-sum-exp, the M-step adds the covariance regulariser; the model is
-/// transformed back to the units of `data`. Deterministic.
+/// the columns are standardised, k-means (KMeans, seeded with params.seed, stopped at a 1e-4 relative
+/// inertia gain) gives the initial clusters, the E-step uses Cholesky factors and log-sum-exp, the M-step
+/// adds the covariance regulariser, SQUAREM accelerates unless params.accelerate is false; the model is
+/// transformed back to the units of `data`. Deterministic. Rows are processed in the order of the first
+/// column (time, for the paper's data), which lets the E-step skip components far away in time; the result
+/// depends on the order of rows only through ties in that column. D = 4 runs on fixed-size types without
+/// allocating in the iterations; other D use dynamic-size Eigen types.
 /// @throws LearningError if k < 1, k > N, data has no column or a non-finite entry, or params are out of
 /// range (max_iterations < 0, tolerance or regularization negative or not finite, max_reseeds < 0).
 GmmFit FitGmm(const Eigen::Ref<const Eigen::MatrixXd>& data, int k, const GmmParams& params = {});

@@ -90,9 +90,18 @@ OperationSplit SplitOperations(const Trajectory& recording, const OperationSplit
     op.pick_pause_s[1] = timeline(pick.second);
     op.place_pause_s[0] = timeline(place.first);
     op.place_pause_s[1] = timeline(place.second);
+    // Algorithm 1 on the operation, with the locally normalised speed: normalised to the operation's own
+    // maximum instead, a short transport next to a long withdraw would never reach the threshold.
     const Trajectory piece = Slice(recording, op.first_sample, op.last_sample);
     if (piece.size() >= 4) {
-      op.segmentation = Segment(piece, params.segmentation);
+      const Eigen::Index len = op.last_sample - op.first_sample + 1;
+      const CubicSpline spline(timeline.segment(op.first_sample, len), v.segment(op.first_sample, len));
+      Eigen::VectorXd speed =
+          spline.Evaluate(UniformTimeline(timeline(op.first_sample), timeline(op.last_sample), params.segmentation.steps))
+              .col(0)
+              .cwiseMax(0.0);
+      speed /= std::max(speed.maxCoeff(), 1e-300);
+      op.segmentation = SegmentSpeed(speed, piece.duration(), params.segmentation);
     } else {
       op.segmentation.problem = "operation has fewer than 4 samples";
     }

@@ -143,11 +143,17 @@ Eigen::VectorXd NormalisedSquaredSpeed(const Trajectory& demonstration, const Se
 }
 
 Segmentation Segment(const Trajectory& demonstration, const SegmentationParams& params) {
+  return SegmentSpeed(NormalisedSquaredSpeed(demonstration, params), demonstration.duration(), params);
+}
+
+Segmentation SegmentSpeed(const Eigen::VectorXd& speed, double duration_s, const SegmentationParams& params) {
+  SKILL_THROW_UNLESS(speed.size() >= 10 && speed.allFinite(),
+                     "segmentation: a speed profile of " << speed.size() << " finite steps, at least 10 needed");
   Segmentation s;
-  s.speed = NormalisedSquaredSpeed(demonstration, params);
+  s.speed = speed;
   const Eigen::VectorXd& v = s.speed;
   const Eigen::Index m = v.size();
-  s.timeline_s = UniformTimeline(0.0, demonstration.duration(), m);
+  s.timeline_s = UniformTimeline(0.0, duration_s, m);
 
   // Line 8: local minima (interior; the first sample of a flat bottom).
   for (Eigen::Index i = 1; i + 1 < m; ++i) {
@@ -176,7 +182,9 @@ Segmentation Segment(const Trajectory& demonstration, const SegmentationParams& 
   // lies in the initial rest, next to t_start). The reading that segments correctly tests what the rule
   // means: the first intersection is deleted when it is a rising one (the hand sets off), so the start
   // point stays the first segment point; a recording that starts in motion keeps its first (falling) one.
+  Eigen::Index onset = -1;  // the deleted rising intersection: the hand sets off from its initial rest
   if (crossings.front().rising) {
+    onset = crossings.front().index;
     crossings.erase(crossings.begin());
     s.first_intersection_deleted = true;
   }
@@ -223,14 +231,30 @@ Segmentation Segment(const Trajectory& demonstration, const SegmentationParams& 
     const Eigen::Index int_last = crossings.back().index, index_last = s.chosen.back();
     withdraw_end = int_last > index_last ? int_last : index_last;
   }
+  Eigen::Index approach_start = 0;
+  if (params.refine_boundaries) {
+    // A rest before the approach or after the withdraw is no part of either movement: the phases start
+    // where the hand sets off and end where it comes to rest, like the internal boundaries.
+    auto level = [&](Eigen::Index lo, Eigen::Index hi) {
+      return params.rest_fraction * v.segment(lo, hi - lo + 1).maxCoeff();
+    };
+    if (onset >= 0) {
+      approach_start = static_cast<Eigen::Index>(
+          std::lround(LevelCrossing(v, onset, 0, level(onset, crossings[0].index), 0.0)));
+    }
+    if (crossings.size() >= 5 && !crossings[4].rising) {
+      withdraw_end = static_cast<Eigen::Index>(std::lround(LevelCrossing(
+          v, crossings[4].index, m - 1, level(crossings[3].index, crossings[4].index), static_cast<double>(withdraw_end))));
+    }
+  }
   // A pause may be a single step (the hand turns round at once): then one phase ends where the next starts.
-  if (!(first <= second && second < third && third <= fourth && fourth < withdraw_end)) {
+  if (!(approach_start < first && first <= second && second < third && third <= fourth && fourth < withdraw_end)) {
     std::ostringstream why;
     why << "phase switches out of order (" << first << ", " << second << ", " << third << ", " << fourth
         << ", end " << withdraw_end << ")";
     return fail(why.str());
   }
-  s.phases[0] = MakeSpan(Phase::kApproachPick, 0, first, s.timeline_s);
+  s.phases[0] = MakeSpan(Phase::kApproachPick, approach_start, first, s.timeline_s);
   s.phases[1] = MakeSpan(Phase::kArrivePlace, second, third, s.timeline_s);
   s.phases[2] = MakeSpan(Phase::kWithdraw, fourth, withdraw_end, s.timeline_s);
   s.ok = true;

@@ -39,8 +39,9 @@ struct SegmentationParams {
   /// speed is hand quiver and tracker noise, so where its minima fall is chance (a pause may hold one
   /// minimum, which then ends one phase and starts the next). With refinement each boundary moves to
   /// where the speed enters (or leaves) the rest band: below `rest_fraction` of the adjacent movement's
-  /// peak squared speed, searched between the intersection and the far end of the pause. Off reproduces
-  /// the paper's Algorithm 1 exactly.
+  /// peak squared speed, searched between the intersection and the far end of the pause. A rest before
+  /// the approach or after the withdraw is trimmed the same way (the approach starts where the hand sets
+  /// off, the withdraw ends where it comes to rest). Off reproduces the paper's Algorithm 1 exactly.
   bool refine_boundaries = true;
   double rest_fraction = 0.006;
 };
@@ -73,6 +74,11 @@ struct Segmentation {
 /// Algorithm 1 on one demonstration. Never throws on a recording that cannot be segmented: `ok` is false
 /// and `problem` says why. Throws LearningError on invalid input (see ValidateTrajectory).
 Segmentation Segment(const Trajectory& demonstration, const SegmentationParams& params = {});
+
+/// Lines 7-25 of Algorithm 1 on a squared-speed profile already normalised to [0, 1] on its timeline of
+/// `duration_s` seconds (Segment computes it with NormalisedSquaredSpeed; the operation splitter passes a
+/// locally normalised one).
+Segmentation SegmentSpeed(const Eigen::VectorXd& speed, double duration_s, const SegmentationParams& params = {});
 
 /// Throws LearningError naming `what` and the problem unless `Segment` succeeded.
 Segmentation SegmentOrThrow(const Trajectory& demonstration, const SegmentationParams& params = {},

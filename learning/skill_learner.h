@@ -26,6 +26,10 @@ struct SkillLearningParams {
   int k_max = 10;
   DmpParams dmp;
   int fixed_basis_count = 10;  ///< the paper's fixed count, learned too for the report
+  /// Steps at which the GMR reference of each phase is evaluated (paper eq. 5-7 give it as a function of
+  /// time, so its resolution is free). 0 keeps the length after DTW, as the paper does; the default gives
+  /// the DMP a reference fine enough to learn a short phase (a 1.4 s withdraw is ~20 steps after DTW).
+  Eigen::Index reference_steps = 100;
 };
 
 /// One learned phase: its GMM, the GMR reference and the DMP learned on it.

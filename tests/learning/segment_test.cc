@@ -33,7 +33,7 @@ TEST(SegmentTest, CleanDemonstrationAtTruth) {
     ASSERT_TRUE(s.ok) << s.problem;
     const auto b = Boundaries(s);
     for (int k = 0; k < 4; ++k) EXPECT_NEAR(b[k], d.truth.NormalisedBoundary(k), 2.0) << "boundary " << k;
-    EXPECT_EQ(s.phases[0].start_index, 0);
+    EXPECT_NEAR(s.phases[0].start_index, d.truth.NormalisedTime(d.truth.motion_start_s), 3.0);  // not one of the four boundaries the bar is on
     for (const PhaseSpan& p : s.phases) {
       EXPECT_LT(p.start_index, p.end_index);
       EXPECT_NEAR(p.start_s, d.trajectory.duration() * p.start_index / 99.0, 1e-12);

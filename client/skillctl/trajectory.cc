@@ -1,0 +1,395 @@
+// The offline trajectory commands: segment, split, learn, rollout, task.
+#include <cstdio>
+#include <fstream>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "client/skillctl/commands.h"
+#include "client/trajectory_io.h"
+#include "learning/error.h"
+#include "learning/operations.h"
+#include "learning/segment.h"
+#include "learning/skill_learner.h"
+#include "proto/codec/skill_codec.h"
+
+namespace skill::skillctl {
+namespace {
+
+using learning::Phase;
+using learning::PhaseName;
+
+// Options shared by every command that reads recordings.
+struct InputOptions {
+  std::vector<std::string> files;
+  std::string format = "csv";
+  std::string column = "right-wrist";
+  double rate_hz = 15.0;
+
+  client::ReadOptions Read() const {
+    client::ReadOptions r;
+    if (format == "csv") {
+      r.format = client::ReadOptions::Format::kCsv;
+    } else if (format == "human-assembly") {
+      r.format = client::ReadOptions::Format::kHumanAssembly;
+    } else {
+      throw client::InputError("--format: unknown format '" + format + "' (expected csv or human-assembly)");
+    }
+    r.column = column;
+    r.rate_hz = rate_hz;
+    return r;
+  }
+};
+
+void AddInputOptions(CLI::App* cmd, InputOptions* in) {
+  cmd->add_option("files", in->files, "recordings (CSV with header t,x,y,z)")->required();
+  cmd->add_option("--format", in->format, "csv or human-assembly")->capture_default_str();
+  cmd->add_option("--column", in->column, "human-assembly joint: right-wrist, left-wrist, ...")->capture_default_str();
+  cmd->add_option("--rate", in->rate_hz, "sampling rate in Hz (timestamps of human-assembly files)")
+      ->capture_default_str();
+}
+
+std::vector<learning::Trajectory> ReadAll(const InputOptions& in) {
+  std::vector<learning::Trajectory> out;
+  for (const std::string& f : in.files) out.push_back(client::ReadTrajectory(f, in.Read()));
+  return out;
+}
+
+nlohmann::json SpanJson(const learning::PhaseSpan& s) {
+  return {{"name", PhaseName(s.phase)}, {"start_index", s.start_index}, {"end_index", s.end_index},
+          {"start_s", s.start_s}, {"end_s", s.end_s}};
+}
+
+std::string Join(const std::vector<Eigen::Index>& v) {
+  std::ostringstream o;
+  for (std::size_t i = 0; i < v.size(); ++i) o << (i ? " " : "") << v[i];
+  return o.str();
+}
+
+void WriteFile(const std::string& path, const std::string& text) {
+  std::ofstream f(path, std::ios::binary);
+  f << text;
+  f.close();
+  if (!f) throw client::InputError(path + ": cannot write");
+}
+
+std::string ReadFile(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) throw client::InputError(path + ": cannot open");
+  std::ostringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+learning::SkillModel LoadSkill(const std::string& path) {
+  v1::Skill proto;
+  codec::ParseJson(ReadFile(path), &proto, path);
+  try {
+    return codec::DecodeSkill(proto);
+  } catch (const learning::LearningError& e) {
+    throw client::InputError(path + ": " + e.what());
+  }
+}
+
+void PrintTrajectory(const learning::Trajectory& tr, bool csv) {
+  if (csv) std::printf("t,x,y,z\n");
+  for (Eigen::Index i = 0; i < tr.size(); ++i) {
+    if (csv) {
+      std::printf("%.6f,%.9f,%.9f,%.9f\n", tr.t(i), tr.x(i, 0), tr.x(i, 1), tr.x(i, 2));
+    } else {
+      std::printf("%9.4f s  %10.5f %10.5f %10.5f m\n", tr.t(i), tr.x(i, 0), tr.x(i, 1), tr.x(i, 2));
+    }
+  }
+}
+
+// ---- segment ----------------------------------------------------------------------------------------
+
+struct SegmentOptions {
+  InputOptions in;
+  bool json = false;
+  bool zcv = false;
+  double threshold = 0.1;
+};
+
+void RunSegment(const SegmentOptions& o) {
+  learning::SegmentationParams params;
+  params.rate_hz = o.in.rate_hz;
+  params.threshold = o.threshold;
+  nlohmann::json out;
+  out["method"] = o.zcv ? "zcv" : "algorithm-1";
+  out["demos"] = nlohmann::json::array();
+  for (const std::string& file : o.in.files) {
+    const learning::Trajectory tr = client::ReadTrajectory(file, o.in.Read());
+    nlohmann::json demo;
+    demo["source"] = file;
+    demo["samples"] = tr.size();
+    demo["duration_s"] = tr.duration();
+    demo["phases"] = nlohmann::json::array();
+    if (o.zcv) {
+      const learning::ZcvSegmentation z = learning::SegmentZcv(tr, params);
+      if (!z.ok) throw client::InputError(file + ": cannot segment (ZCV): " + z.problem);
+      for (const auto& p : z.phases) demo["phases"].push_back(SpanJson(p));
+      demo["rising_edges"] = z.rising_edges;
+      demo["falling_edges"] = z.falling_edges;
+    } else {
+      const learning::Segmentation s = learning::SegmentOrThrow(tr, params, file.c_str());
+      for (const auto& p : s.phases) demo["phases"].push_back(SpanJson(p));
+      demo["local_minima"] = s.local_minima;
+      demo["eliminated_minima"] = s.eliminated_minima;
+      demo["intersections"] = s.intersections;
+      demo["first_intersection_deleted"] = s.first_intersection_deleted;
+      demo["chosen"] = s.chosen;
+      if (!o.json) {
+        std::printf("%s: %lld samples, %.2f s\n  minima %s | eliminated %s | intersections %s%s | chosen %s\n",
+                    file.c_str(), static_cast<long long>(tr.size()), tr.duration(), Join(s.minima).c_str(),
+                    Join(s.eliminated_minima).c_str(), Join(s.intersections).c_str(),
+                    s.first_intersection_deleted ? " (first deleted)" : "", Join(s.chosen).c_str());
+      }
+    }
+    if (!o.json) {
+      for (const auto& p : demo["phases"]) {
+        std::printf("  %-13s steps %3d..%3d   %6.3f..%6.3f s\n", p["name"].get<std::string>().c_str(),
+                    p["start_index"].get<int>(), p["end_index"].get<int>(), p["start_s"].get<double>(),
+                    p["end_s"].get<double>());
+      }
+    }
+    out["demos"].push_back(std::move(demo));
+  }
+  if (o.json) std::printf("%s\n", out.dump(2).c_str());
+}
+
+// ---- split ------------------------------------------------------------------------------------------
+
+struct SplitOptions {
+  InputOptions in;
+  bool json = false;
+};
+
+void RunSplit(const SplitOptions& o) {
+  learning::OperationSplitParams params;
+  params.segmentation.rate_hz = o.in.rate_hz;
+  nlohmann::json out;
+  out["recordings"] = nlohmann::json::array();
+  for (const std::string& file : o.in.files) {
+    const learning::Trajectory tr = client::ReadTrajectory(file, o.in.Read());
+    const learning::OperationSplit split = learning::SplitOperations(tr, params);
+    nlohmann::json rec;
+    rec["source"] = file;
+    rec["samples"] = tr.size();
+    rec["duration_s"] = tr.duration();
+    rec["pauses"] = split.pauses.size();
+    rec["operations"] = nlohmann::json::array();
+    int segmented = 0;
+    for (std::size_t k = 0; k < split.operations.size(); ++k) {
+      const learning::Operation& op = split.operations[k];
+      nlohmann::json j;
+      j["operation"] = k + 1;
+      j["first_sample"] = op.first_sample;
+      j["last_sample"] = op.last_sample;
+      j["start_s"] = op.start_s;
+      j["end_s"] = op.end_s;
+      j["segmented"] = op.segmentation.ok;
+      if (op.segmentation.ok) {
+        ++segmented;
+        j["phases"] = nlohmann::json::array();
+        for (const auto& p : op.segmentation.phases) j["phases"].push_back(SpanJson(p));
+      } else {
+        j["problem"] = op.segmentation.problem;
+      }
+      rec["operations"].push_back(std::move(j));
+    }
+    if (!o.json) {
+      std::printf("%s: %lld samples, %.1f s: %zu pauses, %zu operations, %d segmented into three phases\n",
+                  file.c_str(), static_cast<long long>(tr.size()), tr.duration(), split.pauses.size(),
+                  split.operations.size(), segmented);
+    }
+    out["recordings"].push_back(std::move(rec));
+  }
+  if (o.json) std::printf("%s\n", out.dump(2).c_str());
+}
+
+// ---- learn ------------------------------------------------------------------------------------------
+
+struct LearnOptions {
+  InputOptions in;
+  std::string out;
+  std::string name = "skill";
+  bool json = false;
+  int basis = 0;
+  std::uint64_t seed = 1;
+};
+
+void PrintReport(const learning::SkillModel& m, const std::vector<std::string>& files) {
+  std::printf("Learned a three-phase skill from %zu demonstrations\n", files.size());
+  std::printf("Segmentation (steps of 100):\n");
+  for (std::size_t i = 0; i < files.size(); ++i) {
+    const auto& ph = m.segmentations[i].phases;
+    std::printf("  %-28s approach-pick 0..%lld  arrive-place %lld..%lld  withdraw %lld..%lld\n",
+                files[i].c_str(), static_cast<long long>(ph[0].end_index), static_cast<long long>(ph[1].start_index),
+                static_cast<long long>(ph[1].end_index), static_cast<long long>(ph[2].start_index),
+                static_cast<long long>(ph[2].end_index));
+  }
+  std::printf("Phases:\n");
+  for (Phase p : learning::kPhases) {
+    const learning::Primitive& pr = m.primitive(p);
+    const auto& sel = pr.selection;
+    double best_bic = 0.0;
+    for (std::size_t k = 0; k < sel.ks.size(); ++k) {
+      if (sel.ks[k] == sel.k) best_bic = sel.bic[k];
+    }
+    std::printf("  %-13s %5.2f s, %3lld steps after DTW, K = %d (BIC %.1f), DMP %d basis functions: "
+                "reproduction %.3f%% of range (%.2f mm); fixed %d: %.3f%%\n",
+                PhaseName(p), pr.duration_s, static_cast<long long>(pr.aligned_steps), sel.k, best_bic,
+                pr.dmp.basis_count(), 100.0 * pr.reproduction.fraction_of_range, 1000.0 * pr.reproduction.max_abs_m,
+                m.params.fixed_basis_count, 100.0 * pr.reproduction_fixed.fraction_of_range);
+  }
+  std::printf("Timings:");
+  double total = 0.0;
+  for (const auto& t : m.timings) {
+    std::printf(" %s %.2f ms", t.stage.c_str(), 1000.0 * t.seconds);
+    total += t.seconds;
+  }
+  std::printf(" (total %.2f ms)\n", 1000.0 * total);
+}
+
+void RunLearn(const LearnOptions& o) {
+  const std::vector<learning::Trajectory> demos = ReadAll(o.in);
+  learning::SkillLearningParams params;
+  params.segmentation.rate_hz = o.in.rate_hz;
+  params.dmp.basis_count = o.basis;
+  params.gmm.seed = o.seed;
+  const learning::SkillModel model = learning::LearnSkill(demos, params, o.in.files);
+  const v1::Skill proto = codec::EncodeSkill(model, o.name, o.in.files);
+  WriteFile(o.out, codec::ToJson(proto) + "\n");
+  if (o.json) {
+    std::printf("%s\n", codec::ToJson(proto.report()).c_str());
+  } else {
+    PrintReport(model, o.in.files);
+    std::printf("Wrote %s\n", o.out.c_str());
+  }
+}
+
+// ---- rollout ----------------------------------------------------------------------------------------
+
+struct RolloutOptions {
+  std::string skill;
+  std::string phase;
+  std::string start, goal;
+  double dt = 1.0 / 15.0;
+  double duration = 0.0;
+  bool csv = false;
+};
+
+void RunRollout(const RolloutOptions& o) {
+  const learning::SkillModel m = LoadSkill(o.skill);
+  const Phase phase = learning::ParsePhase(o.phase);
+  if (!(o.dt > 0.0)) throw client::InputError("--dt: " + std::to_string(o.dt) + ", must be > 0");
+  const learning::Trajectory tr = learning::GeneratePhase(m, phase, client::ParseVector3(o.start, "--start"),
+                                                          client::ParseVector3(o.goal, "--goal"), o.dt, o.duration);
+  PrintTrajectory(tr, o.csv);
+}
+
+// ---- task -------------------------------------------------------------------------------------------
+
+struct TaskOptions {
+  std::string skill;
+  std::string initial, final_point;
+  std::vector<std::string> picks, places;
+  double dt = 1.0 / 15.0;
+  bool csv = false;
+  bool json = false;
+};
+
+void RunTask(const TaskOptions& o) {
+  const learning::SkillModel m = LoadSkill(o.skill);
+  if (o.picks.size() != o.places.size()) {
+    throw client::InputError("--pick given " + std::to_string(o.picks.size()) + " times but --place " +
+                             std::to_string(o.places.size()) + " times; give one of each per operation");
+  }
+  if (!(o.dt > 0.0)) throw client::InputError("--dt: " + std::to_string(o.dt) + ", must be > 0");
+  learning::TaskPoints pts;
+  pts.initial = client::ParseVector3(o.initial, "--initial");
+  pts.final_point = client::ParseVector3(o.final_point, "--final");
+  for (std::size_t i = 0; i < o.picks.size(); ++i) {
+    pts.operations.emplace_back(client::ParseVector3(o.picks[i], "--pick"), client::ParseVector3(o.places[i], "--place"));
+  }
+  const learning::TaskTrajectory task = learning::GenerateTask(m, pts, o.dt);
+  if (o.json) {
+    nlohmann::json j;
+    j["points"] = nlohmann::json::array();
+    for (Eigen::Index i = 0; i < task.trajectory.size(); ++i) {
+      j["points"].push_back({{"t", task.trajectory.t(i)},
+                             {"position", {task.trajectory.x(i, 0), task.trajectory.x(i, 1), task.trajectory.x(i, 2)}}});
+    }
+    j["segments"] = nlohmann::json::array();
+    for (const auto& s : task.segments) {
+      j["segments"].push_back({{"operation", s.operation}, {"phase", PhaseName(s.phase)}, {"first_row", s.first_row},
+                               {"last_row", s.last_row}});
+    }
+    j["gripper"] = nlohmann::json::array();
+    for (const auto& g : task.gripper) {
+      j["gripper"].push_back({{"t", g.t}, {"action", g.action == learning::GripperAction::kClose ? "close" : "open"},
+                              {"operation", g.operation}});
+    }
+    std::printf("%s\n", j.dump(2).c_str());
+    return;
+  }
+  PrintTrajectory(task.trajectory, o.csv);
+}
+
+}  // namespace
+
+void AddTrajectoryCommands(CLI::App& app) {
+  auto seg = std::make_shared<SegmentOptions>();
+  CLI::App* s = app.add_subcommand("segment", "Segment demonstrations into approach-pick, arrive-place, withdraw");
+  AddInputOptions(s, &seg->in);
+  s->add_flag("--json", seg->json, "print one JSON object");
+  s->add_flag("--zcv", seg->zcv, "use the ZCV-like baseline of the paper's section 4.1");
+  s->add_option("--threshold", seg->threshold, "theta on the normalised squared speed")->capture_default_str();
+  s->callback([seg] { RunSegment(*seg); });
+
+  auto split = std::make_shared<SplitOptions>();
+  CLI::App* sp = app.add_subcommand("split", "Split long multi-operation recordings into pick-and-place operations");
+  AddInputOptions(sp, &split->in);
+  sp->add_flag("--json", split->json, "print one JSON object");
+  sp->callback([split] { RunSplit(*split); });
+
+  auto learn = std::make_shared<LearnOptions>();
+  CLI::App* l = app.add_subcommand("learn", "Learn a three-phase skill (GMM-GMR + DMP) from demonstrations");
+  AddInputOptions(l, &learn->in);
+  l->add_option("--out", learn->out, "where to write the skill (protobuf JSON of skill.v1.Skill)")->required();
+  l->add_option("--name", learn->name, "skill name")->capture_default_str();
+  l->add_option("--basis", learn->basis, "DMP basis functions; 0 chooses them from the data (paper: 10)")
+      ->capture_default_str();
+  l->add_option("--seed", learn->seed, "seed of the k-means initialisation")->capture_default_str();
+  l->add_flag("--json", learn->json, "print the learning report as JSON");
+  l->callback([learn] { RunLearn(*learn); });
+
+  auto roll = std::make_shared<RolloutOptions>();
+  CLI::App* r = app.add_subcommand("rollout", "Generate one phase of a learned skill to a new start and goal");
+  r->add_option("skill", roll->skill, "SKILL.json")->required();
+  r->add_option("--phase", roll->phase, "approach-pick, arrive-place or withdraw")->required();
+  r->add_option("--start", roll->start, "start X,Y,Z in metres")->required();
+  r->add_option("--goal", roll->goal, "goal X,Y,Z in metres")->required();
+  r->add_option("--dt", roll->dt, "sample period in seconds")->capture_default_str();
+  r->add_option("--duration", roll->duration, "duration in seconds (default: as demonstrated)");
+  r->add_flag("--csv", roll->csv, "print CSV t,x,y,z");
+  r->callback([roll] { RunRollout(*roll); });
+
+  auto task = std::make_shared<TaskOptions>();
+  CLI::App* t = app.add_subcommand("task", "Generate a whole multi-operation task trajectory");
+  t->add_option("skill", task->skill, "SKILL.json")->required();
+  t->add_option("--initial", task->initial, "initial point X,Y,Z")->required();
+  t->add_option("--pick", task->picks, "pick point X,Y,Z, once per operation")->required();
+  t->add_option("--place", task->places, "place point X,Y,Z, once per operation")->required();
+  t->add_option("--final", task->final_point, "final point X,Y,Z")->required();
+  t->add_option("--dt", task->dt, "sample period in seconds")->capture_default_str();
+  t->add_flag("--csv", task->csv, "print CSV t,x,y,z");
+  t->add_flag("--json", task->json, "print points, segments and gripper events as JSON");
+  t->callback([task] { RunTask(*task); });
+}
+
+}  // namespace skill::skillctl

@@ -1,0 +1,185 @@
+#include "learning/skill_learner.h"
+
+#include <chrono>
+#include <cmath>
+
+#include "learning/error.h"
+
+namespace skill::learning {
+namespace {
+
+class Stopwatch {
+ public:
+  double Lap() {
+    const auto now = std::chrono::steady_clock::now();
+    const double s = std::chrono::duration<double>(now - last_).count();
+    last_ = now;
+    return s;
+  }
+
+ private:
+  std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
+};
+
+std::string NameOf(const std::vector<std::string>& names, std::size_t i) {
+  return i < names.size() ? names[i] : "demonstration " + std::to_string(i + 1);
+}
+
+}  // namespace
+
+void SkillModel::CheckInvariants() const {
+  for (Phase phase : kPhases) {
+    const Primitive& p = primitive(phase);
+    SKILL_THROW_UNLESS(p.phase == phase, "skill: primitive " << static_cast<int>(phase) << " holds phase "
+                                                             << PhaseName(p.phase) << ", expected "
+                                                             << PhaseName(phase));
+    try {
+      p.gmm().CheckInvariants();
+      p.dmp.CheckInvariants();
+    } catch (const LearningError& e) {
+      SKILL_THROW_UNLESS(false, "skill: phase " << PhaseName(phase) << ": " << e.what());
+    }
+    SKILL_THROW_UNLESS(p.gmr.t.size() >= 2 && p.gmr.mean.rows() == p.gmr.t.size() &&
+                           p.gmr.covariance.size() == static_cast<std::size_t>(p.gmr.t.size()),
+                       "skill: phase " << PhaseName(phase) << ": GMR reference of " << p.gmr.t.size()
+                                       << " steps with " << p.gmr.mean.rows() << " means and "
+                                       << p.gmr.covariance.size() << " covariances");
+    SKILL_THROW_UNLESS(p.gmr.mean.allFinite(), "skill: phase " << PhaseName(phase) << ": GMR mean not finite");
+    SKILL_THROW_UNLESS(p.duration_s > 0.0 && std::isfinite(p.duration_s),
+                       "skill: phase " << PhaseName(phase) << ": duration " << p.duration_s << " s");
+  }
+}
+
+SkillModel LearnSkill(const std::vector<Trajectory>& demonstrations, const SkillLearningParams& params,
+                      const std::vector<std::string>& names) {
+  SKILL_THROW_UNLESS(demonstrations.size() >= 2,
+                     "learning needs at least 2 demonstrations, got " << demonstrations.size());
+  SKILL_THROW_UNLESS(params.preprocess.steps == params.segmentation.steps,
+                     "preprocessing resamples to " << params.preprocess.steps << " steps but segmentation to "
+                                                   << params.segmentation.steps << "; they must agree");
+  SkillModel skill;
+  skill.params = params;
+  Stopwatch watch;
+
+  // Paper 2.1-2.2: segment each recording, preprocess it, cut it into its three phases.
+  std::array<std::vector<Positions>, 3> phase_data;
+  std::array<double, 3> duration_sum{0.0, 0.0, 0.0};
+  for (std::size_t i = 0; i < demonstrations.size(); ++i) {
+    const std::string name = NameOf(names, i);
+    const Trajectory& demo = demonstrations[i];
+    ValidateTrajectory(demo, 4, name.c_str());
+    skill.segmentations.push_back(SegmentOrThrow(demo, params.segmentation, name.c_str()));
+    skill.durations_s.push_back(demo.duration());
+    skill.samples.push_back(demo.size());
+  }
+  skill.timings.push_back({"segment", watch.Lap()});
+  for (std::size_t i = 0; i < demonstrations.size(); ++i) {
+    const Trajectory pre = Preprocess(demonstrations[i], params.preprocess);
+    for (const PhaseSpan& span : skill.segmentations[i].phases) {
+      const int p = static_cast<int>(span.phase);
+      phase_data[p].push_back(ExtractPhase(pre, span).x);
+      duration_sum[p] += span.end_s - span.start_s;
+    }
+  }
+  skill.timings.push_back({"preprocess", watch.Lap()});
+
+  double align_s = 0.0, gmm_s = 0.0, gmr_s = 0.0, dmp_s = 0.0;
+  for (Phase phase : kPhases) {
+    const int p = static_cast<int>(phase);
+    Primitive& prim = skill.primitives[p];
+    prim.phase = phase;
+    prim.duration_s = duration_sum[p] / static_cast<double>(demonstrations.size());
+
+    // Paper 2.3: DTW to one length, then a GMM over (t, x, y, z) with K by BIC, and GMR.
+    const DtwAlignment alignment = AlignDtw(phase_data[p], params.dtw);
+    const Eigen::Index steps = alignment.length();
+    prim.aligned_steps = steps;
+    const Eigen::VectorXd t = UniformTimeline(0.0, prim.duration_s, steps);
+    Eigen::MatrixXd data(steps * static_cast<Eigen::Index>(alignment.aligned.size()), 4);
+    for (std::size_t d = 0; d < alignment.aligned.size(); ++d) {
+      auto block = data.middleRows(static_cast<Eigen::Index>(d) * steps, steps);
+      block.col(0) = t;
+      block.rightCols(3) = alignment.aligned[d];
+    }
+    align_s += watch.Lap();
+    prim.selection = SelectGmmByBic(data, params.k_min, params.k_max, params.gmm);
+    gmm_s += watch.Lap();
+    prim.gmr = Gmr(prim.gmm(), params.reference_steps > 0
+                                   ? UniformTimeline(0.0, prim.duration_s, params.reference_steps)
+                                   : t);
+    gmr_s += watch.Lap();
+
+    // Paper 2.4: DMP on the GMR reference; the paper's fixed basis count learned too, for the report.
+    prim.dmp = LearnDmp(prim.gmr.t, prim.gmr.mean, params.dmp);
+    prim.reproduction = MeasureReproduction(prim.dmp, prim.gmr.t, prim.gmr.mean);
+    DmpParams fixed = params.dmp;
+    fixed.basis_count = params.fixed_basis_count;
+    prim.reproduction_fixed = MeasureReproduction(LearnDmp(prim.gmr.t, prim.gmr.mean, fixed), prim.gmr.t,
+                                                  prim.gmr.mean);
+    dmp_s += watch.Lap();
+  }
+  skill.timings.push_back({"align", align_s});
+  skill.timings.push_back({"gmm", gmm_s});
+  skill.timings.push_back({"gmr", gmr_s});
+  skill.timings.push_back({"dmp", dmp_s});
+  skill.CheckInvariants();
+  return skill;
+}
+
+Trajectory GeneratePhase(const SkillModel& skill, Phase phase, const Eigen::Vector3d& start,
+                         const Eigen::Vector3d& goal, double dt, double duration) {
+  return Rollout(skill.primitive(phase).dmp, start, goal, dt, duration);
+}
+
+TaskTrajectory GenerateTask(const SkillModel& skill, const TaskPoints& points, double dt) {
+  SKILL_THROW_UNLESS(!points.operations.empty(), "task: no operations");
+  SKILL_THROW_UNLESS(points.initial.allFinite() && points.final_point.allFinite(),
+                     "task: initial or final point not finite");
+  TaskTrajectory task;
+  std::vector<Eigen::VectorXd> times;
+  std::vector<Positions> pieces;
+  Eigen::Index rows = 0;
+  double clock = 0.0;
+  // The first operation starts at the initial point; each later one where the previous withdraw ended.
+  Eigen::Vector3d current = points.initial;
+  for (std::size_t i = 0; i < points.operations.size(); ++i) {
+    const auto& [pick, place] = points.operations[i];
+    SKILL_THROW_UNLESS(pick.allFinite() && place.allFinite(),
+                       "task: operation " << i + 1 << ": pick or place point not finite");
+    const std::array<std::pair<Eigen::Vector3d, Eigen::Vector3d>, 3> legs = {
+        std::make_pair(current, pick), std::make_pair(pick, place), std::make_pair(place, points.final_point)};
+    for (Phase phase : kPhases) {
+      const auto& [from, to] = legs[static_cast<int>(phase)];
+      const DmpModel& dmp = skill.primitive(phase).dmp;
+      Trajectory piece;
+      if (dt > 0.0) {
+        piece = Rollout(dmp, from, to, dt);
+      } else {
+        piece.t = UniformTimeline(0.0, dmp.tau, dmp.samples);
+        RolloutInto(dmp, from, to, dmp.samples, dmp.tau, &piece.x);
+      }
+      const Eigen::Index skip = pieces.empty() ? 0 : 1;  // repeats the previous phase's last sample
+      const Eigen::Index keep = piece.size() - skip;
+      const int operation = static_cast<int>(i) + 1;
+      task.segments.push_back({operation, phase, rows - (skip ? 1 : 0), rows + keep - 1});
+      times.push_back((piece.t.tail(keep).array() + clock).matrix());
+      pieces.push_back(piece.x.bottomRows(keep));
+      rows += keep;
+      clock += piece.t(piece.size() - 1);
+      if (phase == Phase::kApproachPick) task.gripper.push_back({clock, GripperAction::kClose, operation});
+      if (phase == Phase::kArrivePlace) task.gripper.push_back({clock, GripperAction::kOpen, operation});
+    }
+    current = points.final_point;
+  }
+  task.trajectory.t.resize(rows);
+  task.trajectory.x.resize(rows, 3);
+  Eigen::Index at = 0;
+  for (std::size_t k = 0; k < pieces.size(); ++k) {
+    task.trajectory.t.segment(at, times[k].size()) = times[k];
+    task.trajectory.x.middleRows(at, pieces[k].rows()) = pieces[k];
+    at += pieces[k].rows();
+  }
+  return task;
+}
+
+}  // namespace skill::learning
