@@ -12,7 +12,7 @@ function(skill_add_test_program name folder)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
 endfunction()
 
-skill_add_test_program(learning_tests learning skill::learning skill::sim)
+skill_add_test_program(learning_tests learning skill::learning skill::sim skill::proto_codec)
 skill_add_test_program(sim_tests sim skill::sim)
 skill_add_test_program(client_tests client skill::client_io skill::learning skill::sim)
 add_dependencies(client_tests skillctl)

@@ -1,0 +1,172 @@
+#include "learning/skill_learner.h"
+
+#include <cmath>
+
+#include <gtest/gtest.h>
+
+#include "learning/error.h"
+#include "learning/evaluation.h"
+#include "learning/metrics.h"
+#include "proto/codec/skill_codec.h"
+#include "sim/demonstrator.h"
+#include "sim/evaluation.h"
+#include "tests/test_util.h"
+
+namespace skill::learning {
+namespace {
+
+using skill::testing::MatrixNear;
+
+std::vector<Trajectory> Demos(int count, std::uint64_t seed) {
+  std::vector<Trajectory> out;
+  for (const auto& d : sim::SimulateDemonstrations(count, seed)) out.push_back(d.trajectory);
+  return out;
+}
+
+const SkillModel& Learned() {
+  static const SkillModel skill = LearnSkill(Demos(10, 1001));
+  return skill;
+}
+
+// Verifies the acceptance figure on DMP reproduction: with the basis count chosen from the data, each
+// phase's DMP reproduces its GMR reference within 1% of the motion's range (the paper's fixed 10 is
+// learned too and reported, not required).
+TEST(SkillLearnerTest, ReproducesGmrWithinOnePercent) {
+  for (std::uint64_t seed : {1001u, 7u, 99u}) {
+    const SkillModel skill = seed == 1001u ? Learned() : LearnSkill(Demos(10, seed));
+    for (Phase p : kPhases) {
+      const Primitive& pr = skill.primitive(p);
+      EXPECT_LT(pr.reproduction.fraction_of_range, 0.01) << PhaseName(p) << " seed " << seed;
+      EXPECT_GT(pr.reproduction_fixed.fraction_of_range, 0.0);
+      EXPECT_GE(pr.selection.k, 1);
+      EXPECT_LE(pr.selection.k, 10);
+      EXPECT_EQ(pr.gmr.mean.rows(), 100);
+    }
+  }
+}
+
+// Verifies the acceptance figure on generalisation: over 100 new initial, pick, place and final points
+// within 5 cm of the demonstrated ones, each phase's mean similarity (eq. 13) to its GMR reference is at
+// least 0.95 and its smoothness (eq. 14) at most 1.2 times the reference's own, in every draw.
+TEST(SkillLearnerTest, GeneralisesSimilarAndSmooth) {
+  const auto stats = sim::EvaluateGeneralisation(Learned(), skill::testing::PropertyCount(100),
+                                                 skill::testing::PropertySeed(2001));
+  for (Phase p : kPhases) {
+    const sim::PhaseStatistics& s = stats[static_cast<int>(p)];
+    EXPECT_GE(s.mean_similarity, 0.95) << PhaseName(p);
+    EXPECT_LE(s.max_smoothness_ratio, 1.2) << PhaseName(p);
+    // The DMP keeps the demonstrated shape better than the straight quintic.
+    EXPECT_GT(s.mean_similarity, s.mean_quintic_similarity) << PhaseName(p);
+  }
+}
+
+// Verifies that a rollout to the demonstrated start and goal reproduces the reference, and that every
+// phase starts where it is asked to and ends at its goal.
+TEST(SkillLearnerTest, PhasesReachTheirPoints) {
+  const Eigen::Vector3d a(0.16, -0.29, 0.14), b(0.31, -0.12, 0.03), c(0.27, 0.16, 0.06), d(0.14, 0.31, 0.16);
+  for (Phase p : kPhases) {
+    const Eigen::Vector3d& from = p == Phase::kApproachPick ? a : p == Phase::kArrivePlace ? b : c;
+    const Eigen::Vector3d& to = p == Phase::kApproachPick ? b : p == Phase::kArrivePlace ? c : d;
+    const Trajectory tr = GeneratePhase(Learned(), p, from, to, 0.01);
+    EXPECT_TRUE(MatrixNear(tr.x.row(0).transpose(), from, 1e-12)) << PhaseName(p);
+    EXPECT_LT((tr.x.bottomRows(1).transpose() - to).norm(), 1e-3) << PhaseName(p);
+    EXPECT_NEAR(tr.t(tr.size() - 1), Learned().primitive(p).dmp.tau, 0.01);
+  }
+}
+
+// Verifies the task generator: phases in task order, continuous where they meet, gripper closing at
+// each pick point and opening at each place point, times increasing.
+TEST(SkillLearnerTest, GeneratesWholeTask) {
+  TaskPoints pts;
+  pts.initial = Eigen::Vector3d(0.15, -0.3, 0.15);
+  pts.final_point = Eigen::Vector3d(0.15, 0.3, 0.15);
+  for (int i = 0; i < 4; ++i) {
+    pts.operations.emplace_back(Eigen::Vector3d(0.30 + 0.01 * i, -0.14 + 0.03 * i, 0.03),
+                                Eigen::Vector3d(0.28 - 0.01 * i, 0.15 + 0.01 * i, 0.05));
+  }
+  for (double dt : {0.02, 0.0}) {
+    const TaskTrajectory task = GenerateTask(Learned(), pts, dt);
+    ASSERT_EQ(task.segments.size(), 12u);
+    ASSERT_EQ(task.gripper.size(), 8u);
+    ValidateTrajectory(task.trajectory, 2, "task");
+    for (std::size_t k = 0; k < task.segments.size(); ++k) {
+      const TaskSegment& s = task.segments[k];
+      EXPECT_EQ(s.operation, static_cast<int>(k / 3) + 1);
+      EXPECT_EQ(s.phase, kPhases[k % 3]);
+      if (k > 0) EXPECT_EQ(s.first_row, task.segments[k - 1].last_row);
+    }
+    for (int i = 0; i < 4; ++i) {
+      const TaskSegment& approach = task.segments[3 * i];
+      const TaskSegment& transport = task.segments[3 * i + 1];
+      EXPECT_LT((task.trajectory.x.row(approach.last_row).transpose() - pts.operations[i].first).norm(), 1e-3);
+      EXPECT_LT((task.trajectory.x.row(transport.last_row).transpose() - pts.operations[i].second).norm(), 1e-3);
+      EXPECT_EQ(task.gripper[2 * i].action, GripperAction::kClose);
+      EXPECT_NEAR(task.gripper[2 * i].t, task.trajectory.t(approach.last_row), 1e-9);
+      EXPECT_EQ(task.gripper[2 * i + 1].action, GripperAction::kOpen);
+      EXPECT_NEAR(task.gripper[2 * i + 1].t, task.trajectory.t(transport.last_row), 1e-9);
+    }
+    // No jump anywhere: consecutive samples are closer than the fastest hand moves in one step.
+    const double step = dt > 0 ? dt : 0.05;
+    for (Eigen::Index i = 1; i < task.trajectory.size(); ++i) {
+      EXPECT_LT((task.trajectory.x.row(i) - task.trajectory.x.row(i - 1)).norm(), 1.5 * step) << "row " << i;
+    }
+  }
+}
+
+// Verifies that learning is deterministic: the same demonstrations give the same skill, bit for bit.
+TEST(SkillLearnerTest, Deterministic) {
+  const SkillModel again = LearnSkill(Demos(10, 1001));
+  for (Phase p : kPhases) {
+    EXPECT_EQ(again.primitive(p).gmr.mean, Learned().primitive(p).gmr.mean);
+    EXPECT_EQ(again.primitive(p).dmp.weights, Learned().primitive(p).dmp.weights);
+    EXPECT_EQ(again.primitive(p).selection.bic, Learned().primitive(p).selection.bic);
+  }
+}
+
+// Verifies that the skill message round-trips: decoded from its JSON, it generates identical
+// trajectories, and a damaged message is refused naming the field.
+TEST(SkillLearnerTest, CodecRoundTrip) {
+  const v1::Skill message = codec::EncodeSkill(Learned(), "peg", {});
+  v1::Skill parsed;
+  codec::ParseJson(codec::ToJson(message), &parsed, "test");
+  const SkillModel decoded = codec::DecodeSkill(parsed);
+  const Eigen::Vector3d s(0.31, -0.12, 0.04), g(0.27, 0.17, 0.05);
+  for (Phase p : kPhases) {
+    const Trajectory a = GeneratePhase(Learned(), p, s, g, 0.01), b = GeneratePhase(decoded, p, s, g, 0.01);
+    EXPECT_EQ(a.x, b.x) << PhaseName(p);
+    EXPECT_EQ(decoded.primitive(p).selection.k, Learned().primitive(p).selection.k);
+  }
+  v1::Skill broken = message;
+  broken.mutable_primitives(1)->mutable_dmp()->mutable_weights()->mutable_data()->RemoveLast();
+  try {
+    codec::DecodeSkill(broken);
+    FAIL() << "no throw";
+  } catch (const LearningError& e) {
+    EXPECT_NE(std::string(e.what()).find("primitives[1].dmp.weights"), std::string::npos) << e.what();
+  }
+  v1::Skill two = message;
+  two.mutable_primitives()->RemoveLast();
+  EXPECT_THROW(codec::DecodeSkill(two), LearningError);
+  v1::Skill junk;
+  EXPECT_THROW(codec::ParseJson("{\"name\": 3, \"bogus\": 1}", &junk, "x.json"), LearningError);
+}
+
+// Verifies the refusals: fewer than two demonstrations, and a demonstration that cannot be segmented,
+// which is named.
+TEST(SkillLearnerTest, RefusesBadInput) {
+  EXPECT_THROW(LearnSkill(Demos(1, 3)), LearningError);
+  std::vector<Trajectory> demos = Demos(3, 3);
+  Trajectory still;
+  still.t = Eigen::VectorXd::LinSpaced(50, 0.0, 49.0 / 15.0);
+  still.x = Positions::Constant(50, 3, 0.2);
+  demos.push_back(still);
+  try {
+    LearnSkill(demos, {}, {"a.csv", "b.csv", "c.csv", "still.csv"});
+    FAIL() << "no throw";
+  } catch (const LearningError& e) {
+    EXPECT_NE(std::string(e.what()).find("still.csv"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace skill::learning
