@@ -21,17 +21,16 @@ void Score(const std::array<Eigen::Index, 4>& found, const DemoTruth& truth, dou
   }
 }
 
-// A point uniformly distributed in the ball of `radius` around `centre`.
-Eigen::Vector3d Around(const Eigen::Vector3d& centre, double radius, std::mt19937_64& rng) {
+}  // namespace
+
+Eigen::Vector3d DrawNear(const Eigen::Vector3d& centre, double radius_m, std::mt19937_64& rng) {
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   Eigen::Vector3d d;
   do {
     d << u(rng), u(rng), u(rng);
   } while (d.squaredNorm() > 1.0);
-  return centre + radius * d;
+  return centre + radius_m * d;
 }
-
-}  // namespace
 
 SegmentationComparison EvaluateSegmentation(int count, std::uint64_t seed, double tolerance_steps,
                                             const DemonstratorParams& params,
@@ -72,10 +71,10 @@ std::array<PhaseStatistics, 3> EvaluateGeneralisation(const learning::SkillModel
   std::array<PhaseStatistics, 3> stats{};
   std::mt19937_64 rng(seed);
   for (int i = 0; i < count; ++i) {
-    const Eigen::Vector3d initial = Around(params.initial, radius_m, rng);
-    const Eigen::Vector3d pick = Around(params.pick, radius_m, rng);
-    const Eigen::Vector3d place = Around(params.place, radius_m, rng);
-    const Eigen::Vector3d final_point = Around(params.final_point, radius_m, rng);
+    const Eigen::Vector3d initial = DrawNear(params.initial, radius_m, rng);
+    const Eigen::Vector3d pick = DrawNear(params.pick, radius_m, rng);
+    const Eigen::Vector3d place = DrawNear(params.place, radius_m, rng);
+    const Eigen::Vector3d final_point = DrawNear(params.final_point, radius_m, rng);
     const std::array<std::pair<Eigen::Vector3d, Eigen::Vector3d>, 3> legs = {
         std::make_pair(initial, pick), std::make_pair(pick, place), std::make_pair(place, final_point)};
     for (learning::Phase phase : learning::kPhases) {

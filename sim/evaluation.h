@@ -5,6 +5,7 @@
 
 #include <array>
 #include <cstdint>
+#include <random>
 #include <vector>
 
 #include "learning/evaluation.h"
@@ -34,6 +35,9 @@ struct SegmentationComparison {
 SegmentationComparison EvaluateSegmentation(int count, std::uint64_t seed, double tolerance_steps = 2.0,
                                             const DemonstratorParams& params = {},
                                             const learning::SegmentationParams& segmentation = {});
+
+/// A point drawn uniformly in the ball of `radius_m` around `centre` (new task points for generalisation).
+Eigen::Vector3d DrawNear(const Eigen::Vector3d& centre, double radius_m, std::mt19937_64& rng);
 
 struct PhaseStatistics {
   double min_similarity = 1.0, mean_similarity = 0.0;

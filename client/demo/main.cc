@@ -16,6 +16,7 @@
 #include "learning/skill_learner.h"
 #include "proto/codec/skill_codec.h"
 #include "sim/demonstrator.h"
+#include "sim/evaluation.h"
 
 namespace {
 
@@ -23,11 +24,6 @@ using namespace skill;
 using Clock = std::chrono::steady_clock;
 
 double Ms(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); }
-
-Eigen::Vector3d Around(const Eigen::Vector3d& c, double r, std::mt19937_64& rng) {
-  std::uniform_real_distribution<double> u(-r, r);
-  return c + Eigen::Vector3d(u(rng), u(rng), u(rng));
-}
 
 std::string Fmt(const Eigen::Vector3d& p) {
   char b[64];
@@ -84,9 +80,9 @@ int Run(const std::string& out_dir, std::uint64_t seed, int count) {
 
   std::mt19937_64 rng(seed ^ 0x5eedULL);
   learning::TaskPoints pts;
-  pts.initial = Around(params.initial, 0.05, rng);
-  pts.operations.emplace_back(Around(params.pick, 0.05, rng), Around(params.place, 0.05, rng));
-  pts.final_point = Around(params.final_point, 0.05, rng);
+  pts.initial = sim::DrawNear(params.initial, 0.05, rng);
+  pts.operations.emplace_back(sim::DrawNear(params.pick, 0.05, rng), sim::DrawNear(params.place, 0.05, rng));
+  pts.final_point = sim::DrawNear(params.final_point, 0.05, rng);
   const auto t3 = Clock::now();
   const learning::TaskTrajectory task = learning::GenerateTask(skill, pts, 1.0 / 15.0);
   const auto t4 = Clock::now();
