@@ -166,11 +166,13 @@ void RunSegment(const SegmentOptions& o) {
 struct SplitOptions {
   InputOptions in;
   bool json = false;
+  std::string up = "0,0,1";
 };
 
 void RunSplit(const SplitOptions& o) {
   learning::OperationSplitParams params;
   params.segmentation.rate_hz = o.in.rate_hz;
+  params.up = client::ParseVector3(o.up, "--up");
   nlohmann::json out;
   out["recordings"] = nlohmann::json::array();
   for (const std::string& file : o.in.files) {
@@ -355,6 +357,9 @@ void AddTrajectoryCommands(CLI::App& app) {
   CLI::App* sp = app.add_subcommand("split", "Split long multi-operation recordings into pick-and-place operations");
   AddInputOptions(sp, &split->in);
   sp->add_flag("--json", split->json, "print one JSON object");
+  sp->add_option("--up", split->up, "the up direction X,Y,Z of the recording's frame (pick and place pauses are "
+                                     "the lowest); 0,0,0 when unknown")
+      ->capture_default_str();
   sp->callback([split] { RunSplit(*split); });
 
   auto learn = std::make_shared<LearnOptions>();
