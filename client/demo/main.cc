@@ -102,7 +102,7 @@ int Run(const std::string& out_dir, std::uint64_t seed, int count) {
   for (learning::Phase p : learning::kPhases) {
     const auto& leg = legs[static_cast<int>(p)];
     const learning::PhaseEvaluation e = learning::EvaluatePhase(skill, p, leg.first, leg.second);
-    std::printf("  %-13s %11.4f %11.5f %11.5f   %11.4f %11.5f\n", learning::PhaseName(p), e.similarity, e.smoothness,
+    std::printf("  %-13s %11.4f %11.3e %11.3e   %11.4f %11.3e\n", learning::PhaseName(p), e.similarity, e.smoothness,
                 e.reference_smoothness, e.quintic_similarity, e.quintic_smoothness);
     phases.push_back({{"phase", learning::PhaseName(p)}, {"similarity", e.similarity}, {"smoothness", e.smoothness},
                       {"reference_smoothness", e.reference_smoothness}, {"quintic_similarity", e.quintic_similarity},
