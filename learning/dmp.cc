@@ -4,6 +4,7 @@
 #include <array>
 #include <cmath>
 #include <limits>
+#include <vector>
 
 #include <Eigen/Cholesky>
 
@@ -40,6 +41,104 @@ void MinimumJerkShift(double u, double inverse_stiffness, double damping, double
   *p = 1.0 - s - (s2 + damping * s1) * inverse_stiffness;
   *dp = -s1 - (s3 + damping * s2) * inverse_stiffness;
 }
+
+// Degree of the progress polynomial LearnDmp fits for the demonstrated goal shifts, at most samples - 1.
+// A global polynomial resolves features about 1/degree of the motion long; 12 measured as good as 16 in
+// generalisation similarity (8 and 10 a little worse) and is cheaper to evaluate.
+constexpr int kProgressDegree = 12;
+// Where the demonstration is nearly at rest the fit of the progress rate is weighted by
+// 1 / (speed + kProgressSpeedFloor * mean speed)^2 instead of 1 / speed^2.
+constexpr double kProgressSpeedFloor = 0.1;
+// Weight of the integral of the squared third derivative of sigma against the mean squared relative rate
+// error. It keeps the offset's jerk near that of a smooth progress (the kinks of a GMR mean are not copied).
+constexpr double kProgressJerkWeight = 1e-6;
+
+// Binomial coefficient C(n, k) as a double (exact for the degrees used here).
+double Binomial(int n, int k) {
+  double c = 1.0;
+  for (int i = 1; i <= k; ++i) c = c * static_cast<double>(n - k + i) / static_cast<double>(i);
+  return c;
+}
+
+// The demonstrated goal shifts, p = 1 - sigma - (sigma_uu + D sigma_u) / K and dp/du (as kMinimumJerk's),
+// with sigma the Bernstein polynomial of DmpModel::progress_coefficients. Its first three derivatives are
+// Bernstein polynomials too; raised to the same degree, all four are evaluated in one Horner pass over
+// four lanes.
+class ProgressShift {
+ public:
+  ProgressShift(const Eigen::VectorXd& coefficients, double inverse_stiffness, double damping)
+      : degree_(static_cast<int>(coefficients.size()) - 1),
+        inverse_stiffness_(inverse_stiffness),
+        damping_(damping) {
+    if (degree_ < 1) return;
+    const int n = degree_;
+    // Row r: the coefficients of the r-th derivative (degree n - r), then raised to degree n.
+    std::array<std::array<double, kMaxDmpProgressDegree + 1>, 4> c{};
+    for (int k = 0; k <= n; ++k) c[0][k] = coefficients(k);
+    for (int r = 1; r < 4; ++r) {
+      for (int k = 0; k + r <= n; ++k) c[r][k] = (n - r + 1) * (c[r - 1][k + 1] - c[r - 1][k]);
+    }
+    for (int r = 1; r < 4 && r <= n; ++r) {
+      for (int m = n - r; m < n; ++m) {  // degree m -> m + 1: e_k = k/(m+1) a_{k-1} + (1 - k/(m+1)) a_k
+        double previous = c[r][0];
+        for (int k = 1; k <= m; ++k) {
+          const double current = c[r][k];
+          const double a = static_cast<double>(k) / (m + 1);
+          c[r][k] = a * previous + (1.0 - a) * current;
+          previous = current;
+        }
+        c[r][m + 1] = previous;
+      }
+    }
+    for (int k = 0; k <= n; ++k) scaled_[k] = Binomial(n, k) * Lanes(c[0][k], c[1][k], c[2][k], c[3][k]);
+    for (int k = 0; k <= n; ++k) reversed_[k] = scaled_[n - k];
+    initial_rate_ = n * (coefficients(1) - coefficients(0));
+  }
+
+  double initial_rate() const { return initial_rate_; }  // sigma_u(0)
+
+  // For 0 <= u <= 1.
+  void Evaluate(double u, Lanes* values) const {
+    // sum_k a_k C(n,k) u^k (1-u)^(n-k) = (1-u)^n sum_k a_k C(n,k) t^k with t = u / (1 - u), mirrored above
+    // u = 1/2 (t = (1 - u) / u with the coefficients reversed) so that t <= 1: the terms are those of
+    // the basis, which keeps it stable. Even and odd powers run as two independent Horner chains.
+    const bool mirrored = u > 0.5;
+    const double w = mirrored ? u : 1.0 - u;
+    const double t = mirrored ? (1.0 - u) / u : u / (1.0 - u);
+    const Lanes* c = mirrored ? reversed_.data() : scaled_.data();
+    const double t2 = t * t;
+    const int top_even = degree_ & ~1;
+    const int top_odd = (degree_ & 1) != 0 ? degree_ : degree_ - 1;
+    Lanes even = c[top_even];
+    Lanes odd = top_odd >= 1 ? c[top_odd] : Lanes::Zero();
+    for (int k_even = top_even - 2, k_odd = top_odd - 2; k_even >= 0; k_even -= 2, k_odd -= 2) {
+      even = even * t2 + c[k_even];
+      if (k_odd >= 1) odd = odd * t2 + c[k_odd];
+    }
+    *values = even + odd * t;
+    double power = 1.0, square = w;
+    for (int e = degree_; e > 0; e >>= 1) {
+      if (e & 1) power *= square;
+      square *= square;
+    }
+    *values *= power;  // sigma, sigma_u, sigma_uu, sigma_uuu
+  }
+
+  void Evaluate(double u, double* p, double* dp) const {
+    Lanes s;
+    Evaluate(u, &s);
+    *p = 1.0 - s(0) - (s(2) + damping_ * s(1)) * inverse_stiffness_;
+    *dp = -s(1) - (s(3) + damping_ * s(2)) * inverse_stiffness_;
+  }
+
+ private:
+  int degree_;
+  double inverse_stiffness_;
+  double damping_;
+  double initial_rate_ = 0.0;
+  std::array<Lanes, kMaxDmpProgressDegree + 1> scaled_;    // C(n,k) times the raised coefficients
+  std::array<Lanes, kMaxDmpProgressDegree + 1> reversed_;  // the same from k = n down
+};
 
 // Per-axis scale of paper eq. 10, guarded as kDmpMinDisplacementM describes.
 double GuardedDisplacement(double displacement, double demonstrated) {
@@ -173,6 +272,35 @@ class MixtureInterpolant {
   Lanes g_a_, hdg_a_, g_b_, hdg_b_;  // values and h * derivatives at the interval's knots
 };
 
+// Whether the model's goal shift follows a progress polynomial (DmpModel::progress_coefficients).
+bool UsesProgress(const DmpParams& params) {
+  return params.formulation == DmpFormulation::kShapePreserving &&
+         (params.goal_shift == DmpGoalShift::kDemonstrated ||
+          params.goal_shift == DmpGoalShift::kDemonstratedSpeed);
+}
+
+// The goal shift p(u) and dp/du of the shape-preserving form. The minimum-jerk and demonstrated shifts end
+// at u = 1 (p = 0 after it; p itself may jump there for the demonstrated ones); after_end asks for the
+// limit from the right there.
+void GoalShift(const DmpParams& params, const ProgressShift& progress, double u, bool after_end, double* p,
+               double* dp) {
+  *p = 0.0;
+  *dp = 0.0;
+  switch (params.goal_shift) {
+    case DmpGoalShift::kPhase:
+      *p = std::exp(-params.alpha_x * u);
+      *dp = -params.alpha_x * *p;
+      break;
+    case DmpGoalShift::kMinimumJerk:
+      if (!after_end) MinimumJerkShift(u, 1.0 / (params.alpha_z * params.beta_z), params.alpha_z, p, dp);
+      break;
+    case DmpGoalShift::kDemonstrated:
+    case DmpGoalShift::kDemonstratedSpeed:
+      if (!after_end && u <= 1.0) progress.Evaluate(std::max(u, 0.0), p, dp);
+      break;
+  }
+}
+
 // The forcing input F(u) of the normalised transformation system and dF/du, for one start and goal.
 class Forcing {
  public:
@@ -182,9 +310,12 @@ class Forcing {
         stiffness_(model.params.alpha_z * model.params.beta_z),
         shift_(ToLanes(goal - start)),
         paper_scale_(ToLanes(PaperScale(goal - start, model.goal - model.y0).matrix())),
-        mixture_(mixture) {}
+        mixture_(mixture),
+        progress_(model.progress_coefficients, 1.0 / stiffness_, model.params.alpha_z) {}
 
-  void Evaluate(double u, Lanes* f, Lanes* df) {
+  const ProgressShift& progress() const { return progress_; }
+
+  void Evaluate(double u, Lanes* f, Lanes* df, bool after_end = false) {
     Lanes g, dg;
     mixture_.Evaluate(u, &g, &dg);
     if (params_.formulation == DmpFormulation::kPaper) {
@@ -193,12 +324,7 @@ class Forcing {
       return;
     }
     double p, dp;
-    if (params_.goal_shift == DmpGoalShift::kMinimumJerk) {
-      MinimumJerkShift(u, 1.0 / stiffness_, params_.alpha_z, &p, &dp);
-    } else {
-      p = std::exp(-params_.alpha_x * u);
-      dp = -params_.alpha_x * p;
-    }
+    GoalShift(params_, progress_, u, after_end, &p, &dp);
     *f = stiffness_ * (g - shift_ * p);
     *df = stiffness_ * (dg - shift_ * dp);
   }
@@ -209,6 +335,7 @@ class Forcing {
   Lanes shift_;
   Lanes paper_scale_;
   MixtureInterpolant mixture_;
+  ProgressShift progress_;
 };
 
 // Exact propagation of the critically damped spring-damper over one sub-step of length h (in u) with the
@@ -268,8 +395,8 @@ SubStep MakeSubStep(double h, double omega) {
 }
 
 // Integrates the DMP from `start` to `goal` and writes the position at normalised times u_at(0..count-1)
-// (u_at(0) = 0, increasing) into out->row(k). Allocation-free.
-template <typename TimeAt>
+// (u_at(0) = 0, increasing) into out->row(k). Allocation-free. kPastEnd: some instants lie after u = 1.
+template <bool kPastEnd = false, typename TimeAt>
 void Integrate(const DmpModel& model, const Eigen::Vector3d& start, const Eigen::Vector3d& goal,
                Eigen::Index count, const TimeAt& u_at, Positions* out) {
   const BasisMixture mixture(model);
@@ -286,6 +413,10 @@ void Integrate(const DmpModel& model, const Eigen::Vector3d& start, const Eigen:
       v *= ToLanes(ratio.matrix());
     }
   }
+  if (UsesProgress(model.params)) {
+    // The added offset (dG - dy0) sigma(u) starts with its own rate (zero with start_at_rest).
+    v += forcing.progress().initial_rate() * ToLanes((goal - start) - (model.goal - model.y0));
+  }
   out->row(0) = start.transpose();
   Lanes f_a, df_a, f_b, df_b;
   forcing.Evaluate(u_at(0), &f_a, &df_a);
@@ -294,25 +425,41 @@ void Integrate(const DmpModel& model, const Eigen::Vector3d& start, const Eigen:
   double last_span = -1.0;
   int substeps = 1;
   for (Eigen::Index k = 0; k + 1 < count; ++k) {
-    const double u_a = u_at(k);
-    const double u_b = u_at(k + 1);
-    const double span = u_b - u_a;
-    if (std::abs(span - last_span) > 1e-12 * span) {  // uniform grids: once
-      last_span = span;
-      substeps = std::max(1, static_cast<int>(std::ceil(span / longest - 1e-9)));
-      step = MakeSubStep(span / substeps, omega);
+    // From u_at(k) to u_at(k + 1) in one piece, or in two split at u = 1: the goal shift ends there (with a
+    // jump in p or dp/du), so no sub-step's Hermite input may span it, and the steps after it start from
+    // the limit on the right. Only RolloutAt asks for instants after the end.
+    std::array<double, 3> ends = {u_at(k), u_at(k + 1), 0.0};
+    int pieces = 1;
+    if (kPastEnd && ends[0] <= 1.0 && ends[1] > 1.0) {
+      if (ends[0] < 1.0) {
+        ends = {ends[0], 1.0, ends[1]};
+        pieces = 2;
+      } else {
+        forcing.Evaluate(1.0, &f_a, &df_a, /*after_end=*/true);
+      }
     }
-    const double h = step.h;
-    for (int j = 1; j <= substeps; ++j) {
-      const double u = j == substeps ? u_b : u_a + j * h;
-      forcing.Evaluate(u, &f_b, &df_b);
-      const Lanes e_next = step.phi_ee * e + step.phi_ev * v + step.we[0] * f_a + step.we[1] * df_a +
-                           step.we[2] * f_b + step.we[3] * df_b;
-      v = step.phi_ve * e + step.phi_vv * v + step.wv[0] * f_a + step.wv[1] * df_a + step.wv[2] * f_b +
-          step.wv[3] * df_b;
-      e = e_next;
-      f_a = f_b;
-      df_a = df_b;
+    for (int piece = 0; piece < pieces; ++piece) {
+      if (piece == 1) forcing.Evaluate(1.0, &f_a, &df_a, /*after_end=*/true);
+      const double u_a = ends[piece];
+      const double u_b = ends[piece + 1];
+      const double span = u_b - u_a;
+      if (std::abs(span - last_span) > 1e-12 * span) {  // uniform grids: once
+        last_span = span;
+        substeps = std::max(1, static_cast<int>(std::ceil(span / longest - 1e-9)));
+        step = MakeSubStep(span / substeps, omega);
+      }
+      const double h = step.h;
+      for (int j = 1; j <= substeps; ++j) {
+        const double u = j == substeps ? u_b : u_a + j * h;
+        forcing.Evaluate(u, &f_b, &df_b);
+        const Lanes e_next = step.phi_ee * e + step.phi_ev * v + step.we[0] * f_a + step.we[1] * df_a +
+                             step.we[2] * f_b + step.we[3] * df_b;
+        v = step.phi_ve * e + step.phi_vv * v + step.wv[0] * f_a + step.wv[1] * df_a + step.wv[2] * f_b +
+            step.wv[3] * df_b;
+        e = e_next;
+        f_a = f_b;
+        df_a = df_b;
+      }
     }
     for (int axis = 0; axis < 3; ++axis) (*out)(k + 1, axis) = goal(axis) + e(axis);
   }
@@ -402,6 +549,157 @@ void Differentiate(const Eigen::VectorXd& u, const Eigen::Ref<const Positions>& 
   }
 }
 
+// Bernstein basis polynomials B_{k,m}(u), k = 0..m, into basis[0..m] (de Casteljau's recurrence).
+void BernsteinBasis(int m, double u, double* basis) {
+  basis[0] = 1.0;
+  for (int j = 1; j <= m; ++j) {
+    basis[j] = u * basis[j - 1];
+    for (int k = j - 1; k >= 1; --k) basis[k] = (1.0 - u) * basis[k] + u * basis[k - 1];
+    basis[0] *= 1.0 - u;
+  }
+}
+
+// Minimises d' H d / 2 - f' d over the simplex d >= 0, sum d = 1 (H positive definite), by a primal
+// active-set method from the centre: each pass solves the equality-constrained problem on the free
+// variables, steps back to the boundary if that leaves the simplex, or frees the variable with the most
+// negative multiplier. Finite; the iteration cap only guards against cycling by rounding.
+Eigen::VectorXd MinimiseOnSimplex(const Eigen::MatrixXd& h, const Eigen::VectorXd& f) {
+  const Eigen::Index m = h.rows();
+  Eigen::VectorXd d = Eigen::VectorXd::Constant(m, 1.0 / static_cast<double>(m));
+  std::vector<bool> is_free(static_cast<std::size_t>(m), true);
+  const double tolerance = 1e-13 * (h.cwiseAbs().maxCoeff() + f.cwiseAbs().maxCoeff());
+  for (int iteration = 0; iteration < 50 * m; ++iteration) {
+    std::vector<Eigen::Index> index;
+    for (Eigen::Index i = 0; i < m; ++i) {
+      if (is_free[static_cast<std::size_t>(i)]) index.push_back(i);
+    }
+    const Eigen::Index count = static_cast<Eigen::Index>(index.size());
+    Eigen::MatrixXd h_free(count, count);
+    Eigen::VectorXd f_free(count);
+    for (Eigen::Index a = 0; a < count; ++a) {
+      f_free(a) = f(index[a]);
+      for (Eigen::Index b = 0; b < count; ++b) h_free(a, b) = h(index[a], index[b]);
+    }
+    // Stationarity H d = f + lambda 1 on the free set, with sum d = 1 fixing lambda.
+    const Eigen::LLT<Eigen::MatrixXd> llt(h_free);
+    if (llt.info() != Eigen::Success) break;  // not expected (H is positive definite); d stays feasible
+    const Eigen::VectorXd x = llt.solve(f_free);
+    const Eigen::VectorXd y = llt.solve(Eigen::VectorXd::Ones(count));
+    const double lambda = (1.0 - x.sum()) / y.sum();
+    const Eigen::VectorXd target = x + lambda * y;
+    if (target.minCoeff() > 0.0) {
+      for (Eigen::Index a = 0; a < count; ++a) d(index[a]) = target(a);
+      const Eigen::VectorXd multiplier = (h * d - f).array() - lambda;
+      Eigen::Index entering = -1;
+      double most_negative = -tolerance;
+      for (Eigen::Index i = 0; i < m; ++i) {
+        if (!is_free[static_cast<std::size_t>(i)] && multiplier(i) < most_negative) {
+          most_negative = multiplier(i);
+          entering = i;
+        }
+      }
+      if (entering < 0) break;  // KKT conditions hold
+      is_free[static_cast<std::size_t>(entering)] = true;
+      continue;
+    }
+    // Step from d towards the target until the first free variable reaches zero, and fix it there.
+    double alpha = 1.0;
+    Eigen::Index leaving = -1;
+    for (Eigen::Index a = 0; a < count; ++a) {
+      if (target(a) <= 0.0) {
+        const double to_zero = d(index[a]) / (d(index[a]) - target(a));
+        if (leaving < 0 || to_zero < alpha) {
+          alpha = to_zero;
+          leaving = index[a];
+        }
+      }
+    }
+    for (Eigen::Index a = 0; a < count; ++a) d(index[a]) += alpha * (target(a) - d(index[a]));
+    d(leaving) = 0.0;
+    is_free[static_cast<std::size_t>(leaving)] = false;
+  }
+  return d.cwiseMax(0.0) / d.cwiseMax(0.0).sum();
+}
+
+// The progress polynomial of DmpGoalShift::kDemonstrated or kDemonstratedSpeed (see there) from the
+// demonstration's derivative dy (d/du) at the normalised times u; empty where that progress is undefined
+// (a chord, or for kDemonstratedSpeed a path, shorter than kDmpMinDisplacementM). The unknowns are the
+// increments d_k = b_{k+1} - b_k >= 0 (sum 1), so sigma is monotone from 0 to 1 by construction and
+// sigma_u = n sum_k d_k B_{k,n-1}. They minimise, over the samples (trapezoid weights),
+//   mean of ((sigma_u - rate) / (speed + floor))^2 + kProgressJerkWeight * integral of sigma_uuu^2,
+// with rate the demonstrated progress rate and speed = |dy| / (path length): the direction of
+// y' + (dG - dy0) sigma_u suffers in proportion to the rate error relative to the speed, most where the
+// hand is slow. start_at_rest pins sigma_u(0) = 0 (d_0 = 0), so the rollout still starts at rest.
+Eigen::VectorXd FitProgress(const Eigen::VectorXd& u, const Positions& dy, const Eigen::Vector3d& chord,
+                            DmpGoalShift shift, bool start_at_rest) {
+  const Eigen::Index samples = u.size();
+  const int n = static_cast<int>(std::min<Eigen::Index>(kProgressDegree, samples - 1));
+  Eigen::VectorXd rate(samples), speed(samples), weight(samples);
+  for (Eigen::Index k = 0; k < samples; ++k) {
+    speed(k) = dy.row(k).norm();
+    const double left = k > 0 ? u(k) - u(k - 1) : 0.0;
+    const double right = k + 1 < samples ? u(k + 1) - u(k) : 0.0;
+    weight(k) = 0.5 * (left + right);
+  }
+  const double path = weight.dot(speed);
+  const double length = chord.norm();
+  if (shift == DmpGoalShift::kDemonstrated) {
+    if (!(length >= kDmpMinDisplacementM)) return Eigen::VectorXd();
+    rate = dy * (chord / (length * length));  // (y - y0) . chord / |chord|^2, differentiated
+  } else {
+    if (!(path >= kDmpMinDisplacementM)) return Eigen::VectorXd();
+    rate = speed.array().square();
+    rate /= weight.dot(rate);
+  }
+  speed /= path;
+  const double floor = kProgressSpeedFloor;  // of the mean speed, which is now 1
+  // Rate design matrix, one row per sample, weighted: n B_{k,n-1}(u) / (speed + floor).
+  Eigen::MatrixXd design(samples, n);
+  Eigen::VectorXd observed(samples);
+  std::array<double, kMaxDmpProgressDegree + 1> basis{};
+  for (Eigen::Index k = 0; k < samples; ++k) {
+    BernsteinBasis(n - 1, u(k), basis.data());
+    const double scale = std::sqrt(weight(k)) / (speed(k) + floor);
+    for (int i = 0; i < n; ++i) design(k, i) = scale * n * basis[static_cast<std::size_t>(i)];
+    observed(k) = scale * rate(k);
+  }
+  Eigen::MatrixXd normal = design.transpose() * design;
+  Eigen::VectorXd rhs = design.transpose() * observed;
+  if (n >= 3) {
+    // sigma_uuu = n (n-1) (n-2) sum_i (d_{i+2} - 2 d_{i+1} + d_i) B_{i,n-3}; the integral of a product of
+    // two Bernstein polynomials of degree m is a' G b with G_ij = C(m,i) C(m,j) / ((2m+1) C(2m,i+j)).
+    const int m = n - 3;
+    Eigen::MatrixXd second(m + 1, n);
+    second.setZero();
+    for (int i = 0; i <= m; ++i) {
+      second(i, i) = 1.0;
+      second(i, i + 1) = -2.0;
+      second(i, i + 2) = 1.0;
+    }
+    Eigen::MatrixXd gram(m + 1, m + 1);
+    for (int i = 0; i <= m; ++i) {
+      for (int j = 0; j <= m; ++j) {
+        gram(i, j) = Binomial(m, i) * Binomial(m, j) / ((2.0 * m + 1.0) * Binomial(2 * m, i + j));
+      }
+    }
+    const double factor = static_cast<double>(n) * (n - 1) * (n - 2);
+    normal += kProgressJerkWeight * factor * factor * second.transpose() * gram * second;
+  }
+  normal.diagonal().array() += 1e-12 * normal.trace() / n + std::numeric_limits<double>::min();
+  Eigen::VectorXd increments(n);
+  if (start_at_rest) {
+    increments(0) = 0.0;
+    increments.tail(n - 1) = MinimiseOnSimplex(normal.bottomRightCorner(n - 1, n - 1), rhs.tail(n - 1));
+  } else {
+    increments = MinimiseOnSimplex(normal, rhs);
+  }
+  Eigen::VectorXd coefficients(n + 1);
+  coefficients(0) = 0.0;
+  for (int k = 1; k <= n; ++k) coefficients(k) = std::min(1.0, coefficients(k - 1) + increments(k - 1));
+  coefficients(n) = 1.0;
+  return coefficients;
+}
+
 // What LearnDmp fits: target(n, j) ~ x_n phi_j(x_n), paper eq. 10 without its (G - y0).
 struct RegressionData {
   Eigen::VectorXd u;      // normalised sample times
@@ -483,7 +781,7 @@ void ValidateDmpParams(const DmpParams& params) {
   const int formulation = static_cast<int>(params.formulation);
   SKILL_THROW_UNLESS(formulation == 0 || formulation == 1, "DmpParams: unknown formulation " << formulation);
   const int shift = static_cast<int>(params.goal_shift);
-  SKILL_THROW_UNLESS(shift == 0 || shift == 1, "DmpParams: unknown goal_shift " << shift);
+  SKILL_THROW_UNLESS(shift >= 0 && shift <= 3, "DmpParams: unknown goal_shift " << shift);
   const int regression = static_cast<int>(params.regression);
   SKILL_THROW_UNLESS(regression == 0 || regression == 1, "DmpParams: unknown regression " << regression);
   const int spacing = static_cast<int>(params.spacing);
@@ -542,6 +840,34 @@ void DmpModel::CheckInvariants() const {
                      "DmpModel: start_velocity is not finite (" << start_velocity.transpose() << ")");
   SKILL_THROW_UNLESS(samples >= kMinDmpSamples,
                      "DmpModel: samples must be >= " << kMinDmpSamples << ", got " << samples);
+  const Eigen::Index progress = progress_coefficients.size();
+  if (!UsesProgress(params)) {
+    SKILL_THROW_UNLESS(progress == 0,
+                       "DmpModel: " << progress
+                                    << " progress_coefficients, but only the shape-preserving form with "
+                                       "goal_shift kDemonstrated or kDemonstratedSpeed uses them");
+    return;
+  }
+  SKILL_THROW_UNLESS(progress >= 2 && progress <= kMaxDmpProgressDegree + 1,
+                     "DmpModel: goal_shift " << static_cast<int>(params.goal_shift) << " needs 2 to "
+                                             << kMaxDmpProgressDegree + 1 << " progress_coefficients, got "
+                                             << progress);
+  for (Eigen::Index k = 0; k < progress; ++k) {
+    SKILL_THROW_UNLESS(std::isfinite(progress_coefficients(k)), "DmpModel: progress coefficient "
+                                                                    << k << " is not finite ("
+                                                                    << progress_coefficients(k) << ")");
+  }
+  SKILL_THROW_UNLESS(progress_coefficients(0) == 0.0 && progress_coefficients(progress - 1) == 1.0,
+                     "DmpModel: progress coefficients must run from 0 to 1 (sigma(0) = 0, sigma(1) = 1), got "
+                         << progress_coefficients(0) << " ... " << progress_coefficients(progress - 1));
+  for (Eigen::Index k = 1; k < progress; ++k) {
+    SKILL_THROW_UNLESS(progress_coefficients(k) >= progress_coefficients(k - 1),
+                       "DmpModel: progress coefficient " << k << " (" << progress_coefficients(k)
+                           << ") is below the previous one (" << progress_coefficients(k - 1) << "): not monotone");
+  }
+  SKILL_THROW_UNLESS(!params.start_at_rest || progress_coefficients(1) == 0.0,
+                     "DmpModel: with start_at_rest progress coefficient 1 must be 0 (sigma'(0) = 0), got "
+                         << progress_coefficients(1));
 }
 
 DmpModel LearnDmp(const Eigen::Ref<const Eigen::VectorXd>& t, const Eigen::Ref<const Positions>& y,
@@ -574,13 +900,18 @@ DmpModel LearnDmp(const Eigen::Ref<const Eigen::VectorXd>& t, const Eigen::Ref<c
     const Eigen::Array3d scale = PaperScale(model.goal - model.y0, model.goal - model.y0);
     data.target = (spring.array().rowwise() / scale.transpose()).matrix();
   } else {
+    if (UsesProgress(params)) {
+      model.progress_coefficients =
+          FitProgress(data.u, dy, model.goal - model.y0, params.goal_shift, params.start_at_rest);
+      // No chord (or no path), no progress along it: the minimum-jerk blend is the documented fallback.
+      if (model.progress_coefficients.size() == 0) model.params.goal_shift = DmpGoalShift::kMinimumJerk;
+    }
+    const ProgressShift progress(model.progress_coefficients, 1.0 / stiffness, params.alpha_z);
     // F = K (x phi - (G - y0) p): regress F / K + (G - y0) p on x.
     data.target = spring / stiffness;
     for (Eigen::Index k = 0; k < n; ++k) {
-      double p = data.phase(k), dp;
-      if (params.goal_shift == DmpGoalShift::kMinimumJerk) {
-        MinimumJerkShift(data.u(k), 1.0 / stiffness, params.alpha_z, &p, &dp);
-      }
+      double p, dp;
+      GoalShift(model.params, progress, data.u(k), /*after_end=*/false, &p, &dp);
       data.target.row(k) += shift * p;
     }
   }
@@ -693,8 +1024,12 @@ Positions RolloutAt(const DmpModel& model, const Eigen::Vector3d& start, const E
         "RolloutAt: t(" << k << ") = " << t(k) << " s does not increase (previous " << t(k - 1) << " s)");
   }
   Positions out(t.size(), 3);
-  Integrate(
-      model, start, goal, t.size(), [&t, total](Eigen::Index k) { return t(k) / total; }, &out);
+  auto u_at = [&t, total](Eigen::Index k) { return t(k) / total; };
+  if (t(t.size() - 1) > total) {
+    Integrate<true>(model, start, goal, t.size(), u_at, &out);
+  } else {
+    Integrate(model, start, goal, t.size(), u_at, &out);
+  }
   return out;
 }
 

@@ -5,8 +5,9 @@
 //   kPaper:           tau z' = K (G - y) - D z + phi(x) x (G - y0)                       (paper eq. 9-10)
 //   kShapePreserving: tau z' = K (G - y) - D z - K (G - y0) p + K phi(x) x      (Pastor 2009, Hoffmann 2009)
 // where phi(x) = sum_i Psi_i(x) w_i / sum_i Psi_i(x) with Gaussian Psi_i (paper eq. 11). In the
-// shape-preserving form p is the goal shift: p = x literally (kPhase), or a minimum-jerk profile
-// (kMinimumJerk, the default, see DmpGoalShift).
+// shape-preserving form p is the goal shift: p = x literally (kPhase), or a lag-compensated progress
+// profile, minimum jerk (kMinimumJerk) or the demonstration's own (kDemonstrated,
+// kDemonstratedSpeed), see DmpGoalShift.
 #pragma once
 
 #include <Eigen/Core>
@@ -27,6 +28,11 @@ constexpr int kMinDmpSamples = 4;
 /// start == goal keeps finite weights and reproduces the demonstration instead of dividing by zero.
 constexpr double kDmpMinDisplacementM = 1e-3;
 
+/// Highest degree of the progress polynomial (DmpGoalShift::kDemonstrated, kDemonstratedSpeed) a model may
+/// carry; it bounds the stack buffers of the allocation-free rollout. LearnDmp fits degree
+/// min(12, samples - 1).
+constexpr int kMaxDmpProgressDegree = 32;
+
 enum class DmpFormulation {
   kPaper,            ///< paper eq. 9-10: forcing term scaled by x (G - y0)
   kShapePreserving,  ///< Pastor 2009 / Hoffmann 2009: forcing not scaled by (G - y0); start == goal is fine
@@ -44,6 +50,30 @@ enum class DmpGoalShift {
   /// rollout keeps the demonstrated shape, reaches the new goal at t = tau as precisely as it reproduces
   /// the demonstration's, and the added jerk is that of a minimum-jerk move.
   kMinimumJerk,
+  /// kMinimumJerk's lag compensation with s replaced by the demonstration's own progress along its chord,
+  /// sigma(u) ~ (y(u) - y0) . (G - y0) / |G - y0|^2: a new start and goal add exactly
+  /// (y0' - y0) + ((G' - y0') - (G - y0)) sigma(u) to the reproduction (the rollout's z(0) gains that
+  /// offset's start velocity, ((G' - y0') - (G - y0)) sigma'(0) in normalised time) and reach the new goal
+  /// at t = tau as precisely as the reproduction reaches the demonstrated one. The offset moves when the
+  /// demonstration moves along its chord, so where the hand is slow the generalised path keeps the
+  /// demonstrated direction (paper eq. 13) instead of being overtaken by a minimum-jerk offset; an offset
+  /// along the chord stretches the path exactly. The price is jerk: the offset carries the jerk of sigma.
+  /// sigma is a Bernstein polynomial with non-decreasing coefficients (DmpModel::progress_coefficients:
+  /// sigma(0) = 0, sigma(1) = 1, monotone) fitted to the demonstrated rate sigma' relative to the
+  /// demonstrated speed, with a small jerk penalty (start_at_rest: sigma'(0) = 0, so the rollout starts at
+  /// rest). The forcing term is then left with the motion off the chord, which the automatic count usually
+  /// meets with fewer basis functions. Below a chord of kDmpMinDisplacementM sigma is undefined: LearnDmp
+  /// falls back to kMinimumJerk for that model (and its params say so).
+  kDemonstrated,
+  /// As kDemonstrated with sigma' proportional to the demonstrated squared speed |y'(u)|^2. The direction
+  /// error that an offset c sigma' adds to y' at a step grows like |c| sigma' / |y'|; for offsets of any
+  /// direction, sum sigma'^2 / |y'|^2 under sum sigma' = 1 is least for sigma' ~ |y'|^2, so the offset moves
+  /// where the demonstration is fast. On the simulated skill (20 seeds, 3 phases, 100 new point sets
+  /// within 5 cm) it beat kMinimumJerk's mean and worst similarity in all 60 cases (kDemonstrated: 48 and
+  /// 51 of 60), smoothness ratio to the GMR reference at most 1.12. Its sigma is more peaked, hence more
+  /// jerk beside a nearly jerk-free demonstration. Needs motion, not a chord: falls back to kMinimumJerk
+  /// below a path length of kDmpMinDisplacementM, and so handles start == goal.
+  kDemonstratedSpeed,
 };
 
 /// Where the basis centres lie (paper eq. 11 says "equal spacing along the phase").
@@ -71,7 +101,7 @@ enum class DmpRegression {
 
 struct DmpParams {
   DmpFormulation formulation = DmpFormulation::kShapePreserving;
-  DmpGoalShift goal_shift = DmpGoalShift::kMinimumJerk;  ///< kShapePreserving only
+  DmpGoalShift goal_shift = DmpGoalShift::kDemonstratedSpeed;  ///< kShapePreserving only
   DmpBasisSpacing spacing = DmpBasisSpacing::kTime;
   DmpRegression regression = DmpRegression::kLeastSquares;
   /// Number of basis functions K'; 0 = the smallest count in [1, max_basis_count] whose reproduction of
@@ -115,7 +145,9 @@ struct DmpParams {
 
 /// One 3-axis discrete DMP: one weight vector per Cartesian axis over shared basis functions.
 struct DmpModel {
-  DmpParams params;         ///< as learned (params.basis_count stays 0 if the count was chosen from the data)
+  /// As learned: params.basis_count stays 0 if the count was chosen from the data, and goal_shift is
+  /// kMinimumJerk where a demonstrated shift was asked for but is undefined (see DmpGoalShift).
+  DmpParams params;
   double tau = 0.0;         ///< demonstrated duration, s
   Eigen::VectorXd centers;  ///< c_i in phase x, in (0, 1]
   Eigen::VectorXd widths;   ///< sigma_i in phase x, > 0
@@ -124,9 +156,15 @@ struct DmpModel {
   Eigen::Vector3d goal = Eigen::Vector3d::Zero();            ///< demonstrated goal G, m
   Eigen::Vector3d start_velocity = Eigen::Vector3d::Zero();  ///< demonstrated dy/dt at t = 0, m/s
   Eigen::Index samples = 0;                                  ///< steps of the demonstration
+  /// kShapePreserving with goal_shift kDemonstrated or kDemonstratedSpeed only, empty otherwise: the
+  /// Bernstein coefficients b_0..b_N of the progress sigma(u) = sum_k b_k C(N, k) u^k (1 - u)^(N - k),
+  /// N = size - 1 in [1, kMaxDmpProgressDegree], b_0 = 0, b_N = 1, b_k non-decreasing (sigma monotone from
+  /// 0 to 1), and b_1 = 0 with start_at_rest.
+  Eigen::VectorXd progress_coefficients;
 
   int basis_count() const { return static_cast<int>(centers.size()); }
-  /// Throws LearningError naming the problem (parameters, sizes, finiteness, tau > 0, centre range...).
+  /// Throws LearningError naming the problem (parameters, sizes, finiteness, tau > 0, centre range,
+  /// progress coefficients...).
   void CheckInvariants() const;
 };
 
@@ -134,7 +172,8 @@ struct DmpModel {
 void ValidateDmpParams(const DmpParams& params);
 
 /// Learns the weights of paper eq. 10 (see DmpRegression; s_n = x_n, x_n (G - y0) in kPaper) from the
-/// forcing term f_n the demonstration needs, paper eq. 9 solved for f at every sample. Velocities and
+/// forcing term f_n the demonstration needs, paper eq. 9 solved for f at every sample (after fitting the
+/// progress polynomial of a demonstrated goal shift, which enters f through p). Velocities and
 /// accelerations are fourth-order finite differences of the samples on their (possibly non-uniform) time
 /// grid: five-point stencils, centred inside, one-sided near the ends (six points for the acceleration
 /// there). The demonstrated start velocity is stored for the rollout's z(0).

@@ -81,8 +81,14 @@ v1::DmpParameters ToDmpParameters(const learning::DmpParams& p) {
   v1::DmpParameters out;
   out.set_formulation(p.formulation == learning::DmpFormulation::kPaper ? v1::DMP_FORMULATION_PAPER
                                                                         : v1::DMP_FORMULATION_SHAPE_PRESERVING);
-  out.set_goal_shift(p.goal_shift == learning::DmpGoalShift::kPhase ? v1::DMP_GOAL_SHIFT_PHASE
-                                                                    : v1::DMP_GOAL_SHIFT_MINIMUM_JERK);
+  switch (p.goal_shift) {
+    case learning::DmpGoalShift::kPhase: out.set_goal_shift(v1::DMP_GOAL_SHIFT_PHASE); break;
+    case learning::DmpGoalShift::kMinimumJerk: out.set_goal_shift(v1::DMP_GOAL_SHIFT_MINIMUM_JERK); break;
+    case learning::DmpGoalShift::kDemonstrated: out.set_goal_shift(v1::DMP_GOAL_SHIFT_DEMONSTRATED); break;
+    case learning::DmpGoalShift::kDemonstratedSpeed:
+      out.set_goal_shift(v1::DMP_GOAL_SHIFT_DEMONSTRATED_SPEED);
+      break;
+  }
   out.set_spacing(p.spacing == learning::DmpBasisSpacing::kPhase ? v1::DMP_BASIS_SPACING_PHASE
                                                                  : v1::DMP_BASIS_SPACING_TIME);
   out.set_regression(p.regression == learning::DmpRegression::kLocallyWeighted ? v1::DMP_REGRESSION_LOCALLY_WEIGHTED
@@ -111,6 +117,8 @@ learning::DmpParams FromDmpParameters(const v1::DmpParameters& p, const std::str
   switch (p.goal_shift()) {
     case v1::DMP_GOAL_SHIFT_PHASE: out.goal_shift = learning::DmpGoalShift::kPhase; break;
     case v1::DMP_GOAL_SHIFT_MINIMUM_JERK: out.goal_shift = learning::DmpGoalShift::kMinimumJerk; break;
+    case v1::DMP_GOAL_SHIFT_DEMONSTRATED: out.goal_shift = learning::DmpGoalShift::kDemonstrated; break;
+    case v1::DMP_GOAL_SHIFT_DEMONSTRATED_SPEED: out.goal_shift = learning::DmpGoalShift::kDemonstratedSpeed; break;
     default: SKILL_THROW_UNLESS(false, field << ".goal_shift: " << p.goal_shift() << " is not a goal shift");
   }
   switch (p.spacing()) {
@@ -252,6 +260,9 @@ v1::Skill EncodeSkill(const learning::SkillModel& model, const std::string& name
     *dmp->mutable_start() = ToVector3(p.dmp.y0);
     *dmp->mutable_goal() = ToVector3(p.dmp.goal);
     *dmp->mutable_start_velocity() = ToVector3(p.dmp.start_velocity);
+    for (Eigen::Index i = 0; i < p.dmp.progress_coefficients.size(); ++i) {
+      dmp->add_progress_coefficients(p.dmp.progress_coefficients(i));
+    }
     dmp->set_samples(static_cast<std::uint64_t>(p.dmp.samples));
     v1::PrimitiveReport* r = prim->mutable_report();
     for (std::size_t k = 0; k < p.selection.ks.size(); ++k) {
@@ -352,6 +363,7 @@ learning::SkillModel DecodeSkill(const v1::Skill& message) {
     p.dmp.y0 = FromVector3(d.start());
     p.dmp.goal = FromVector3(d.goal());
     p.dmp.start_velocity = FromVector3(d.start_velocity());
+    p.dmp.progress_coefficients = FromRepeated(d.progress_coefficients(), field + ".dmp.progress_coefficients");
     p.dmp.samples = static_cast<Eigen::Index>(d.samples());
     p.reproduction = FromReproduction(in.report().reproduction());
     p.reproduction_fixed = FromReproduction(in.report().reproduction_fixed_basis());

@@ -1,6 +1,7 @@
 #include "learning/dmp.h"
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
 #include <cstddef>
@@ -15,6 +16,9 @@
 
 #include "learning/error.h"
 #include "learning/metrics.h"
+#include "learning/skill_learner.h"
+#include "sim/demonstrator.h"
+#include "sim/evaluation.h"
 #include "tests/test_util.h"
 
 // Allocation counting for the allocation-free rollout: the test program's malloc forwards to glibc's and
@@ -50,6 +54,77 @@ using skill::testing::PropertyCount;
 using skill::testing::PropertySeed;
 
 double MinimumJerk(double v) { return v * v * v * (10.0 + v * (-15.0 + 6.0 * v)); }
+
+// The r-th derivative at u of the Bernstein polynomial with coefficients b, summed term by term (not the
+// library's Horner scheme): the derivative's coefficients are differences of b.
+double Bernstein(const Eigen::VectorXd& b, int r, double u) {
+  const int n = static_cast<int>(b.size()) - 1;
+  if (r > n) return 0.0;
+  std::array<double, 64> a{};
+  for (int k = 0; k <= n; ++k) a[k] = b(k);
+  double factor = 1.0;
+  for (int q = 0; q < r; ++q) {
+    for (int k = 0; k < n - q; ++k) a[k] = a[k + 1] - a[k];
+    factor *= n - q;
+  }
+  const int m = n - r;
+  double sum = 0.0, binomial = 1.0;
+  for (int k = 0; k <= m; ++k) {
+    double term = a[k] * binomial;
+    for (int j = 0; j < k; ++j) term *= u;
+    for (int j = 0; j < m - k; ++j) term *= 1.0 - u;
+    sum += term;
+    binomial = binomial * (m - k) / (k + 1.0);
+  }
+  return factor * sum;
+}
+
+bool UsesProgress(const DmpParams& p) {
+  return p.formulation == DmpFormulation::kShapePreserving &&
+         (p.goal_shift == DmpGoalShift::kDemonstrated || p.goal_shift == DmpGoalShift::kDemonstratedSpeed);
+}
+
+// p(u) = 1 - sigma - (sigma'' + D sigma') / K of the demonstrated goal shifts (0 after u = 1).
+double DemonstratedShift(const DmpModel& m, double u) {
+  if (u > 1.0 + 1e-9) return 0.0;
+  u = std::min(u, 1.0);
+  const Eigen::VectorXd& b = m.progress_coefficients;
+  return 1.0 - Bernstein(b, 0, u) -
+         (Bernstein(b, 2, u) + m.params.alpha_z * Bernstein(b, 1, u)) / (m.params.alpha_z * m.params.beta_z);
+}
+
+// A motion along a straight line from `from` to `to` whose progress along it is q(u), known in closed
+// form: a cropped minimum-jerk profile of u^power, so that for power > 1 the first part of the motion
+// covers little distance (like the simulated withdraw). A bump of `bump` metres in z off the line.
+struct Progressive {
+  Eigen::VectorXd t;
+  Positions y;
+  Eigen::VectorXd q;   // progress along the chord
+  Eigen::VectorXd dq;  // dq/du
+};
+Progressive SlowStart(Eigen::Index n, double power, double bump = 0.0,
+                      const Eigen::Vector3d& from = Eigen::Vector3d(0.28, 0.15, 0.05),
+                      const Eigen::Vector3d& to = Eigen::Vector3d(0.15, 0.30, 0.15)) {
+  const double a = 0.03, b = 0.97;
+  const double scale = 1.0 / (MinimumJerk(b) - MinimumJerk(a));
+  Progressive d;
+  d.t.resize(n);
+  d.y.resize(n, 3);
+  d.q.resize(n);
+  d.dq.resize(n);
+  for (Eigen::Index k = 0; k < n; ++k) {
+    const double u = static_cast<double>(k) / static_cast<double>(n - 1);
+    const double v = a + (b - a) * std::pow(u, power);
+    const double dv = (b - a) * power * std::pow(u, power - 1.0);
+    d.q(k) = (MinimumJerk(v) - MinimumJerk(a)) * scale;
+    d.dq(k) = 30.0 * v * v * (1.0 - v) * (1.0 - v) * dv * scale;
+    Eigen::Vector3d p = from + (to - from) * d.q(k);
+    p.z() += bump * 64.0 * std::pow(u * (1.0 - u), 3);
+    d.t(k) = 0.4 + 1.6 * u;
+    d.y.row(k) = p.transpose();
+  }
+  return d;
+}
 
 // A GMR-like phase reference: a minimum-jerk reach with a lift in z, cropped to [a, b] of its profile so
 // that it starts and ends with a small non-zero velocity, sampled at n instants on a uniform grid from t0.
@@ -135,7 +210,9 @@ Positions ReferenceRollout(const DmpModel& m, const Eigen::Vector3d& start, cons
     const Eigen::Array3d mixture = weighted / sum * x;
     if (p.formulation == DmpFormulation::kPaper) return mixture * scale;
     double shift = x;
-    if (p.goal_shift == DmpGoalShift::kMinimumJerk) {
+    if (UsesProgress(p)) {
+      shift = DemonstratedShift(m, u);
+    } else if (p.goal_shift == DmpGoalShift::kMinimumJerk) {
       const double v = std::min(u, 1.0);
       const double s = MinimumJerk(v);
       const double s1 = 30.0 * v * v - 60.0 * v * v * v + 30.0 * v * v * v * v;
@@ -155,6 +232,9 @@ Positions ReferenceRollout(const DmpModel& m, const Eigen::Vector3d& start, cons
   if (!p.start_at_rest) {
     z = m.tau * m.start_velocity.array();
     if (p.formulation == DmpFormulation::kPaper) z *= ratio;
+  }
+  if (UsesProgress(p)) {  // the added offset's own start velocity, tau-normalised
+    z += Bernstein(m.progress_coefficients, 1, 0.0) * ((goal - start) - (m.goal - m.y0)).array();
   }
   Positions out(steps, 3);
   out.row(0) = start.transpose();
@@ -260,8 +340,10 @@ TEST(DmpTest, MatchesIndependentRk4Integration) {
     DmpParams params;
   };
   std::vector<Case> cases;
-  cases.push_back({"default", DmpParams{}});
   DmpParams p;
+  p.goal_shift = DmpGoalShift::kMinimumJerk;
+  cases.push_back({"minimum jerk", p});
+  p = DmpParams{};
   p.formulation = DmpFormulation::kPaper;
   cases.push_back({"paper", p});
   p = DmpParams{};
@@ -276,6 +358,19 @@ TEST(DmpTest, MatchesIndependentRk4Integration) {
   p.regression = DmpRegression::kLocallyWeighted;
   p.basis_count = 10;
   cases.push_back({"phase spacing, LWR", p});
+  // The demonstrated goal shifts leave a simpler forcing term, which the automatic count meets with 9
+  // basis functions: their wider knots put the mixture's Hermite interpolation at 1e-5 of the range, so
+  // these cases ask for 3 knots per width (the goal shift itself is evaluated exactly).
+  p = DmpParams{};
+  p.goal_shift = DmpGoalShift::kDemonstrated;
+  p.knots_per_width = 3;
+  cases.push_back({"demonstrated", p});
+  p.start_at_rest = true;
+  cases.push_back({"demonstrated, at rest", p});
+  p = DmpParams{};
+  p.goal_shift = DmpGoalShift::kDemonstratedSpeed;
+  p.knots_per_width = 3;
+  cases.push_back({"demonstrated speed", p});
   const Eigen::Vector3d start = d.y.row(0).transpose() + Eigen::Vector3d(0.03, -0.02, 0.01);
   const Eigen::Vector3d goal = d.y.row(59).transpose() + Eigen::Vector3d(-0.02, 0.04, 0.03);
   for (const Case& c : cases) {
@@ -290,49 +385,59 @@ TEST(DmpTest, MatchesIndependentRk4Integration) {
 }
 
 // Verifies, for random starts and goals within 10 cm of the demonstrated ones (seeded property test), that
-// the default DMP ends at its goal within 1e-3 of the range; within 5 cm it also meets the similarity
-// (>= 0.95) and smoothness (about the reference's own) bars against the reference.
+// the shape-preserving DMP with each of its lag-compensated goal shifts ends at its goal within 1e-3 of the
+// range; within 5 cm it also meets the similarity (>= 0.95) and smoothness (about the reference's own) bars
+// against the reference.
 TEST(DmpTest, ReachesGoalForRandomStartsAndGoals) {
   const Demonstration d = Reach(100);
-  const DmpModel model = LearnDmp(d.t, d.y);
   const double range = d.range();
   const double reference_smoothness = Smoothness(d.y);
   const std::uint64_t seed = PropertySeed(20240611);
   const int count = PropertyCount(60);
-  std::mt19937_64 rng(seed);
-  std::normal_distribution<double> normal;
-  std::uniform_real_distribution<double> uniform;
-  auto in_ball = [&](double radius) {
-    const Eigen::Vector3d direction = Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized();
-    return Eigen::Vector3d(direction * radius * std::cbrt(uniform(rng)));
-  };
-  std::vector<double> ratios;
-  Positions rollout;
-  for (int i = 0; i < count; ++i) {
-    const double radius = i % 2 == 0 ? 0.05 : 0.10;
-    const Eigen::Vector3d start = model.y0 + in_ball(radius);
-    const Eigen::Vector3d goal = model.goal + in_ball(radius);
-    RolloutInto(model, start, goal, 100, 0.0, &rollout);
-    const double miss = (rollout.row(99).transpose() - goal).norm();
-    EXPECT_LT(miss, 1e-3 * range) << "seed " << seed << " case " << i << " start " << start.transpose()
-                                  << " goal " << goal.transpose();
-    EXPECT_TRUE(MatrixNear(rollout.row(0), start.transpose(), 0.0));
-    if (radius <= 0.05) {
-      const double ratio = Smoothness(rollout) / reference_smoothness;
-      ratios.push_back(ratio);
-      EXPECT_GE(Similarity(rollout, d.y), 0.95) << "seed " << seed << " case " << i;
-      EXPECT_LE(ratio, 1.25) << "seed " << seed << " case " << i;
+  for (const DmpGoalShift shift :
+       {DmpGoalShift::kMinimumJerk, DmpGoalShift::kDemonstrated, DmpGoalShift::kDemonstratedSpeed}) {
+    DmpParams params;
+    params.goal_shift = shift;
+    const DmpModel model = LearnDmp(d.t, d.y, params);
+    const int name = static_cast<int>(shift);
+    std::mt19937_64 rng(seed);
+    std::normal_distribution<double> normal;
+    std::uniform_real_distribution<double> uniform;
+    auto in_ball = [&](double radius) {
+      const Eigen::Vector3d direction = Eigen::Vector3d(normal(rng), normal(rng), normal(rng)).normalized();
+      return Eigen::Vector3d(direction * radius * std::cbrt(uniform(rng)));
+    };
+    std::vector<double> ratios;
+    Positions rollout;
+    for (int i = 0; i < count; ++i) {
+      const double radius = i % 2 == 0 ? 0.05 : 0.10;
+      const Eigen::Vector3d start = model.y0 + in_ball(radius);
+      const Eigen::Vector3d goal = model.goal + in_ball(radius);
+      RolloutInto(model, start, goal, 100, 0.0, &rollout);
+      const double miss = (rollout.row(99).transpose() - goal).norm();
+      EXPECT_LT(miss, 1e-3 * range) << "shift " << name << " seed " << seed << " case " << i << " start "
+                                    << start.transpose() << " goal " << goal.transpose();
+      EXPECT_TRUE(MatrixNear(rollout.row(0), start.transpose(), 0.0));
+      if (radius <= 0.05) {
+        const double ratio = Smoothness(rollout) / reference_smoothness;
+        ratios.push_back(ratio);
+        EXPECT_GE(Similarity(rollout, d.y), 0.95) << "shift " << name << " seed " << seed << " case " << i;
+        EXPECT_LE(ratio, 1.25) << "shift " << name << " seed " << seed << " case " << i;
+      }
     }
+    std::sort(ratios.begin(), ratios.end());
+    EXPECT_LE(ratios[ratios.size() / 2], 1.1) << "median smoothness ratio, shift " << name;
   }
-  std::sort(ratios.begin(), ratios.end());
-  EXPECT_LE(ratios[ratios.size() / 2], 1.1) << "median smoothness ratio, seed " << seed;
 }
 
-// Verifies the closed form of the default shape-preserving generalisation: a new start and goal add
-// exactly (y0' - y0) + ((G' - y0') - (G - y0)) s(u) to the reproduction, s the minimum-jerk profile.
+// Verifies the closed form of the shape-preserving generalisation with the minimum-jerk goal shift: a new
+// start and goal add exactly (y0' - y0) + ((G' - y0') - (G - y0)) s(u) to the reproduction, s the
+// minimum-jerk profile.
 TEST(DmpTest, ShapePreservingAddsMinimumJerkBlend) {
   const Demonstration d = Reach(80, 0.15, 0.9);
-  const DmpModel model = LearnDmp(d.t, d.y);
+  DmpParams params;
+  params.goal_shift = DmpGoalShift::kMinimumJerk;
+  const DmpModel model = LearnDmp(d.t, d.y, params);
   Positions reproduction, moved;
   RolloutInto(model, model.y0, model.goal, 80, 0.0, &reproduction);
   const Eigen::Vector3d start_offset(0.04, -0.03, 0.02);
@@ -344,6 +449,213 @@ TEST(DmpTest, ShapePreservingAddsMinimumJerkBlend) {
     expected.row(k) += (start_offset + (goal_offset - start_offset) * s).transpose();
   }
   EXPECT_TRUE(MatrixNear(moved, expected, 1e-6 * d.range()));
+}
+
+// Verifies the closed form of the demonstrated goal shifts: a new start and goal add exactly
+// (y0' - y0) + ((G' - y0') - (G - y0)) sigma(u) to the reproduction, sigma the model's progress polynomial
+// (evaluated here term by term), so the rollout reaches the new goal at t = tau as precisely as the
+// reproduction reaches the demonstrated one; also with start_at_rest, where sigma'(0) = 0.
+TEST(DmpTest, DemonstratedShiftsAddProgressBlend) {
+  const Progressive slow = SlowStart(80, 1.8, 0.03);
+  const Demonstration moving = Reach(80, 0.15, 0.9);  // starts fast: sigma'(0) matters
+  for (const bool slow_start : {true, false}) {
+    const Eigen::VectorXd& t = slow_start ? slow.t : moving.t;
+    const Positions& y = slow_start ? slow.y : moving.y;
+    const double range = (y.colwise().maxCoeff() - y.colwise().minCoeff()).maxCoeff();
+    for (const DmpGoalShift shift : {DmpGoalShift::kDemonstrated, DmpGoalShift::kDemonstratedSpeed}) {
+      for (const bool at_rest : {false, true}) {
+        DmpParams params;
+        params.goal_shift = shift;
+        params.start_at_rest = at_rest;
+        const DmpModel model = LearnDmp(t, y, params);
+        model.CheckInvariants();
+        const std::string name = std::string(slow_start ? "slow start" : "reach") + ", shift " +
+                                 std::to_string(static_cast<int>(shift)) + (at_rest ? ", at rest" : "");
+        ASSERT_EQ(model.params.goal_shift, shift);
+        ASSERT_GE(model.progress_coefficients.size(), 4);
+        if (at_rest) {
+          EXPECT_EQ(model.progress_coefficients(1), 0.0);
+        } else if (!slow_start) {
+          EXPECT_GT(Bernstein(model.progress_coefficients, 1, 0.0), 0.1) << name;
+        }
+        Positions reproduction, moved;
+        RolloutInto(model, model.y0, model.goal, 80, 0.0, &reproduction);
+        const Eigen::Vector3d start_offset(0.04, -0.03, 0.02);
+        const Eigen::Vector3d goal_offset(-0.05, 0.01, 0.0);
+        RolloutInto(model, model.y0 + start_offset, model.goal + goal_offset, 80, 0.0, &moved);
+        Positions expected = reproduction;
+        for (Eigen::Index k = 0; k < 80; ++k) {
+          const double sigma = Bernstein(model.progress_coefficients, 0, static_cast<double>(k) / 79.0);
+          expected.row(k) += (start_offset + (goal_offset - start_offset) * sigma).transpose();
+        }
+        EXPECT_TRUE(MatrixNear(moved, expected, 1e-6 * range)) << name;
+        EXPECT_LT((moved.row(79).transpose() - (model.goal + goal_offset)).norm(), 1e-3 * range) << name;
+        if (slow_start) {  // not the minimum-jerk blend: this progress is far from it
+          double largest = 0.0;
+          for (Eigen::Index k = 0; k < 80; ++k) {
+            const double u = static_cast<double>(k) / 79.0;
+            const double sigma = Bernstein(model.progress_coefficients, 0, u);
+            largest = std::max(largest, std::abs(sigma - MinimumJerk(u)));
+          }
+          EXPECT_GT(largest, 0.05) << name;
+        }
+      }
+    }
+  }
+}
+
+// Verifies the progress fit against closed forms on a straight-line motion with a slow start (progress
+// q(u) known): kDemonstrated's sigma follows q, kDemonstratedSpeed's sigma follows the normalised integral
+// of q'^2, within 1 % and 2 % (the fit is a degree-12 polynomial with a small jerk penalty), both monotone
+// from 0 to 1 with the rate sigma' within 5 % and 20 % of the closed form where the motion is fast.
+TEST(DmpTest, ProgressFollowsDemonstration) {
+  const Eigen::Index n = 100;
+  const Progressive d = SlowStart(n, 1.8);
+  // The closed-form target of kDemonstratedSpeed: the trapezoid integral of q'^2, normalised.
+  Eigen::VectorXd energy(n);
+  energy(0) = 0.0;
+  for (Eigen::Index k = 1; k < n; ++k) {
+    energy(k) = energy(k - 1) + 0.5 * (d.dq(k) * d.dq(k) + d.dq(k - 1) * d.dq(k - 1)) / (n - 1.0);
+  }
+  const Eigen::VectorXd speed_progress = energy / energy(n - 1);
+  for (const DmpGoalShift shift : {DmpGoalShift::kDemonstrated, DmpGoalShift::kDemonstratedSpeed}) {
+    DmpParams params;
+    params.goal_shift = shift;
+    const DmpModel model = LearnDmp(d.t, d.y, params);
+    const Eigen::VectorXd& b = model.progress_coefficients;
+    ASSERT_EQ(b.size(), 13);
+    EXPECT_EQ(b(0), 0.0);
+    EXPECT_EQ(b(12), 1.0);
+    for (Eigen::Index k = 1; k < b.size(); ++k) EXPECT_GE(b(k), b(k - 1)) << k;
+    double error = 0.0, rate_error = 0.0;
+    for (Eigen::Index k = 0; k < n; ++k) {
+      const double u = static_cast<double>(k) / (n - 1.0);
+      const double target = shift == DmpGoalShift::kDemonstrated ? d.q(k) : speed_progress(k);
+      const double target_rate = shift == DmpGoalShift::kDemonstrated
+                                     ? d.dq(k)
+                                     : d.dq(k) * d.dq(k) / energy(n - 1);
+      error = std::max(error, std::abs(Bernstein(b, 0, u) - target));
+      if (d.dq(k) > 0.5 * d.dq.maxCoeff()) {
+        rate_error = std::max(rate_error, std::abs(Bernstein(b, 1, u) - target_rate) / target_rate);
+      }
+    }
+    // The squared speed is more peaked than the speed: the jerk penalty rounds its top off more.
+    const bool chord = shift == DmpGoalShift::kDemonstrated;
+    EXPECT_LT(error, chord ? 0.01 : 0.02) << "shift " << static_cast<int>(shift);
+    EXPECT_LT(rate_error, chord ? 0.05 : 0.2) << "shift " << static_cast<int>(shift);
+    EXPECT_LT(MeasureReproduction(model, d.t, d.y).fraction_of_range, 0.01);
+  }
+}
+
+// Verifies the motivating case: a motion whose first part covers little distance (with a bump off the
+// chord). Over random new starts and goals within 5 cm (seeded), both demonstrated goal shifts keep the
+// demonstrated direction (paper eq. 13) better than the minimum-jerk blend, in the mean and in the worst
+// draw. The price is jerk: the offset carries the jerk of the progress it follows, which is large beside
+// this nearly jerk-free demonstration (a minimum-jerk profile of u^2), most for the peaked squared speed;
+// eq. 14 stays within 1.25 and 1.6 of the demonstration's (against a GMR reference the simulated skill
+// stays within 1.2, see GeneralisesSimulatedSkillBetterThanMinimumJerk).
+TEST(DmpTest, DemonstratedShiftsKeepDirectionOfSlowStart) {
+  const Progressive d = SlowStart(100, 2.0, 0.04);
+  const std::uint64_t seed = PropertySeed(7);
+  const int count = PropertyCount(60);
+  std::array<double, 3> mean{}, worst{2.0, 2.0, 2.0}, roughest{};
+  const std::array<DmpGoalShift, 3> shifts = {DmpGoalShift::kMinimumJerk, DmpGoalShift::kDemonstrated,
+                                              DmpGoalShift::kDemonstratedSpeed};
+  for (int s = 0; s < 3; ++s) {
+    DmpParams params;
+    params.goal_shift = shifts[s];
+    const DmpModel model = LearnDmp(d.t, d.y, params);
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> uniform(-1.0, 1.0);
+    auto in_ball = [&](double radius) {
+      Eigen::Vector3d v;
+      do {
+        v = Eigen::Vector3d(uniform(rng), uniform(rng), uniform(rng));
+      } while (v.squaredNorm() > 1.0);
+      return Eigen::Vector3d(radius * v);
+    };
+    Positions rollout;
+    for (int i = 0; i < count; ++i) {
+      const Eigen::Vector3d start = model.y0 + in_ball(0.05);
+      const Eigen::Vector3d goal = model.goal + in_ball(0.05);
+      RolloutInto(model, start, goal, 100, 0.0, &rollout);
+      const double similarity = Similarity(rollout, d.y);
+      mean[s] += similarity / count;
+      worst[s] = std::min(worst[s], similarity);
+      roughest[s] = std::max(roughest[s], Smoothness(rollout) / Smoothness(d.y));
+    }
+  }
+  for (int s = 1; s < 3; ++s) {
+    EXPECT_GT(mean[s], mean[0] + 0.005) << "shift " << s << " seed " << seed;
+    EXPECT_GT(worst[s], worst[0] + 0.01) << "shift " << s << " seed " << seed;
+    EXPECT_LE(roughest[s], s == 1 ? 1.25 : 1.6) << "shift " << s << " seed " << seed;
+  }
+}
+
+// Verifies the chord guard: kDemonstrated falls back to kMinimumJerk (saying so in the model's params,
+// with no progress coefficients) for a chord below 1 mm, as for a loop back to its start, and keeps its
+// own shift above it; kDemonstratedSpeed needs no chord and returns a loop to a new start == goal at tau.
+TEST(DmpTest, ShortChordFallsBackToMinimumJerk) {
+  const Demonstration loop = Loop(70);
+  DmpParams params;
+  params.goal_shift = DmpGoalShift::kDemonstrated;
+  for (const double chord : {0.0, 0.0005, 0.002}) {
+    Demonstration d = loop;
+    for (Eigen::Index k = 0; k < 70; ++k) d.y(k, 1) += chord * k / 69.0;
+    const DmpModel model = LearnDmp(d.t, d.y, params);
+    model.CheckInvariants();
+    if (chord < kDmpMinDisplacementM) {
+      EXPECT_EQ(model.params.goal_shift, DmpGoalShift::kMinimumJerk) << chord;
+      EXPECT_EQ(model.progress_coefficients.size(), 0) << chord;
+    } else {
+      EXPECT_EQ(model.params.goal_shift, DmpGoalShift::kDemonstrated) << chord;
+      EXPECT_GE(model.progress_coefficients.size(), 2) << chord;
+    }
+    EXPECT_LT(MeasureReproduction(model, d.t, d.y).fraction_of_range, 0.01) << chord;
+  }
+  params.goal_shift = DmpGoalShift::kDemonstratedSpeed;
+  const DmpModel model = LearnDmp(loop.t, loop.y, params);
+  model.CheckInvariants();
+  EXPECT_EQ(model.params.goal_shift, DmpGoalShift::kDemonstratedSpeed);
+  EXPECT_LT(MeasureReproduction(model, loop.t, loop.y).fraction_of_range, 0.01);
+  const Eigen::Vector3d point = model.y0 + Eigen::Vector3d(0.04, -0.03, 0.02);
+  Eigen::VectorXd t = Eigen::VectorXd::LinSpaced(211, 0.0, 3.0 * model.tau);
+  const Positions path = RolloutAt(model, point, point, t);
+  ASSERT_TRUE(path.allFinite());
+  EXPECT_LT((path.row(70).transpose() - point).norm(), 1e-3 * loop.range()) << "at tau";
+  EXPECT_LT((path.row(210).transpose() - point).norm(), 1e-4 * loop.range()) << "at 3 tau";
+}
+
+// Verifies the demonstrated goal shifts on realistic references, the simulated skill's GMR phases: over
+// 100 new sets of task points within 5 cm (the acceptance draw of the skill learner's test) each phase
+// keeps the acceptance bars (mean similarity >= 0.95, every smoothness ratio <= 1.2, reproduction < 1 %),
+// and its mean and worst similarity beat the minimum-jerk blend's.
+TEST(DmpTest, GeneralisesSimulatedSkillBetterThanMinimumJerk) {
+  std::vector<Trajectory> demos;
+  for (const auto& d : sim::SimulateDemonstrations(10, 1001)) demos.push_back(d.trajectory);
+  std::array<std::array<sim::PhaseStatistics, 3>, 3> stats;
+  const std::array<DmpGoalShift, 3> shifts = {DmpGoalShift::kMinimumJerk, DmpGoalShift::kDemonstrated,
+                                              DmpGoalShift::kDemonstratedSpeed};
+  for (int s = 0; s < 3; ++s) {
+    SkillLearningParams params;
+    params.dmp.goal_shift = shifts[s];
+    const SkillModel skill = LearnSkill(demos, params);
+    stats[s] = sim::EvaluateGeneralisation(skill, 100, 2001);
+    for (Phase p : kPhases) {
+      EXPECT_EQ(skill.primitive(p).dmp.params.goal_shift, shifts[s]);
+      EXPECT_LT(skill.primitive(p).reproduction.fraction_of_range, 0.01) << PhaseName(p) << " shift " << s;
+    }
+  }
+  for (int s = 1; s < 3; ++s) {
+    for (Phase p : kPhases) {
+      const sim::PhaseStatistics& now = stats[s][static_cast<int>(p)];
+      const sim::PhaseStatistics& before = stats[0][static_cast<int>(p)];
+      EXPECT_GE(now.mean_similarity, 0.95) << PhaseName(p) << " shift " << s;
+      EXPECT_LE(now.max_smoothness_ratio, 1.2) << PhaseName(p) << " shift " << s;
+      EXPECT_GT(now.mean_similarity, before.mean_similarity) << PhaseName(p) << " shift " << s;
+      EXPECT_GT(now.min_similarity, before.min_similarity) << PhaseName(p) << " shift " << s;
+    }
+  }
 }
 
 // Verifies that the paper formulation scales the learned shape per axis by (G' - y0') / (G - y0).
@@ -410,27 +722,56 @@ TEST(DmpTest, StartEqualsGoalInBothFormulations) {
   }
 }
 
-// Verifies temporal scaling: duration 2 tau traces the same path at half the speed.
+// Verifies temporal scaling: duration 2 tau traces the same path at half the speed (for each goal shift:
+// the demonstrated ones add a start velocity in normalised time).
 TEST(DmpTest, TemporalScalingHalvesSpeed) {
   const Demonstration d = Reach(100, 0.15, 0.9);
-  const DmpModel model = LearnDmp(d.t, d.y);
-  const Eigen::Vector3d start = model.y0 + Eigen::Vector3d(0.01, 0.02, 0.0);
-  const Eigen::Vector3d goal = model.goal + Eigen::Vector3d(0.0, -0.02, 0.01);
-  const double dt = 0.03;
-  const Trajectory normal = Rollout(model, start, goal, dt);
-  const Trajectory slow = Rollout(model, start, goal, dt, 2.0 * model.tau);
-  ASSERT_EQ(normal.size(), 101);
-  ASSERT_EQ(slow.size(), 201);
-  EXPECT_NEAR(normal.t(100), model.tau, 1e-12);
-  EXPECT_NEAR(slow.t(200), 2.0 * model.tau, 1e-12);
-  for (Eigen::Index k = 0; k <= 100; ++k) {
-    EXPECT_TRUE(MatrixNear(slow.x.row(2 * k), normal.x.row(k), 1e-6 * d.range())) << "sample " << k;
+  for (const DmpGoalShift shift : {DmpGoalShift::kMinimumJerk, DmpGoalShift::kDemonstrated,
+                                   DmpGoalShift::kDemonstratedSpeed, DmpGoalShift::kPhase}) {
+    DmpParams params;
+    params.goal_shift = shift;
+    const DmpModel model = LearnDmp(d.t, d.y, params);
+    const int name = static_cast<int>(shift);
+    const Eigen::Vector3d start = model.y0 + Eigen::Vector3d(0.01, 0.02, 0.0);
+    const Eigen::Vector3d goal = model.goal + Eigen::Vector3d(0.0, -0.02, 0.01);
+    const double dt = 0.03;
+    const Trajectory normal = Rollout(model, start, goal, dt);
+    const Trajectory slow = Rollout(model, start, goal, dt, 2.0 * model.tau);
+    ASSERT_EQ(normal.size(), 101);
+    ASSERT_EQ(slow.size(), 201);
+    EXPECT_NEAR(normal.t(100), model.tau, 1e-12);
+    EXPECT_NEAR(slow.t(200), 2.0 * model.tau, 1e-12);
+    for (Eigen::Index k = 0; k <= 100; ++k) {
+      EXPECT_TRUE(MatrixNear(slow.x.row(2 * k), normal.x.row(k), 1e-6 * d.range()))
+          << "shift " << name << " sample " << k;
+    }
+    // Same path in twice the time: the mean speed over each pair of samples halves.
+    const double normal_length = (normal.x.bottomRows(100) - normal.x.topRows(100)).rowwise().norm().sum();
+    const double slow_length = (slow.x.bottomRows(200) - slow.x.topRows(200)).rowwise().norm().sum();
+    EXPECT_NEAR(slow_length / (2.0 * model.tau), 0.5 * normal_length / model.tau,
+                1e-3 * normal_length / model.tau)
+        << "shift " << name;
   }
-  // Same path in twice the time: the mean speed over each pair of samples halves.
-  const double normal_length = (normal.x.bottomRows(100) - normal.x.topRows(100)).rowwise().norm().sum();
-  const double slow_length = (slow.x.bottomRows(200) - slow.x.topRows(200)).rowwise().norm().sum();
-  EXPECT_NEAR(slow_length / (2.0 * model.tau), 0.5 * normal_length / model.tau,
-              1e-3 * normal_length / model.tau);
+}
+
+// Verifies that the goal shift's end at t = tau (where the demonstrated shifts' p jumps) is integrated
+// as such: instants after tau do not depend on whether tau itself is one of the instants.
+TEST(DmpTest, RolloutAtIsExactAcrossTheEndOfTheShift) {
+  const Demonstration d = Reach(60, 0.15, 0.9);
+  for (const DmpGoalShift shift :
+       {DmpGoalShift::kMinimumJerk, DmpGoalShift::kDemonstrated, DmpGoalShift::kDemonstratedSpeed}) {
+    DmpParams params;
+    params.goal_shift = shift;
+    const DmpModel model = LearnDmp(d.t, d.y, params);
+    const Eigen::Vector3d start = model.y0 + Eigen::Vector3d(0.03, 0.0, -0.02);
+    const Eigen::Vector3d goal = model.goal + Eigen::Vector3d(-0.04, 0.05, 0.01);
+    Eigen::VectorXd with(4), without(3);
+    with << 0.0, 0.9 * model.tau, model.tau, 1.1 * model.tau;
+    without << 0.0, 0.9 * model.tau, 1.1 * model.tau;
+    const Positions a = RolloutAt(model, start, goal, with);
+    const Positions b = RolloutAt(model, start, goal, without);
+    EXPECT_TRUE(MatrixNear(a.row(3), b.row(2), 1e-9 * d.range())) << "shift " << static_cast<int>(shift);
+  }
 }
 
 // Verifies the time grid of Rollout: every dt from 0, and a last sample at the duration when it is not a
@@ -459,9 +800,11 @@ TEST(DmpTest, RolloutIntoDoesNotAllocate) {
   GTEST_SKIP() << "malloc counting is unavailable under sanitizers";
 #else
   const Demonstration d = Reach(100);
-  for (const DmpFormulation formulation : {DmpFormulation::kShapePreserving, DmpFormulation::kPaper}) {
-    DmpParams params;
-    params.formulation = formulation;
+  std::vector<DmpParams> cases(4);
+  cases[1].formulation = DmpFormulation::kPaper;
+  cases[2].goal_shift = DmpGoalShift::kDemonstrated;
+  cases[3].goal_shift = DmpGoalShift::kDemonstratedSpeed;
+  for (const DmpParams& params : cases) {
     const DmpModel model = LearnDmp(d.t, d.y, params);
     Positions out(100, 3);
     const Eigen::Vector3d start = model.y0 + Eigen::Vector3d(0.01, 0.0, 0.0);
@@ -501,10 +844,18 @@ TEST(DmpTest, SingleBasisWeightsMatchClosedForm) {
     ddy.row(k) = (tau * tau * (2 * c2 + 6 * c3 * s)).matrix().transpose();
   }
   const Eigen::RowVector3d y0 = y.row(0), goal = y.row(n - 1);
-  for (const DmpFormulation formulation : {DmpFormulation::kShapePreserving, DmpFormulation::kPaper}) {
+  struct Case {
+    DmpFormulation formulation;
+    DmpGoalShift shift;
+  };
+  for (const Case c : {Case{DmpFormulation::kShapePreserving, DmpGoalShift::kMinimumJerk},
+                       Case{DmpFormulation::kShapePreserving, DmpGoalShift::kDemonstrated},
+                       Case{DmpFormulation::kPaper, DmpGoalShift::kMinimumJerk}}) {
+    const DmpFormulation formulation = c.formulation;
     for (const DmpRegression regression : {DmpRegression::kLeastSquares, DmpRegression::kLocallyWeighted}) {
       DmpParams params;
       params.formulation = formulation;
+      params.goal_shift = c.shift;
       params.regression = regression;
       params.basis_count = 1;
       const DmpModel model = LearnDmp(t, y, params);
@@ -523,6 +874,8 @@ TEST(DmpTest, SingleBasisWeightsMatchClosedForm) {
         Eigen::RowVector3d target;
         if (formulation == DmpFormulation::kPaper) {
           target = spring.array() / (goal - y0).array();
+        } else if (c.shift == DmpGoalShift::kDemonstrated) {
+          target = spring / stiffness + (goal - y0) * DemonstratedShift(model, u);
         } else {
           const double s = MinimumJerk(u);
           const double s1 = 30 * u * u - 60 * u * u * u + 30 * u * u * u * u;
@@ -534,7 +887,8 @@ TEST(DmpTest, SingleBasisWeightsMatchClosedForm) {
       }
       const Eigen::RowVector3d expected = numerator / denominator;
       EXPECT_TRUE(MatrixNear(model.weights, expected, 1e-7 * expected.norm()))
-          << (formulation == DmpFormulation::kPaper ? "paper" : "shape") << ", "
+          << (formulation == DmpFormulation::kPaper ? "paper" : "shape") << ", shift "
+          << static_cast<int>(c.shift) << ", "
           << (regression == DmpRegression::kLeastSquares ? "least squares" : "LWR");
       EXPECT_TRUE(MatrixNear(model.start_velocity.transpose(), c1.matrix().transpose(), 1e-12));
     }
@@ -558,6 +912,9 @@ TEST(DmpTest, RejectsBadInput) {
   params = DmpParams{};
   params.basis_count = 500;
   ExpectThrowNaming([&] { LearnDmp(d.t, d.y, params); }, "basis_count must be in [0, 200], got 500");
+  params = DmpParams{};
+  params.goal_shift = static_cast<DmpGoalShift>(7);
+  ExpectThrowNaming([&] { LearnDmp(d.t, d.y, params); }, "unknown goal_shift 7");
   params = DmpParams{};
   params.alpha_x = -1.0;
   ExpectThrowNaming([&] { LearnDmp(d.t, d.y, params); }, "alpha_x must be in (0, 50], got -1");
@@ -607,6 +964,37 @@ TEST(DmpTest, CheckInvariantsNamesProblem) {
   m.start_velocity.x() = std::numeric_limits<double>::infinity();
   ExpectThrowNaming([&] { m.CheckInvariants(); }, "start_velocity is not finite");
   ExpectThrowNaming([] { DmpModel().CheckInvariants(); }, "tau must be > 0 s");
+  DmpParams params;
+  params.goal_shift = DmpGoalShift::kMinimumJerk;
+  m = LearnDmp(d.t, d.y, params);
+  m.progress_coefficients = Eigen::VectorXd::LinSpaced(5, 0.0, 1.0);
+  ExpectThrowNaming([&] { m.CheckInvariants(); }, "5 progress_coefficients, but only");
+
+  // The progress polynomial of the demonstrated goal shift.
+  params.goal_shift = DmpGoalShift::kDemonstrated;
+  const DmpModel demonstrated = LearnDmp(d.t, d.y, params);
+  demonstrated.CheckInvariants();
+  m = demonstrated;
+  m.progress_coefficients.resize(0);
+  ExpectThrowNaming([&] { m.CheckInvariants(); }, "needs 2 to 33 progress_coefficients, got 0");
+  m.progress_coefficients = Eigen::VectorXd::LinSpaced(40, 0.0, 1.0);
+  ExpectThrowNaming([&] { m.CheckInvariants(); }, "got 40");
+  m = demonstrated;
+  m.progress_coefficients(3) = std::numeric_limits<double>::quiet_NaN();
+  ExpectThrowNaming([&] { m.CheckInvariants(); }, "progress coefficient 3 is not finite");
+  m = demonstrated;
+  m.progress_coefficients(m.progress_coefficients.size() - 1) = 0.9;
+  ExpectThrowNaming([&] { m.CheckInvariants(); }, "must run from 0 to 1");
+  m = demonstrated;
+  m.progress_coefficients(0) = -0.1;
+  ExpectThrowNaming([&] { m.CheckInvariants(); }, "must run from 0 to 1");
+  m = demonstrated;
+  m.progress_coefficients(2) = m.progress_coefficients(3) + 0.01;
+  ExpectThrowNaming([&] { m.CheckInvariants(); }, "progress coefficient 3");
+  ExpectThrowNaming([&] { RolloutInto(m, m.y0, m.goal, 10, 0.0, &out); }, "not monotone");
+  m = demonstrated;
+  m.params.start_at_rest = true;
+  ExpectThrowNaming([&] { m.CheckInvariants(); }, "with start_at_rest progress coefficient 1 must be 0");
 }
 
 }  // namespace
