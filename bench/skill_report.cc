@@ -6,6 +6,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include "learning/segment.h"
 #include "learning/skill_learner.h"
 #include "sim/demonstrator.h"
 #include "sim/evaluation.h"
@@ -24,9 +25,13 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
 
   const sim::SegmentationComparison seg = sim::EvaluateSegmentation(segment_count, seed);
+  learning::SegmentationParams paper;
+  paper.refine_boundaries = false;
+  const sim::SegmentationAccuracy literal = sim::EvaluateSegmentation(segment_count, seed, 2.0, {}, paper).algorithm1;
   std::printf("Segmentation of %d simulated demonstrations, boundaries within 2 of 100 steps of the truth:\n",
               segment_count);
-  for (const auto& [name, acc] : {std::make_pair("Algorithm 1", seg.algorithm1), std::make_pair("ZCV", seg.zcv)}) {
+  for (const auto& [name, acc] : {std::make_pair("Algorithm 1", seg.algorithm1), std::make_pair("paper rule", literal),
+                                  std::make_pair("ZCV", seg.zcv)}) {
     std::printf("  %-12s %6.2f%% (%d of %d), %d not segmented, mean error %.2f steps, max %.2f\n", name,
                 100.0 * acc.fraction(), acc.within, acc.boundaries, acc.failed, acc.mean_abs_error,
                 acc.max_abs_error);
