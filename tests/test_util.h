@@ -8,6 +8,8 @@
 #include <Eigen/Core>
 #include <gtest/gtest.h>
 
+#include "learning/error.h"
+
 namespace skill::testing {
 
 /// Compares two matrices elementwise; on failure prints both and their difference.
@@ -31,6 +33,17 @@ inline int PropertyCount(int fallback) {
 inline std::uint64_t PropertySeed(std::uint64_t fallback = 1) {
   const char* s = std::getenv("SKILL_PROPERTY_SEED");
   return s != nullptr ? std::strtoull(s, nullptr, 10) : fallback;
+}
+
+/// Expects `call` to throw LearningError whose message contains `needle`.
+template <typename Call>
+void ExpectThrowNaming(Call call, const std::string& needle) {
+  try {
+    call();
+    ADD_FAILURE() << "no LearningError thrown (expected a message containing \"" << needle << "\")";
+  } catch (const ::skill::learning::LearningError& e) {
+    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << "message: " << e.what();
+  }
 }
 
 }  // namespace skill::testing

@@ -49,6 +49,11 @@ extern "C" void* malloc(std::size_t size) noexcept {
 namespace skill::learning {
 namespace {
 
+using skill::testing::PropertyCount;
+using skill::testing::PropertySeed;
+using skill::testing::MatrixNear;
+using skill::testing::ExpectThrowNaming;
+
 using skill::testing::MatrixNear;
 using skill::testing::PropertyCount;
 using skill::testing::PropertySeed;
@@ -165,17 +170,6 @@ Demonstration Loop(Eigen::Index n) {
     d.y.row(k) = origin + Eigen::RowVector3d(0.15 * bump, 0.05 * std::sin(2.0 * M_PI * u) * bump, 0.1 * bump);
   }
   return d;
-}
-
-template <typename F>
-void ExpectThrowNaming(F f, const std::string& fragment) {
-  try {
-    f();
-    ADD_FAILURE() << "no LearningError thrown (expected one naming '" << fragment << "')";
-  } catch (const LearningError& e) {
-    EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos)
-        << "message '" << e.what() << "' does not contain '" << fragment << "'";
-  }
 }
 
 // An independent reference integration of paper eq. 8-11 (and the shape-preserving form with its goal

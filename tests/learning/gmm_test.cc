@@ -14,45 +14,19 @@
 #include <Eigen/LU>
 #include <gtest/gtest.h>
 
+#include "tests/test_util.h"
+
 #include "learning/error.h"
 
 namespace skill::learning {
 namespace {
 
+using skill::testing::PropertyCount;
+using skill::testing::PropertySeed;
+using skill::testing::MatrixNear;
+using skill::testing::ExpectThrowNaming;
+
 constexpr double kPi = 3.14159265358979323846;
-
-int PropertyCount(int fallback) {
-  const char* value = std::getenv("SKILL_PROPERTY_COUNT");
-  return value != nullptr ? std::atoi(value) : fallback;
-}
-
-std::uint64_t PropertySeed() {
-  const char* value = std::getenv("SKILL_PROPERTY_SEED");
-  return value != nullptr ? std::strtoull(value, nullptr, 10) : 20240611u;
-}
-
-::testing::AssertionResult MatricesNear(const Eigen::MatrixXd& actual, const Eigen::MatrixXd& expected,
-                                        double tolerance) {
-  if (actual.rows() != expected.rows() || actual.cols() != expected.cols()) {
-    return ::testing::AssertionFailure() << "size " << actual.rows() << "x" << actual.cols() << " vs "
-                                         << expected.rows() << "x" << expected.cols();
-  }
-  const double error = (actual - expected).cwiseAbs().maxCoeff();
-  if (error <= tolerance) return ::testing::AssertionSuccess();
-  return ::testing::AssertionFailure() << "max error " << error << " > " << tolerance << "\nactual:\n"
-                                       << actual << "\nexpected:\n" << expected << "\ndifference:\n"
-                                       << actual - expected;
-}
-
-template <typename Call>
-void ExpectLearningError(Call call, const std::string& needle) {
-  try {
-    call();
-    ADD_FAILURE() << "no LearningError thrown (expected a message containing \"" << needle << "\")";
-  } catch (const LearningError& e) {
-    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << "message: " << e.what();
-  }
-}
 
 GaussianComponent MakeComponent(double prior, const Eigen::VectorXd& mean, const Eigen::MatrixXd& covariance) {
   return GaussianComponent{prior, mean, covariance};
@@ -173,16 +147,16 @@ TEST(GmmTest, FreeParameterCount) {
     EXPECT_EQ(GmmFreeParameters(k, 2), 6 * k - 1) << "k " << k;
     EXPECT_EQ(GmmFreeParameters(k, 1), 3 * k - 1) << "k " << k;
   }
-  ExpectLearningError([] { GmmFreeParameters(0, 4); }, "got 0");
-  ExpectLearningError([] { GmmFreeParameters(2, 0); }, "got 0");
+  ExpectThrowNaming([] { GmmFreeParameters(0, 4); }, "got 0");
+  ExpectThrowNaming([] { GmmFreeParameters(2, 0); }, "got 0");
 }
 
 // Verifies BIC = -2 log-likelihood + free parameters * ln(N).
 TEST(GmmTest, BicFormula) {
   EXPECT_DOUBLE_EQ(Bic(-100.0, 29, 500), 200.0 + 29.0 * std::log(500.0));
   EXPECT_DOUBLE_EQ(Bic(12.5, 0, 1), -25.0);
-  ExpectLearningError([] { Bic(0.0, 3, 0); }, "got 0");
-  ExpectLearningError([] { Bic(0.0, -1, 10); }, "got -1");
+  ExpectThrowNaming([] { Bic(0.0, 3, 0); }, "got 0");
+  ExpectThrowNaming([] { Bic(0.0, -1, 10); }, "got -1");
 }
 
 // Verifies Gmm::LogLikelihood against paper eq. 1-3 evaluated directly, and that it stays finite far from
@@ -250,8 +224,8 @@ TEST(GmmTest, SingleComponentIsSampleMeanAndCovariance) {
   EXPECT_DOUBLE_EQ(c.prior, 1.0);
   // Compared in units of each dimension's standard deviation, which differ by 10^4.
   const Eigen::VectorXd scale = covariance.diagonal().cwiseSqrt().cwiseInverse();
-  EXPECT_TRUE(MatricesNear(scale.cwiseProduct(c.mean - mean), Eigen::VectorXd::Zero(4), 1e-10));
-  EXPECT_TRUE(MatricesNear(scale.asDiagonal() * c.covariance * scale.asDiagonal(),
+  EXPECT_TRUE(MatrixNear(scale.cwiseProduct(c.mean - mean), Eigen::VectorXd::Zero(4), 1e-10));
+  EXPECT_TRUE(MatrixNear(scale.asDiagonal() * c.covariance * scale.asDiagonal(),
                            scale.asDiagonal() * covariance * scale.asDiagonal(), 1e-10));
   EXPECT_TRUE(fit.converged);
 }
@@ -260,7 +234,7 @@ TEST(GmmTest, SingleComponentIsSampleMeanAndCovariance) {
 // SQUAREM-accelerated EM, on seeded data sets. Without the regulariser, which EM's guarantee does not cover
 // (with it, decreases of ~1e-7 relative occur near convergence).
 TEST(GmmTest, LogLikelihoodNonDecreasing) {
-  const std::uint64_t seed = PropertySeed();
+  const std::uint64_t seed = PropertySeed(20240611u);
   std::mt19937_64 rng(seed);
   for (int trial = 0; trial < PropertyCount(4); ++trial) {
     const bool four_d = trial % 2 == 0;
@@ -357,7 +331,7 @@ TEST(GmmTest, ConstantColumnIsHandled) {
 
 // Verifies that BIC selects the true number of components of a known 4-D mixture, over several seeds.
 TEST(GmmTest, BicSelectsTrueK) {
-  const std::uint64_t seed = PropertySeed();
+  const std::uint64_t seed = PropertySeed(20240611u);
   std::mt19937_64 rng(seed);
   for (int trial = 0; trial < PropertyCount(3); ++trial) {
     const std::uint64_t data_seed = rng();
@@ -382,60 +356,60 @@ TEST(GmmTest, SelectionSkipsOverparameterisedK) {
   const Eigen::MatrixXd data = Sample(ThreeComponents4d(), 40, 6);  // 15 K - 1 < 40 only for K <= 2
   const GmmSelection selection = SelectGmmByBic(data, 1, 10);
   EXPECT_EQ(selection.ks, (std::vector<int>{1, 2}));
-  ExpectLearningError([&] { SelectGmmByBic(data.topRows(10), 1, 10); }, "N = 10");
-  ExpectLearningError([&] { SelectGmmByBic(data, 0, 3); }, "k_min must be >= 1, got 0");
-  ExpectLearningError([&] { SelectGmmByBic(data, 3, 2); }, "k_max = 2 is below k_min = 3");
+  ExpectThrowNaming([&] { SelectGmmByBic(data.topRows(10), 1, 10); }, "N = 10");
+  ExpectThrowNaming([&] { SelectGmmByBic(data, 0, 3); }, "k_min must be >= 1, got 0");
+  ExpectThrowNaming([&] { SelectGmmByBic(data, 3, 2); }, "k_max = 2 is below k_min = 3");
 }
 
 // Verifies that invalid input to the fit throws LearningError naming the offending value.
 TEST(GmmTest, FitRejectsBadInput) {
   const Eigen::MatrixXd data = Sample(ThreeComponents2d(), 20, 1);
-  ExpectLearningError([&] { FitGmm(data, 0); }, "k must be >= 1, got 0");
-  ExpectLearningError([&] { FitGmm(data, 21); }, "k = 21 exceeds the number of rows N = 20");
+  ExpectThrowNaming([&] { FitGmm(data, 0); }, "k must be >= 1, got 0");
+  ExpectThrowNaming([&] { FitGmm(data, 21); }, "k = 21 exceeds the number of rows N = 20");
   Eigen::MatrixXd bad = data;
   bad(7, 0) = std::numeric_limits<double>::infinity();
-  ExpectLearningError([&] { FitGmm(bad, 2); }, "row 7 column 0 is not finite (inf)");
+  ExpectThrowNaming([&] { FitGmm(bad, 2); }, "row 7 column 0 is not finite (inf)");
   GmmParams params;
   params.tolerance = -1.0;
-  ExpectLearningError([&] { FitGmm(data, 2, params); }, "tolerance must be finite and >= 0, got -1");
+  ExpectThrowNaming([&] { FitGmm(data, 2, params); }, "tolerance must be finite and >= 0, got -1");
   params = GmmParams{};
   params.regularization = std::nan("");
-  ExpectLearningError([&] { FitGmm(data, 2, params); }, "regularization must be finite and >= 0, got nan");
+  ExpectThrowNaming([&] { FitGmm(data, 2, params); }, "regularization must be finite and >= 0, got nan");
   params = GmmParams{};
   params.max_iterations = -3;
-  ExpectLearningError([&] { FitGmm(data, 2, params); }, "max_iterations must be >= 0, got -3");
-  ExpectLearningError([&] { ThreeComponents2d().LogLikelihood(Eigen::MatrixXd::Zero(3, 4)); },
+  ExpectThrowNaming([&] { FitGmm(data, 2, params); }, "max_iterations must be >= 0, got -3");
+  ExpectThrowNaming([&] { ThreeComponents2d().LogLikelihood(Eigen::MatrixXd::Zero(3, 4)); },
                       "4 columns but the model has dimension 2");
-  ExpectLearningError([&] { RefineGmm(data, ThreeComponents4d()); }, "initial model has dimension 4");
+  ExpectThrowNaming([&] { RefineGmm(data, ThreeComponents4d()); }, "initial model has dimension 4");
 }
 
 // Verifies that CheckInvariants names the component and the problem.
 TEST(GmmTest, CheckInvariantsNamesProblem) {
   Gmm model = ThreeComponents2d();
   model.CheckInvariants();
-  ExpectLearningError([] { Gmm{}.CheckInvariants(); }, "no components");
+  ExpectThrowNaming([] { Gmm{}.CheckInvariants(); }, "no components");
 
   Gmm priors = model;
   priors.components[1].prior = 0.4;
-  ExpectLearningError([&] { priors.CheckInvariants(); }, "priors sum to 1.1");
+  ExpectThrowNaming([&] { priors.CheckInvariants(); }, "priors sum to 1.1");
   priors.components[1].prior = -0.1;
-  ExpectLearningError([&] { priors.CheckInvariants(); }, "component 1 has prior -0.1");
+  ExpectThrowNaming([&] { priors.CheckInvariants(); }, "component 1 has prior -0.1");
 
   Gmm asymmetric = model;
   asymmetric.components[2].covariance(0, 1) += 0.1;
-  ExpectLearningError([&] { asymmetric.CheckInvariants(); }, "component 2 has a non-symmetric covariance");
+  ExpectThrowNaming([&] { asymmetric.CheckInvariants(); }, "component 2 has a non-symmetric covariance");
 
   Gmm indefinite = model;
   indefinite.components[0].covariance << 1.0, 2.0, 2.0, 1.0;
-  ExpectLearningError([&] { indefinite.CheckInvariants(); }, "component 0 has a covariance that is not positive");
+  ExpectThrowNaming([&] { indefinite.CheckInvariants(); }, "component 0 has a covariance that is not positive");
 
   Gmm sizes = model;
   sizes.components[1].mean = Eigen::Vector3d::Zero();
-  ExpectLearningError([&] { sizes.CheckInvariants(); }, "component 1 has a mean of length 3, expected 2");
+  ExpectThrowNaming([&] { sizes.CheckInvariants(); }, "component 1 has a mean of length 3, expected 2");
 
   Gmm nan = model;
   nan.components[2].mean(1) = std::nan("");
-  ExpectLearningError([&] { nan.CheckInvariants(); }, "component 2 has a non-finite mean");
+  ExpectThrowNaming([&] { nan.CheckInvariants(); }, "component 2 has a non-finite mean");
 }
 
 }  // namespace

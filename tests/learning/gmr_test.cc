@@ -10,36 +10,18 @@
 #include <Eigen/LU>
 #include <gtest/gtest.h>
 
+#include "tests/test_util.h"
+
 #include "learning/error.h"
 #include "learning/gmm.h"
 
 namespace skill::learning {
 namespace {
 
+using skill::testing::MatrixNear;
+using skill::testing::ExpectThrowNaming;
+
 constexpr double kPi = 3.14159265358979323846;
-
-::testing::AssertionResult MatricesNear(const Eigen::MatrixXd& actual, const Eigen::MatrixXd& expected,
-                                        double tolerance) {
-  if (actual.rows() != expected.rows() || actual.cols() != expected.cols()) {
-    return ::testing::AssertionFailure() << "size " << actual.rows() << "x" << actual.cols() << " vs "
-                                         << expected.rows() << "x" << expected.cols();
-  }
-  const double error = (actual - expected).cwiseAbs().maxCoeff();
-  if (error <= tolerance) return ::testing::AssertionSuccess();
-  return ::testing::AssertionFailure() << "max error " << error << " > " << tolerance << "\nactual:\n"
-                                       << actual << "\nexpected:\n" << expected << "\ndifference:\n"
-                                       << actual - expected;
-}
-
-template <typename Call>
-void ExpectLearningError(Call call, const std::string& needle) {
-  try {
-    call();
-    ADD_FAILURE() << "no LearningError thrown (expected a message containing \"" << needle << "\")";
-  } catch (const LearningError& e) {
-    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << "message: " << e.what();
-  }
-}
 
 // Two overlapping components with time-position correlations (a hand-built model, not a fit).
 Gmm TwoComponents() {
@@ -66,7 +48,7 @@ TEST(GmrTest, MatchesClosedFormEq5To7) {
   const GmrResult exact = Gmr(model, t, GmrCovariance::kLawOfTotalCovariance);
   ASSERT_EQ(paper.mean.rows(), t.size());
   ASSERT_EQ(paper.covariance.size(), static_cast<std::size_t>(t.size()));
-  EXPECT_TRUE(MatricesNear(paper.t, t, 0.0));
+  EXPECT_TRUE(MatrixNear(paper.t, t, 0.0));
 
   for (Eigen::Index i = 0; i < t.size(); ++i) {
     double weights[2];
@@ -90,10 +72,10 @@ TEST(GmrTest, MatchesClosedFormEq5To7) {
     const Eigen::Matrix3d exact_covariance = second_moment - mean * mean.transpose();
 
     SCOPED_TRACE(::testing::Message() << "t = " << t(i));
-    EXPECT_TRUE(MatricesNear(paper.mean.row(i).transpose(), mean, 1e-13));
-    EXPECT_TRUE(MatricesNear(exact.mean.row(i).transpose(), mean, 1e-13));
-    EXPECT_TRUE(MatricesNear(paper.covariance[static_cast<std::size_t>(i)], paper_covariance, 1e-14));
-    EXPECT_TRUE(MatricesNear(exact.covariance[static_cast<std::size_t>(i)], exact_covariance, 1e-14));
+    EXPECT_TRUE(MatrixNear(paper.mean.row(i).transpose(), mean, 1e-13));
+    EXPECT_TRUE(MatrixNear(exact.mean.row(i).transpose(), mean, 1e-13));
+    EXPECT_TRUE(MatrixNear(paper.covariance[static_cast<std::size_t>(i)], paper_covariance, 1e-14));
+    EXPECT_TRUE(MatrixNear(exact.covariance[static_cast<std::size_t>(i)], exact_covariance, 1e-14));
   }
 }
 
@@ -107,8 +89,8 @@ TEST(GmrTest, ExactCovarianceDominatesPaperEq7) {
   for (Eigen::Index i = 0; i < t.size(); ++i) {
     const Eigen::Matrix3d& p = paper.covariance[static_cast<std::size_t>(i)];
     const Eigen::Matrix3d& e = exact.covariance[static_cast<std::size_t>(i)];
-    EXPECT_TRUE(MatricesNear(p, p.transpose(), 1e-15));
-    EXPECT_TRUE(MatricesNear(e, e.transpose(), 1e-15));
+    EXPECT_TRUE(MatrixNear(p, p.transpose(), 1e-15));
+    EXPECT_TRUE(MatrixNear(e, e.transpose(), 1e-15));
     EXPECT_GT(Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(p).eigenvalues().minCoeff(), 0.0) << "t " << t(i);
     EXPECT_GE(Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(e - p).eigenvalues().minCoeff(), -1e-15) << "t " << t(i);
   }
@@ -139,8 +121,8 @@ TEST(GmrTest, SingleComponentIsLinearRegression) {
   const GmrResult result = Gmr(fit.model, t);
   for (Eigen::Index i = 0; i < t.size(); ++i) {
     const Eigen::RowVector3d expected = coefficients.row(0) + t(i) * coefficients.row(1);
-    EXPECT_TRUE(MatricesNear(result.mean.row(i), expected, 1e-9)) << "t " << t(i);
-    EXPECT_TRUE(MatricesNear(result.covariance[static_cast<std::size_t>(i)], residual_covariance, 1e-12));
+    EXPECT_TRUE(MatrixNear(result.mean.row(i), expected, 1e-9)) << "t " << t(i);
+    EXPECT_TRUE(MatrixNear(result.covariance[static_cast<std::size_t>(i)], residual_covariance, 1e-12));
   }
 }
 
@@ -157,7 +139,7 @@ TEST(GmrTest, FarQueryFollowsNearestComponent) {
   for (Eigen::Index i = 0; i < t.size(); ++i) {
     const Eigen::Vector3d expected =
         b.mean.tail<3>() + b.covariance.block<3, 1>(1, 0) / b.covariance(0, 0) * (t(i) - b.mean(0));
-    EXPECT_TRUE(MatricesNear(result.mean.row(i).transpose(), expected, 1e-9 * expected.norm()));
+    EXPECT_TRUE(MatrixNear(result.mean.row(i).transpose(), expected, 1e-9 * expected.norm()));
   }
 }
 
@@ -165,14 +147,14 @@ TEST(GmrTest, FarQueryFollowsNearestComponent) {
 TEST(GmrTest, RejectsBadInput) {
   Gmm three_d;
   three_d.components.push_back(GaussianComponent{1.0, Eigen::Vector3d::Zero(), Eigen::Matrix3d::Identity()});
-  ExpectLearningError([&] { Gmr(three_d, Eigen::VectorXd::Zero(2)); }, "dimension 4 (time, x, y, z), got 3");
-  ExpectLearningError([&] { Gmr(Gmm{}, Eigen::VectorXd::Zero(2)); }, "got 0");
+  ExpectThrowNaming([&] { Gmr(three_d, Eigen::VectorXd::Zero(2)); }, "dimension 4 (time, x, y, z), got 3");
+  ExpectThrowNaming([&] { Gmr(Gmm{}, Eigen::VectorXd::Zero(2)); }, "got 0");
   Gmm bad_priors = TwoComponents();
   bad_priors.components[0].prior = 0.5;
-  ExpectLearningError([&] { Gmr(bad_priors, Eigen::VectorXd::Zero(2)); }, "priors sum to 1.15");
+  ExpectThrowNaming([&] { Gmr(bad_priors, Eigen::VectorXd::Zero(2)); }, "priors sum to 1.15");
   Eigen::VectorXd t = Eigen::VectorXd::Zero(4);
   t(2) = std::numeric_limits<double>::quiet_NaN();
-  ExpectLearningError([&] { Gmr(TwoComponents(), t); }, "query time 2 is not finite");
+  ExpectThrowNaming([&] { Gmr(TwoComponents(), t); }, "query time 2 is not finite");
   EXPECT_EQ(Gmr(TwoComponents(), Eigen::VectorXd(0)).mean.rows(), 0);
 }
 

@@ -9,44 +9,17 @@
 
 #include <gtest/gtest.h>
 
+#include "tests/test_util.h"
+
 #include "learning/error.h"
 
 namespace skill::learning {
 namespace {
 
-int PropertyCount(int fallback) {
-  const char* value = std::getenv("SKILL_PROPERTY_COUNT");
-  return value != nullptr ? std::atoi(value) : fallback;
-}
-
-std::uint64_t PropertySeed() {
-  const char* value = std::getenv("SKILL_PROPERTY_SEED");
-  return value != nullptr ? std::strtoull(value, nullptr, 10) : 20240611u;
-}
-
-::testing::AssertionResult MatricesNear(const Eigen::MatrixXd& actual, const Eigen::MatrixXd& expected,
-                                        double tolerance) {
-  if (actual.rows() != expected.rows() || actual.cols() != expected.cols()) {
-    return ::testing::AssertionFailure() << "size " << actual.rows() << "x" << actual.cols() << " vs "
-                                         << expected.rows() << "x" << expected.cols();
-  }
-  const double error = (actual - expected).cwiseAbs().maxCoeff();
-  if (error <= tolerance) return ::testing::AssertionSuccess();
-  return ::testing::AssertionFailure() << "max error " << error << " > " << tolerance << "\nactual:\n"
-                                       << actual << "\nexpected:\n" << expected << "\ndifference:\n"
-                                       << actual - expected;
-}
-
-// Expects `call` to throw LearningError whose message contains `needle`.
-template <typename Call>
-void ExpectLearningError(Call call, const std::string& needle) {
-  try {
-    call();
-    ADD_FAILURE() << "no LearningError thrown (expected a message containing \"" << needle << "\")";
-  } catch (const LearningError& e) {
-    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << "message: " << e.what();
-  }
-}
+using skill::testing::PropertyCount;
+using skill::testing::PropertySeed;
+using skill::testing::MatrixNear;
+using skill::testing::ExpectThrowNaming;
 
 // Rows drawn around `centers` (one row of centers per cluster) with isotropic noise `sigma`, cluster c
 // holding rows [c * per_cluster, (c + 1) * per_cluster).
@@ -81,8 +54,8 @@ TEST(KMeansTest, RecoversWellSeparatedClusters) {
       mean += data.row(c * per_cluster + i);
     }
     mean /= per_cluster;
-    EXPECT_TRUE(MatricesNear(result.centers.row(label), mean, 1e-12)) << "blob " << c;
-    EXPECT_TRUE(MatricesNear(result.centers.row(label), truth.row(c), 0.3)) << "blob " << c;
+    EXPECT_TRUE(MatrixNear(result.centers.row(label), mean, 1e-12)) << "blob " << c;
+    EXPECT_TRUE(MatrixNear(result.centers.row(label), truth.row(c), 0.3)) << "blob " << c;
   }
   EXPECT_EQ(labels_seen.size(), 3u);
 
@@ -111,7 +84,7 @@ TEST(KMeansTest, SameSeedGivesIdenticalResult) {
 // Verifies, on seeded random data sets, that a converged result is a Lloyd fixed point: every row is
 // labelled with its nearest centre, every centre is the mean of its rows, and no cluster is empty.
 TEST(KMeansTest, ConvergedResultIsLloydFixedPoint) {
-  const std::uint64_t seed = PropertySeed();
+  const std::uint64_t seed = PropertySeed(20240611u);
   std::mt19937_64 rng(seed);
   for (int trial = 0; trial < PropertyCount(20); ++trial) {
     const int n = 20 + static_cast<int>(rng() % 200);
@@ -140,7 +113,7 @@ TEST(KMeansTest, ConvergedResultIsLloydFixedPoint) {
     }
     for (int j = 0; j < k; ++j) {
       ASSERT_GT(counts[static_cast<std::size_t>(j)], 0) << "cluster " << j << " is empty";
-      EXPECT_TRUE(MatricesNear(result.centers.row(j), sums.row(j) / counts[static_cast<std::size_t>(j)], 1e-9));
+      EXPECT_TRUE(MatrixNear(result.centers.row(j), sums.row(j) / counts[static_cast<std::size_t>(j)], 1e-9));
     }
   }
 }
@@ -164,13 +137,13 @@ TEST(KMeansTest, DuplicatesAndOneRowPerCluster) {
 // Verifies that invalid input throws LearningError naming the offending value.
 TEST(KMeansTest, RejectsBadInput) {
   const Eigen::MatrixXd data = Eigen::MatrixXd::Random(5, 2);
-  ExpectLearningError([&] { KMeans(data, 0, 1); }, "got 0");
-  ExpectLearningError([&] { KMeans(data, 6, 1); }, "k = 6 exceeds the number of rows N = 5");
-  ExpectLearningError([&] { KMeans(data, 2, 1, -1); }, "max_iterations must be >= 0, got -1");
-  ExpectLearningError([&] { KMeans(Eigen::MatrixXd(3, 0), 1, 1); }, "0 columns");
+  ExpectThrowNaming([&] { KMeans(data, 0, 1); }, "got 0");
+  ExpectThrowNaming([&] { KMeans(data, 6, 1); }, "k = 6 exceeds the number of rows N = 5");
+  ExpectThrowNaming([&] { KMeans(data, 2, 1, -1); }, "max_iterations must be >= 0, got -1");
+  ExpectThrowNaming([&] { KMeans(Eigen::MatrixXd(3, 0), 1, 1); }, "0 columns");
   Eigen::MatrixXd bad = data;
   bad(3, 1) = std::nan("");
-  ExpectLearningError([&] { KMeans(bad, 2, 1); }, "row 3 column 1 is not finite");
+  ExpectThrowNaming([&] { KMeans(bad, 2, 1); }, "row 3 column 1 is not finite");
 }
 
 }  // namespace

@@ -6,22 +6,14 @@
 
 #include <gtest/gtest.h>
 
+#include "tests/test_util.h"
+
 #include "learning/error.h"
 
 namespace skill::learning {
 namespace {
 
-// Runs `f`, which must throw LearningError whose message contains `fragment`.
-template <typename F>
-void ExpectThrowNaming(F f, const std::string& fragment) {
-  try {
-    f();
-    ADD_FAILURE() << "no LearningError thrown (expected one naming '" << fragment << "')";
-  } catch (const LearningError& e) {
-    EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos)
-        << "message '" << e.what() << "' does not contain '" << fragment << "'";
-  }
-}
+using skill::testing::ExpectThrowNaming;
 
 Positions Curve(Eigen::Index n) {
   Positions x(n, 3);
