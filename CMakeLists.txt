@@ -26,6 +26,7 @@ find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(Protobuf REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core calib3d)
 
 add_subdirectory(proto)
 add_subdirectory(learning)
