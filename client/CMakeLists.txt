@@ -1,5 +1,5 @@
 # Reading demonstration files (CSV, human-assembly): used by skillctl and, later, the upload client.
-add_library(skill_client_io STATIC trajectory_io.cc)
+add_library(skill_client_io STATIC trajectory_io.cc calibration_io.cc)
 add_library(skill::client_io ALIAS skill_client_io)
 target_include_directories(skill_client_io PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(skill_client_io PUBLIC skill::learning PRIVATE skill::options)

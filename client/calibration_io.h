@@ -1,0 +1,20 @@
+// Reading and writing the cell's camera calibration file: OpenCV FileStorage YAML with the keys
+// camera_matrix (3x3), distortion_coefficients (1x5), base_T_camera (4x4, metres), table_z (metres), and
+// optionally image_width and image_height (pixels, default 1920 x 1080).
+#pragma once
+
+#include <string>
+
+#include "learning/camera.h"
+
+namespace skill::client {
+
+/// Reads and checks a calibration file. Throws client::InputError naming the file and the problem: a file
+/// that cannot be opened or parsed, a missing key, a matrix of the wrong shape, or a calibration that fails
+/// CameraCalibration::CheckInvariants (the field is named).
+learning::CameraCalibration ReadCalibration(const std::string& path);
+
+/// Writes `calibration` so that ReadCalibration returns it exactly. Throws client::InputError on failure.
+void WriteCalibration(const std::string& path, const learning::CameraCalibration& calibration);
+
+}  // namespace skill::client
