@@ -113,6 +113,14 @@ struct GmmSelection {
   std::vector<int> ks;                  ///< every K fitted, increasing
   std::vector<double> bic;              ///< BIC of each fit in ks
   std::vector<double> log_likelihood;   ///< total log-likelihood of each fit in ks
+
+  /// The BIC of the chosen K (the smallest in `bic`).
+  double chosen_bic() const {
+    for (std::size_t i = 0; i < ks.size(); ++i) {
+      if (ks[i] == k) return bic[i];
+    }
+    return 0.0;
+  }
 };
 
 /// Fits K = k_min..k_max with FitGmm (same params for all) and returns the fit with the smallest BIC

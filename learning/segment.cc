@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <limits>
 #include <sstream>
 
 #include "learning/error.h"
@@ -192,25 +191,17 @@ Segmentation SegmentSpeed(const Eigen::VectorXd& speed, double duration_s, const
   // Line 14: for each intersection the nearest remaining local minimum. Taken on the side of the pause:
   // after a falling intersection (the hand is coming to rest), before a rising one (it sets off); the
   // paper's plain nearest minimum where that side has none.
-  for (const Crossing& c : crossings) {
+  auto nearest = [&](const Crossing& c, bool side_only) {
     Eigen::Index best = -1;
-    Eigen::Index best_distance = std::numeric_limits<Eigen::Index>::max();
     for (Eigen::Index mi : s.minima) {
       const bool on_side = c.rising ? mi <= c.index : mi >= c.index;
-      if (on_side && std::abs(mi - c.index) < best_distance) {
-        best = mi;
-        best_distance = std::abs(mi - c.index);
-      }
+      if ((on_side || !side_only) && (best < 0 || std::abs(mi - c.index) < std::abs(best - c.index))) best = mi;
     }
-    if (best < 0) {
-      for (Eigen::Index mi : s.minima) {
-        if (std::abs(mi - c.index) < best_distance) {
-          best = mi;
-          best_distance = std::abs(mi - c.index);
-        }
-      }
-    }
-    s.chosen.push_back(best);
+    return best;
+  };
+  for (const Crossing& c : crossings) {
+    const Eigen::Index best = nearest(c, true);
+    s.chosen.push_back(best >= 0 ? best : nearest(c, false));
   }
   if (s.chosen.size() < 4) {
     std::ostringstream why;

@@ -131,6 +131,13 @@ Trajectory GeneratePhase(const SkillModel& skill, Phase phase, const Eigen::Vect
   return Rollout(skill.primitive(phase).dmp, start, goal, dt, duration);
 }
 
+std::array<std::pair<Eigen::Vector3d, Eigen::Vector3d>, 3> PhaseLegs(const Eigen::Vector3d& from,
+                                                                     const Eigen::Vector3d& pick,
+                                                                     const Eigen::Vector3d& place,
+                                                                     const Eigen::Vector3d& to) {
+  return {std::make_pair(from, pick), std::make_pair(pick, place), std::make_pair(place, to)};
+}
+
 TaskTrajectory GenerateTask(const SkillModel& skill, const TaskPoints& points, double dt) {
   SKILL_THROW_UNLESS(!points.operations.empty(), "task: no operations");
   SKILL_THROW_UNLESS(points.initial.allFinite() && points.final_point.allFinite(),
@@ -146,8 +153,7 @@ TaskTrajectory GenerateTask(const SkillModel& skill, const TaskPoints& points, d
     const auto& [pick, place] = points.operations[i];
     SKILL_THROW_UNLESS(pick.allFinite() && place.allFinite(),
                        "task: operation " << i + 1 << ": pick or place point not finite");
-    const std::array<std::pair<Eigen::Vector3d, Eigen::Vector3d>, 3> legs = {
-        std::make_pair(current, pick), std::make_pair(pick, place), std::make_pair(place, points.final_point)};
+    const auto legs = PhaseLegs(current, pick, place, points.final_point);
     for (Phase phase : kPhases) {
       const auto& [from, to] = legs[static_cast<int>(phase)];
       const DmpModel& dmp = skill.primitive(phase).dmp;

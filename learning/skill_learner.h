@@ -81,6 +81,13 @@ struct TaskPoints {
   Eigen::Vector3d final_point = Eigen::Vector3d::Zero();
 };
 
+/// The start and goal of each phase of one operation, indexed by Phase (paper 2.5): approach-pick from
+/// `from` to `pick`, arrive-place from `pick` to `place`, withdraw from `place` to `to`.
+std::array<std::pair<Eigen::Vector3d, Eigen::Vector3d>, 3> PhaseLegs(const Eigen::Vector3d& from,
+                                                                     const Eigen::Vector3d& pick,
+                                                                     const Eigen::Vector3d& place,
+                                                                     const Eigen::Vector3d& to);
+
 enum class GripperAction { kClose, kOpen };
 
 struct GripperEvent {

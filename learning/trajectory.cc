@@ -36,8 +36,4 @@ Trajectory Transformed(const Trajectory& trajectory, const RigidTransform& trans
   return out;
 }
 
-Trajectory MakeTrajectory(const Eigen::Ref<const Eigen::VectorXd>& t, const Eigen::Ref<const Positions>& x) {
-  return Trajectory{t, x};
-}
-
 }  // namespace skill::learning

@@ -33,7 +33,4 @@ struct RigidTransform {
 /// The trajectory with every position mapped through `transform` (camera frame -> robot base frame).
 Trajectory Transformed(const Trajectory& trajectory, const RigidTransform& transform);
 
-/// A trajectory made of `t` and `x`, copied.
-Trajectory MakeTrajectory(const Eigen::Ref<const Eigen::VectorXd>& t, const Eigen::Ref<const Positions>& x);
-
 }  // namespace skill::learning

@@ -75,8 +75,7 @@ std::array<PhaseStatistics, 3> EvaluateGeneralisation(const learning::SkillModel
     const Eigen::Vector3d pick = DrawNear(params.pick, radius_m, rng);
     const Eigen::Vector3d place = DrawNear(params.place, radius_m, rng);
     const Eigen::Vector3d final_point = DrawNear(params.final_point, radius_m, rng);
-    const std::array<std::pair<Eigen::Vector3d, Eigen::Vector3d>, 3> legs = {
-        std::make_pair(initial, pick), std::make_pair(pick, place), std::make_pair(place, final_point)};
+    const auto legs = learning::PhaseLegs(initial, pick, place, final_point);
     for (learning::Phase phase : learning::kPhases) {
       const int p = static_cast<int>(phase);
       const learning::PhaseEvaluation e = learning::EvaluatePhase(skill, phase, legs[p].first, legs[p].second);

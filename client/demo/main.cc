@@ -68,13 +68,9 @@ int Run(const std::string& out_dir, std::uint64_t seed, int count) {
   std::printf("Learning: GMM over (t, x, y, z) with K by BIC over 1..10, GMR, DMP\n");
   for (learning::Phase p : learning::kPhases) {
     const learning::Primitive& pr = skill.primitive(p);
-    double bic = 0.0;
-    for (std::size_t k = 0; k < pr.selection.ks.size(); ++k) {
-      if (pr.selection.ks[k] == pr.selection.k) bic = pr.selection.bic[k];
-    }
     std::printf("  %-13s %.2f s  K = %d (BIC %.1f)  DMP with %d basis functions reproduces GMR to %.3f%% of the "
                 "range; the paper's fixed 10: %.3f%%\n",
-                learning::PhaseName(p), pr.duration_s, pr.selection.k, bic, pr.dmp.basis_count(),
+                learning::PhaseName(p), pr.duration_s, pr.selection.k, pr.selection.chosen_bic(), pr.dmp.basis_count(),
                 100.0 * pr.reproduction.fraction_of_range, 100.0 * pr.reproduction_fixed.fraction_of_range);
   }
 
@@ -95,10 +91,8 @@ int Run(const std::string& out_dir, std::uint64_t seed, int count) {
   std::printf("  %-13s %11s %11s %11s   %11s %11s\n", "phase", "similarity", "smoothness", "GMR's own",
               "quintic sim", "quintic sm");
   nlohmann::json phases = nlohmann::json::array();
-  const std::array<std::pair<Eigen::Vector3d, Eigen::Vector3d>, 3> legs = {
-      std::make_pair(pts.initial, pts.operations[0].first),
-      std::make_pair(pts.operations[0].first, pts.operations[0].second),
-      std::make_pair(pts.operations[0].second, pts.final_point)};
+  const auto legs = learning::PhaseLegs(pts.initial, pts.operations[0].first, pts.operations[0].second,
+                                        pts.final_point);
   for (learning::Phase p : learning::kPhases) {
     const auto& leg = legs[static_cast<int>(p)];
     const learning::PhaseEvaluation e = learning::EvaluatePhase(skill, p, leg.first, leg.second);

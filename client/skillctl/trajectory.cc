@@ -238,13 +238,9 @@ void PrintReport(const learning::SkillModel& m, const std::vector<std::string>& 
   for (Phase p : learning::kPhases) {
     const learning::Primitive& pr = m.primitive(p);
     const auto& sel = pr.selection;
-    double best_bic = 0.0;
-    for (std::size_t k = 0; k < sel.ks.size(); ++k) {
-      if (sel.ks[k] == sel.k) best_bic = sel.bic[k];
-    }
     std::printf("  %-13s %5.2f s, %3lld steps after DTW, K = %d (BIC %.1f), DMP %d basis functions: "
                 "reproduction %.3f%% of range (%.2f mm); fixed %d: %.3f%%\n",
-                PhaseName(p), pr.duration_s, static_cast<long long>(pr.aligned_steps), sel.k, best_bic,
+                PhaseName(p), pr.duration_s, static_cast<long long>(pr.aligned_steps), sel.k, sel.chosen_bic(),
                 pr.dmp.basis_count(), 100.0 * pr.reproduction.fraction_of_range, 1000.0 * pr.reproduction.max_abs_m,
                 m.params.fixed_basis_count, 100.0 * pr.reproduction_fixed.fraction_of_range);
   }
