@@ -103,7 +103,9 @@ TEST(RemoveGlitchesTest, RemovesSpikeKeepsMotion) {
   const Positions fixed = RemoveGlitches(x);
   EXPECT_LT((fixed.row(12) - clean.row(12)).norm(), 0.03);
   for (int i = 0; i < 30; ++i) {
-    if (i != 12) EXPECT_EQ(fixed.row(i), clean.row(i)) << "sample " << i;
+    if (i != 12) {
+      EXPECT_EQ(fixed.row(i), clean.row(i)) << "sample " << i;
+    }
   }
 }
 

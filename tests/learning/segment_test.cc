@@ -161,7 +161,9 @@ TEST(OperationsTest, SplitsSimulatedRecording) {
       EXPECT_LE(op.place_pause_s[0], truth.boundaries_s[2] + 0.2) << "operation " << k + 1;
       EXPECT_GE(op.place_pause_s[1], truth.boundaries_s[3] - 0.2) << "operation " << k + 1;
       EXPECT_TRUE(op.segmentation.ok) << "operation " << k + 1 << ": " << op.segmentation.problem;
-      if (k > 0) EXPECT_EQ(op.first_sample, split.operations[k - 1].last_sample);
+      if (k > 0) {
+        EXPECT_EQ(op.first_sample, split.operations[k - 1].last_sample);
+      }
     }
   }
 }

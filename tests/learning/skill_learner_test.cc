@@ -93,7 +93,9 @@ TEST(SkillLearnerTest, GeneratesWholeTask) {
       const TaskSegment& s = task.segments[k];
       EXPECT_EQ(s.operation, static_cast<int>(k / 3) + 1);
       EXPECT_EQ(s.phase, kPhases[k % 3]);
-      if (k > 0) EXPECT_EQ(s.first_row, task.segments[k - 1].last_row);
+      if (k > 0) {
+        EXPECT_EQ(s.first_row, task.segments[k - 1].last_row);
+      }
     }
     for (int i = 0; i < 4; ++i) {
       const TaskSegment& approach = task.segments[3 * i];
