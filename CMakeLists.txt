@@ -30,6 +30,9 @@ find_package(gRPC CONFIG REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(yaml-cpp REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core calib3d imgproc imgcodecs features2d flann videoio)
+# MuJoCo 2.2.2 (physics mode of scara-sim). Its CMake config names /usr/include/libqhull_r, which only
+# libqhull-dev provides (deploy/setup.sh installs it).
+find_package(mujoco REQUIRED)
 
 add_subdirectory(proto)
 add_subdirectory(storage)

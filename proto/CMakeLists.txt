@@ -32,3 +32,17 @@ protobuf_generate(TARGET skill_service_proto LANGUAGE grpc
                   PLUGIN "protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>"
                   IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
                   PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
+
+# scara.v1: the SCARA controller's API (robot-agent -> scara-sim or a bridge to the real arm), with stubs.
+add_library(scara_proto STATIC scara/v1/controller.proto)
+add_library(skill::scara_proto ALIAS scara_proto)
+target_link_libraries(scara_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
+target_include_directories(scara_proto PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
+protobuf_generate(TARGET scara_proto LANGUAGE cpp
+                  IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
+                  PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
+protobuf_generate(TARGET scara_proto LANGUAGE grpc
+                  GENERATE_EXTENSIONS .grpc.pb.h .grpc.pb.cc
+                  PLUGIN "protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>"
+                  IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
+                  PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})

@@ -3,4 +3,5 @@ file(GLOB sim_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
 add_library(skill_sim STATIC ${sim_sources})
 add_library(skill::sim ALIAS skill_sim)
 target_include_directories(skill_sim PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(skill_sim PUBLIC skill::learning opencv_imgproc opencv_imgcodecs opencv_videoio PRIVATE skill::options)
+target_link_libraries(skill_sim PUBLIC skill::learning opencv_imgproc opencv_imgcodecs opencv_videoio
+                        PRIVATE mujoco::mujoco skill::options)
