@@ -10,12 +10,6 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-double Wrap(double a) {
-  a = std::fmod(a + kPi, 2.0 * kPi);
-  if (a <= 0.0) a += 2.0 * kPi;
-  return a - kPi;
-}
-
 // Paper 2.5, FindPickPoint / FindPlacePoint and Transform. The homography maps the plane the observation's
 // features lie on (feature_surface_m above the table); the goal itself is seen at goal_surface_m. The goal is
 // therefore carried through the feature plane: its demonstration point dropped vertically onto that plane, mapped,
@@ -122,7 +116,9 @@ std::vector<OperationGoals> GoalGeneraliser::Generalise(const cv::Mat& image,
                      p.pick_surface_m, p.pick_surface_m, p.pick_offset);
     g.place = Resolve(MatchObservation(place_features_[i], scene, params_.match), op.peg_in_hole, op.place_px,
                       calibration, p.base_surface_m, p.place_surface_m, p.peg_offset);
-    g.gripper_rotation_rad = Wrap(op.transport_rotation_rad + g.place.rotation_rad - g.pick.rotation_rad);
+    g.gripper_rotation_rad = WrapAngle(op.transport_rotation_rad + g.place.rotation_rad - g.pick.rotation_rad);
+    if (g.pick.found) g.pick_yaw_rad = FoldQuarterTurn(op.pick_yaw_rad + g.pick.rotation_rad);
+    if (g.place.found) g.place_yaw_rad = FoldQuarterTurn(op.place_yaw_rad + g.place.rotation_rad);
     goals.push_back(std::move(g));
   }
   return goals;

@@ -4,6 +4,7 @@
 // against them; each goal centre is mapped through its homography and back-projected into the base frame.
 #pragma once
 
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -52,6 +53,11 @@ struct OperationGoals {
   /// The R-axis turn while carrying: the demonstration's transport rotation plus the place's turn minus the
   /// pick's, wrapped to (-pi, pi].
   double gripper_rotation_rad = 0.0;
+  /// The object's yaw in the new scene, base frame, folded into [-pi/4, pi/4): at its pick (the demonstration's
+  /// yaw plus the pick's turn) and the yaw it must have seated (the demonstration's seated yaw plus the place's
+  /// turn). NaN when the task does not know the demonstration's yaw or the goal was not found.
+  double pick_yaw_rad = std::numeric_limits<double>::quiet_NaN();
+  double place_yaw_rad = std::numeric_limits<double>::quiet_NaN();
 };
 
 /// The rectangle of `calibration`'s image that shows the part of the table disc of `radius_m` around the base

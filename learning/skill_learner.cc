@@ -1,5 +1,6 @@
 #include "learning/skill_learner.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 
@@ -186,6 +187,43 @@ TaskTrajectory GenerateTask(const SkillModel& skill, const TaskPoints& points, d
     at += pieces[k].rows();
   }
   return task;
+}
+
+Eigen::VectorXd ToolYawProfile(const TaskTrajectory& task, const std::vector<OperationYaw>& yaws,
+                               double initial_yaw, double turn_fraction) {
+  SKILL_THROW_UNLESS(std::isfinite(initial_yaw), "initial yaw " << initial_yaw << " is not finite");
+  SKILL_THROW_UNLESS(turn_fraction > 0.0 && turn_fraction <= 1.0, "turn fraction " << turn_fraction << " is not in (0, 1]");
+  int operations = 0;
+  for (const TaskSegment& segment : task.segments) operations = std::max(operations, segment.operation);
+  SKILL_THROW_UNLESS(static_cast<int>(yaws.size()) == operations,
+                     yaws.size() << " operation yaws for a task of " << operations << " operations");
+  for (std::size_t i = 0; i < yaws.size(); ++i) {
+    SKILL_THROW_UNLESS(std::isfinite(yaws[i].pick) && std::isfinite(yaws[i].place),
+                       "operation " << i + 1 << ": yaw (pick " << yaws[i].pick << ", place " << yaws[i].place
+                                    << ") is not finite");
+  }
+  constexpr double kQuarter = 0.5 * 3.14159265358979323846;
+  const auto nearest = [&](double target, double from) {
+    return target + kQuarter * std::round((from - target) / kQuarter);
+  };
+  const Eigen::VectorXd& t = task.trajectory.t;
+  Eigen::VectorXd yaw = Eigen::VectorXd::Constant(t.size(), initial_yaw);
+  double current = initial_yaw;
+  for (const TaskSegment& segment : task.segments) {
+    const OperationYaw& op = yaws[static_cast<std::size_t>(segment.operation - 1)];
+    const double from = current;
+    double to = current;  // the withdraw holds
+    if (segment.phase == Phase::kApproachPick) to = nearest(op.pick, from);
+    if (segment.phase == Phase::kArrivePlace) to = nearest(op.place, from);
+    const double t0 = t(segment.first_row);
+    const double span = turn_fraction * (t(segment.last_row) - t0);
+    for (Eigen::Index row = segment.first_row; row <= segment.last_row; ++row) {
+      const double s = span > 0.0 ? std::clamp((t(row) - t0) / span, 0.0, 1.0) : 1.0;
+      yaw(row) = from + (to - from) * s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
+    }
+    current = to;
+  }
+  return yaw;
 }
 
 }  // namespace skill::learning

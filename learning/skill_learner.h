@@ -117,4 +117,21 @@ struct TaskTrajectory {
 /// when dt <= 0 (the resolution of the GMR reference, as the paper's metrics use).
 TaskTrajectory GenerateTask(const SkillModel& skill, const TaskPoints& points, double dt);
 
+/// The yaw the gripper must have at one operation's pick (aligned with the object's faces) and at its place
+/// (the object aligned with the hole), base frame, rad. Square objects and holes: any quarter turn will do.
+struct OperationYaw {
+  double pick = 0.0;
+  double place = 0.0;
+};
+
+/// The tool yaw (the SCARA's j1 + j2 + r, base frame, rad) at every row of `task` (beyond the paper, whose
+/// gripper does not turn): from `initial_yaw` it turns to operation i's pick yaw during the approach-pick and
+/// to its place yaw during the arrive-place, each by a minimum-jerk blend over the first `turn_fraction` of
+/// the phase's duration (so the gripper is aligned before it closes in), and holds it through the withdraw.
+/// Each target is the quarter-turn representative nearest the yaw before it, so the R axis turns at most 45
+/// deg per phase. Throws LearningError unless `yaws` has one entry per operation of `task`, every value is
+/// finite and turn_fraction is in (0, 1].
+Eigen::VectorXd ToolYawProfile(const TaskTrajectory& task, const std::vector<OperationYaw>& yaws,
+                               double initial_yaw = 0.0, double turn_fraction = 0.7);
+
 }  // namespace skill::learning

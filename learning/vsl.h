@@ -4,6 +4,8 @@
 // the pick (object lifted away) or the place (object seated) pixel, and observation patches are cut around it.
 #pragma once
 
+#include <array>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -49,6 +51,11 @@ struct ChangeRegion {
   double area_px = 0.0;        ///< area of the filled region
   cv::Rect bounds;             ///< bounding box of the filled region
   cv::Mat mask;                ///< CV_8U, frame-sized, 255 inside the filled region
+  /// Image direction of the fitted rectangle's sides (atan2 of image y over image x), folded into
+  /// [-pi/4, pi/4); NaN when the region is not rectangular.
+  double orientation_rad = std::numeric_limits<double>::quiet_NaN();
+  /// The outline points the four side lines were fitted to (empty when the region is not rectangular).
+  std::array<std::vector<cv::Point2f>, 4> sides;
 };
 
 /// Every significant change between `before` and `after` (8-bit BGR or grey, the same size), largest first.
@@ -81,7 +88,25 @@ struct LearnedOperation {
   double pick_area_px = 0.0;
   double place_area_px = 0.0;
   double transport_rotation_rad = 0.0;  ///< the object's turn between pick and place, base frame (beyond the paper)
+  /// The object's yaw about base z, folded into [-pi/4, pi/4) (a square looks the same every quarter turn),
+  /// where it stood before the pick and where it was seated (its faces' directions, from the change regions'
+  /// sides, back-projected onto the surfaces seen). What the gripper must align with. NaN if the region was
+  /// not rectangular (beyond the paper).
+  double pick_yaw_rad = std::numeric_limits<double>::quiet_NaN();
+  double place_yaw_rad = std::numeric_limits<double>::quiet_NaN();
 };
+
+/// `angle` wrapped to (-pi, pi].
+double WrapAngle(double angle);
+
+/// `angle` folded into [-pi/4, pi/4) by whole quarter turns.
+double FoldQuarterTurn(double angle);
+
+/// The base-frame yaw (about +z, folded into [-pi/4, pi/4)) of a rectangular region's sides: each side's
+/// outline points are undistorted and back-projected onto the plane z = surface_m, a line is fitted to them
+/// there, and the four directions are averaged modulo a quarter turn (weighted by their point counts). NaN if
+/// `region` has no sides. Metric fits, because lens distortion bends the image's side lines.
+double RegionBaseYaw(const CameraCalibration& calibration, const ChangeRegion& region, double surface_m);
 
 /// A learned task: goal configurations of every operation in task order, with the parameters.
 struct TaskModel {

@@ -128,6 +128,8 @@ v1::Task EncodeTask(const learning::TaskModel& model, const std::string& name) {
     o->set_pick_area_px(op.pick_area_px);
     o->set_place_area_px(op.place_area_px);
     o->set_transport_rotation_rad(op.transport_rotation_rad);
+    o->set_pick_yaw_rad(op.pick_yaw_rad);
+    o->set_place_yaw_rad(op.place_yaw_rad);
   }
   *m.mutable_parameters() = EncodeGoalParameters(model.params);
   m.set_image_width(static_cast<std::uint32_t>(model.image_size.width));
@@ -155,6 +157,8 @@ learning::TaskModel DecodeTask(const v1::Task& m) {
     op.pick_area_px = o.pick_area_px();
     op.place_area_px = o.place_area_px();
     op.transport_rotation_rad = o.transport_rotation_rad();
+    op.pick_yaw_rad = o.pick_yaw_rad();
+    op.place_yaw_rad = o.place_yaw_rad();
     model.operations.push_back(std::move(op));
   }
   model.CheckInvariants();
@@ -231,6 +235,8 @@ v1::GeneralizedGoals EncodeGoals(const std::vector<learning::OperationGoals>& go
       out[k]->set_rotation_rad(r.rotation_rad);
     }
     o->set_gripper_rotation_rad(g.gripper_rotation_rad);
+    o->set_pick_yaw_rad(g.pick_yaw_rad);
+    o->set_place_yaw_rad(g.place_yaw_rad);
   }
   return m;
 }

@@ -74,6 +74,37 @@ TEST(SkillLearnerTest, PhasesReachTheirPoints) {
   }
 }
 
+// Verifies the tool yaw: aligned with each object by the end of its approach (the nearest quarter-turn
+// representative), with the hole by the end of the transport, held through the withdraw, smooth throughout.
+TEST(SkillLearnerTest, ToolYawTurnsToEachPickAndPlaceAndHolds) {
+  TaskPoints pts;
+  pts.initial = Eigen::Vector3d(0.15, -0.3, 0.15);
+  pts.final_point = Eigen::Vector3d(0.15, 0.3, 0.15);
+  pts.operations.emplace_back(Eigen::Vector3d(0.30, -0.14, 0.05), Eigen::Vector3d(0.25, 0.0, 0.055));
+  pts.operations.emplace_back(Eigen::Vector3d(0.32, -0.10, 0.05), Eigen::Vector3d(0.25, 0.08, 0.055));
+  const TaskTrajectory task = GenerateTask(Learned(), pts, 0.02);
+  constexpr double kDeg = 3.14159265358979323846 / 180.0;
+  // Operation 2's pick yaw 80 deg is the same square as -10 deg: the gripper turns the short way.
+  const std::vector<OperationYaw> yaws = {{10 * kDeg, 2 * kDeg}, {80 * kDeg, -3 * kDeg}};
+  const Eigen::VectorXd yaw = ToolYawProfile(task, yaws);
+  ASSERT_EQ(yaw.size(), task.trajectory.size());
+  EXPECT_NEAR(yaw(0), 0.0, 1e-12);
+  const double expected_ends[6] = {10 * kDeg, 2 * kDeg, 2 * kDeg, -10 * kDeg, -3 * kDeg, -3 * kDeg};
+  for (std::size_t k = 0; k < task.segments.size(); ++k) {
+    EXPECT_NEAR(yaw(task.segments[k].last_row), expected_ends[k], 1e-12) << "segment " << k;
+  }
+  // Aligned well before the gripper closes in: the last 30% of each phase holds the target.
+  const TaskSegment& approach = task.segments[0];
+  const double t0 = task.trajectory.t(approach.first_row), t1 = task.trajectory.t(approach.last_row);
+  for (Eigen::Index row = approach.first_row; row <= approach.last_row; ++row) {
+    if (task.trajectory.t(row) >= t0 + 0.7 * (t1 - t0)) EXPECT_NEAR(yaw(row), 10 * kDeg, 1e-12);
+  }
+  // Smooth: no step larger than a minimum-jerk turn of 45 deg over the shortest phase allows.
+  for (Eigen::Index i = 1; i < yaw.size(); ++i) EXPECT_LT(std::abs(yaw(i) - yaw(i - 1)), 2.0 * kDeg) << i;
+  EXPECT_THROW(ToolYawProfile(task, {{0.0, 0.0}}), LearningError);
+  EXPECT_THROW(ToolYawProfile(task, {{0.0, 0.0}, {std::nan(""), 0.0}}), LearningError);
+}
+
 // Verifies the task generator: phases in task order, continuous where they meet, gripper closing at
 // each pick point and opening at each place point, times increasing.
 TEST(SkillLearnerTest, GeneratesWholeTask) {

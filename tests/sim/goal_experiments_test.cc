@@ -27,6 +27,12 @@ learning::CameraCalibration Calibration() {
   return c;
 }
 
+// The difference of two yaws of a square, modulo a quarter turn, rad (NaN compares as a failure).
+double QuarterTurnError(double yaw, double truth) {
+  const double e = std::abs(learning::FoldQuarterTurn(yaw - truth));
+  return std::isfinite(e) ? e : 1e9;
+}
+
 class GoalExperimentsTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
@@ -78,6 +84,9 @@ class GoalExperimentsTest : public ::testing::Test {
       // The R axis turns the object from its yaw at the pick to the seated yaw.
       EXPECT_LE(std::abs(WrapAngle(g.gripper_rotation_rad - (t.place_yaw - t.pick_yaw))), 2 * kRotationBar)
           << where << " gripper rotation";
+      // The absolute yaws the gripper aligns with, modulo a quarter turn.
+      EXPECT_LE(QuarterTurnError(g.pick_yaw_rad, t.pick_yaw), kRotationBar) << where << " pick yaw " << g.pick_yaw_rad;
+      EXPECT_LE(QuarterTurnError(g.place_yaw_rad, t.place_yaw), kRotationBar) << where << " place yaw " << g.place_yaw_rad;
       worst = std::max({worst, pick_px, place_px});
     }
     return worst;
@@ -109,6 +118,11 @@ TEST_F(GoalExperimentsTest, LearnsTheDemonstrationsCentresToAFractionOfAPixel) {
     // The demonstrator turned each peg from its yaw on the table to the base's.
     EXPECT_LE(std::abs(WrapAngle(op.transport_rotation_rad - (t.place_yaw - t.pick_yaw))), kRotationBar)
         << "operation " << i + 1;
+    // The pegs' and the base's own yaws, from the change regions' sides (what the gripper aligns with).
+    EXPECT_LE(QuarterTurnError(op.pick_yaw_rad, t.pick_yaw), 0.5 * kRotationBar)
+        << "operation " << i + 1 << " pick yaw " << op.pick_yaw_rad << " truth " << t.pick_yaw;
+    EXPECT_LE(QuarterTurnError(op.place_yaw_rad, t.place_yaw), kRotationBar)
+        << "operation " << i + 1 << " place yaw " << op.place_yaw_rad << " truth " << t.place_yaw;
   }
 }
 
