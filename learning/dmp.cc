@@ -3,7 +3,11 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdint>
 #include <limits>
+#include <list>
+#include <mutex>
+#include <type_traits>
 #include <vector>
 
 #include <Eigen/Cholesky>
@@ -92,10 +96,7 @@ class ProgressShift {
     }
     for (int k = 0; k <= n; ++k) scaled_[k] = Binomial(n, k) * Lanes(c[0][k], c[1][k], c[2][k], c[3][k]);
     for (int k = 0; k <= n; ++k) reversed_[k] = scaled_[n - k];
-    initial_rate_ = n * (coefficients(1) - coefficients(0));
   }
-
-  double initial_rate() const { return initial_rate_; }  // sigma_u(0)
 
   // For 0 <= u <= 1.
   void Evaluate(double u, Lanes* values) const {
@@ -135,7 +136,6 @@ class ProgressShift {
   int degree_;
   double inverse_stiffness_;
   double damping_;
-  double initial_rate_ = 0.0;
   std::array<Lanes, kMaxDmpProgressDegree + 1> scaled_;    // C(n,k) times the raised coefficients
   std::array<Lanes, kMaxDmpProgressDegree + 1> reversed_;  // the same from k = n down
 };
@@ -301,42 +301,89 @@ void GoalShift(const DmpParams& params, const ProgressShift& progress, double u,
   }
 }
 
-// The forcing input F(u) of the normalised transformation system and dF/du, for one start and goal.
-class Forcing {
+// The forcing input of the normalised transformation system is a sum of parts that depend on the model only,
+// scaled by coefficients that depend on the start y0' and goal G' (paper eq. 9-10):
+//   kPaper:           F(u) = d (.) g(u),                   d = the guarded G' - y0' of PaperScale, per axis
+//   kShapePreserving: F(u) = K g(u) - K (G' - y0') p(u),
+// with g(u) = x phi(x) the basis mixture (one lane per axis) and p(u) the goal shift (a scalar). UnitForcing is
+// the model's part: the lanes (g_x, g_y, g_z, p) and their derivatives d/du.
+class UnitForcing {
  public:
-  Forcing(const DmpModel& model, const BasisMixture& mixture, const Eigen::Vector3d& start,
-          const Eigen::Vector3d& goal)
+  UnitForcing(const DmpModel& model, const BasisMixture& mixture)
       : params_(model.params),
-        stiffness_(model.params.alpha_z * model.params.beta_z),
-        shift_(ToLanes(goal - start)),
-        paper_scale_(ToLanes(PaperScale(goal - start, model.goal - model.y0).matrix())),
+        shape_preserving_(model.params.formulation == DmpFormulation::kShapePreserving),
         mixture_(mixture),
-        progress_(model.progress_coefficients, 1.0 / stiffness_, model.params.alpha_z) {}
-
-  const ProgressShift& progress() const { return progress_; }
+        progress_(model.progress_coefficients, 1.0 / (model.params.alpha_z * model.params.beta_z),
+                  model.params.alpha_z) {}
 
   void Evaluate(double u, Lanes* f, Lanes* df, bool after_end = false) {
-    Lanes g, dg;
-    mixture_.Evaluate(u, &g, &dg);
-    if (params_.formulation == DmpFormulation::kPaper) {
-      *f = g * paper_scale_;
-      *df = dg * paper_scale_;
-      return;
-    }
+    mixture_.Evaluate(u, f, df);  // lane 3 is 0: the weights' fourth lane is
+    if (!shape_preserving_) return;
     double p, dp;
     GoalShift(params_, progress_, u, after_end, &p, &dp);
-    *f = stiffness_ * (g - shift_ * p);
-    *df = stiffness_ * (dg - shift_ * dp);
+    (*f)(3) = p;
+    (*df)(3) = dp;
   }
 
  private:
   const DmpParams& params_;
-  double stiffness_;
-  Lanes shift_;
-  Lanes paper_scale_;
+  bool shape_preserving_;
   MixtureInterpolant mixture_;
   ProgressShift progress_;
 };
+
+// What one start and goal add to the model's responses: with R(u) the response of the system at rest to the
+// unit forcing (lanes R_g x, y, z and R_p), the system being linear, the error e = y - G' is
+//   e(u) = exp(-omega u) ((1 + omega u) e(0) + u e'(0)) + a (.) R_g(u) + b R_p(u),
+// the free response (critical damping) plus the forced one.
+struct StartAndGoal {
+  Lanes e0, v0;  // e(0) = y0' - G' and e'(0) = tau dy/dt at u = 0 (the same for every duration)
+  Lanes a, b;    // lane 3 is 0
+  double omega;
+  Eigen::Vector3d goal;
+};
+
+StartAndGoal MakeStartAndGoal(const DmpModel& model, const Eigen::Vector3d& start, const Eigen::Vector3d& goal) {
+  StartAndGoal c;
+  c.omega = 0.5 * model.params.alpha_z;
+  c.goal = goal;
+  c.e0 = ToLanes(start - goal);
+  c.v0 = Lanes::Zero();
+  const double stiffness = model.params.alpha_z * model.params.beta_z;
+  if (!model.params.start_at_rest) {
+    c.v0 = model.tau * ToLanes(model.start_velocity);
+    if (model.params.formulation == DmpFormulation::kPaper) {
+      const Eigen::Array3d ratio = PaperScale(goal - start, model.goal - model.y0) /
+                                   PaperScale(model.goal - model.y0, model.goal - model.y0);
+      c.v0 *= ToLanes(ratio.matrix());
+    }
+  }
+  if (UsesProgress(model.params)) {
+    // The added offset (dG - dy0) sigma(u) starts with its own rate sigma_u(0) = N (b_1 - b_0) (zero with
+    // start_at_rest).
+    const Eigen::VectorXd& b = model.progress_coefficients;
+    const double initial_rate = static_cast<double>(b.size() - 1) * (b(1) - b(0));
+    c.v0 += initial_rate * ToLanes((goal - start) - (model.goal - model.y0));
+  }
+  if (model.params.formulation == DmpFormulation::kPaper) {
+    c.a = ToLanes(PaperScale(goal - start, model.goal - model.y0).matrix());
+    c.b = Lanes::Zero();
+  } else {
+    c.a = Lanes(stiffness, stiffness, stiffness, 0.0);
+    c.b = -stiffness * ToLanes(goal - start);
+  }
+  return c;
+}
+
+// exp(-omega u), the free response's decay at normalised time u.
+inline double FreeDecay(double omega, double u) { return std::exp(-omega * u); }
+
+// The position at normalised time u with unit response `r` = R(u) and decay = FreeDecay(c.omega, u).
+inline void Combine(const StartAndGoal& c, double u, double decay, const Lanes& r, double* position) {
+  const double mu = c.omega * u;
+  const Lanes e = decay * ((1.0 + mu) * c.e0 + u * c.v0) + c.a * r + c.b * r(3);
+  for (int axis = 0; axis < 3; ++axis) position[axis] = c.goal(axis) + e(axis);
+}
 
 // Exact propagation of the critically damped spring-damper over one sub-step of length h (in u) with the
 // forcing input a cubic Hermite polynomial: e_B = phi_ee e_A + phi_ev v_A + we . c, v_B likewise, with
@@ -394,30 +441,15 @@ SubStep MakeSubStep(double h, double omega) {
   return step;
 }
 
-// Integrates the DMP from `start` to `goal` and writes the position at normalised times u_at(0..count-1)
-// (u_at(0) = 0, increasing) into out->row(k). Allocation-free. kPastEnd: some instants lie after u = 1.
-template <bool kPastEnd = false, typename TimeAt>
-void Integrate(const DmpModel& model, const Eigen::Vector3d& start, const Eigen::Vector3d& goal,
-               Eigen::Index count, const TimeAt& u_at, Positions* out) {
+// Integrates the system at rest under the unit forcing (UnitForcing) and calls sink(k, u_at(k), R(u_at(k))) for
+// k = 0..count-1 (u_at(0) = 0, increasing; R(0) = 0). Allocation-free. kPastEnd: some instants lie after u = 1.
+template <bool kPastEnd = false, typename TimeAt, typename Sink>
+void IntegrateUnit(const DmpModel& model, Eigen::Index count, const TimeAt& u_at, const Sink& sink) {
   const BasisMixture mixture(model);
-  Forcing forcing(model, mixture, start, goal);
+  UnitForcing forcing(model, mixture);
   const double omega = 0.5 * model.params.alpha_z;
-  Lanes e = ToLanes(start - goal);
-  // e' = tau dy/dt at u = 0, the same for every duration.
-  Lanes v = Lanes::Zero();
-  if (!model.params.start_at_rest) {
-    v = model.tau * ToLanes(model.start_velocity);
-    if (model.params.formulation == DmpFormulation::kPaper) {
-      const Eigen::Array3d ratio = PaperScale(goal - start, model.goal - model.y0) /
-                                   PaperScale(model.goal - model.y0, model.goal - model.y0);
-      v *= ToLanes(ratio.matrix());
-    }
-  }
-  if (UsesProgress(model.params)) {
-    // The added offset (dG - dy0) sigma(u) starts with its own rate (zero with start_at_rest).
-    v += forcing.progress().initial_rate() * ToLanes((goal - start) - (model.goal - model.y0));
-  }
-  out->row(0) = start.transpose();
+  Lanes e = Lanes::Zero(), v = Lanes::Zero();
+  sink(Eigen::Index{0}, u_at(0), e);
   Lanes f_a, df_a, f_b, df_b;
   forcing.Evaluate(u_at(0), &f_a, &df_a);
   SubStep step;
@@ -461,8 +493,22 @@ void Integrate(const DmpModel& model, const Eigen::Vector3d& start, const Eigen:
         df_a = df_b;
       }
     }
-    for (int axis = 0; axis < 3; ++axis) (*out)(k + 1, axis) = goal(axis) + e(axis);
+    sink(k + 1, u_at(k + 1), e);
   }
+}
+
+// Integrates the DMP from `start` to `goal` and writes the position at normalised times u_at(0..count-1)
+// (u_at(0) = 0, increasing) into out->row(k). Allocation-free. kPastEnd: some instants lie after u = 1.
+template <bool kPastEnd = false, typename TimeAt>
+void Integrate(const DmpModel& model, const Eigen::Vector3d& start, const Eigen::Vector3d& goal,
+               Eigen::Index count, const TimeAt& u_at, Positions* out) {
+  const StartAndGoal c = MakeStartAndGoal(model, start, goal);
+  IntegrateUnit<kPastEnd>(model, count, u_at, [&c, out](Eigen::Index k, double u, const Lanes& r) {
+    double position[3];
+    Combine(c, u, FreeDecay(c.omega, u), r, position);
+    for (int axis = 0; axis < 3; ++axis) (*out)(k, axis) = position[axis];
+  });
+  out->row(0) = start.transpose();  // exactly, as the free response gives it to rounding
 }
 
 void CheckFinite(const Eigen::Vector3d& p, const char* what) {
@@ -986,28 +1032,187 @@ void RolloutInto(const DmpModel& model, const Eigen::Vector3d& start, const Eige
       [du, steps](Eigen::Index k) { return k == steps - 1 ? 1.0 : static_cast<double>(k) * du; }, out);
 }
 
-Trajectory Rollout(const DmpModel& model, const Eigen::Vector3d& start, const Eigen::Vector3d& goal, double dt,
-                   double duration) {
+namespace {
+
+// The instants of Rollout: every dt from 0, and `total` (the duration) last.
+Eigen::VectorXd RolloutTimes(const DmpModel& model, double dt, double duration, double* total) {
   SKILL_THROW_UNLESS(std::isfinite(dt) && dt > 0.0, "Rollout: dt must be > 0 s, got " << dt);
   model.CheckInvariants();
+  *total = ResolveDuration(model, duration);
+  const double ratio = *total / dt;
+  SKILL_THROW_UNLESS(ratio < 1e7,
+                     "Rollout: duration " << *total << " s / dt " << dt << " s gives more than 10^7 samples");
+  Eigen::Index intervals = static_cast<Eigen::Index>(std::floor(ratio + 1e-9));
+  const bool remainder = *total - static_cast<double>(intervals) * dt > 1e-9 * *total;
+  const Eigen::Index count = std::max<Eigen::Index>(intervals + 1 + (remainder ? 1 : 0), 2);
+  Eigen::VectorXd t(count);
+  for (Eigen::Index k = 0; k < count; ++k) t(k) = std::min(static_cast<double>(k) * dt, *total);
+  t(count - 1) = *total;
+  return t;
+}
+
+}  // namespace
+
+Trajectory Rollout(const DmpModel& model, const Eigen::Vector3d& start, const Eigen::Vector3d& goal, double dt,
+                   double duration) {
+  double total = 0.0;
+  Trajectory result;
+  result.t = RolloutTimes(model, dt, duration, &total);
   CheckFinite(start, "start");
   CheckFinite(goal, "goal");
-  const double total = ResolveDuration(model, duration);
-  const double ratio = total / dt;
-  SKILL_THROW_UNLESS(ratio < 1e7,
-                     "Rollout: duration " << total << " s / dt " << dt << " s gives more than 10^7 samples");
-  Eigen::Index intervals = static_cast<Eigen::Index>(std::floor(ratio + 1e-9));
-  const bool remainder = total - static_cast<double>(intervals) * dt > 1e-9 * total;
-  const Eigen::Index count = std::max<Eigen::Index>(intervals + 1 + (remainder ? 1 : 0), 2);
-  Trajectory result;
-  result.t.resize(count);
-  for (Eigen::Index k = 0; k < count; ++k) result.t(k) = std::min(static_cast<double>(k) * dt, total);
-  result.t(count - 1) = total;
-  result.x.resize(count, 3);
+  result.x.resize(result.t.size(), 3);
   const Eigen::VectorXd& times = result.t;
   Integrate(
-      model, start, goal, count, [&times, total](Eigen::Index k) { return times(k) / total; }, &result.x);
+      model, start, goal, times.size(), [&times, total](Eigen::Index k) { return times(k) / total; }, &result.x);
   return result;
+}
+
+PreparedRollout::PreparedRollout(const DmpModel& model, double dt, double duration)
+    : dt_(dt), duration_(duration), model_(model) {
+  double total = 0.0;
+  t_ = RolloutTimes(model, dt, duration, &total);
+  u_ = t_ / total;
+  response_.resize(t_.size(), 4);
+  decay_.resize(t_.size());
+  const double omega = 0.5 * model.params.alpha_z;
+  IntegrateUnit(model, t_.size(), [this](Eigen::Index k) { return u_(k); },
+                [this, omega](Eigen::Index k, double u, const Lanes& r) {
+                  response_.row(k) = r.matrix().transpose();
+                  decay_(k) = FreeDecay(omega, u);
+                });
+}
+
+Trajectory PreparedRollout::Rollout(const Eigen::Vector3d& start, const Eigen::Vector3d& goal) const {
+  CheckFinite(start, "start");
+  CheckFinite(goal, "goal");
+  const StartAndGoal c = MakeStartAndGoal(model_, start, goal);
+  Trajectory result;
+  result.t = t_;
+  result.x.resize(t_.size(), 3);
+  for (Eigen::Index k = 0; k < t_.size(); ++k) {
+    double position[3];
+    const Lanes r = response_.row(k).transpose().array();
+    Combine(c, u_(k), decay_(k), r, position);
+    for (int axis = 0; axis < 3; ++axis) result.x(k, axis) = position[axis];
+  }
+  result.x.row(0) = start.transpose();
+  return result;
+}
+
+namespace {
+
+// FNV-1a over the bytes of doubles and integers.
+class Fingerprint {
+ public:
+  void Add(double v) { AddBytes(&v, sizeof v); }
+  void Add(std::int64_t v) { AddBytes(&v, sizeof v); }
+  void Add(const Eigen::Ref<const Eigen::MatrixXd>& m) {
+    Add(static_cast<std::int64_t>(m.rows()));
+    Add(static_cast<std::int64_t>(m.cols()));
+    for (Eigen::Index j = 0; j < m.cols(); ++j) {
+      for (Eigen::Index i = 0; i < m.rows(); ++i) Add(m(i, j));
+    }
+  }
+  std::uint64_t value() const { return hash_; }
+
+ private:
+  void AddBytes(const void* data, std::size_t size) {
+    const auto* bytes = static_cast<const unsigned char*>(data);
+    for (std::size_t i = 0; i < size; ++i) hash_ = (hash_ ^ bytes[i]) * 1099511628211ULL;
+  }
+  std::uint64_t hash_ = 14695981039346656037ULL;
+};
+
+// Every field of the parameters and the model, in one order, for hashing and comparing.
+template <typename Visit>
+void VisitModel(const DmpModel& m, Visit&& visit) {
+  const DmpParams& p = m.params;
+  visit(static_cast<std::int64_t>(p.formulation));
+  visit(static_cast<std::int64_t>(p.goal_shift));
+  visit(static_cast<std::int64_t>(p.spacing));
+  visit(static_cast<std::int64_t>(p.regression));
+  visit(static_cast<std::int64_t>(p.basis_count));
+  visit(static_cast<std::int64_t>(p.max_basis_count));
+  visit(static_cast<std::int64_t>(p.knots_per_width));
+  visit(static_cast<std::int64_t>(p.start_at_rest));
+  for (double v : {p.auto_tolerance, p.auto_smoothness_tolerance, p.auto_goal_tolerance, p.alpha_z, p.beta_z,
+                   p.alpha_x, p.width_scale, m.tau}) {
+    visit(v);
+  }
+  visit(static_cast<std::int64_t>(m.samples));
+  visit(Eigen::Ref<const Eigen::MatrixXd>(m.centers));
+  visit(Eigen::Ref<const Eigen::MatrixXd>(m.widths));
+  visit(Eigen::Ref<const Eigen::MatrixXd>(m.weights));
+  visit(Eigen::Ref<const Eigen::MatrixXd>(m.y0));
+  visit(Eigen::Ref<const Eigen::MatrixXd>(m.goal));
+  visit(Eigen::Ref<const Eigen::MatrixXd>(m.start_velocity));
+  visit(Eigen::Ref<const Eigen::MatrixXd>(m.progress_coefficients));
+}
+
+bool SameModel(const DmpModel& a, const DmpModel& b) {
+  std::vector<double> fields_a, fields_b;
+  const auto collect = [](std::vector<double>* out) {
+    return [out](const auto& v) {
+      using V = std::decay_t<decltype(v)>;
+      if constexpr (std::is_arithmetic_v<V>) {
+        out->push_back(static_cast<double>(v));
+      } else {
+        out->push_back(static_cast<double>(v.rows()));
+        out->push_back(static_cast<double>(v.cols()));
+        for (Eigen::Index j = 0; j < v.cols(); ++j) {
+          for (Eigen::Index i = 0; i < v.rows(); ++i) out->push_back(v(i, j));
+        }
+      }
+    };
+  };
+  VisitModel(a, collect(&fields_a));
+  VisitModel(b, collect(&fields_b));
+  return fields_a == fields_b;
+}
+
+struct CachedRollout {
+  std::uint64_t key;
+  std::shared_ptr<const PreparedRollout> rollout;
+};
+
+constexpr std::size_t kSharedRollouts = 32;
+
+}  // namespace
+
+std::shared_ptr<const PreparedRollout> SharedPreparedRollout(const DmpModel& model, double dt, double duration) {
+  Fingerprint f;
+  VisitModel(model, [&f](const auto& v) {
+    using V = std::decay_t<decltype(v)>;
+    if constexpr (std::is_same_v<V, double>) {
+      f.Add(v);
+    } else if constexpr (std::is_arithmetic_v<V>) {
+      f.Add(static_cast<std::int64_t>(v));
+    } else {
+      f.Add(v);
+    }
+  });
+  f.Add(dt);
+  f.Add(duration);
+  const std::uint64_t key = f.value();
+  static std::mutex mutex;
+  static std::list<CachedRollout> recent;  // most recently used first
+  {
+    std::lock_guard<std::mutex> lock(mutex);
+    for (auto it = recent.begin(); it != recent.end(); ++it) {
+      if (it->key != key || it->rollout->dt() != dt || it->rollout->duration() != duration ||
+          !SameModel(it->rollout->model(), model)) {
+        continue;
+      }
+      recent.splice(recent.begin(), recent, it);
+      return recent.front().rollout;
+    }
+  }
+  // Prepared outside the lock; two threads missing at once both prepare, and both results are equal.
+  auto prepared = std::make_shared<const PreparedRollout>(model, dt, duration);
+  std::lock_guard<std::mutex> lock(mutex);
+  recent.push_front({key, prepared});
+  if (recent.size() > kSharedRollouts) recent.pop_back();
+  return prepared;
 }
 
 Positions RolloutAt(const DmpModel& model, const Eigen::Vector3d& start, const Eigen::Vector3d& goal,

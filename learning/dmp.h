@@ -10,6 +10,8 @@
 // kDemonstratedSpeed), see DmpGoalShift.
 #pragma once
 
+#include <memory>
+
 #include <Eigen/Core>
 
 #include "learning/trajectory.h"
@@ -134,8 +136,10 @@ struct DmpParams {
   /// derivatives at the knots; O(h^4) error). Between output samples the critically damped spring-damper
   /// is integrated exactly over sub-steps no longer than the knot spacing (and 1/16 of the motion, for the
   /// goal shift): no 1 ms Euler sub-steps, and the cost is about (knots x K) exponentials plus a few dozen
-  /// flops per sample.
-  int knots_per_width = 2;
+  /// flops per sample. The error falls 16-fold per doubling: against RK4 at 0.1 ms steps the simulated skill's
+  /// phases (15-17 basis functions) are within 1.7-4.8e-6 m at 2, 1.1-3.8e-7 m at 4 and 0.8-2.5e-8 m at 8
+  /// (tests/learning/dmp_rollout_test.cc); 4 keeps a rollout within 1e-6 m.
+  int knots_per_width = 4;
   /// true: z(0) = 0, the classic DMP starting at rest. false (default): z(0) = tau times the demonstrated
   /// start velocity (scaled per axis like the shape in kPaper). A GMR reference starts at a segmentation
   /// boundary with non-zero speed; starting at rest there makes the DMP catch up with a transient whose
@@ -188,6 +192,46 @@ DmpModel LearnDmp(const Eigen::Ref<const Eigen::VectorXd>& t, const Eigen::Ref<c
 /// than 10^7 samples would be produced, or the model is invalid.
 Trajectory Rollout(const DmpModel& model, const Eigen::Vector3d& start, const Eigen::Vector3d& goal, double dt,
                    double duration = 0.0);
+
+/// Rollout at fixed instants, prepared once for any number of starts and goals (GenerateTask rolls each phase out
+/// once per operation). The transformation system is linear, so a rollout is the free response to its start plus
+/// the responses to the parts of the forcing that depend on the model only (the basis mixture of paper eq. 10-11,
+/// and the goal shift), each scaled by a coefficient of the start and goal. The constructor integrates those
+/// responses at the instants (what Rollout costs); each Rollout() afterwards costs a few flops and one exp per
+/// sample, and equals learning::Rollout (which makes the same decomposition) to rounding.
+class PreparedRollout {
+ public:
+  /// The instants of learning::Rollout(model, start, goal, dt, duration). Throws LearningError as it does.
+  PreparedRollout(const DmpModel& model, double dt, double duration = 0.0);
+
+  /// learning::Rollout(model, start, goal, dt, duration) with the constructor's model, dt and duration. Throws
+  /// LearningError if start or goal is not finite.
+  Trajectory Rollout(const Eigen::Vector3d& start, const Eigen::Vector3d& goal) const;
+
+  /// The instants, s.
+  const Eigen::VectorXd& t() const { return t_; }
+  /// The model it was prepared for (a copy).
+  const DmpModel& model() const { return model_; }
+  /// The dt and duration it was prepared with (duration as given: <= 0 means the model's tau).
+  double dt() const { return dt_; }
+  double duration() const { return duration_; }
+
+ private:
+  double dt_;
+  double duration_;
+  DmpModel model_;
+  Eigen::VectorXd t_;
+  Eigen::VectorXd u_;      // t / tau
+  Eigen::VectorXd decay_;  // exp(-alpha_z u / 2): the free response's
+  Eigen::Matrix<double, Eigen::Dynamic, 4, Eigen::RowMajor> response_;  // R_g x, y, z and R_p at each instant
+};
+
+/// The PreparedRollout of `model` at dt and duration, from a process-wide cache of the 32 most recently used ones
+/// (mutex-guarded; an entry is found by a hash of the model's content, dt and duration, and reused only when the
+/// model it holds equals `model` field by field, so an edited or another model never gets a stale one). What it
+/// holds depends on the model and the instants only, never on a start or goal: a server planning with one skill
+/// at one dt integrates the forcing responses once, not per call. Throws as PreparedRollout's constructor.
+std::shared_ptr<const PreparedRollout> SharedPreparedRollout(const DmpModel& model, double dt, double duration = 0.0);
 
 /// The rollout sampled at `steps` equally spaced instants over [0, duration] (duration <= 0 means
 /// model.tau) into `out`. Temporal scaling only rescales the clock (z = tau dy/dt keeps its value), so the
