@@ -5,6 +5,10 @@
 // the empty RPC's rate with 16 clients.
 //
 //   bench_server_load [--server HOST:PORT --token-file F] [--clients 16] [--seconds 10] [--rpc plan|health|both]
+//                     [--seed 1] [--goal-spread 0.02]
+//
+// Every plan call asks for new goals: each pick and place point of the task's reproduction moved by a uniform
+// draw within +-spread in x and y (a seeded generator per client), so that no two calls plan the same request.
 //
 // Without --server it starts its own skill-server on 127.0.0.1:0 with a temporary data directory (removed at the
 // end). It sets up what the plan needs itself: simulated demonstrations uploaded and learned into a skill, and a
@@ -19,10 +23,12 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <memory>
+#include <random>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -254,26 +260,68 @@ struct Tally {
 
 enum class Kind { kPlan, kHealth };
 
+// The plan request with every pick and place moved within +-spread m in x and y (z kept: the surfaces' heights).
+class GoalJitter {
+ public:
+  GoalJitter(const v1::PlanTaskRequest& base, double spread, std::uint64_t seed, int client)
+      : request_(base), base_(base), draw_(-spread, spread) {
+    std::seed_seq sequence{seed, static_cast<std::uint64_t>(client)};
+    rng_.seed(sequence);
+  }
+
+  const v1::PlanTaskRequest& Next() {
+    auto* ops = request_.mutable_explicit_goals()->mutable_operations();
+    for (int i = 0; i < ops->size(); ++i) {
+      const v1::ExplicitGoal& from = base_.explicit_goals().operations(i);
+      v1::ExplicitGoal* to = ops->Mutable(i);
+      to->mutable_pick()->set_x(from.pick().x() + draw_(rng_));
+      to->mutable_pick()->set_y(from.pick().y() + draw_(rng_));
+      to->mutable_place()->set_x(from.place().x() + draw_(rng_));
+      to->mutable_place()->set_y(from.place().y() + draw_(rng_));
+    }
+    return request_;
+  }
+
+ private:
+  v1::PlanTaskRequest request_;
+  const v1::PlanTaskRequest& base_;
+  std::mt19937_64 rng_;
+  std::uniform_real_distribution<double> draw_;
+};
+
 // Returns an empty string on success, else why not.
 std::string PlanOnce(v1::SkillService::Stub& stub, const std::string& token, const v1::PlanTaskRequest& request,
                      long* points) {
   grpc::ClientContext ctx;
   Authorize(&ctx, token, 10);
   auto reader = stub.PlanTask(&ctx, request);
-  // Parsed on an arena, as a client at this rate would: a plan is ~900 points of three messages each, and heap
-  // allocating them costs the client more CPU than the server's whole plan (this machine runs both).
-  google::protobuf::Arena arena;
-  auto* chunk = google::protobuf::Arena::CreateMessage<v1::PlanChunk>(&arena);
-  std::uint32_t announced = 0;
+  // The points arrive as columns (TrajectoryChunk); the client checks their lengths and the header's count and
+  // segments, and reads the last point, but does not turn them into one message per point.
+  v1::PlanChunk chunk;
+  std::uint32_t announced = 0, segmented = 0;
   long received = 0;
-  while (reader->Read(chunk)) {
-    if (chunk->has_header()) announced = chunk->header().points();
-    received += chunk->points().points_size();
+  bool columns_agree = true;
+  double last_x = 0.0;
+  while (reader->Read(&chunk)) {
+    if (chunk.has_header()) {
+      announced = chunk.header().points();
+      const auto& segments = chunk.header().segments();
+      if (!segments.empty()) segmented = segments.Get(segments.size() - 1).last() + 1;
+      continue;
+    }
+    const v1::TrajectoryChunk& c = chunk.points();
+    const int n = c.t_size();
+    columns_agree = columns_agree && c.x_size() == n && c.y_size() == n && c.z_size() == n && c.vx_size() == n &&
+                    c.vy_size() == n && c.vz_size() == n && c.r_size() == n;
+    if (n > 0) last_x = c.x(n - 1);
+    received += n;
   }
   const grpc::Status status = reader->Finish();
   if (!status.ok()) return "PlanTask status " + std::to_string(status.error_code()) + ": " + status.error_message();
-  if (received != static_cast<long>(announced) || received == 0) {
-    return "PlanTask: " + std::to_string(received) + " points, the header announced " + std::to_string(announced);
+  if (received != static_cast<long>(announced) || received == 0 || segmented != announced || !columns_agree ||
+      !std::isfinite(last_x)) {
+    return "PlanTask: " + std::to_string(received) + " points, the header announced " + std::to_string(announced) +
+           ", its segments " + std::to_string(segmented) + (columns_agree ? "" : "; columns of unequal lengths");
   }
   *points += received;
   return {};
@@ -314,7 +362,7 @@ double Percentile(const std::vector<double>& sorted, double q) {
 }
 
 Figures Run(Kind kind, const std::vector<std::shared_ptr<grpc::Channel>>& channels, const std::string& token,
-            const v1::PlanTaskRequest& plan, double seconds, double warmup_s) {
+            const v1::PlanTaskRequest& plan, double spread, std::uint64_t seed, double seconds, double warmup_s) {
   const int n = static_cast<int>(channels.size());
   std::vector<Tally> tallies(static_cast<std::size_t>(n));
   const Clock::time_point begin = Clock::now() + std::chrono::milliseconds(50);  // every thread started
@@ -328,6 +376,7 @@ Figures Run(Kind kind, const std::vector<std::shared_ptr<grpc::Channel>>& channe
       auto skill_stub = v1::SkillService::NewStub(channels[static_cast<std::size_t>(c)]);
       auto health_stub = grpc::health::v1::Health::NewStub(channels[static_cast<std::size_t>(c)]);
       tally.latencies_ms.reserve(1 << 16);
+      GoalJitter goals(plan, spread, seed, c);
       std::this_thread::sleep_until(begin);
       long ignored_points = 0;
       for (;;) {
@@ -335,7 +384,7 @@ Figures Run(Kind kind, const std::vector<std::shared_ptr<grpc::Channel>>& channe
         if (start >= end) break;
         const bool counted = start >= measured;
         const std::string error = kind == Kind::kPlan
-                                      ? PlanOnce(*skill_stub, token, plan, counted ? &tally.points : &ignored_points)
+                                      ? PlanOnce(*skill_stub, token, goals.Next(), counted ? &tally.points : &ignored_points)
                                       : HealthOnce(*health_stub, token);
         const Clock::time_point stop = Clock::now();
         all_calls.fetch_add(1, std::memory_order_relaxed);
@@ -397,6 +446,8 @@ int main(int argc, char** argv) {
   std::string server_address, token_file, rpc = "both";
   std::string server_binary = SKILL_SERVER_BINARY, server_log_level = "info";
   int clients = 16;
+  std::uint64_t seed = 1;
+  double spread = 0.02;
   double seconds = 10.0, warmup_s = 1.0;
   app.add_option("--server", server_address, "HOST:PORT of a running skill-server (default: start one)");
   app.add_option("--token-file", token_file, "a file holding an operator token (default: the started server's)");
@@ -411,6 +462,11 @@ int main(int argc, char** argv) {
   app.add_option("--rpc", rpc, "plan, health, or both (one after the other)")
       ->capture_default_str()
       ->check(CLI::IsMember({"plan", "health", "both"}));
+  app.add_option("--seed", seed, "seed of the goals' draws (client c draws from the seed sequence {seed, c})")
+      ->capture_default_str();
+  app.add_option("--goal-spread", spread, "each pick and place moves within +-this in x and y, m, per call")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 0.05));
   CLI11_PARSE(app, argc, argv);
 
   try {
@@ -447,14 +503,15 @@ int main(int argc, char** argv) {
                 CpuModel().c_str(), std::thread::hardware_concurrency(), server_address.c_str(),
                 own ? (" (started here, log level " + server_log_level + ")").c_str() : "", clients, seconds, warmup_s,
                 std::chrono::duration<double>(Clock::now() - setup_start).count());
-    std::printf("plan: PlanTask with explicit goals, %d operations, dt = %.3f s\n",
-                plan.explicit_goals().operations_size(), kDt);
+    std::printf("plan: PlanTask with explicit goals, %d operations, dt = %.3f s, every pick and place moved within "
+                "+-%.3f m in x and y per call (seed %llu)\n",
+                plan.explicit_goals().operations_size(), kDt, spread, static_cast<unsigned long long>(seed));
 
     // CPU per call over the whole run of a kind, warm-up included: this process's, and the server's when it is
     // our child (both share this machine's cores, so both limit the rate).
     const auto measure = [&](Kind kind) {
       const double client0 = ProcessCpuSeconds(), server0 = own ? own->CpuSeconds() : 0.0;
-      Figures f = Run(kind, channels, token, plan, seconds, warmup_s);
+      Figures f = Run(kind, channels, token, plan, spread, seed, seconds, warmup_s);
       const double calls = static_cast<double>(std::max<long>(1, f.calls_with_warmup));
       f.client_cpu_us = 1e6 * (ProcessCpuSeconds() - client0) / calls;
       if (own) f.server_cpu_us = 1e6 * (own->CpuSeconds() - server0) / calls;

@@ -33,6 +33,12 @@ protobuf_generate(TARGET skill_service_proto LANGUAGE grpc
                   IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
                   PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
 
+# The trajectory stream's column chunks and a plan's stored one-message-per-point form (the stream's readers).
+add_library(skill_plan_codec STATIC codec/plan_codec.cc)
+add_library(skill::plan_codec ALIAS skill_plan_codec)
+target_include_directories(skill_plan_codec PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(skill_plan_codec PUBLIC skill::service_proto skill::learning PRIVATE skill::options)
+
 # scara.v1: the SCARA controller's API (robot-agent -> scara-sim or a bridge to the real arm), with stubs.
 add_library(scara_proto STATIC scara/v1/controller.proto)
 add_library(skill::scara_proto ALIAS scara_proto)

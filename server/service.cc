@@ -17,6 +17,7 @@
 #include "learning/segment.h"
 #include "learning/vsl.h"
 #include "proto/codec/skill_codec.h"
+#include "proto/codec/plan_codec.h"
 #include "proto/codec/status_names.h"
 #include "proto/codec/task_codec.h"
 #include "server/roles.h"
@@ -37,8 +38,10 @@ struct RemoveOnExit {
   }
 };
 
-// Points per streamed chunk of a trajectory or plan.
-constexpr int kPointsPerChunk = 256;
+// Points per streamed chunk of a trajectory or plan: 8 columns of doubles, 64 000 bytes, within the 64 KiB initial
+// HTTP/2 window of a new stream. A four-operation plan at 50 Hz is one or two chunks (900 points without the
+// approach clearance, 1400 with it).
+constexpr int kPointsPerChunk = 1000;
 // Bytes per streamed chunk of a backup.
 constexpr std::size_t kBackupChunkBytes = 1 << 20;
 
@@ -145,6 +148,18 @@ class QueueWriter final : public grpc::ServerWriteReactor<T> {
     Pump();
   }
 
+  /// Push every message, then Close with OK, in one step: the last message goes out with the status
+  /// (StartWriteAndFinish), one write fewer than Push and Close.
+  void PushAllAndClose(std::vector<T> messages) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (closed_) return;
+    if (!client_gone_) {
+      for (T& m : messages) queue_.push_back(std::move(m));
+    }
+    closed_ = true;
+    Pump();
+  }
+
   void Close(const grpc::Status& status) {
     std::lock_guard<std::mutex> lock(mutex_);
     if (closed_) return;
@@ -181,6 +196,11 @@ class QueueWriter final : public grpc::ServerWriteReactor<T> {
       current_ = std::move(queue_.front());
       queue_.pop_front();
       writing_ = true;
+      if (closed_ && queue_.empty()) {  // the last message carries the status (no OnWriteDone follows)
+        finished_ = true;
+        this->StartWriteAndFinish(&current_, grpc::WriteOptions(), final_);
+        return;
+      }
       this->StartWrite(&current_);
       return;
     }
@@ -260,14 +280,6 @@ Eigen::Vector3d FromVector3(const v1::Vector3& v, const std::string& field) {
   return p;
 }
 
-v1::Vector3 ToVector3(const Eigen::Vector3d& p) {
-  v1::Vector3 v;
-  v.set_x(p.x());
-  v.set_y(p.y());
-  v.set_z(p.z());
-  return v;
-}
-
 learning::Phase PhaseFromProto(v1::Phase p) {
   switch (p) {
     case v1::PHASE_APPROACH_PICK: return learning::Phase::kApproachPick;
@@ -287,36 +299,63 @@ v1::Phase PhaseToProto(learning::Phase p) {
   return v1::PHASE_UNSPECIFIED;
 }
 
-// Points of a trajectory with finite-difference velocities, in chunks.
+// The gripper's yaws at one operation found in an image: aligned with the object's faces at the pick and with
+// the hole at the place. Without the demonstration's yaws (a task learned before they were kept), the
+// demonstration's grasp direction turned as the object turned, and the transport's turn.
+learning::OperationYaw GripperYaws(const learning::OperationGoals& g) {
+  const double pick = std::isfinite(g.pick_yaw_rad) ? g.pick_yaw_rad : g.pick.rotation_rad;
+  const double place = std::isfinite(g.place_yaw_rad) ? g.place_yaw_rad : pick + g.gripper_rotation_rad;
+  return {pick, place};
+}
+
+// Points of a trajectory with finite-difference velocities, as column chunks; `yaw` (empty, or one per row)
+// fills r.
 template <typename Push>
-void StreamPoints(const learning::Trajectory& tr, const std::vector<learning::TaskSegment>& segments,
-                  const std::vector<double>& r_axis, Push push) {
+void StreamPoints(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, Push push) {
   const Eigen::Index n = tr.size();
-  std::size_t segment = 0;
-  v1::TrajectoryChunk chunk;
-  for (Eigen::Index i = 0; i < n; ++i) {
-    v1::TrajectoryPoint* p = chunk.add_points();
-    p->set_t(tr.t(i));
-    *p->mutable_position() = ToVector3(tr.x.row(i).transpose());
-    Eigen::Vector3d v = Eigen::Vector3d::Zero();
-    if (n > 1) {
+  const bool with_yaw = yaw.size() == n;
+  for (Eigen::Index begin = 0; begin < n; begin += kPointsPerChunk) {
+    const Eigen::Index end = std::min<Eigen::Index>(n, begin + kPointsPerChunk);
+    const int count = static_cast<int>(end - begin);
+    v1::TrajectoryChunk chunk;
+    google::protobuf::RepeatedField<double>* columns[8] = {
+        chunk.mutable_t(),  chunk.mutable_x(),  chunk.mutable_y(),  chunk.mutable_z(),
+        chunk.mutable_vx(), chunk.mutable_vy(), chunk.mutable_vz(), chunk.mutable_r()};
+    for (int c = 0; c < (with_yaw ? 8 : 7); ++c) columns[c]->Resize(count, 0.0);
+    double* t = columns[0]->mutable_data();
+    double* position[3] = {columns[1]->mutable_data(), columns[2]->mutable_data(), columns[3]->mutable_data()};
+    double* velocity[3] = {columns[4]->mutable_data(), columns[5]->mutable_data(), columns[6]->mutable_data()};
+    for (Eigen::Index i = begin; i < end; ++i) {
+      const Eigen::Index k = i - begin;
+      t[k] = tr.t(i);
       const Eigen::Index a = std::max<Eigen::Index>(0, i - 1), b = std::min<Eigen::Index>(n - 1, i + 1);
-      v = (tr.x.row(b) - tr.x.row(a)).transpose() / (tr.t(b) - tr.t(a));
+      const double rate = b > a ? 1.0 / (tr.t(b) - tr.t(a)) : 0.0;
+      for (int axis = 0; axis < 3; ++axis) {
+        position[axis][k] = tr.x(i, axis);
+        velocity[axis][k] = (tr.x(b, axis) - tr.x(a, axis)) * rate;
+      }
     }
-    *p->mutable_velocity() = ToVector3(v);
-    while (segment + 1 < segments.size() && i > segments[segment].last_row) ++segment;
-    if (!segments.empty()) {
-      p->set_operation(static_cast<std::uint32_t>(segments[segment].operation));
-      p->set_phase(PhaseToProto(segments[segment].phase));
-      if (!r_axis.empty()) p->set_r(r_axis[static_cast<std::size_t>(segments[segment].operation - 1)] *
-                                    (segments[segment].phase == learning::Phase::kApproachPick ? 0.0 : 1.0));
-    }
-    if (chunk.points_size() == kPointsPerChunk) {
-      push(std::move(chunk));
-      chunk = v1::TrajectoryChunk();
-    }
+    if (with_yaw) std::copy(yaw.data() + begin, yaw.data() + end, columns[7]->mutable_data());
+    push(std::move(chunk));
   }
-  if (chunk.points_size() > 0) push(std::move(chunk));
+}
+
+// The plan's segments as its stream's header carries them, each point in one: a phase's first row, which repeats
+// the previous phase's last (learning::TaskSegment), stays with the previous phase. `operation_numbers` (empty, or
+// one per planned operation) renumbers the 1-based operations as the task's (when operations whose goals were not
+// found were left out).
+void AddSegments(const std::vector<learning::TaskSegment>& segments, const std::vector<std::uint32_t>& operation_numbers,
+                 google::protobuf::RepeatedPtrField<v1::TrajectorySegment>* out) {
+  Eigen::Index next = 0;
+  for (const learning::TaskSegment& s : segments) {
+    v1::TrajectorySegment* w = out->Add();
+    w->set_operation(operation_numbers.empty() ? static_cast<std::uint32_t>(s.operation)
+                                               : operation_numbers[static_cast<std::size_t>(s.operation - 1)]);
+    w->set_phase(PhaseToProto(s.phase));
+    w->set_first(static_cast<std::uint32_t>(next));
+    w->set_last(static_cast<std::uint32_t>(s.last_row));
+    next = s.last_row + 1;
+  }
 }
 
 // ---- UploadDemonstration: header, then sample chunks ---------------------------------------------------------
@@ -1052,8 +1091,9 @@ grpc::ServerWriteReactor<v1::TrajectoryChunk>* SkillServiceImpl::GenerateTraject
         const double dt = request.dt() > 0.0 ? request.dt()
                                              : skill->primitive(phase).duration_s / 99.0;
         const learning::Trajectory tr = learning::GeneratePhase(*skill, phase, start, goal, dt);
-        const std::vector<learning::TaskSegment> one{{1, phase, 0, tr.size() - 1}};
-        StreamPoints(tr, one, {}, [out](v1::TrajectoryChunk c) { out->Push(std::move(c)); });
+        std::vector<v1::TrajectoryChunk> chunks;
+        StreamPoints(tr, Eigen::VectorXd(), [&chunks](v1::TrajectoryChunk c) { chunks.push_back(std::move(c)); });
+        out->PushAllAndClose(std::move(chunks));
       });
 }
 
@@ -1073,7 +1113,9 @@ grpc::ServerWriteReactor<v1::PlanChunk>* SkillServiceImpl::PlanTask(grpc::Callba
     learning::TaskPoints points;
     points.initial = p.initial_point;
     points.final_point = p.final_point;
-    std::vector<double> r_axis;
+    points.approach_clearance_m = p.approach_clearance_m;
+    std::vector<learning::OperationYaw> yaws;
+    std::vector<std::uint32_t> operation_numbers;  // the task's number of each planned operation
     v1::GeneralizedGoals goals;
     if (request.has_explicit_goals()) {
       const auto& ops = request.explicit_goals().operations();
@@ -1085,7 +1127,11 @@ grpc::ServerWriteReactor<v1::PlanChunk>* SkillServiceImpl::PlanTask(grpc::Callba
         const Eigen::Vector3d pick = FromVector3(ops[i].pick(), f + ".pick");
         const Eigen::Vector3d place = FromVector3(ops[i].place(), f + ".place");
         points.operations.emplace_back(pick, place);
-        r_axis.push_back(ops[i].gripper_rotation_rad());
+        const double pick_yaw = ops[i].pick_yaw_rad(), turn = ops[i].gripper_rotation_rad();
+        if (!std::isfinite(pick_yaw)) InvalidArgument(f + ".pick_yaw_rad: " + std::to_string(pick_yaw) + " is not finite");
+        if (!std::isfinite(turn)) InvalidArgument(f + ".gripper_rotation_rad: " + std::to_string(turn) + " is not finite");
+        yaws.push_back({pick_yaw, pick_yaw + turn});
+        operation_numbers.push_back(static_cast<std::uint32_t>(i + 1));
         v1::OperationGoals* g = goals.add_operations();
         g->set_operation(static_cast<std::uint32_t>(i + 1));
         g->mutable_pick()->set_found(true);
@@ -1102,12 +1148,21 @@ grpc::ServerWriteReactor<v1::PlanChunk>* SkillServiceImpl::PlanTask(grpc::Callba
       goals = codec::EncodeGoals(found);
       for (const learning::OperationGoals& g : found) {
         if (!g.pick.found || !g.place.found) {
+          if (request.skip_unfound()) continue;
           Fail(StatusCode::FAILED_PRECONDITION,
                "operation " + std::to_string(g.operation) + ": " + (g.pick.found ? "place" : "pick") +
                    " not found in the image: " + (g.pick.found ? g.place.rejection : g.pick.rejection));
         }
         points.operations.emplace_back(g.pick.point, g.place.point);
-        r_axis.push_back(g.gripper_rotation_rad);
+        yaws.push_back(GripperYaws(g));
+        operation_numbers.push_back(static_cast<std::uint32_t>(g.operation));
+      }
+      if (points.operations.empty()) {
+        Fail(StatusCode::FAILED_PRECONDITION, "no operation's goals were found in the image (skip_unfound): " +
+                                                   (found.empty() ? std::string("the task has none")
+                                                                  : "operation 1: " + (found[0].pick.found
+                                                                                           ? found[0].place.rejection
+                                                                                           : found[0].pick.rejection)));
       }
     } else {
       InvalidArgument("goals: give an image or explicit_goals");
@@ -1131,10 +1186,12 @@ grpc::ServerWriteReactor<v1::PlanChunk>* SkillServiceImpl::PlanTask(grpc::Callba
       v1::GripperEvent* g = h->add_gripper_events();
       g->set_t(e.t);
       g->set_action(e.action == learning::GripperAction::kClose ? v1::GRIPPER_CLOSE : v1::GRIPPER_OPEN);
-      g->set_operation(static_cast<std::uint32_t>(e.operation));
+      g->set_operation(operation_numbers[static_cast<std::size_t>(e.operation - 1)]);
     }
+    const Eigen::VectorXd yaw = learning::ToolYawProfile(plan, yaws);
     std::vector<v1::TrajectoryChunk> chunks;
-    StreamPoints(plan.trajectory, plan.segments, r_axis, [&chunks](v1::TrajectoryChunk c) { chunks.push_back(std::move(c)); });
+    AddSegments(plan.segments, operation_numbers, h->mutable_segments());
+    StreamPoints(plan.trajectory, yaw, [&chunks](v1::TrajectoryChunk c) { chunks.push_back(std::move(c)); });
     if (request.store()) {
       v1::Plan stored;
       stored.set_id(std::to_string(std::chrono::system_clock::now().time_since_epoch().count()) + "-" +
@@ -1145,18 +1202,14 @@ grpc::ServerWriteReactor<v1::PlanChunk>* SkillServiceImpl::PlanTask(grpc::Callba
       stored.set_skill_version(h->skill_version());
       *stored.mutable_goals() = goals;
       stored.set_dt(request.dt());
-      for (const auto& c : chunks) {
-        for (const auto& p : c.points()) *stored.add_points() = p;
-      }
+      for (const auto& c : chunks) codec::AppendPoints(c, h->segments(), stored.mutable_points());
       *stored.mutable_gripper_events() = h->gripper_events();
       h->set_plan_id(library_.plans().Add(std::move(stored)).id());
     }
-    out->Push(std::move(header));
-    for (auto& c : chunks) {
-      v1::PlanChunk chunk;
-      *chunk.mutable_points() = std::move(c);
-      out->Push(std::move(chunk));
-    }
+    std::vector<v1::PlanChunk> messages(chunks.size() + 1);
+    messages[0] = std::move(header);
+    for (std::size_t i = 0; i < chunks.size(); ++i) *messages[i + 1].mutable_points() = std::move(chunks[i]);
+    out->PushAllAndClose(std::move(messages));
   });
 }
 

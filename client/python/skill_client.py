@@ -277,11 +277,18 @@ class SkillClient:
         points: List[skill_pb2.TrajectoryPoint] = []
         for chunk in self._stream("PlanTask", self._stub.PlanTask, request):
             if chunk.HasField("header"):
+                if header is not None:
+                    raise SkillServerError("DATA_LOSS", "the plan stream carried a second header", "PlanTask")
                 header = chunk.header
+            elif header is None:
+                raise SkillServerError("DATA_LOSS", "the plan stream sent points before its header", "PlanTask")
             else:
-                points.extend(chunk.points.points)
+                _append_points(chunk.points, header.segments, points)
         if header is None:
-            raise SkillServerError("INTERNAL", "the plan stream carried no header", "PlanTask")
+            raise SkillServerError("DATA_LOSS", "the plan stream carried no header", "PlanTask")
+        if header.points != len(points):
+            raise SkillServerError("DATA_LOSS", f"the plan stream announced {header.points} points, "
+                                   f"{len(points)} came", "PlanTask")
         return header, points
 
     # ---- plumbing ----------------------------------------------------------------------------------------------
@@ -303,6 +310,32 @@ def _vector(p: Sequence[float]) -> skill_pb2.Vector3:
     if len(p) != 3:
         raise ValueError(f"a point needs x, y, z, got {len(p)} value(s)")
     return skill_pb2.Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+
+
+def _append_points(chunk: service_pb2.TrajectoryChunk, segments: Sequence[service_pb2.TrajectorySegment],
+                   points: List[skill_pb2.TrajectoryPoint]) -> None:
+    """Appends the chunk's columns to ``points`` as one TrajectoryPoint each, with the operation and phase of the
+    header segment holding it (the chunk's first point is point ``len(points)`` of the plan)."""
+    n = len(chunk.t)
+    columns = {"x": chunk.x, "y": chunk.y, "z": chunk.z, "vx": chunk.vx, "vy": chunk.vy, "vz": chunk.vz}
+    if chunk.r:
+        columns["r"] = chunk.r
+    for name, column in columns.items():
+        if len(column) != n:
+            raise SkillServerError("DATA_LOSS", f"trajectory chunk: {len(column)} values of {name} for {n} of t",
+                                   "PlanTask")
+    r = chunk.r if chunk.r else [0.0] * n
+    segment = 0
+    for k in range(n):
+        index = len(points)
+        while segment < len(segments) and segments[segment].last < index:
+            segment += 1
+        if segment == len(segments) or segments[segment].first > index:
+            raise SkillServerError("DATA_LOSS", f"trajectory chunk: point {index} lies in no segment", "PlanTask")
+        points.append(skill_pb2.TrajectoryPoint(
+            t=chunk.t[k], position=skill_pb2.Vector3(x=chunk.x[k], y=chunk.y[k], z=chunk.z[k]),
+            velocity=skill_pb2.Vector3(x=chunk.vx[k], y=chunk.vy[k], z=chunk.vz[k]), r=r[k],
+            operation=segments[segment].operation, phase=segments[segment].phase))
 
 
 def _matrix(rows: Sequence[Sequence[float]], n_rows: int, n_cols: int, what: str) -> skill_pb2.Matrix:

@@ -2,6 +2,7 @@
 #include <chrono>
 #include <cinttypes>
 #include <cstdio>
+#include <limits>
 #include <memory>
 #include <string>
 #include <vector>
@@ -11,6 +12,9 @@
 #include "client/skillctl/commands.h"
 #include "client/skillctl/online.h"
 #include "client/trajectory_io.h"
+#include "learning/error.h"
+#include "proto/codec/plan_codec.h"
+#include "proto/codec/skill_codec.h"
 
 namespace skill::skillctl::online {
 namespace {
@@ -219,32 +223,25 @@ int RunPlan(Client& c, const PlanOptions& o) {
   }
   auto ctx = c.Call();
   auto reader = c.stub().PlanTask(ctx.get(), req);
-  v1::Plan plan;
-  v1::PlanHeader header;
-  bool have_header = false;
+  codec::PlanAssembler assembler;
+  std::string malformed;  // the first fault of the stream; the call's own status goes first
   v1::PlanChunk chunk;
   while (reader->Read(&chunk)) {
-    if (chunk.has_header()) {
-      header = chunk.header();
-      have_header = true;
-    } else {
-      for (v1::TrajectoryPoint& p : *chunk.mutable_points()->mutable_points()) *plan.add_points() = std::move(p);
+    if (!malformed.empty()) continue;
+    try {
+      assembler.Add(chunk);
+    } catch (const learning::LearningError& e) {
+      malformed = e.what();
     }
   }
   client::CheckStatus(reader->Finish());
-  if (!have_header || header.points() != static_cast<std::uint32_t>(plan.points_size())) {
-    client::CheckStatus(grpc::Status(grpc::StatusCode::DATA_LOSS,
-                                     "the plan's stream announced " + std::to_string(header.points()) +
-                                         " points and sent " + std::to_string(plan.points_size())));
+  v1::Plan plan;
+  try {
+    if (!malformed.empty()) throw learning::LearningError(malformed);
+    plan = assembler.Finish();
+  } catch (const learning::LearningError& e) {
+    client::CheckStatus(grpc::Status(grpc::StatusCode::DATA_LOSS, e.what()));
   }
-  plan.set_id(header.plan_id());
-  plan.set_task(header.task());
-  plan.set_task_version(header.task_version());
-  plan.set_skill(header.skill());
-  plan.set_skill_version(header.skill_version());
-  *plan.mutable_goals() = header.goals();
-  plan.set_dt(header.dt());
-  *plan.mutable_gripper_events() = header.gripper_events();
 
   if (o.json) {
     PrintJson(plan);
@@ -303,13 +300,30 @@ int RunGenerate(Client& c, const GenerateOptions& o) {
   req.set_dt(o.dt);
   auto ctx = c.Call();
   auto reader = c.stub().GenerateTrajectory(ctx.get(), req);
-  v1::TrajectoryChunk all, chunk;
+  // One phase of operation 1: every point is the request's.
+  google::protobuf::RepeatedPtrField<v1::TrajectorySegment> phase;
+  v1::TrajectorySegment* only = phase.Add();
+  only->set_operation(1);
+  only->set_phase(req.phase());
+  only->set_last(std::numeric_limits<std::uint32_t>::max());
+  v1::Plan all;  // its points only
+  std::string malformed;
+  v1::TrajectoryChunk chunk;
   while (reader->Read(&chunk)) {
-    for (v1::TrajectoryPoint& p : *chunk.mutable_points()) *all.add_points() = std::move(p);
+    if (!malformed.empty()) continue;
+    try {
+      codec::AppendPoints(chunk, phase, all.mutable_points());
+    } catch (const learning::LearningError& e) {
+      malformed = e.what();
+    }
   }
   client::CheckStatus(reader->Finish());
+  if (!malformed.empty()) client::CheckStatus(grpc::Status(grpc::StatusCode::DATA_LOSS, malformed));
   if (o.json) {
-    PrintJson(all);
+    // {"points": [...]}, each point with every field, as before the stream carried columns.
+    nlohmann::json points = nlohmann::json::array();
+    for (const v1::TrajectoryPoint& p : all.points()) points.push_back(nlohmann::json::parse(codec::ToJson(p)));
+    std::printf("%s\n", nlohmann::json{{"points", points}}.dump(2).c_str());
   } else if (o.csv) {
     PrintPointsCsv(all.points(), false);
   } else {

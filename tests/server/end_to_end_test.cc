@@ -11,6 +11,7 @@
 #include "learning/image_codec.h"
 #include "learning/skill_learner.h"
 #include "learning/vsl.h"
+#include "proto/codec/plan_codec.h"
 #include "proto/codec/skill_codec.h"
 #include "proto/codec/task_codec.h"
 #include "sim/cell.h"
@@ -78,13 +79,17 @@ PlanResult Plan(v1::SkillService::Stub& stub, const std::string& token, const st
   auto ctx = Authorized(token);
   auto reader = stub.PlanTask(ctx.get(), req);
   PlanResult out;
+  codec::PlanAssembler assembler;
   v1::PlanChunk chunk;
   while (reader->Read(&chunk)) {
     if (chunk.has_header()) out.header = chunk.header();
-    for (const auto& p : chunk.points().points()) out.points.push_back(p);
+    assembler.Add(chunk);
   }
   const grpc::Status status = reader->Finish();
   EXPECT_TRUE(status.ok()) << status.error_message();
+  if (!status.ok()) return out;
+  const v1::Plan plan = assembler.Finish();
+  out.points.assign(plan.points().begin(), plan.points().end());
   return out;
 }
 
@@ -182,6 +187,7 @@ TEST_F(EndToEndTest, PlansThroughTheServerEqualTheLibrarysAndSurviveExportAndImp
     learning::TaskPoints points;
     points.initial = generaliser.task().params.initial_point;
     points.final_point = generaliser.task().params.final_point;
+    points.approach_clearance_m = generaliser.task().params.approach_clearance_m;  // as the server plans
     for (const auto& g : goals) points.operations.emplace_back(g.pick.point, g.place.point);
     const learning::TaskTrajectory direct = learning::GenerateTask(skill, points, dt);
     ASSERT_EQ(plan.points.size(), static_cast<std::size_t>(direct.trajectory.size())) << "experiment " << e;
@@ -195,6 +201,16 @@ TEST_F(EndToEndTest, PlansThroughTheServerEqualTheLibrarysAndSurviveExportAndImp
     }
     EXPECT_LE(worst, 1e-9) << "experiment " << e;
     EXPECT_EQ(plan.header.gripper_events_size(), 8) << "experiment " << e;
+    // Each point carries its phase's operation and phase; a phase's first row (the previous one's last) stays
+    // with the previous phase.
+    Eigen::Index row = 0;
+    for (const learning::TaskSegment& s : direct.segments) {
+      for (; row <= s.last_row; ++row) {
+        const v1::TrajectoryPoint& p = plan.points[static_cast<std::size_t>(row)];
+        ASSERT_EQ(p.operation(), static_cast<std::uint32_t>(s.operation)) << "experiment " << e << ", point " << row;
+        ASSERT_EQ(static_cast<int>(p.phase()), static_cast<int>(s.phase) + 1) << "experiment " << e << ", point " << row;
+      }
+    }
   }
 
   // Export both, import into a fresh server, plan again: identical.

@@ -208,10 +208,13 @@ class PythonClientTest(unittest.TestCase):
             pick, place = GOALS[event.operation - 1]
             goal = pick if event.action == skill_pb2.GRIPPER_CLOSE else place
             self.assertLess(distance(at.position, goal), 1e-3, f"operation {event.operation} action {event.action}")
-        # The R axis turns while carrying (arrive-place), as asked for each operation.
-        for p in points:
-            if p.phase == skill_pb2.PHASE_ARRIVE_PLACE:
-                self.assertAlmostEqual(p.r, 0.1 * p.operation)
+        # r is the absolute tool yaw: by the end of each carry (arrive-place) it has turned to the place yaw (pick
+        # yaw 0 plus the turn asked for the operation), and it moves smoothly.
+        carried = {p.operation: p.r for p in points if p.phase == skill_pb2.PHASE_ARRIVE_PLACE}
+        self.assertEqual(sorted(carried), [1, 2, 3, 4])
+        for operation, r in carried.items():
+            self.assertAlmostEqual(r, 0.1 * operation, places=6)
+        self.assertLess(max(abs(b.r - a.r) for a, b in zip(points, points[1:])), 0.1)
 
     def test_refusals_raise_skill_server_error_with_code_and_message(self) -> None:
         """Verifies that the server's statuses arrive as SkillServerError carrying the code name and the message

@@ -1,0 +1,82 @@
+#include "proto/codec/plan_codec.h"
+
+#include <string>
+
+#include "learning/error.h"
+
+namespace skill::codec {
+
+void AppendPoints(const v1::TrajectoryChunk& chunk,
+                  const google::protobuf::RepeatedPtrField<v1::TrajectorySegment>& segments,
+                  google::protobuf::RepeatedPtrField<v1::TrajectoryPoint>* points) {
+  const int n = chunk.t_size();
+  const auto check = [n](const char* name, int size) {
+    SKILL_THROW_UNLESS(size == n, "trajectory chunk: " << size << " values of " << name << " for " << n << " of t");
+  };
+  check("x", chunk.x_size());
+  check("y", chunk.y_size());
+  check("z", chunk.z_size());
+  check("vx", chunk.vx_size());
+  check("vy", chunk.vy_size());
+  check("vz", chunk.vz_size());
+  const bool yaw = chunk.r_size() > 0;
+  if (yaw) check("r", chunk.r_size());
+  const std::uint64_t first = static_cast<std::uint64_t>(points->size());
+  points->Reserve(points->size() + n);
+  int segment = 0;
+  for (int k = 0; k < n; ++k) {
+    const std::uint64_t index = first + static_cast<std::uint64_t>(k);
+    v1::TrajectoryPoint* p = points->Add();
+    p->set_t(chunk.t(k));
+    v1::Vector3* position = p->mutable_position();
+    position->set_x(chunk.x(k));
+    position->set_y(chunk.y(k));
+    position->set_z(chunk.z(k));
+    v1::Vector3* velocity = p->mutable_velocity();
+    velocity->set_x(chunk.vx(k));
+    velocity->set_y(chunk.vy(k));
+    velocity->set_z(chunk.vz(k));
+    if (yaw) p->set_r(chunk.r(k));
+    if (segments.empty()) continue;
+    while (segment < segments.size() && segments.Get(segment).last() < index) ++segment;
+    SKILL_THROW_UNLESS(segment < segments.size() && segments.Get(segment).first() <= index,
+                       "trajectory chunk: point " << index << " lies in no segment");
+    p->set_operation(segments.Get(segment).operation());
+    p->set_phase(segments.Get(segment).phase());
+  }
+}
+
+void PlanAssembler::Add(const v1::PlanChunk& chunk) {
+  if (chunk.has_header()) {
+    SKILL_THROW_UNLESS(!have_header_, "plan stream: a second header");
+    have_header_ = true;
+    header_ = chunk.header();
+    return;
+  }
+  SKILL_THROW_UNLESS(have_header_, "plan stream: points before the header");
+  AppendPoints(chunk.points(), header_.segments(), plan_.mutable_points());
+}
+
+v1::Plan PlanAssembler::Finish() {
+  SKILL_THROW_UNLESS(have_header_, "plan stream: no header");
+  const std::uint64_t received = static_cast<std::uint64_t>(plan_.points_size());
+  SKILL_THROW_UNLESS(header_.points() == received, "plan stream: the header announced " << header_.points()
+                                                                                       << " points, " << received
+                                                                                       << " came");
+  if (!header_.segments().empty()) {
+    const v1::TrajectorySegment& last = header_.segments(header_.segments_size() - 1);
+    SKILL_THROW_UNLESS(static_cast<std::uint64_t>(last.last()) + 1 == received,
+                       "plan stream: the segments end at point " << last.last() << " of " << received);
+  }
+  plan_.set_id(header_.plan_id());
+  plan_.set_task(header_.task());
+  plan_.set_task_version(header_.task_version());
+  plan_.set_skill(header_.skill());
+  plan_.set_skill_version(header_.skill_version());
+  *plan_.mutable_goals() = header_.goals();
+  plan_.set_dt(header_.dt());
+  *plan_.mutable_gripper_events() = header_.gripper_events();
+  return std::move(plan_);
+}
+
+}  // namespace skill::codec

@@ -1,0 +1,36 @@
+// The trajectory stream's column chunks (TrajectoryChunk, with the plan header's segments) and the one-message-per-
+// point form that a stored or exported Plan keeps (TrajectoryPoint): the readers of GenerateTrajectory and PlanTask
+// (skillctl, the robot agent, tests) turn the first into the second here.
+#pragma once
+
+#include <google/protobuf/repeated_field.h>
+
+#include "skill/v1/service.pb.h"
+
+namespace skill::codec {
+
+/// Appends the points of `chunk` to `points`, one TrajectoryPoint each (r left 0 when the chunk carries no yaw).
+/// The chunk's first point is point points->size() of the whole trajectory; each point gets the operation and
+/// phase of the segment holding it (none given: operation 0, PHASE_UNSPECIFIED). Throws learning::LearningError
+/// naming the column and its length when the columns differ in length, or the point when no segment holds it.
+void AppendPoints(const v1::TrajectoryChunk& chunk,
+                  const google::protobuf::RepeatedPtrField<v1::TrajectorySegment>& segments,
+                  google::protobuf::RepeatedPtrField<v1::TrajectoryPoint>* points);
+
+/// Reads a PlanTask stream into the stored form: the header's fields and the points of the chunks that follow
+/// it (AppendPoints with the header's segments). Add each message in order, then take the plan.
+class PlanAssembler {
+ public:
+  /// Throws learning::LearningError for a second header, points before the header, or what AppendPoints throws.
+  void Add(const v1::PlanChunk& chunk);
+  /// The plan with id, names, versions, goals, dt, gripper events and points. Throws learning::LearningError
+  /// when no header came, or the points received differ from the header's count or its segments' extent.
+  v1::Plan Finish();
+
+ private:
+  bool have_header_ = false;
+  v1::PlanHeader header_;
+  v1::Plan plan_;
+};
+
+}  // namespace skill::codec
