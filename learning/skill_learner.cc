@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <memory>
 
 #include "learning/error.h"
 
@@ -139,31 +140,88 @@ std::array<std::pair<Eigen::Vector3d, Eigen::Vector3d>, 3> PhaseLegs(const Eigen
   return {std::make_pair(from, pick), std::make_pair(pick, place), std::make_pair(place, to)};
 }
 
+namespace {
+
+// A straight minimum-jerk move from `from` to `to` over `duration` s, sampled every `step` s (the last sample
+// exactly at the end).
+Trajectory VerticalMove(const Eigen::Vector3d& from, const Eigen::Vector3d& to, double duration, double step) {
+  const auto n = static_cast<Eigen::Index>(std::ceil(duration / step - 1e-9)) + 1;
+  Trajectory move;
+  move.t.resize(n);
+  move.x.resize(n, 3);
+  for (Eigen::Index k = 0; k < n; ++k) {
+    const double t = std::min(duration, static_cast<double>(k) * step);
+    const double s = t / duration;
+    move.t(k) = t;
+    move.x.row(k) = (from + (to - from) * (s * s * s * (10.0 - 15.0 * s + 6.0 * s * s))).transpose();
+  }
+  return move;
+}
+
+// `b` after `a`, in time; b's first sample (a's last, repeated) dropped.
+Trajectory Concatenate(const Trajectory& a, const Trajectory& b) {
+  Trajectory out;
+  const Eigen::Index n = a.size() + b.size() - 1;
+  out.t.resize(n);
+  out.x.resize(n, 3);
+  out.t.head(a.size()) = a.t;
+  out.x.topRows(a.size()) = a.x;
+  const double end = a.t(a.size() - 1);
+  out.t.tail(b.size() - 1) = (b.t.tail(b.size() - 1).array() - b.t(0) + end).matrix();
+  out.x.bottomRows(b.size() - 1) = b.x.bottomRows(b.size() - 1);
+  return out;
+}
+
+}  // namespace
+
 TaskTrajectory GenerateTask(const SkillModel& skill, const TaskPoints& points, double dt) {
   SKILL_THROW_UNLESS(!points.operations.empty(), "task: no operations");
   SKILL_THROW_UNLESS(points.initial.allFinite() && points.final_point.allFinite(),
                      "task: initial or final point not finite");
+  SKILL_THROW_UNLESS(std::isfinite(points.approach_clearance_m) && points.approach_clearance_m >= 0.0 &&
+                         points.approach_clearance_m <= 0.2,
+                     "task: approach clearance " << points.approach_clearance_m << " m is not in [0, 0.2]");
+  SKILL_THROW_UNLESS(std::isfinite(points.vertical_move_s) && points.vertical_move_s > 0.0,
+                     "task: vertical move duration " << points.vertical_move_s << " s is not > 0");
   TaskTrajectory task;
   std::vector<Eigen::VectorXd> times;
   std::vector<Positions> pieces;
   Eigen::Index rows = 0;
   double clock = 0.0;
+  // Each phase's instants are the same for every operation and every call at this dt: its rollout is prepared
+  // once (SharedPreparedRollout).
+  std::array<std::shared_ptr<const PreparedRollout>, 3> prepared;
   // The first operation starts at the initial point; each later one where the previous withdraw ended.
   Eigen::Vector3d current = points.initial;
   for (std::size_t i = 0; i < points.operations.size(); ++i) {
     const auto& [pick, place] = points.operations[i];
     SKILL_THROW_UNLESS(pick.allFinite() && place.allFinite(),
                        "task: operation " << i + 1 << ": pick or place point not finite");
-    const auto legs = PhaseLegs(current, pick, place, points.final_point);
+    const double c = points.approach_clearance_m;
+    const Eigen::Vector3d up(0.0, 0.0, c);
+    const auto legs = PhaseLegs(current, pick + up, place + up, points.final_point);
     for (Phase phase : kPhases) {
       const auto& [from, to] = legs[static_cast<int>(phase)];
       const DmpModel& dmp = skill.primitive(phase).dmp;
       Trajectory piece;
       if (dt > 0.0) {
-        piece = Rollout(dmp, from, to, dt);
+        std::shared_ptr<const PreparedRollout>& rollout = prepared[static_cast<std::size_t>(phase)];
+        if (!rollout) rollout = SharedPreparedRollout(dmp, dt);
+        piece = rollout->Rollout(from, to);
       } else {
         piece.t = UniformTimeline(0.0, dmp.tau, dmp.samples);
         RolloutInto(dmp, from, to, dmp.samples, dmp.tau, &piece.x);
+      }
+      if (c > 0.0) {
+        const double step = dt > 0.0 ? dt : dmp.tau / std::max<Eigen::Index>(1, dmp.samples - 1);
+        if (phase != Phase::kApproachPick) {
+          const Eigen::Vector3d& low = phase == Phase::kArrivePlace ? pick : place;
+          piece = Concatenate(VerticalMove(low, low + up, points.vertical_move_s, step), piece);
+        }
+        if (phase != Phase::kWithdraw) {
+          const Eigen::Vector3d& low = phase == Phase::kApproachPick ? pick : place;
+          piece = Concatenate(piece, VerticalMove(low + up, low, points.vertical_move_s, step));
+        }
       }
       const Eigen::Index skip = pieces.empty() ? 0 : 1;  // repeats the previous phase's last sample
       const Eigen::Index keep = piece.size() - skip;

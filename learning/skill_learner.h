@@ -79,6 +79,14 @@ struct TaskPoints {
   Eigen::Vector3d initial = Eigen::Vector3d::Zero();
   std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> operations;  ///< (pick, place) in task order
   Eigen::Vector3d final_point = Eigen::Vector3d::Zero();
+  /// Beyond the paper: when > 0, the gripper meets every pick and place from this far straight above it, m.
+  /// The approach-pick rolls out to pick + (0, 0, c) and descends vertically; the arrive-place lifts
+  /// vertically, rolls out to place + (0, 0, c) and descends (the insertion); the withdraw lifts vertically and
+  /// rolls out from place + (0, 0, c). A human's diagonal swoop would drag a robot's fingers through the
+  /// neighbouring objects and jam a peg on the hole's rim. 0: the paper's phases exactly.
+  double approach_clearance_m = 0.0;
+  /// Duration of each vertical move (minimum jerk), s.
+  double vertical_move_s = 0.6;
 };
 
 /// The start and goal of each phase of one operation, indexed by Phase (paper 2.5): approach-pick from

@@ -156,6 +156,8 @@ void GoalLearningParams::CheckInvariants() const {
                      "place_surface_m must be finite and under 1 m, got " << place_surface_m);
   SKILL_THROW_UNLESS(std::isfinite(base_surface_m) && std::abs(base_surface_m) < 1.0,
                      "base_surface_m must be finite and under 1 m, got " << base_surface_m);
+  SKILL_THROW_UNLESS(std::isfinite(approach_clearance_m) && approach_clearance_m >= 0.0 && approach_clearance_m <= 0.2,
+                     "approach_clearance_m must be in [0, 0.2] m, got " << approach_clearance_m);
   SKILL_THROW_UNLESS(change_threshold > 0.0 && change_threshold < 255.0,
                      "change_threshold must be in (0, 255) grey levels, got " << change_threshold);
   SKILL_THROW_UNLESS(min_change_area_px >= 1, "min_change_area_px must be >= 1, got " << min_change_area_px);

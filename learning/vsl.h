@@ -21,10 +21,12 @@ namespace skill::learning {
 struct GoalLearningParams {
   int pick_frame_px = 120;   ///< F_pick: side of the pre-pick observation (paper: 120 x 120)
   int place_frame_px = 300;  ///< F_peg: side of the peg-in-hole observation (paper: 300 x 300)
-  Eigen::Vector3d initial_point{0.15, -0.30, 0.15};  ///< P_initial, the same for every operation, base frame, m
-  Eigen::Vector3d final_point{0.15, 0.30, 0.15};     ///< P_final
-  Eigen::Vector3d pick_offset{0.0, 0.0, -0.02};      ///< D_pick: grasp 2 cm below the seen top face
-  Eigen::Vector3d peg_offset{0.0, 0.0, -0.02};       ///< D_peg: release with the grasp 2 cm below the seated top
+  Eigen::Vector3d initial_point{0.25, -0.25, 0.15};  ///< P_initial, the same for every operation, base frame, m
+  Eigen::Vector3d final_point{0.25, 0.25, 0.15};     ///< P_final
+  /// D_pick, added to the seen top face's centre: zero, because the cell's tool point is the gripper's palm,
+  /// which meets the object's top face when the fingers (22 mm long) hold it.
+  Eigen::Vector3d pick_offset{0.0, 0.0, 0.0};
+  Eigen::Vector3d peg_offset{0.0, 0.0, 0.0};         ///< D_peg: likewise, at the seated top face
   /// Heights above the table of the surfaces seen at the pick (the standing object's top) and at the place (the
   /// seated object's top). Pixels are back-projected onto these planes rather than the table, so that parallax
   /// (3% of the distance from the principal point per 3 cm of height at 1 m) does not bias the 3D point.
@@ -34,6 +36,10 @@ struct GoalLearningParams {
   /// homography found for that observation maps this plane, not the seated top's: the place is carried over
   /// through it, so that moving the base does not shift the place by parallax.
   double base_surface_m = 0.030;
+  /// How far straight above every pick and place the gripper aligns before a vertical move onto it, m (beyond
+  /// the paper; learning::TaskPoints::approach_clearance_m). 0.06 lets a carried 50 mm peg pass over the pegs
+  /// standing and seated, and the 22 mm fingers over the neighbours of the peg they reach for.
+  double approach_clearance_m = 0.06;
   double change_threshold = 30.0;  ///< grey levels of |after - before| (after photometric matching) that change
   int min_change_area_px = 150;    ///< change regions smaller than this are noise
   int close_radius_px = 4;         ///< dilation then erosion that joins the parts of one object's change

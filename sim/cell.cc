@@ -68,6 +68,19 @@ std::string PegLabel(int peg) {
   return s.str();
 }
 
+}  // namespace
+
+double LeftElbowJ1(const Eigen::Vector2d& centre) {
+  constexpr double l1 = 0.2, l2 = 0.2;
+  const double r2 = centre.squaredNorm();
+  const double c2 = (r2 - l1 * l1 - l2 * l2) / (2.0 * l1 * l2);
+  if (!(std::abs(c2) <= 1.0)) return std::numeric_limits<double>::quiet_NaN();
+  const double q2 = -std::acos(c2);  // the left branch: J2 <= 0
+  return std::atan2(centre.y(), centre.x()) - std::atan2(l2 * std::sin(q2), l1 + l2 * std::cos(q2));
+}
+
+namespace {
+
 // Appends a violation unless `centre` is within the workspace's reach.
 void CheckReach(const Eigen::Vector2d& centre, const std::string& what, const Workspace& w,
                 std::vector<std::string>* out) {
@@ -82,6 +95,13 @@ void CheckReach(const Eigen::Vector2d& centre, const std::string& what, const Wo
     std::ostringstream s;
     s << what << " centre (" << centre.x() << ", " << centre.y() << ") has x " << centre.x() << " m < "
       << w.min_x_m;
+    out->push_back(s.str());
+  }
+  const double j1 = LeftElbowJ1(centre);
+  if (std::isfinite(j1) && std::abs(j1) > 0.5 * kPi - w.j1_margin_rad) {  // (out of reach: said above)
+    std::ostringstream s;
+    s << what << " centre (" << centre.x() << ", " << centre.y() << ") needs J1 " << j1 * 180.0 / kPi
+      << " deg on the left elbow branch, beyond +-" << 90.0 - w.j1_margin_rad * 180.0 / kPi << " deg";
     out->push_back(s.str());
   }
 }

@@ -127,7 +127,16 @@ struct Workspace {
   double max_radius_m = 0.37;  ///< ... and at most this far (the arm reaches 0.40 m)
   double min_x_m = 0.08;       ///< ... and at least this far forward (J1 +-90 deg)
   double min_gap_m = 0.02;     ///< between the footprints of pegs on the table and of the base
+  /// ... and reachable with the arm's J1 at least this far inside its +-90 deg range on the left elbow branch
+  /// (J2 <= 0, links 0.2 + 0.2 m), rad. A Z-Arm 2140 keeps one branch through a task, and with J1 limited to
+  /// +-90 deg no branch reaches both far sides of the table: the cell's layouts stay on the left branch's side,
+  /// with room for the skill's curved paths between the points.
+  double j1_margin_rad = 10.0 * 3.14159265358979323846 / 180.0;
 };
+
+/// J1 (rad) that puts a 0.2 + 0.2 m SCARA's tool over table point `centre` on the left elbow branch (J2 <= 0);
+/// NaN if the point is out of the arm's reach.
+double LeftElbowJ1(const Eigen::Vector2d& centre);
 
 /// Every broken rule of `workspace` in `scene`, one readable line each ("peg 1 (orange) centre at radius 0.381 m,
 /// outside [0.15, 0.37]"); empty if the layout is valid. Pegs in holes, held or removed are not checked for

@@ -37,10 +37,10 @@ struct DemonstratorParams {
   double timestamp_jitter_s = 0.0;
 
   // --- Nominal points of a demonstration, m (their xy within reach_m of the base) ---
-  Eigen::Vector3d initial{0.15, -0.30, 0.15};      ///< where the hand starts, m
+  Eigen::Vector3d initial{0.25, -0.25, 0.15};      ///< where the hand starts, m
   Eigen::Vector3d pick{0.30, -0.14, 0.03};         ///< where the hand grasps the object, m
   Eigen::Vector3d place{0.28, 0.15, 0.05};         ///< where the hand releases it, m
-  Eigen::Vector3d final_point{0.15, 0.30, 0.15};   ///< where the hand ends, m
+  Eigen::Vector3d final_point{0.25, 0.25, 0.15};   ///< where the hand ends, m
   /// Per-demonstration displacement of each of the four points, standard deviation per horizontal axis, m (>= 0).
   double point_xy_std_m = 0.01;
   /// Per-demonstration displacement of each of the four points, standard deviation along z, m (>= 0).

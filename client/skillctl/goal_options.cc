@@ -9,8 +9,8 @@ void GoalParameterOptions::Add(CLI::App* c) {
   options.push_back(c->add_option("--pick-frame", pick_frame_px, "pre-pick observation side, px")->capture_default_str());
   options.push_back(
       c->add_option("--place-frame", place_frame_px, "peg-in-hole observation side, px")->capture_default_str());
-  options.push_back(c->add_option("--pick-offset", pick_offset, "D_pick X,Y,Z in m (default 0,0,-0.02)"));
-  options.push_back(c->add_option("--peg-offset", peg_offset, "D_peg X,Y,Z in m (default 0,0,-0.02)"));
+  options.push_back(c->add_option("--pick-offset", pick_offset, "D_pick X,Y,Z in m (default 0,0,0: the tool point at the top face)"));
+  options.push_back(c->add_option("--peg-offset", peg_offset, "D_peg X,Y,Z in m (default 0,0,0)"));
   options.push_back(c->add_option("--initial", initial, "P_initial X,Y,Z in m (default 0.15,-0.30,0.15)"));
   options.push_back(c->add_option("--final", final_point, "P_final X,Y,Z in m (default 0.15,0.30,0.15)"));
   options.push_back(c->add_option("--pick-surface", pick_surface_m, "height of the objects' seen top above the table, m")
@@ -21,6 +21,10 @@ void GoalParameterOptions::Add(CLI::App* c) {
   options.push_back(
       c->add_option("--base-surface", base_surface_m, "height of the peg-in-hole base's top above the table, m")
           ->capture_default_str());
+  options.push_back(c->add_option("--approach-clearance", approach_clearance_m,
+                                  "how far straight above each pick and place the gripper aligns before a vertical "
+                                  "move onto it, m (0: the paper's phases exactly)")
+                        ->capture_default_str());
   options.push_back(
       c->add_option("--change-threshold", change_threshold, "grey levels that count as a change")->capture_default_str());
 }
@@ -43,6 +47,7 @@ learning::GoalLearningParams GoalParameterOptions::Params() const {
   p.pick_surface_m = pick_surface_m;
   p.place_surface_m = place_surface_m;
   p.base_surface_m = base_surface_m;
+  p.approach_clearance_m = approach_clearance_m;
   p.change_threshold = change_threshold;
   try {
     p.CheckInvariants();

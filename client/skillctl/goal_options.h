@@ -18,6 +18,7 @@ struct GoalParameterOptions {
   double pick_surface_m = learning::GoalLearningParams{}.pick_surface_m;
   double place_surface_m = learning::GoalLearningParams{}.place_surface_m;
   double base_surface_m = learning::GoalLearningParams{}.base_surface_m;
+  double approach_clearance_m = learning::GoalLearningParams{}.approach_clearance_m;
   double change_threshold = learning::GoalLearningParams{}.change_threshold;
   std::vector<const CLI::Option*> options;  ///< the registered options, to tell whether any was given
 

@@ -164,6 +164,12 @@ TEST(CellSceneTest, LayoutViolationsNameTheRuleBroken) {
   ASSERT_EQ(v.size(), 1u);
   EXPECT_NE(v[0].find("from the base"), std::string::npos) << v[0];
   s = NominalScene();
+  s.pegs[1].pose = PlanarPose{0.10, 0.25, 0.0};  // within reach, but only on the right elbow branch
+  v = LayoutViolations(s);
+  ASSERT_EQ(v.size(), 1u) << ::testing::PrintToString(v);
+  EXPECT_NE(v[0].find("on the left elbow branch"), std::string::npos) << v[0];
+  EXPECT_NEAR(LeftElbowJ1(Eigen::Vector2d(0.4, 0.0)), 0.0, 1e-12);
+  s = NominalScene();
   s.base = PlanarPose{0.10, 0.12, 0.0};  // holes at x = 0.10 but radius down to 0.10
   v = LayoutViolations(s);
   EXPECT_FALSE(v.empty());
