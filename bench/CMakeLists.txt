@@ -12,6 +12,10 @@ target_link_libraries(bench_vision PRIVATE skill::learning benchmark::benchmark 
 add_executable(bench_goals bench_goals.cc)
 target_link_libraries(bench_goals PRIVATE skill::learning skill::sim benchmark::benchmark skill::options)
 
+# The MuJoCo physics world's cost per 500 Hz control period.
+add_executable(bench_physics bench_physics.cc)
+target_link_libraries(bench_physics PRIVATE skill::learning skill::sim benchmark::benchmark skill::options)
+
 add_executable(goal-report goal_report.cc)
 target_link_libraries(goal-report PRIVATE skill::learning skill::sim CLI11::CLI11 skill::options)
 

@@ -5,3 +5,6 @@ add_library(skill::sim ALIAS skill_sim)
 target_include_directories(skill_sim PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(skill_sim PUBLIC skill::learning opencv_imgproc opencv_imgcodecs opencv_videoio
                         PRIVATE mujoco::mujoco skill::options)
+
+# scara-sim, the controller process (its sources are not part of the library).
+add_subdirectory(scara_sim)

@@ -1,0 +1,171 @@
+// scara-sim: the simulated SCARA cell behind scara.v1.Controller and scara.v1.Scenario (issue 5).
+//   scara-sim --listen HOST:PORT --mode kinematic|physics [--rate 500] [--speed 1] [--experiment N] [--seed S]
+//             [--random-seed S] [--clearance M] [--log-level info]
+// Prints "listening on HOST:PORT" on stdout once it serves (port 0 picks a free one). SIGINT / SIGTERM stop it.
+//
+// The control loop runs on its own thread, one Controller::Tick per period, paced with clock_nanosleep
+// (TIMER_ABSTIME, CLOCK_MONOTONIC) so that lateness does not accumulate. --speed K runs the controller's clock
+// K times faster than the wall clock; 0 runs it as fast as the world steps (lateness is measured at K = 1 only).
+// The arm starts at HomeJoints() (sim/controller.h): stretched along +x at Z = 0.15 m, on both elbow branches.
+#include <time.h>
+
+#include <atomic>
+#include <cerrno>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <memory>
+#include <string>
+#include <thread>
+
+#include <CLI/CLI.hpp>
+#include <grpcpp/grpcpp.h>
+#include <grpcpp/health_check_service_interface.h>
+#include <spdlog/sinks/stdout_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include "learning/error.h"
+#include "sim/cell.h"
+#include "sim/controller.h"
+#include "sim/scara_sim/service.h"
+#if __has_include("sim/physics_world.h")
+#include "sim/physics_world.h"
+#define SCARA_SIM_HAS_PHYSICS 1
+#endif
+
+namespace {
+
+void AddNanoseconds(timespec* t, long long ns) {
+  const long long total = static_cast<long long>(t->tv_nsec) + ns;
+  t->tv_sec += static_cast<time_t>(total / 1000000000LL);
+  t->tv_nsec = static_cast<long>(total % 1000000000LL);
+}
+
+double Seconds(const timespec& t) { return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec); }
+
+// Ticks `controller` every period (scaled by `speed`) until `stop`.
+void ControlLoop(skill::sim::Controller& controller, double speed, const std::atomic<bool>& stop) {
+  const long long wall_period_ns =
+      speed > 0.0 ? static_cast<long long>(std::llround(1e9 * controller.period() / speed)) : 0;
+  timespec next{};
+  clock_gettime(CLOCK_MONOTONIC, &next);
+  while (!stop.load(std::memory_order_relaxed)) {
+    double lateness = -1.0;
+    if (wall_period_ns > 0) {
+      AddNanoseconds(&next, wall_period_ns);
+      while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, nullptr) == EINTR) {
+      }
+      timespec now{};
+      clock_gettime(CLOCK_MONOTONIC, &now);
+      if (speed == 1.0) lateness = Seconds(now) - Seconds(next);
+      // After a long stall (a debugger, a suspended process) start a fresh schedule instead of racing.
+      if (Seconds(now) - Seconds(next) > 0.5) next = now;
+    } else {
+      // As fast as possible; but an idle controller without a stream needs no spinning core.
+      const skill::sim::ControllerState s = controller.State();
+      if (s.mode == skill::sim::ControllerMode::kIdle && !s.stream_open) {
+        std::this_thread::sleep_for(std::chrono::microseconds(200));
+      }
+    }
+    controller.Tick(lateness);
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  // Block the stop signals before any thread starts, so that only the waiter below receives them.
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGINT);
+  sigaddset(&signals, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  std::signal(SIGPIPE, SIG_IGN);
+
+  CLI::App app{"scara-sim: the simulated SCARA cell (scara.v1.Controller and scara.v1.Scenario)"};
+  std::string listen = "127.0.0.1:50061", mode = "kinematic", log_level = "info";
+  double rate = 500.0, speed = 1.0, clearance = 0.002;
+  int experiment = 0;
+  std::uint64_t seed = 1, random_seed = 0;
+  app.add_option("--listen", listen, "HOST:PORT to listen on (port 0 picks a free one)");
+  app.add_option("--mode", mode, "kinematic or physics")->check(CLI::IsMember({"kinematic", "physics"}));
+  app.add_option("--rate", rate, "control rate, Hz")->check(CLI::Range(10.0, 10000.0));
+  app.add_option("--speed", speed, "controller clock / wall clock; 0 = as fast as possible")->check(CLI::Range(0.0, 1000.0));
+  auto* experiment_option =
+      app.add_option("--experiment", experiment, "initial scene: the paper's experiment 1..6")->check(CLI::Range(1, 6));
+  app.add_option("--seed", seed, "the experiment's draw (as skillctl simulate scenes --seed)");
+  auto* random_option = app.add_option("--random-seed", random_seed, "initial scene: a seeded random layout");
+  app.add_option("--clearance", clearance, "hole clearance, m")->check(CLI::Range(0.0, 0.01));
+  app.add_option("--log-level", log_level, "trace, debug, info, warn, error");
+  experiment_option->excludes(random_option);
+  CLI11_PARSE(app, argc, argv);
+
+  auto log = spdlog::stderr_logger_mt("scara-sim");
+  log->set_level(spdlog::level::from_str(log_level));
+  log->flush_on(spdlog::level::info);
+
+  std::unique_ptr<skill::sim::Controller> controller;
+  try {
+    skill::sim::CellScene scene = *random_option ? skill::sim::RandomScene(random_seed)
+                                                 : skill::sim::ExperimentScene(experiment > 0 ? experiment : 1, seed);
+    scene.geometry.clearance_m = clearance;
+    const skill::learning::ScaraLimits limits;
+    const skill::sim::GripperParams gripper;
+    skill::sim::ControllerOptions options;
+    options.rate_hz = rate;
+    std::unique_ptr<skill::sim::CellWorld> world;
+    if (mode == "physics") {
+#ifdef SCARA_SIM_HAS_PHYSICS
+      world = skill::sim::MakePhysicsWorld(limits, gripper);
+#else
+      log->error("physics mode not available: this build has no sim/physics_world.h (MakePhysicsWorld)");
+      return 2;
+#endif
+    } else {
+      world = skill::sim::MakeKinematicWorld(limits, gripper);
+    }
+    controller = std::make_unique<skill::sim::Controller>(std::move(world), scene, limits, options);
+  } catch (const skill::learning::LearningError& e) {
+    log->error("{}", e.what());
+    return 2;
+  }
+
+  skill::sim::SimShared shared(*controller, log);
+  skill::sim::ControllerServiceImpl controller_service(shared);
+  skill::sim::ScenarioServiceImpl scenario_service(shared);
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::ServerBuilder builder;
+  int port = 0;
+  builder.AddListeningPort(listen, grpc::InsecureServerCredentials(), &port);
+  builder.SetMaxSendMessageSize(64 << 20);  // camera PNGs are a few MB
+  builder.RegisterService(&controller_service);
+  builder.RegisterService(&scenario_service);
+  std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
+  if (!server || port == 0) {
+    log->error("cannot listen on {}", listen);
+    return 1;
+  }
+
+  std::atomic<bool> stop{false};
+  std::thread loop([&] { ControlLoop(*controller, speed, stop); });
+
+  const std::string host = listen.substr(0, listen.rfind(':'));
+  log->info("listening on {}:{} mode={} rate_hz={} speed={} clearance_m={} home=(J1 0, J2 0, Z 0.15, R 0)", host,
+            port, mode, rate, speed, clearance);
+  std::printf("listening on %s:%d\n", host.c_str(), port);
+  std::fflush(stdout);
+
+  std::thread waiter([&] {
+    int sig = 0;
+    sigwait(&signals, &sig);
+    log->info("signal {}: shutting down", sig);
+    server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2));
+  });
+  server->Wait();
+  waiter.join();
+  shared.StopTicker();
+  stop.store(true);
+  loop.join();
+  log->info("stopped at cycle {}", controller->State().cycle);
+  return 0;
+}

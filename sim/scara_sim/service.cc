@@ -1,0 +1,602 @@
+#include "sim/scara_sim/service.h"
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+#include <vector>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include "learning/error.h"
+#include "proto/codec/status_names.h"
+#include "sim/cell.h"
+
+namespace skill::sim {
+
+namespace v1 = ::scara::v1;
+using Clock = std::chrono::steady_clock;
+using grpc::Status;
+using grpc::StatusCode;
+
+learning::CameraCalibration SimulatedCameraCalibration() {
+  learning::CameraCalibration c = learning::TopDownKinectCalibration();
+  c.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+  return c;
+}
+
+namespace {
+
+// How often an open stream gets the state without asking, and how often the ticker looks.
+constexpr auto kStatePeriod = std::chrono::milliseconds(20);
+constexpr auto kTickerPeriod = std::chrono::milliseconds(2);
+
+Status ToStatus(const ControlResult& r) {
+  switch (r.code) {
+    case ControlCode::kOk: return Status::OK;
+    case ControlCode::kInvalidArgument: return Status(StatusCode::INVALID_ARGUMENT, r.message);
+    case ControlCode::kFailedPrecondition: return Status(StatusCode::FAILED_PRECONDITION, r.message);
+    case ControlCode::kRefused: return Status(StatusCode::ABORTED, r.message);
+    case ControlCode::kFaulted: return Status(StatusCode::ABORTED, r.message);
+  }
+  return Status(StatusCode::INTERNAL, "unknown control code");
+}
+
+v1::Joints ToProto(const learning::JointState& q) {
+  v1::Joints j;
+  j.set_j1(q.j1);
+  j.set_j2(q.j2);
+  j.set_z(q.z);
+  j.set_r(q.r);
+  return j;
+}
+
+learning::JointState FromProto(const v1::Joints& j) { return {j.j1(), j.j2(), j.z(), j.r()}; }
+
+v1::Mode ToProto(ControllerMode m) {
+  switch (m) {
+    case ControllerMode::kIdle: return v1::MODE_IDLE;
+    case ControllerMode::kRunning: return v1::MODE_RUNNING;
+    case ControllerMode::kHold: return v1::MODE_HOLD;
+    case ControllerMode::kFault: return v1::MODE_FAULT;
+    case ControllerMode::kEstop: return v1::MODE_ESTOP;
+  }
+  return v1::MODE_UNSPECIFIED;
+}
+
+v1::HoldReason ToProto(HoldReason r) {
+  switch (r) {
+    case HoldReason::kNone: return v1::HOLD_REASON_UNSPECIFIED;
+    case HoldReason::kStreamLost: return v1::HOLD_REASON_STREAM_LOST;
+    case HoldReason::kStarved: return v1::HOLD_REASON_STARVED;
+    case HoldReason::kStop: return v1::HOLD_REASON_STOP;
+  }
+  return v1::HOLD_REASON_UNSPECIFIED;
+}
+
+// One log line per call, at its end.
+class CallLog {
+ public:
+  CallLog(spdlog::logger& log, const char* method, const grpc::CallbackServerContext* ctx)
+      : log_(log), method_(method), peer_(ctx->peer()), start_(Clock::now()) {}
+  void Done(const Status& status, const std::string& detail = "") const {
+    const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start_).count();
+    log_.log(status.ok() ? spdlog::level::info : spdlog::level::warn,
+             "call method={} peer={} status={} latency_ms={:.3f}{}{}{}", method_, peer_,
+             codec::StatusCodeName(status.error_code()), ms, detail.empty() ? "" : " ", detail,
+             status.ok() ? std::string() : " message=\"" + status.error_message() + "\"");
+  }
+
+ private:
+  spdlog::logger& log_;
+  const char* method_;
+  std::string peer_;
+  Clock::time_point start_;
+};
+
+grpc::ServerUnaryReactor* Finish(grpc::CallbackServerContext* ctx, const CallLog& log, const Status& status,
+                                 const std::string& detail = "") {
+  grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
+  log.Done(status, detail);
+  reactor->Finish(status);
+  return reactor;
+}
+
+std::string Quote(const std::string& s) { return "\"" + s + "\""; }
+
+}  // namespace
+
+void ToProto(const ControllerState& s, v1::ControllerState* out) {
+  out->set_mode(ToProto(s.mode));
+  out->set_fault(static_cast<v1::FaultCode>(static_cast<int>(s.fault)));
+  out->set_fault_message(s.fault_message);
+  out->set_hold_reason(ToProto(s.hold_reason));
+  out->set_motion(s.motion);
+  out->set_last_received_seq(s.last_received_seq);
+  out->set_last_executed_seq(s.last_executed_seq);
+  out->set_buffer_depth(s.buffer_depth);
+  out->set_buffer_capacity(s.buffer_capacity);
+  out->set_rate_hz(s.rate_hz);
+  out->set_cycle(s.cycle);
+  out->set_time(s.time);
+  out->set_motion_time(s.motion_time);
+  *out->mutable_measured_position() = ToProto(s.measured_position);
+  *out->mutable_measured_velocity() = ToProto(s.measured_velocity);
+  *out->mutable_commanded_position() = ToProto(s.commanded_position);
+  *out->mutable_commanded_velocity() = ToProto(s.commanded_velocity);
+  out->set_tool_x(s.tool.x);
+  out->set_tool_y(s.tool.y);
+  out->set_tool_z(s.tool.z);
+  out->set_tool_yaw(s.tool.yaw);
+  out->mutable_gripper()->set_opening_m(s.gripper_opening_m);
+  out->mutable_gripper()->set_closed(s.gripper_closed);
+  out->mutable_gripper()->set_holding(s.gripper_holding);
+  out->set_motion_done(s.motion_done);
+  out->set_hold_cycle(s.hold_cycle);
+  out->set_stream_lost_cycle(s.stream_lost_cycle);
+  out->mutable_lateness()->set_cycles(s.lateness.cycles);
+  out->mutable_lateness()->set_p50_ms(1e3 * s.lateness.p50_s);
+  out->mutable_lateness()->set_p99_ms(1e3 * s.lateness.p99_s);
+  out->mutable_lateness()->set_max_ms(1e3 * s.lateness.max_s);
+  out->set_rate_scale(s.rate_scale);
+  out->set_refused_batches(s.refused_batches);
+  out->set_last_refusal(s.last_refusal);
+}
+
+// ---- The setpoint stream ----------------------------------------------------------------------------------
+
+// One stream at a time (SimShared::active). Every callback and the ticker's Poll run under SimShared::mu.
+// Reads one batch at a time: a delayed batch or a stall holds back the next read (a late batch cannot be
+// overtaken on one stream), and the ticker resumes reading when it is due.
+class StreamReactor final : public grpc::ServerBidiReactor<v1::SetpointBatch, v1::ControllerState> {
+ public:
+  StreamReactor(SimShared& shared, grpc::CallbackServerContext* ctx)
+      : shared_(shared), log_(*shared.log, "Stream", ctx) {
+    std::lock_guard<std::recursive_mutex> lock(shared_.mu);
+    if (shared_.active != nullptr) {
+      EndStream(Status(StatusCode::FAILED_PRECONDITION,
+                       "another setpoint stream is open (motion '" + shared_.controller.State().motion +
+                           "'): one stream at a time"),
+                /*lost=*/false);
+      return;
+    }
+    shared_.active = this;
+    owner_ = true;
+    ContinueReading();
+  }
+
+  void OnReadDone(bool ok) override {
+    std::lock_guard<std::recursive_mutex> lock(shared_.mu);
+    reading_ = false;
+    if (finishing_) return;
+    if (!ok) {
+      read_closed_ = true;
+      Send();  // the final state
+      EndStream(Status::OK, /*lost=*/true);
+      return;
+    }
+    ++batches_;
+    StreamFaults& f = shared_.faults;
+    if (f.drop_batches > 0) {
+      --f.drop_batches;
+      ++dropped_;
+      shared_.log->warn("fault injection: dropped batch {} (from seq {})", batches_,
+                        in_.setpoints_size() > 0 ? in_.setpoints(0).seq() : 0);
+      ContinueReading();
+      return;
+    }
+    if (f.delay_batches > 0) {
+      --f.delay_batches;
+      ++delayed_;
+      pending_ = in_;
+      has_pending_ = true;
+      pending_at_ = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(f.delay_s));
+      return;  // the ticker processes it when due, then reads on
+    }
+    if (f.stall_s > 0.0) {
+      resume_read_at_ = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(f.stall_s));
+      shared_.log->warn("fault injection: stalling the stream for {:.3f} s", f.stall_s);
+      f.stall_s = 0.0;
+    }
+    Process(in_);
+    ContinueReading();
+  }
+
+  void OnWriteDone(bool ok) override {
+    std::lock_guard<std::recursive_mutex> lock(shared_.mu);
+    writing_ = false;
+    if (!ok && !finishing_) {
+      EndStream(Status(StatusCode::CANCELLED, "the client went away"), /*lost=*/true);
+      return;
+    }
+    if (finishing_) {
+      DoFinish();
+      return;
+    }
+    if (dirty_) Send();
+  }
+
+  void OnCancel() override {
+    std::lock_guard<std::recursive_mutex> lock(shared_.mu);
+    EndStream(Status(StatusCode::CANCELLED, "cancelled by the client"), /*lost=*/true);
+  }
+
+  void OnDone() override {
+    {
+      std::lock_guard<std::recursive_mutex> lock(shared_.mu);
+      if (owner_ && shared_.active == this) shared_.active = nullptr;
+      std::ostringstream detail;
+      detail << "motion=" << Quote(motion_) << " batches=" << batches_ << " setpoints=" << setpoints_
+             << " refused=" << refused_ << " dropped=" << dropped_ << " delayed=" << delayed_;
+      log_.Done(final_status_, detail.str());
+    }
+    delete this;
+  }
+
+  // The ticker, every few ms under SimShared::mu.
+  void Poll(Clock::time_point now) {
+    if (finishing_) return;
+    if (has_pending_ && now >= pending_at_) {
+      has_pending_ = false;
+      Process(pending_);
+      ContinueReading();
+    }
+    if (!reading_ && !has_pending_ && !read_closed_ && !finishing_) ContinueReading();
+    if (!finishing_ && now - last_sent_ >= kStatePeriod) Send();
+  }
+
+ private:
+  void ContinueReading() {
+    if (finishing_ || reading_ || read_closed_ || has_pending_) return;
+    if (Clock::now() < resume_read_at_) return;  // stalled: the ticker reads on later
+    reading_ = true;
+    StartRead(&in_);
+  }
+
+  void Send() {
+    if (finishing_) return;
+    if (writing_) {
+      dirty_ = true;
+      return;
+    }
+    dirty_ = false;
+    out_.Clear();
+    ToProto(shared_.controller.State(), &out_);
+    writing_ = true;
+    last_sent_ = Clock::now();
+    StartWrite(&out_);
+  }
+
+  void Process(const v1::SetpointBatch& batch) {
+    Controller& c = shared_.controller;
+    if (!opened_) {
+      const ControllerState state = c.State();
+      if (batch.motion().empty()) {
+        EndStream(Status(StatusCode::INVALID_ARGUMENT, "motion: empty in the stream's first batch"), false);
+        return;
+      }
+      learning::Elbow elbow = learning::Elbow::kRight;
+      switch (batch.elbow()) {
+        case v1::ELBOW_LEFT: elbow = learning::Elbow::kLeft; break;
+        case v1::ELBOW_RIGHT: elbow = learning::Elbow::kRight; break;
+        case v1::ELBOW_UNSPECIFIED:
+          if (!batch.resume()) {
+            EndStream(Status(StatusCode::INVALID_ARGUMENT,
+                             "elbow: ELBOW_UNSPECIFIED in the first batch of new motion '" + batch.motion() +
+                                 "' (set ELBOW_LEFT or ELBOW_RIGHT)"),
+                      false);
+            return;
+          }
+          elbow = state.elbow;
+          break;
+        default:
+          EndStream(Status(StatusCode::INVALID_ARGUMENT, "elbow: unknown value " + std::to_string(batch.elbow())),
+                    false);
+          return;
+      }
+      const ControlResult open = c.Open(batch.motion(), elbow, batch.resume());
+      if (!open.ok()) {
+        EndStream(ToStatus(open), false);
+        return;
+      }
+      opened_ = true;
+      motion_ = batch.motion();
+      shared_.log->info("stream opened: motion={} elbow={} resume={}", Quote(motion_), learning::ElbowName(elbow),
+                        batch.resume());
+    } else if (!batch.motion().empty() && batch.motion() != motion_) {
+      EndStream(Status(StatusCode::INVALID_ARGUMENT, "motion: '" + batch.motion() + "' in a later batch of the stream of '" +
+                                                         motion_ + "' (name it in the first batch only)"),
+                true);
+      return;
+    }
+    std::vector<Setpoint> setpoints;
+    setpoints.reserve(static_cast<std::size_t>(batch.setpoints_size()));
+    for (int i = 0; i < batch.setpoints_size(); ++i) {
+      const v1::Setpoint& in = batch.setpoints(i);
+      Setpoint sp;
+      sp.seq = in.seq();
+      sp.t = in.t();
+      sp.position = FromProto(in.position());
+      sp.velocity = FromProto(in.velocity());
+      switch (in.gripper()) {
+        case v1::GRIPPER_COMMAND_UNSPECIFIED: sp.gripper = GripperCommand::kKeep; break;
+        case v1::GRIPPER_COMMAND_OPEN: sp.gripper = GripperCommand::kOpen; break;
+        case v1::GRIPPER_COMMAND_CLOSE: sp.gripper = GripperCommand::kClose; break;
+        default:
+          EndStream(Status(StatusCode::INVALID_ARGUMENT, "setpoints[" + std::to_string(i) + "] (seq " +
+                                                             std::to_string(in.seq()) + ").gripper: unknown value " +
+                                                             std::to_string(in.gripper())),
+                    true);
+          return;
+      }
+      setpoints.push_back(sp);
+    }
+    const ControlResult r = c.Push(setpoints, batch.end());
+    switch (r.code) {
+      case ControlCode::kOk:
+        setpoints_ += setpoints.size();
+        if (batch.end()) ended_ = true;
+        Send();
+        return;
+      case ControlCode::kRefused:
+        ++refused_;
+        shared_.log->warn("stream: motion={} refused a batch: {}", Quote(motion_), r.message);
+        Send();
+        return;
+      case ControlCode::kFaulted:
+        shared_.log->error("stream: motion={} FAULT: {}", Quote(motion_), r.message);
+        Send();
+        return;
+      case ControlCode::kInvalidArgument:
+      case ControlCode::kFailedPrecondition:
+        EndStream(ToStatus(r), true);
+        return;
+    }
+  }
+
+  // Finishes the call once no write is in flight; `lost`: tell the controller the stream is gone.
+  void EndStream(const Status& status, bool lost) {
+    if (finishing_) return;
+    finishing_ = true;
+    final_status_ = status;
+    if (lost && opened_) shared_.controller.StreamLost();
+    if (!writing_) DoFinish();
+  }
+
+  void DoFinish() {
+    if (finished_) return;
+    finished_ = true;
+    // Free the slot before the client can see the status: its next stream must not find this one open.
+    if (owner_ && shared_.active == this) shared_.active = nullptr;
+    Finish(final_status_);
+  }
+
+  SimShared& shared_;
+  CallLog log_;
+  bool owner_ = false;
+  bool opened_ = false;
+  bool ended_ = false;
+  std::string motion_;
+  v1::SetpointBatch in_;
+  v1::SetpointBatch pending_;
+  bool has_pending_ = false;
+  Clock::time_point pending_at_{};
+  Clock::time_point resume_read_at_{};
+  v1::ControllerState out_;
+  bool reading_ = false;
+  bool read_closed_ = false;
+  bool writing_ = false;
+  bool dirty_ = false;
+  bool finishing_ = false;
+  bool finished_ = false;
+  Status final_status_;
+  Clock::time_point last_sent_{};
+  std::uint64_t batches_ = 0, setpoints_ = 0, refused_ = 0, dropped_ = 0, delayed_ = 0;
+};
+
+// ---- Shared state and the ticker --------------------------------------------------------------------------
+
+SimShared::SimShared(Controller& c, std::shared_ptr<spdlog::logger> l) : controller(c), log(std::move(l)) {
+  ticker_ = std::thread([this] {
+    while (!stop_.load()) {
+      {
+        std::lock_guard<std::recursive_mutex> lock(mu);
+        if (active != nullptr) active->Poll(Clock::now());
+      }
+      std::this_thread::sleep_for(kTickerPeriod);
+    }
+  });
+}
+
+SimShared::~SimShared() { StopTicker(); }
+
+void SimShared::StopTicker() {
+  stop_.store(true);
+  if (ticker_.joinable()) ticker_.join();
+}
+
+const TopCamera& SimShared::camera() {
+  std::lock_guard<std::mutex> lock(camera_mu_);
+  if (!camera_) camera_ = std::make_unique<TopCamera>(SimulatedCameraCalibration());
+  return *camera_;
+}
+
+// ---- Controller -------------------------------------------------------------------------------------------
+
+grpc::ServerBidiReactor<v1::SetpointBatch, v1::ControllerState>* ControllerServiceImpl::Stream(
+    grpc::CallbackServerContext* ctx) {
+  return new StreamReactor(shared_, ctx);
+}
+
+grpc::ServerUnaryReactor* ControllerServiceImpl::GetState(grpc::CallbackServerContext* ctx,
+                                                          const v1::GetStateRequest*, v1::ControllerState* resp) {
+  CallLog log(*shared_.log, "GetState", ctx);
+  ToProto(shared_.controller.State(), resp);
+  return Finish(ctx, log, Status::OK);
+}
+
+grpc::ServerUnaryReactor* ControllerServiceImpl::Stop(grpc::CallbackServerContext* ctx, const v1::StopRequest* req,
+                                                      v1::ControllerState* resp) {
+  CallLog log(*shared_.log, "Stop", ctx);
+  shared_.controller.Stop(req->emergency());
+  ToProto(shared_.controller.State(), resp);
+  return Finish(ctx, log, Status::OK, req->emergency() ? "emergency=true" : "emergency=false");
+}
+
+grpc::ServerUnaryReactor* ControllerServiceImpl::Reset(grpc::CallbackServerContext* ctx, const v1::ResetRequest*,
+                                                       v1::ControllerState* resp) {
+  CallLog log(*shared_.log, "Reset", ctx);
+  // A hold still braking finishes within the braking time: wait for it rather than refuse.
+  const auto deadline = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(
+                                           2.0 * shared_.controller.options().braking_time_s + 0.5));
+  ControlResult r = shared_.controller.Reset();
+  while (!r.ok() && shared_.controller.State().mode != ControllerMode::kRunning && Clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    r = shared_.controller.Reset();
+  }
+  ToProto(shared_.controller.State(), resp);
+  return Finish(ctx, log, ToStatus(r));
+}
+
+grpc::ServerUnaryReactor* ControllerServiceImpl::SetGripper(grpc::CallbackServerContext* ctx,
+                                                            const v1::SetGripperRequest* req,
+                                                            v1::ControllerState* resp) {
+  CallLog log(*shared_.log, "SetGripper", ctx);
+  if (req->command() != v1::GRIPPER_COMMAND_OPEN && req->command() != v1::GRIPPER_COMMAND_CLOSE) {
+    return Finish(ctx, log,
+                  Status(StatusCode::INVALID_ARGUMENT, "command: " + std::to_string(req->command()) +
+                                                           " (GRIPPER_COMMAND_OPEN or GRIPPER_COMMAND_CLOSE)"));
+  }
+  const ControlResult r = shared_.controller.SetGripper(req->command() == v1::GRIPPER_COMMAND_CLOSE);
+  ToProto(shared_.controller.State(), resp);
+  return Finish(ctx, log, ToStatus(r), req->command() == v1::GRIPPER_COMMAND_CLOSE ? "command=close" : "command=open");
+}
+
+grpc::ServerUnaryReactor* ControllerServiceImpl::Capture(grpc::CallbackServerContext* ctx, const v1::CaptureRequest*,
+                                                         v1::CaptureResponse* resp) {
+  CallLog log(*shared_.log, "Capture", ctx);
+  CellScene scene;
+  double time = 0.0;
+  shared_.controller.WithWorld([&](const CellWorld& world) { scene = world.scene(); });
+  time = shared_.controller.State().time;
+  try {
+    // The scene's own lighting and noise draw: the same world state gives the same bytes (reproducible runs).
+    const cv::Mat image = shared_.camera().Render(scene);
+    std::vector<unsigned char> png;
+    if (!cv::imencode(".png", image, png)) {
+      return Finish(ctx, log, Status(StatusCode::INTERNAL, "PNG encoding failed"));
+    }
+    resp->set_png(png.data(), png.size());
+    resp->set_width(static_cast<std::uint32_t>(image.cols));
+    resp->set_height(static_cast<std::uint32_t>(image.rows));
+    resp->set_time(time);
+    return Finish(ctx, log, Status::OK, "bytes=" + std::to_string(png.size()));
+  } catch (const std::exception& e) {
+    return Finish(ctx, log, Status(StatusCode::INTERNAL, std::string("render: ") + e.what()));
+  }
+}
+
+// ---- Scenario ---------------------------------------------------------------------------------------------
+
+namespace {
+
+void FillWorld(const Controller& controller, v1::WorldState* out) {
+  controller.WithWorld([&](const CellWorld& world) {
+    const CellScene scene = world.scene();
+    out->set_mode(world.mode());
+    for (const PegStatus& p : world.pegs()) {
+      v1::PegTruth* t = out->add_pegs();
+      t->set_peg(static_cast<std::uint32_t>(p.peg));
+      t->set_name(PegName(p.peg));
+      t->set_x(p.top_centre.x());
+      t->set_y(p.top_centre.y());
+      t->set_z(p.top_centre.z());
+      t->set_yaw(p.yaw);
+      t->set_in_hole(p.in_hole);
+      t->set_held(p.held);
+    }
+    out->set_base_x(scene.base.x);
+    out->set_base_y(scene.base.y);
+    out->set_base_yaw(scene.base.yaw);
+    out->set_clearance_m(scene.geometry.clearance_m);
+    out->set_collisions(world.collisions());
+  });
+}
+
+}  // namespace
+
+grpc::ServerUnaryReactor* ScenarioServiceImpl::LoadScenario(grpc::CallbackServerContext* ctx,
+                                                            const v1::LoadScenarioRequest* req, v1::WorldState* resp) {
+  CallLog log(*shared_.log, "LoadScenario", ctx);
+  CellScene scene;
+  std::string what;
+  try {
+    switch (req->scene_case()) {
+      case v1::LoadScenarioRequest::kExperiment:
+        if (req->experiment() < 1 || req->experiment() > 6) {
+          return Finish(ctx, log, Status(StatusCode::INVALID_ARGUMENT,
+                                         "experiment: " + std::to_string(req->experiment()) + " (1..6)"));
+        }
+        scene = ExperimentScene(static_cast<int>(req->experiment()), req->seed());
+        what = "experiment=" + std::to_string(req->experiment()) + " seed=" + std::to_string(req->seed());
+        break;
+      case v1::LoadScenarioRequest::kRandomSeed:
+        scene = RandomScene(req->random_seed());
+        what = "random_seed=" + std::to_string(req->random_seed());
+        break;
+      case v1::LoadScenarioRequest::SCENE_NOT_SET:
+        return Finish(ctx, log, Status(StatusCode::INVALID_ARGUMENT, "scene: set experiment (1..6) or random_seed"));
+    }
+  } catch (const learning::LearningError& e) {
+    return Finish(ctx, log, Status(StatusCode::INVALID_ARGUMENT, e.what()));
+  }
+  const double clearance = req->clearance_m() == 0.0 ? CellGeometry{}.clearance_m : req->clearance_m();
+  if (!std::isfinite(clearance) || clearance < 0.0 || clearance > 0.01) {
+    return Finish(ctx, log, Status(StatusCode::INVALID_ARGUMENT,
+                                   "clearance_m: " + std::to_string(req->clearance_m()) + " (0 < clearance <= 0.01 m)"));
+  }
+  scene.geometry.clearance_m = clearance;
+  const ControlResult r = shared_.controller.LoadScene(scene);
+  if (r.ok()) FillWorld(shared_.controller, resp);
+  return Finish(ctx, log, ToStatus(r), what + " clearance_m=" + std::to_string(clearance));
+}
+
+grpc::ServerUnaryReactor* ScenarioServiceImpl::GetWorld(grpc::CallbackServerContext* ctx, const v1::GetWorldRequest*,
+                                                        v1::WorldState* resp) {
+  CallLog log(*shared_.log, "GetWorld", ctx);
+  FillWorld(shared_.controller, resp);
+  return Finish(ctx, log, Status::OK);
+}
+
+grpc::ServerUnaryReactor* ScenarioServiceImpl::InjectFault(grpc::CallbackServerContext* ctx,
+                                                           const v1::InjectFaultRequest* req,
+                                                           v1::InjectFaultResponse*) {
+  CallLog log(*shared_.log, "InjectFault", ctx);
+  auto bad_seconds = [](double v) { return !std::isfinite(v) || v < 0.0 || v > 60.0; };
+  if (bad_seconds(req->delay_s())) {
+    return Finish(ctx, log, Status(StatusCode::INVALID_ARGUMENT, "delay_s: " + std::to_string(req->delay_s()) + " (0..60 s)"));
+  }
+  if (req->delay_batches() > 0 && req->delay_s() <= 0.0) {
+    return Finish(ctx, log, Status(StatusCode::INVALID_ARGUMENT,
+                                   "delay_s: must be > 0 with delay_batches = " + std::to_string(req->delay_batches())));
+  }
+  if (bad_seconds(req->stall_s())) {
+    return Finish(ctx, log, Status(StatusCode::INVALID_ARGUMENT, "stall_s: " + std::to_string(req->stall_s()) + " (0..60 s)"));
+  }
+  {
+    std::lock_guard<std::recursive_mutex> lock(shared_.mu);
+    StreamFaults& f = shared_.faults;
+    f.drop_batches += req->drop_batches();
+    if (req->delay_batches() > 0) {
+      f.delay_batches += req->delay_batches();
+      f.delay_s = req->delay_s();
+    }
+    if (req->stall_s() > 0.0) f.stall_s = req->stall_s();
+  }
+  if (req->collision()) shared_.controller.InjectCollision("injected by Scenario.InjectFault");
+  std::ostringstream detail;
+  detail << "drop_batches=" << req->drop_batches() << " delay_batches=" << req->delay_batches()
+         << " delay_s=" << req->delay_s() << " stall_s=" << req->stall_s() << " collision=" << req->collision();
+  return Finish(ctx, log, Status::OK, detail.str());
+}
+
+}  // namespace skill::sim

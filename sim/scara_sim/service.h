@@ -1,0 +1,105 @@
+// scara-sim's gRPC services: scara.v1.Controller over a sim::Controller, and the simulator-only
+// scara.v1.Scenario. The handlers validate and convert, then call the controller; no control logic here.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+
+#include <spdlog/spdlog.h>
+
+#include "learning/camera.h"
+#include "scara/v1/controller.grpc.pb.h"
+#include "sim/controller.h"
+#include "sim/top_camera.h"
+
+namespace skill::sim {
+
+/// The calibration of the simulated top camera: learning::TopDownKinectCalibration() with the small lens
+/// distortion (k1 = 0.02, k2 = -0.01) that `skillctl simulate scenes` renders with, so that the skill
+/// server's stored calibration for the simulated cell matches the images scara-sim captures.
+learning::CameraCalibration SimulatedCameraCalibration();
+
+class StreamReactor;
+
+/// What the scenario's fault injection asks of the setpoint stream (see scara.v1.InjectFaultRequest).
+struct StreamFaults {
+  std::uint32_t drop_batches = 0;
+  std::uint32_t delay_batches = 0;
+  double delay_s = 0.0;
+  double stall_s = 0.0;
+};
+
+/// State shared by the two services and the stream reactor: the controller, the camera, the open stream,
+/// the pending fault injections, and a ticker thread that sends the open stream's state every ~20 ms and
+/// releases delayed batches and stalls.
+class SimShared {
+ public:
+  SimShared(Controller& controller, std::shared_ptr<spdlog::logger> log);
+  ~SimShared();
+  SimShared(const SimShared&) = delete;
+  SimShared& operator=(const SimShared&) = delete;
+
+  /// Stops the ticker (before the server is destroyed).
+  void StopTicker();
+
+  Controller& controller;
+  std::shared_ptr<spdlog::logger> log;
+  /// Made on first use (its per-pixel caches take a moment and ~40 MB).
+  const TopCamera& camera();
+
+  std::recursive_mutex mu;         // guards active and faults
+  StreamReactor* active = nullptr;  // the open setpoint stream
+  StreamFaults faults;
+
+ private:
+  std::mutex camera_mu_;
+  std::unique_ptr<TopCamera> camera_;
+  std::atomic<bool> stop_{false};
+  std::thread ticker_;
+};
+
+class ControllerServiceImpl final : public scara::v1::Controller::CallbackService {
+ public:
+  explicit ControllerServiceImpl(SimShared& shared) : shared_(shared) {}
+
+  grpc::ServerBidiReactor<scara::v1::SetpointBatch, scara::v1::ControllerState>* Stream(
+      grpc::CallbackServerContext* ctx) override;
+  grpc::ServerUnaryReactor* GetState(grpc::CallbackServerContext* ctx, const scara::v1::GetStateRequest* req,
+                                     scara::v1::ControllerState* resp) override;
+  grpc::ServerUnaryReactor* Stop(grpc::CallbackServerContext* ctx, const scara::v1::StopRequest* req,
+                                 scara::v1::ControllerState* resp) override;
+  grpc::ServerUnaryReactor* Reset(grpc::CallbackServerContext* ctx, const scara::v1::ResetRequest* req,
+                                  scara::v1::ControllerState* resp) override;
+  grpc::ServerUnaryReactor* SetGripper(grpc::CallbackServerContext* ctx, const scara::v1::SetGripperRequest* req,
+                                       scara::v1::ControllerState* resp) override;
+  grpc::ServerUnaryReactor* Capture(grpc::CallbackServerContext* ctx, const scara::v1::CaptureRequest* req,
+                                    scara::v1::CaptureResponse* resp) override;
+
+ private:
+  SimShared& shared_;
+};
+
+class ScenarioServiceImpl final : public scara::v1::Scenario::CallbackService {
+ public:
+  explicit ScenarioServiceImpl(SimShared& shared) : shared_(shared) {}
+
+  grpc::ServerUnaryReactor* LoadScenario(grpc::CallbackServerContext* ctx, const scara::v1::LoadScenarioRequest* req,
+                                         scara::v1::WorldState* resp) override;
+  grpc::ServerUnaryReactor* GetWorld(grpc::CallbackServerContext* ctx, const scara::v1::GetWorldRequest* req,
+                                     scara::v1::WorldState* resp) override;
+  grpc::ServerUnaryReactor* InjectFault(grpc::CallbackServerContext* ctx, const scara::v1::InjectFaultRequest* req,
+                                        scara::v1::InjectFaultResponse* resp) override;
+
+ private:
+  SimShared& shared_;
+};
+
+/// The controller's state as the wire message.
+void ToProto(const ControllerState& state, scara::v1::ControllerState* out);
+
+}  // namespace skill::sim
