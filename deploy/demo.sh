@@ -1,13 +1,16 @@
 #!/usr/bin/env bash
-# The README's main job: installs what is missing, builds, and runs the end-to-end demo.
-#   deploy/demo.sh [--out DIR] [--seed S]
-# For now the demo is the trajectory side of the paper: 10 simulated demonstrations are segmented and
-# learned into a three-phase skill, which is generalised to new initial, pick, place and final points.
+# The README's main job: installs what is missing, builds, and runs the whole product end to end on the
+# simulated cell: skill-server learns the skill from 10 simulated demonstrations and the task from a simulated
+# demonstration video, then robot-agent assembles the paper's six experiments in scara-sim's MuJoCo physics,
+# and the run's Table 7 and Tables 2-3 are printed.
+#   deploy/demo.sh [--out DIR] [--seed S] [--mode physics|kinematic] [--experiments N...]
+# --out DIR also writes DIR/summary.json and DIR/skill.json (the run's files in DIR/run). Every process the demo
+# starts is stopped at its end, also on Ctrl-C.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
 deploy/setup.sh >&2
 jobs=$(nproc 2>/dev/null || echo 2)
 cmake --preset release >/dev/null
-cmake --build --preset release -j "$jobs" --target skill-demo >&2
+cmake --build --preset release -j "$jobs" --target skill-demo skill-server skillctl scara-sim robot-agent >&2
 exec build/release/client/skill-demo "$@"

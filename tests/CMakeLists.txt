@@ -13,16 +13,21 @@ function(skill_add_test_program name folder)
 endfunction()
 
 skill_add_test_program(learning_tests learning skill::learning skill::sim skill::proto_codec)
-skill_add_test_program(sim_tests sim skill::sim)
+skill_add_test_program(sim_tests sim skill::sim skill::scara_proto)
+add_dependencies(sim_tests scara-sim)
 skill_add_test_program(storage_tests storage skill::storage)
-skill_add_test_program(client_tests client skill::client_io skill::learning skill::sim)
+skill_add_test_program(client_tests client skill::client_io skill::learning skill::sim skill::robot_agent_core)
 add_dependencies(client_tests skillctl)
 skill_add_test_program(server_tests server skill::service_proto skill::learning skill::sim skill::proto_codec
-                       skill::task_codec)
+                       skill::plan_codec skill::task_codec)
 add_dependencies(server_tests skill-server skillctl)
 # The crash test reads the library file itself (PRAGMA integrity_check after each SIGKILL).
 find_package(SQLite3 REQUIRED)
 target_link_libraries(server_tests PRIVATE SQLite::SQLite3)
+
+# The whole product end to end through the main job's program (skill-demo and every process it starts).
+skill_add_test_program(end_to_end_tests end_to_end skill::client_process nlohmann_json::nlohmann_json)
+add_dependencies(end_to_end_tests skill-demo skill-server skillctl scara-sim robot-agent)
 
 # The Python client against the real server (client/python; needs the generated stubs, skill-server and skillctl).
 if(TARGET python_stubs)

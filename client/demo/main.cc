@@ -1,143 +1,486 @@
-// skill-demo: the main job of the README. For now the trajectory side of the paper, end to end on the
-// simulator: 10 demonstrations are segmented (Algorithm 1) and learned (DTW, GMM by BIC, GMR, DMP) into a
-// three-phase skill, which is generalised to new initial, pick, place and final points and compared with
-// the quintic baseline (paper section 4.2). Later issues grow it into the whole cell.
+// skill-demo: the main job of the README, the whole product end to end on the simulated cell (issue 5).
+// It starts the real processes and drives them the way their users would:
+//   1. skill-server on 127.0.0.1 (a fresh SQLite library), a cell token made with skillctl;
+//   2. 10 simulated human demonstrations uploaded with skillctl and learned into the skill (paper 2.1-2.4);
+//   3. the simulated top camera's calibration stored, and the task's goal configurations learned from the
+//      simulated demonstration video (paper 2.5, improved VSL);
+//   4. scara-sim (physics by default: MuJoCo, pegs really have to go into holes); for each of the paper's six
+//      experiments the scene is loaded and robot-agent captures, plans, checks, streams and reports;
+//   5. the simulator's truth judges every subtask (peg seated in its hole): the paper's Table 7; each subtask's
+//      planned trajectory is measured against the skill's GMR reference (eq. 13, eq. 14): Tables 2-3.
+// With --out DIR it writes DIR/summary.json; every process it started is stopped at the end, also on Ctrl-C.
+#include <signal.h>
+#include <unistd.h>
+
+#include <atomic>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
-#include <random>
+#include <map>
+#include <sstream>
 #include <string>
+#include <thread>
+#include <vector>
 
 #include <CLI/CLI.hpp>
+#include <grpcpp/grpcpp.h>
 #include <nlohmann/json.hpp>
 
+#include "client/process.h"
 #include "learning/evaluation.h"
 #include "learning/skill_learner.h"
+#include "learning/vsl.h"
 #include "proto/codec/skill_codec.h"
-#include "sim/demonstrator.h"
-#include "sim/evaluation.h"
+#include "scara/v1/controller.grpc.pb.h"
+#include "skill/v1/service.grpc.pb.h"
 
 namespace {
 
 using namespace skill;
+namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
+using client::ChildProcess;
 
-double Ms(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); }
+constexpr const char* kSkill = "peg";
+constexpr const char* kTask = "peg-in-hole";
 
-std::string Fmt(const Eigen::Vector3d& p) {
-  char b[64];
-  std::snprintf(b, sizeof b, "(%.3f, %.3f, %.3f)", p.x(), p.y(), p.z());
-  return b;
+double Seconds(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double>(b - a).count(); }
+
+std::atomic<bool> g_interrupted{false};
+
+void OnSignal(int) { g_interrupted = true; }
+
+void CheckInterrupted() {
+  if (g_interrupted) throw std::runtime_error("interrupted");
 }
 
-int Run(const std::string& out_dir, std::uint64_t seed, int count) {
+struct Options {
+  std::string out;
+  std::uint64_t seed = 1;
+  std::string mode = "physics";
+  double speed = 1.0;
+  std::string bin_dir;
+  std::vector<int> experiments{1, 2, 3, 4, 5, 6};
+  bool keep = false;
+  int random = 0;
+};
+
+// The directory the other programs are built in: this program lives in BIN/client/.
+fs::path DefaultBinDir() {
+  std::error_code ec;
+  const fs::path self = fs::read_symlink("/proc/self/exe", ec);
+  return ec ? fs::current_path() : self.parent_path().parent_path();
+}
+
+std::string ReadFile(const fs::path& path) {
+  std::ifstream f(path);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+std::string LastLines(const fs::path& path, int lines) {
+  const std::string text = ReadFile(path);
+  std::vector<std::string> all;
+  std::stringstream s(text);
+  for (std::string line; std::getline(s, line);) all.push_back(line);
+  std::string out;
+  for (std::size_t i = all.size() > static_cast<std::size_t>(lines) ? all.size() - lines : 0; i < all.size(); ++i) {
+    out += "    " + all[i] + "\n";
+  }
+  return out;
+}
+
+class Demo {
+ public:
+  explicit Demo(Options o) : o_(std::move(o)) {
+    bin_ = o_.bin_dir.empty() ? DefaultBinDir() : fs::path(o_.bin_dir);
+    work_ = o_.out.empty() ? fs::temp_directory_path() / ("skill-demo-" + std::to_string(getpid()))
+                           : fs::path(o_.out) / "run";
+    fs::remove_all(work_);
+    fs::create_directories(work_);
+    logs_ = work_ / "logs";
+    fs::create_directories(logs_);
+  }
+  ~Demo() {
+    agent_.reset();
+    sim_.reset();
+    server_.reset();
+    if (o_.out.empty() && !o_.keep) {
+      std::error_code ec;
+      fs::remove_all(work_, ec);
+    }
+  }
+
+  int Run();
+
+ private:
+  // Runs skillctl with the operator token; stdout to `out` (a file in the work dir). Throws with its error.
+  void Skillctl(const std::string& step, std::vector<std::string> args, const fs::path& out = {}) {
+    CheckInterrupted();
+    std::vector<std::string> argv = {(bin_ / "client/skillctl").string(), "--server", server_address_,
+                                     "--token-file", (work_ / "var/operator.token").string()};
+    argv.insert(argv.end(), args.begin(), args.end());
+    const fs::path stdout_file = out.empty() ? logs_ / (step + ".out") : out;
+    const fs::path stderr_file = logs_ / (step + ".err");
+    const int code = client::RunToEnd(argv, stdout_file, stderr_file, std::chrono::seconds(600));
+    if (code != 0) {
+      throw std::runtime_error("skillctl " + args[0] + " " + (args.size() > 1 ? args[1] : "") + " failed (exit " +
+                               std::to_string(code) + "):\n" + LastLines(stderr_file, 5));
+    }
+  }
+  // skillctl's offline commands (no server).
+  void SkillctlOffline(const std::string& step, std::vector<std::string> args) {
+    CheckInterrupted();
+    std::vector<std::string> argv = {(bin_ / "client/skillctl").string()};
+    argv.insert(argv.end(), args.begin(), args.end());
+    const fs::path err = logs_ / (step + ".err");
+    const int code = client::RunToEnd(argv, logs_ / (step + ".out"), err, std::chrono::seconds(600));
+    if (code != 0) {
+      throw std::runtime_error("skillctl " + args[0] + " failed (exit " + std::to_string(code) + "):\n" +
+                               LastLines(err, 5));
+    }
+  }
+
+  std::unique_ptr<grpc::ClientContext> Context(int deadline_s = 60) {
+    auto ctx = std::make_unique<grpc::ClientContext>();
+    ctx->AddMetadata("authorization", "Bearer " + operator_token_);
+    ctx->set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(deadline_s));
+    return ctx;
+  }
+
+  static void Check(const grpc::Status& s, const std::string& what) {
+    if (!s.ok()) throw std::runtime_error(what + ": " + s.error_message());
+  }
+
+  // Loads `load` (experiment, or 0 with a random scene), lets the agent execute the task, judges it.
+  nlohmann::json RunScene(const scara::v1::LoadScenarioRequest& load, const std::string& label,
+                          const learning::SkillModel& skill, const learning::GoalLearningParams& params);
+
+  Options o_;
+  fs::path bin_, work_, logs_;
+  std::unique_ptr<ChildProcess> server_, sim_, agent_;
+  std::string server_address_, sim_address_, operator_token_;
+  std::unique_ptr<v1::SkillService::Stub> skill_stub_;
+  std::unique_ptr<scara::v1::Scenario::Stub> scenario_stub_;
+  std::unique_ptr<scara::v1::Controller::Stub> controller_stub_;
+};
+
+nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const std::string& label,
+                              const learning::SkillModel& skill, const learning::GoalLearningParams& params) {
+  CheckInterrupted();
   const auto t0 = Clock::now();
-  const sim::DemonstratorParams params;
-  const std::vector<sim::SimulatedDemo> sims = sim::SimulateDemonstrations(count, seed, params);
-  std::vector<learning::Trajectory> demos;
-  std::vector<std::string> names;
-  for (std::size_t i = 0; i < sims.size(); ++i) {
-    demos.push_back(sims[i].trajectory);
-    names.push_back("demo_" + std::to_string(i));
+  scara::v1::WorldState before;
+  {
+    grpc::ClientContext ctx;
+    ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+    Check(scenario_stub_->LoadScenario(&ctx, load, &before), "scara-sim: load " + label);
+  }
+
+  // What the agent will see: the goals in the same picture (for Tables 2-3 and the report).
+  scara::v1::CaptureResponse picture;
+  {
+    grpc::ClientContext ctx;
+    ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+    Check(controller_stub_->Capture(&ctx, scara::v1::CaptureRequest(), &picture), "scara-sim: capture");
+  }
+  std::ofstream(work_ / (label + ".png"), std::ios::binary) << picture.png();
+  v1::GeneralizeGoalsRequest greq;
+  greq.set_task(kTask);
+  greq.set_image(picture.png());
+  v1::GeneralizedGoals goals;
+  Check(skill_stub_->GeneralizeGoals(Context().get(), greq, &goals), "skill-server: generalize goals");
+
+  // The agent: capture, plan, check, stream, report.
+  const fs::path agent_out = logs_ / ("agent_" + label + ".json");
+  const fs::path agent_err = logs_ / ("agent_" + label + ".err");
+  agent_ = std::make_unique<ChildProcess>(
+      std::vector<std::string>{(bin_ / "client/robot_agent/robot-agent").string(), "--server", server_address_,
+                               "--controller", sim_address_, "--task", kTask, "--skill", kSkill, "--token-file",
+                               (work_ / "cell.token").string(), "--cell", "sim-" + o_.mode, "--json"},
+      agent_out, agent_err);
+  int code = -1;
+  while (!agent_->Poll(&code)) {
+    if (g_interrupted || Seconds(t0, Clock::now()) > 600) {
+      agent_->Stop();  // SIGTERM: the agent stops the arm in a controlled way and reports ABORTED
+      throw std::runtime_error(g_interrupted ? "interrupted" : "robot-agent ran over 10 minutes");
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  agent_.reset();
+  nlohmann::json agent;
+  try {
+    agent = nlohmann::json::parse(ReadFile(agent_out));
+  } catch (const std::exception&) {
+    agent = nlohmann::json::object();
+  }
+
+  scara::v1::WorldState after;
+  {
+    grpc::ClientContext ctx;
+    ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+    Check(scenario_stub_->GetWorld(&ctx, scara::v1::GetWorldRequest(), &after), "scara-sim: world");
   }
   const auto t1 = Clock::now();
-  const learning::SkillModel skill = learning::LearnSkill(demos, {}, names);
-  const auto t2 = Clock::now();
 
-  std::printf("skill-demo (seed %llu): %d simulated pick-and-place demonstrations at 15 Hz\n\n",
-              static_cast<unsigned long long>(seed), count);
-  std::printf("Segmentation, Algorithm 1 (normalised steps of 100; truth in brackets)\n");
-  double worst = 0.0;
-  for (std::size_t i = 0; i < sims.size(); ++i) {
-    const auto& ph = skill.segmentations[i].phases;
-    const Eigen::Index found[4] = {ph[0].end_index, ph[1].start_index, ph[1].end_index, ph[2].start_index};
-    std::printf("  demo %2zu  %3lld samples  approach-pick 0..%-3lld  arrive-place %lld..%-3lld  withdraw %lld..%-3lld  [",
-                i, static_cast<long long>(sims[i].trajectory.size()), static_cast<long long>(ph[0].end_index),
-                static_cast<long long>(ph[1].start_index), static_cast<long long>(ph[1].end_index),
-                static_cast<long long>(ph[2].start_index), static_cast<long long>(ph[2].end_index));
-    for (int b = 0; b < 4; ++b) {
-      const double truth = sims[i].truth.NormalisedBoundary(b);
-      worst = std::max(worst, std::abs(truth - static_cast<double>(found[b])));
-      std::printf("%s%.1f", b ? " " : "", truth);
+  // The truth: peg i seated in hole i (the task's order: blue, orange, green, red).
+  nlohmann::json subtasks = nlohmann::json::array();
+  Eigen::Vector3d current = params.initial_point;
+  for (int i = 0; i < goals.operations_size(); ++i) {
+    const v1::OperationGoals& g = goals.operations(i);
+    bool seated = false;
+    for (const scara::v1::PegTruth& peg : after.pegs()) {
+      if (static_cast<int>(peg.peg()) == i) seated = peg.in_hole() == i;
     }
-    std::printf("]\n");
+    nlohmann::json sub = {{"operation", i + 1}, {"success", seated}};
+    std::string reason;
+    if (agent.contains("operations")) {
+      for (const auto& op : agent["operations"]) {
+        if (op.value("operation", 0) == i + 1) {
+          sub["agent_outcome"] = op.value("outcome", "");
+          reason = op.value("reason", "");
+        }
+      }
+    }
+    if (!g.pick().found() || !g.place().found()) {
+      reason = "match rejected: " + (g.pick().found() ? g.place().rejection() : g.pick().rejection());
+      sub["similarity"] = nullptr;
+      sub["smoothness"] = nullptr;
+    } else {
+      const Eigen::Vector3d pick(g.pick().point().x(), g.pick().point().y(), g.pick().point().z());
+      const Eigen::Vector3d place(g.place().point().x(), g.place().point().y(), g.place().point().z());
+      // The phases the plan rolled out: between the points straight above the pick and the place.
+      const Eigen::Vector3d up(0.0, 0.0, params.approach_clearance_m);
+      const auto legs = learning::PhaseLegs(current, pick + up, place + up, params.final_point);
+      double similarity = 0.0, smoothness = 0.0;
+      for (learning::Phase p : learning::kPhases) {
+        const auto& leg = legs[static_cast<int>(p)];
+        const learning::PhaseEvaluation e = learning::EvaluatePhase(skill, p, leg.first, leg.second);
+        similarity += e.similarity / 3.0;
+        smoothness += e.smoothness / 3.0;
+      }
+      sub["similarity"] = similarity;
+      sub["smoothness"] = smoothness;
+      current = params.final_point;
+    }
+    if (!seated && reason.empty()) {
+      reason = "not seated";
+      for (const scara::v1::PegTruth& peg : after.pegs()) {
+        if (static_cast<int>(peg.peg()) == i) {
+          char b[160];
+          std::snprintf(b, sizeof b, "jammed or dropped: peg top at (%.4f, %.4f, %.4f)%s", peg.x(), peg.y(), peg.z(),
+                        peg.held() ? ", still held" : "");
+          reason = b;
+        }
+      }
+    }
+    if (!reason.empty()) sub["reason"] = reason;
+    subtasks.push_back(sub);
   }
-  std::printf("  largest boundary error: %.2f steps\n\n", worst);
+  nlohmann::json result = {{"subtasks", subtasks},
+                           {"seconds", Seconds(t0, t1)},
+                           {"agent_exit", code},
+                           {"collisions", after.collisions()}};
+  if (agent.contains("lateness_p99_ms")) result["lateness_p99_ms"] = agent["lateness_p99_ms"];
+  if (agent.contains("plan_id")) result["plan_id"] = agent["plan_id"];
+  if (load.scene_case() == scara::v1::LoadScenarioRequest::kExperiment) {
+    result["experiment"] = load.experiment();
+  } else {
+    result["random_seed"] = load.random_seed();
+  }
+  return result;
+}
 
-  std::printf("Learning: GMM over (t, x, y, z) with K by BIC over 1..10, GMR, DMP\n");
-  for (learning::Phase p : learning::kPhases) {
-    const learning::Primitive& pr = skill.primitive(p);
-    std::printf("  %-13s %.2f s  K = %d (BIC %.1f)  DMP with %d basis functions reproduces GMR to %.3f%% of the "
-                "range; the paper's fixed 10: %.3f%%\n",
-                learning::PhaseName(p), pr.duration_s, pr.selection.k, pr.selection.chosen_bic(), pr.dmp.basis_count(),
-                100.0 * pr.reproduction.fraction_of_range, 100.0 * pr.reproduction_fixed.fraction_of_range);
+int Demo::Run() {
+  const auto t_start = Clock::now();
+  std::printf("skill-demo: the whole cell on the simulator (seed %llu, %s mode); work directory %s\n",
+              static_cast<unsigned long long>(o_.seed), o_.mode.c_str(), work_.c_str());
+  std::fflush(stdout);
+
+  // 1. The skill server and a cell token.
+  server_ = std::make_unique<ChildProcess>(
+      std::vector<std::string>{(bin_ / "server/skill-server").string(), "--data-dir", (work_ / "var").string(),
+                               "--listen", "127.0.0.1:0"},
+      logs_ / "skill-server.out", logs_ / "skill-server.log");
+  server_address_ = server_->WaitForListening(std::chrono::seconds(30));
+  for (int i = 0; i < 100 && operator_token_.empty(); ++i) {
+    std::ifstream(work_ / "var/operator.token") >> operator_token_;
+    if (operator_token_.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  if (operator_token_.empty()) throw std::runtime_error("skill-server wrote no operator.token");
+  auto channel = grpc::CreateChannel(server_address_, grpc::InsecureChannelCredentials());
+  skill_stub_ = v1::SkillService::NewStub(channel);
+  Skillctl("token", {"token", "create", "cell", "--label", "skill-demo robot-agent"}, work_ / "cell.token");
+  fs::permissions(work_ / "cell.token", fs::perms::owner_read | fs::perms::owner_write, fs::perm_options::replace);
+  std::printf("  skill-server at %s (library %s)\n", server_address_.c_str(), (work_ / "var").c_str());
+
+  // 2. Demonstrations and the skill.
+  const auto t_learn0 = Clock::now();
+  SkillctlOffline("simulate-demos", {"simulate", "demos", "--count", "10", "--seed", std::to_string(o_.seed), "--out",
+                                     (work_ / "demos").string()});
+  std::vector<std::string> upload = {"demo", "upload", kSkill};
+  for (int i = 0; i < 10; ++i) {
+    char name[32];
+    std::snprintf(name, sizeof name, "demo_%03d.csv", i);
+    upload.push_back((work_ / "demos" / name).string());
+  }
+  Skillctl("demo-upload", upload);
+  Skillctl("skill-learn", {"skill", "learn", kSkill});
+  const auto t_learn1 = Clock::now();
+  std::printf("  learned skill '%s' from 10 simulated demonstrations in %.1f s\n", kSkill, Seconds(t_learn0, t_learn1));
+
+  // 3. The camera's calibration and the task from the demonstration video.
+  SkillctlOffline("simulate-scenes", {"simulate", "scenes", "--seed", std::to_string(o_.seed), "--quality", "60",
+                                      "--out", (work_ / "scenes").string()});
+  Skillctl("calibration-put", {"calibration", "put", (work_ / "scenes/calibration.yaml").string()});
+  Skillctl("task-learn", {"task", "learn", kTask, "--video", (work_ / "scenes/demo.avi").string()});
+  const auto t_task = Clock::now();
+  std::printf("  learned task '%s' from the demonstration video in %.1f s\n", kTask, Seconds(t_learn1, t_task));
+
+  v1::GetSkillRequest sreq;
+  sreq.set_skill(kSkill);
+  v1::Skill skill_message;
+  Check(skill_stub_->GetSkill(Context().get(), sreq, &skill_message), "skill-server: get skill");
+  const learning::SkillModel skill = codec::DecodeSkill(skill_message);
+  const learning::GoalLearningParams params;  // the task's defaults (initial and final points)
+
+  // 4. The cell.
+  std::vector<std::string> sim_args = {(bin_ / "sim/scara_sim/scara-sim").string(), "--listen", "127.0.0.1:0",
+                                       "--mode", o_.mode, "--speed", std::to_string(o_.speed)};
+  sim_ = std::make_unique<ChildProcess>(sim_args, logs_ / "scara-sim.out", logs_ / "scara-sim.log");
+  sim_address_ = sim_->WaitForListening(std::chrono::seconds(30));
+  auto sim_channel = grpc::CreateChannel(sim_address_, grpc::InsecureChannelCredentials());
+  scenario_stub_ = scara::v1::Scenario::NewStub(sim_channel);
+  controller_stub_ = scara::v1::Controller::NewStub(sim_channel);
+  std::printf("  scara-sim (%s) at %s\n\n", o_.mode.c_str(), sim_address_.c_str());
+  std::fflush(stdout);
+
+  nlohmann::json experiments = nlohmann::json::array();
+  int succeeded = 0, total = 0;
+  const auto run = [&](const scara::v1::LoadScenarioRequest& load, const std::string& label) {
+    nlohmann::json r = RunScene(load, label, skill, params);
+    int ok = 0;
+    for (const auto& s : r["subtasks"]) ok += s["success"].get<bool>() ? 1 : 0;
+    succeeded += ok;
+    total += static_cast<int>(r["subtasks"].size());
+    std::printf("  %s: %d of %zu subtasks succeeded in %.1f s\n", label.c_str(), ok, r["subtasks"].size(),
+                r["seconds"].get<double>());
+    for (const auto& s : r["subtasks"]) {
+      if (!s["success"].get<bool>()) {
+        std::printf("    subtask %d failed: %s\n", s["operation"].get<int>(), s.value("reason", "").c_str());
+      }
+    }
+    std::fflush(stdout);
+    return r;
+  };
+  if (o_.random > 0) {
+    nlohmann::json scenes = nlohmann::json::array();
+    for (int k = 0; k < o_.random; ++k) {
+      scara::v1::LoadScenarioRequest load;
+      load.set_random_seed(o_.seed * 1000 + static_cast<std::uint64_t>(k));
+      char label[32];
+      std::snprintf(label, sizeof label, "random_%03d", k);
+      scenes.push_back(run(load, label));
+    }
+    const auto t_end = Clock::now();
+    const double rate = total > 0 ? static_cast<double>(succeeded) / total : 0.0;
+    std::printf("\n%d random scenes (%s mode): %d of %d subtasks succeeded (%.2f%%) in %.1f s\n", o_.random,
+                o_.mode.c_str(), succeeded, total, 100.0 * rate, Seconds(t_task, t_end));
+    if (!o_.out.empty()) {
+      nlohmann::json summary = {{"random_scenes", scenes}, {"success_rate", rate}, {"seed", o_.seed},
+                                {"mode", o_.mode}, {"seconds", Seconds(t_start, t_end)}};
+      std::ofstream(fs::path(o_.out) / "summary.json") << summary.dump(2) << "\n";
+      std::printf("Wrote %s/summary.json\n", o_.out.c_str());
+    }
+    return succeeded == total ? 0 : 3;
+  }
+  for (int e : o_.experiments) {
+    scara::v1::LoadScenarioRequest load;
+    load.set_experiment(static_cast<std::uint32_t>(e));
+    load.set_seed(o_.seed);
+    experiments.push_back(run(load, "exp" + std::to_string(e)));
   }
 
-  std::mt19937_64 rng(seed ^ 0x5eedULL);
-  learning::TaskPoints pts;
-  pts.initial = sim::DrawNear(params.initial, 0.05, rng);
-  pts.operations.emplace_back(sim::DrawNear(params.pick, 0.05, rng), sim::DrawNear(params.place, 0.05, rng));
-  pts.final_point = sim::DrawNear(params.final_point, 0.05, rng);
-  const auto t3 = Clock::now();
-  const learning::TaskTrajectory task = learning::GenerateTask(skill, pts, 1.0 / 15.0);
-  const auto t4 = Clock::now();
-  std::printf("\nGeneralisation to new points: initial %s, pick %s, place %s, final %s\n", Fmt(pts.initial).c_str(),
-              Fmt(pts.operations[0].first).c_str(), Fmt(pts.operations[0].second).c_str(),
-              Fmt(pts.final_point).c_str());
-  std::printf("  %lld samples over %.2f s; gripper closes at %.2f s, opens at %.2f s\n",
-              static_cast<long long>(task.trajectory.size()), task.trajectory.t(task.trajectory.size() - 1),
-              task.gripper[0].t, task.gripper[1].t);
-  std::printf("  %-13s %11s %11s %11s   %11s %11s\n", "phase", "similarity", "smoothness", "GMR's own",
-              "quintic sim", "quintic sm");
-  nlohmann::json phases = nlohmann::json::array();
-  const auto legs = learning::PhaseLegs(pts.initial, pts.operations[0].first, pts.operations[0].second,
-                                        pts.final_point);
-  for (learning::Phase p : learning::kPhases) {
-    const auto& leg = legs[static_cast<int>(p)];
-    const learning::PhaseEvaluation e = learning::EvaluatePhase(skill, p, leg.first, leg.second);
-    std::printf("  %-13s %11.4f %11.3e %11.3e   %11.4f %11.3e\n", learning::PhaseName(p), e.similarity, e.smoothness,
-                e.reference_smoothness, e.quintic_similarity, e.quintic_smoothness);
-    phases.push_back({{"phase", learning::PhaseName(p)}, {"similarity", e.similarity}, {"smoothness", e.smoothness},
-                      {"reference_smoothness", e.reference_smoothness}, {"quintic_similarity", e.quintic_similarity},
-                      {"quintic_smoothness", e.quintic_smoothness}});
+  // 5. The paper's tables for this run.
+  std::printf("\nTable 7: success per subtask and experiment (%s mode, clearance 2 mm)\n", o_.mode.c_str());
+  std::printf("  %-12s", "subtask");
+  for (const auto& r : experiments) std::printf("  exp %d", r["experiment"].get<int>());
+  std::printf("\n");
+  for (int op = 0; op < 4; ++op) {
+    std::printf("  %-12d", op + 1);
+    for (const auto& r : experiments) {
+      const auto& subs = r["subtasks"];
+      std::printf("  %5s", op < static_cast<int>(subs.size()) ? (subs[op]["success"].get<bool>() ? "yes" : "NO") : "-");
+    }
+    std::printf("\n");
   }
-  std::printf("\nTimings: simulate %.2f ms, learn %.2f ms (", Ms(t0, t1), Ms(t1, t2));
-  for (std::size_t i = 0; i < skill.timings.size(); ++i) {
-    std::printf("%s%s %.2f", i ? ", " : "", skill.timings[i].stage.c_str(), 1000.0 * skill.timings[i].seconds);
-  }
-  std::printf("), task trajectory %.3f ms\n", Ms(t3, t4));
+  const double rate = total > 0 ? static_cast<double>(succeeded) / total : 0.0;
+  std::printf("  success: %d of %d (%.1f%%; the paper: 20 of 24)\n", succeeded, total, 100.0 * rate);
 
-  if (!out_dir.empty()) {
-    std::filesystem::create_directories(out_dir);
-    const std::string skill_path = (std::filesystem::path(out_dir) / "skill.json").string();
-    std::ofstream(skill_path) << codec::ToJson(codec::EncodeSkill(skill, "peg-in-hole", names)) << "\n";
-    nlohmann::json summary;
-    summary["seed"] = seed;
-    summary["demonstrations"] = count;
-    summary["generalisation"] = phases;
-    summary["learn_ms"] = Ms(t1, t2);
-    std::ofstream(std::filesystem::path(out_dir) / "summary.json") << summary.dump(2) << "\n";
-    std::printf("Wrote %s and summary.json\n", skill_path.c_str());
+  std::printf("\nTables 2-3: similarity (eq. 13) and smoothness (eq. 14) per subtask, mean over its three phases\n");
+  std::printf("  %-12s", "subtask");
+  for (const auto& r : experiments) std::printf("  exp %d sim   smooth  ", r["experiment"].get<int>());
+  std::printf("\n");
+  for (int op = 0; op < 4; ++op) {
+    std::printf("  %-12d", op + 1);
+    for (const auto& r : experiments) {
+      const auto& subs = r["subtasks"];
+      if (op < static_cast<int>(subs.size()) && subs[op]["similarity"].is_number()) {
+        std::printf("  %9.4f %9.2e", subs[op]["similarity"].get<double>(), subs[op]["smoothness"].get<double>());
+      } else {
+        std::printf("  %9s %9s", "-", "-");
+      }
+    }
+    std::printf("\n");
   }
-  return 0;
+  const auto t_end = Clock::now();
+  std::printf("\nTimings: learn skill %.1f s, learn task %.1f s, experiments %.1f s, total %.1f s\n",
+              Seconds(t_learn0, t_learn1), Seconds(t_learn1, t_task), Seconds(t_task, t_end), Seconds(t_start, t_end));
+
+  if (!o_.out.empty()) {
+    nlohmann::json summary = {{"experiments", experiments},
+                              {"success_rate", rate},
+                              {"seed", o_.seed},
+                              {"mode", o_.mode},
+                              {"seconds", Seconds(t_start, t_end)}};
+    std::ofstream(fs::path(o_.out) / "summary.json") << summary.dump(2) << "\n";
+    Skillctl("skill-export", {"skill", "export", kSkill, "--out", (fs::path(o_.out) / "skill.json").string()});
+    std::printf("Wrote %s/summary.json and skill.json (logs in %s)\n", o_.out.c_str(), logs_.c_str());
+  }
+  return succeeded == total ? 0 : 3;
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  CLI::App app{"skill-demo: learn a pick-and-place skill from simulated demonstrations and generalise it"};
-  std::string out;
-  std::uint64_t seed = 1;
-  int count = 10;
-  app.add_option("--out", out, "directory for skill.json and summary.json");
-  app.add_option("--seed", seed, "seed of the simulated demonstrations and new points")->capture_default_str();
-  app.add_option("--count", count, "demonstrations")->capture_default_str()->check(CLI::Range(2, 1000));
+  CLI::App app{"skill-demo: the whole product on the simulated cell: learn from simulated demonstrations, then "
+               "let the robot agent assemble the paper's six experiments in the simulator"};
+  Options o;
+  app.add_option("--out", o.out, "directory for summary.json, skill.json and the run's files (run/)");
+  app.add_option("--seed", o.seed, "seed of the demonstrations, the lighting and experiments 2-6's scenes")
+      ->capture_default_str();
+  app.add_option("--mode", o.mode, "scara-sim mode")->check(CLI::IsMember({"physics", "kinematic"}))->capture_default_str();
+  app.add_option("--speed", o.speed, "scara-sim's clock against wall time (0: as fast as it computes)")
+      ->capture_default_str();
+  app.add_option("--experiments", o.experiments, "which experiments, 1..6")->check(CLI::Range(1, 6))->expected(1, 6);
+  app.add_option("--bin-dir", o.bin_dir, "the build directory holding server/, sim/ and client/ (default: this "
+                                         "program's)");
+  app.add_option("--random", o.random, "instead of the six experiments, this many seeded random scenes (the "
+                                      "scenes' seeds: 1000 * seed + k)")
+      ->check(CLI::Range(0, 100000));
+  app.add_flag("--keep", o.keep, "keep the temporary work directory (without --out)");
   CLI11_PARSE(app, argc, argv);
+  struct sigaction sa {};
+  sa.sa_handler = OnSignal;
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
   try {
-    return Run(out, seed, count);
+    if (!o.out.empty()) std::filesystem::create_directories(o.out);
+    Demo demo(o);
+    return demo.Run();
   } catch (const std::exception& e) {
     std::fprintf(stderr, "skill-demo: error: %s\n", e.what());
-    return 1;
+    return g_interrupted ? 130 : 1;
   }
 }

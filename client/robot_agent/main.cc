@@ -1,0 +1,812 @@
+// robot-agent: the client beside the arm (issue 5). Captures the scene with the controller's camera, has the
+// skill server plan the task in it, checks the plan and turns it into joint setpoints (execution.h), streams
+// them to the controller with flow control (flow.h), resumes after a lost connection, stops on SIGINT/SIGTERM,
+// and reports the outcome per operation to the skill server.
+//
+// Exit codes: 0 every executed operation succeeded; 1 bad input or a refused plan; 2 a server or controller
+// error; 3 some operation failed; 130 interrupted.
+#include <pthread.h>
+#include <signal.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstdio>
+#include <cstdlib>
+#include <deque>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <grpcpp/grpcpp.h>
+#include <nlohmann/json.hpp>
+
+#include "client/robot_agent/execution.h"
+#include "client/robot_agent/flow.h"
+#include "client/robot_agent/plan.h"
+#include "client/skill_client.h"
+#include "client/trajectory_io.h"
+#include "learning/error.h"
+#include "scara/v1/controller.grpc.pb.h"
+
+namespace skill::robot_agent {
+namespace {
+
+namespace sv1 = scara::v1;
+using Clock = std::chrono::steady_clock;
+
+constexpr int kExitOk = 0;
+constexpr int kExitInput = 1;
+constexpr int kExitRpc = 2;
+constexpr int kExitFailed = 3;
+constexpr int kExitInterrupted = 130;
+
+struct AgentOptions {
+  client::ConnectionFlags server;
+  std::string controller;
+  std::string task, skill, calibration, cell;
+  std::string elbow;  // "", "left", "right"
+  double rate_hz = 0.0;
+  double dt = 0.02;
+  double gripper_dwell_s = 0.35;
+  double ease_s = 0.3;
+  double lookahead_s = 0.5;
+  double reconnect_timeout_s = 10.0;
+  double max_slowdown = 3.0;
+  bool reset = false;
+  bool json = false;
+  bool dry_run = false;
+};
+
+// ---- signals: a sigwait thread, no RPCs in a handler ----------------------------------------------------------
+
+std::atomic<bool> g_interrupted{false};
+std::atomic<int> g_signal{0};
+std::mutex g_call_mutex;
+std::weak_ptr<grpc::ClientContext> g_server_call;  // the skill-server call in flight, cancelled by a signal
+
+void WatchSignals(sigset_t set) {
+  for (;;) {
+    int sig = 0;
+    if (sigwait(&set, &sig) != 0) continue;
+    if (g_interrupted.exchange(true)) {
+      std::fprintf(stderr, "robot-agent: second signal: exiting at once (the controller holds on the lost stream)\n");
+      std::_Exit(kExitInterrupted);
+    }
+    g_signal = sig;
+    std::fprintf(stderr, "robot-agent: %s: stopping (a second signal exits at once)\n",
+                 sig == SIGINT ? "SIGINT" : "SIGTERM");
+    std::shared_ptr<grpc::ClientContext> call;
+    {
+      std::lock_guard<std::mutex> lock(g_call_mutex);
+      call = g_server_call.lock();
+    }
+    if (call) call->TryCancel();
+  }
+}
+
+std::string SignalName() { return g_signal.load() == SIGTERM ? "SIGTERM" : "SIGINT"; }
+
+class Interrupted : public std::runtime_error {
+ public:
+  Interrupted() : std::runtime_error("interrupted") {}
+};
+
+void ThrowIfInterrupted() {
+  if (g_interrupted) throw Interrupted();
+}
+
+double Seconds(Clock::time_point since) { return std::chrono::duration<double>(Clock::now() - since).count(); }
+
+// ---- calls ------------------------------------------------------------------------------------------------------
+
+std::shared_ptr<grpc::ClientContext> ServerCall(const client::Connection& c, std::chrono::milliseconds deadline) {
+  ThrowIfInterrupted();
+  auto ctx = std::make_shared<grpc::ClientContext>();
+  if (!c.token.empty()) ctx->AddMetadata("authorization", "Bearer " + c.token);
+  ctx->set_deadline(std::chrono::system_clock::now() + deadline);
+  std::lock_guard<std::mutex> lock(g_call_mutex);
+  g_server_call = ctx;
+  return ctx;
+}
+
+std::unique_ptr<grpc::ClientContext> ControllerCall(std::chrono::milliseconds deadline) {
+  auto ctx = std::make_unique<grpc::ClientContext>();
+  ctx->set_deadline(std::chrono::system_clock::now() + deadline);
+  return ctx;
+}
+
+// A controller call's failure, kept apart from the skill server's in messages.
+class ControllerError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+void CheckController(const grpc::Status& status, const char* call) {
+  if (!status.ok()) throw ControllerError(std::string("controller ") + call + ": " + client::FormatStatus(status));
+}
+
+sv1::ControllerState GetState(sv1::Controller::Stub& ctl) {
+  sv1::ControllerState st;
+  auto ctx = ControllerCall(std::chrono::seconds(5));
+  CheckController(ctl.GetState(ctx.get(), sv1::GetStateRequest(), &st), "GetState");
+  return st;
+}
+
+learning::JointState FromJoints(const sv1::Joints& j) { return learning::JointState{j.j1(), j.j2(), j.z(), j.r()}; }
+
+void ToJoints(const learning::JointState& q, sv1::Joints* out) {
+  out->set_j1(q.j1);
+  out->set_j2(q.j2);
+  out->set_z(q.z);
+  out->set_r(q.r);
+}
+
+std::string ModeText(const sv1::ControllerState& st) {
+  std::string s = sv1::Mode_Name(st.mode());
+  if (st.mode() == sv1::MODE_HOLD) s += " (" + sv1::HoldReason_Name(st.hold_reason()) + ")";
+  if (st.mode() == sv1::MODE_FAULT) s += " (" + sv1::FaultCode_Name(st.fault()) + ": " + st.fault_message() + ")";
+  if (!st.motion().empty()) s += ", motion '" + st.motion() + "'";
+  return s;
+}
+
+std::string FaultText(const sv1::ControllerState& st) {
+  if (st.mode() == sv1::MODE_ESTOP) return "emergency stop (MODE_ESTOP)";
+  return sv1::FaultCode_Name(st.fault()) + ": " + st.fault_message();
+}
+
+// ---- streaming a motion -------------------------------------------------------------------------------------------
+
+struct MotionOutcome {
+  MotionEnd end = MotionEnd::kCompleted;
+  std::string message;
+  sv1::ControllerState last;
+  std::uint64_t rewinds = 0;
+  std::uint64_t resumes = 0;
+};
+
+sv1::GripperCommand ToProto(GripperCommand g) {
+  switch (g) {
+    case GripperCommand::kOpen: return sv1::GRIPPER_COMMAND_OPEN;
+    case GripperCommand::kClose: return sv1::GRIPPER_COMMAND_CLOSE;
+    case GripperCommand::kNone: break;
+  }
+  return sv1::GRIPPER_COMMAND_UNSPECIFIED;
+}
+
+// The controlled stop on a signal: Stop (not emergency), then wait until the arm is held.
+void StopAndWaitHeld(sv1::Controller::Stub& ctl, const std::string& motion, OperationTracker* tracker,
+                     sv1::ControllerState* last) {
+  sv1::StopRequest req;
+  req.set_emergency(false);
+  sv1::ControllerState st;
+  auto ctx = ControllerCall(std::chrono::seconds(2));
+  const grpc::Status status = ctl.Stop(ctx.get(), req, &st);
+  if (!status.ok()) {
+    std::fprintf(stderr, "robot-agent: controller Stop: %s (the controller holds on the lost stream)\n",
+                 client::FormatStatus(status).c_str());
+    return;
+  }
+  const auto start = Clock::now();
+  while (Seconds(start) < 5.0) {
+    try {
+      st = GetState(ctl);
+    } catch (const ControllerError& e) {
+      std::fprintf(stderr, "robot-agent: %s\n", e.what());
+      return;
+    }
+    *last = st;
+    if (tracker != nullptr && st.motion() == motion) {
+      tracker->Observe(st.last_executed_seq(), st.gripper().holding(), st.gripper().closed(), st.time());
+    }
+    const bool still = std::abs(st.measured_velocity().j1()) < 1e-3 && std::abs(st.measured_velocity().j2()) < 1e-3 &&
+                       std::abs(st.measured_velocity().z()) < 1e-4 && std::abs(st.measured_velocity().r()) < 1e-3;
+    if (st.mode() != sv1::MODE_RUNNING && st.rate_scale() <= 0.0 && still) {
+      std::fprintf(stderr, "robot-agent: held after %.3f s: %s\n", Seconds(start), ModeText(st).c_str());
+      return;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  std::fprintf(stderr, "robot-agent: the arm did not come to rest within 5 s of Stop: %s\n", ModeText(st).c_str());
+}
+
+// Streams `stream` as motion `motion` (see the file comment of flow.h); returns how it ended.
+MotionOutcome RunMotion(sv1::Controller::Stub& ctl, const std::string& motion, learning::Elbow elbow,
+                        const JointStream& stream, const AgentOptions& o, const sv1::ControllerState& initial,
+                        OperationTracker* tracker) {
+  FlowParams params;
+  params.rate_hz = stream.rate_hz;
+  params.lookahead_s = o.lookahead_s;
+  params.batch_size = std::max<std::size_t>(1, static_cast<std::size_t>(std::llround(0.02 * stream.rate_hz)));
+  params.capacity = std::max<std::uint32_t>(1, initial.buffer_capacity());
+  BatchScheduler scheduler(stream.size(), params);
+  MotionOutcome out;
+  out.last = initial;
+  const auto t0 = Clock::now();
+  bool resume = false;
+  std::uint64_t refused_seen = 0;
+  std::uint64_t rewound_to = 0;  // where the last rewind after a refusal went on from
+  std::string last_error;
+
+  auto observe = [&](const sv1::ControllerState& st, std::optional<MotionOutcome>* done) {
+    out.last = st;
+    const bool ours = st.motion() == motion;
+    if (ours) {
+      scheduler.OnState(st.last_received_seq(), st.last_executed_seq(), st.buffer_capacity(), Seconds(t0));
+      if (st.refused_batches() > refused_seen) {
+        refused_seen = st.refused_batches();
+        // A gap (a batch lost before it): go on at once from where the controller is. The batches sent after
+        // the lost one are refused too; their refusals name the same place and change nothing. A duplicate
+        // (sent again after a rewind) names a place already gone on from, and is ignored as well.
+        const std::uint64_t expected = st.last_received_seq() + 1;
+        if (expected < scheduler.next_seq() && expected != rewound_to) {
+          std::fprintf(stderr, "robot-agent: a batch was refused (%s); going on from seq %llu\n",
+                       st.last_refusal().c_str(), static_cast<unsigned long long>(expected));
+          scheduler.RestartAfter(st.last_received_seq(), st.last_executed_seq());
+          rewound_to = expected;
+        }
+      }
+      if (tracker != nullptr) {
+        tracker->Observe(st.last_executed_seq(), st.gripper().holding(), st.gripper().closed(), st.time());
+      }
+    }
+    if (st.mode() == sv1::MODE_FAULT || st.mode() == sv1::MODE_ESTOP) {
+      *done = out;
+      (*done)->end = MotionEnd::kFault;
+      (*done)->message = FaultText(st);
+    } else if (ours && st.motion_done()) {
+      *done = out;
+      (*done)->end = MotionEnd::kCompleted;
+    } else if (ours && st.mode() == sv1::MODE_HOLD && st.hold_reason() == sv1::HOLD_REASON_STOP) {
+      *done = out;
+      (*done)->end = MotionEnd::kAborted;
+      (*done)->message = "stopped at the controller (a controlled stop not asked for by this agent)";
+    }
+  };
+
+  for (;;) {
+    // ---- one stream -------------------------------------------------------------------------------------------
+    grpc::ClientContext ctx;
+    std::unique_ptr<grpc::ClientReaderWriter<sv1::SetpointBatch, sv1::ControllerState>> rw = ctl.Stream(&ctx);
+    std::mutex mu;
+    std::condition_variable cv;
+    std::deque<sv1::ControllerState> inbox;
+    bool closed = false;
+    std::thread reader([&] {
+      sv1::ControllerState st;
+      while (rw->Read(&st)) {
+        std::lock_guard<std::mutex> lock(mu);
+        inbox.push_back(st);
+        cv.notify_one();
+      }
+      std::lock_guard<std::mutex> lock(mu);
+      closed = true;
+      cv.notify_one();
+    });
+    std::optional<MotionOutcome> done;
+    bool first = true;
+    bool broken = false;
+    bool interrupted = false;
+    while (!done) {
+      if (g_interrupted) {
+        interrupted = true;
+        break;
+      }
+      std::deque<sv1::ControllerState> got;
+      bool now_closed = false;
+      {
+        std::unique_lock<std::mutex> lock(mu);
+        cv.wait_for(lock, std::chrono::milliseconds(2), [&] { return !inbox.empty() || closed; });
+        got.swap(inbox);
+        now_closed = closed;
+      }
+      for (const sv1::ControllerState& st : got) {
+        if (!done) observe(st, &done);
+      }
+      if (done) break;
+      if (now_closed) {
+        broken = true;
+        break;
+      }
+      while (auto b = scheduler.Next(Seconds(t0))) {
+        sv1::SetpointBatch batch;
+        if (first) {
+          batch.set_motion(motion);
+          batch.set_elbow(elbow == learning::Elbow::kLeft ? sv1::ELBOW_LEFT : sv1::ELBOW_RIGHT);
+          batch.set_resume(resume);
+        }
+        for (std::uint64_t seq = b->first; seq <= b->last; ++seq) {
+          const StreamPoint& p = stream.points[seq - 1];
+          sv1::Setpoint* sp = batch.add_setpoints();
+          sp->set_seq(seq);
+          sp->set_t(static_cast<double>(seq - 1) / stream.rate_hz);
+          ToJoints(p.q, sp->mutable_position());
+          ToJoints(p.qd, sp->mutable_velocity());
+          sp->set_gripper(ToProto(p.gripper));
+        }
+        batch.set_end(b->last == stream.size());
+        if (!rw->Write(batch)) {
+          broken = true;
+          break;
+        }
+        scheduler.MarkSent(*b, Seconds(t0));
+        first = false;
+      }
+      // A resume after every setpoint was received: open the stream with an empty end batch.
+      if (first && resume && scheduler.all_sent()) {
+        sv1::SetpointBatch batch;
+        batch.set_motion(motion);
+        batch.set_elbow(elbow == learning::Elbow::kLeft ? sv1::ELBOW_LEFT : sv1::ELBOW_RIGHT);
+        batch.set_resume(true);
+        batch.set_end(true);
+        if (!rw->Write(batch)) broken = true;
+        first = false;
+      }
+      if (broken) break;
+    }
+    if (interrupted) StopAndWaitHeld(ctl, motion, tracker, &out.last);
+    rw->WritesDone();
+    ctx.TryCancel();
+    reader.join();
+    const grpc::Status status = rw->Finish();
+    if (!status.ok() && status.error_code() != grpc::StatusCode::CANCELLED) last_error = client::FormatStatus(status);
+    out.rewinds = scheduler.rewinds();
+    if (interrupted) {
+      out.end = MotionEnd::kAborted;
+      out.message = "interrupted by " + SignalName();
+      return out;
+    }
+    if (done) {
+      done->rewinds = out.rewinds;
+      done->resumes = out.resumes;
+      return *done;
+    }
+
+    // ---- the stream broke: reach the controller again, and resume the held motion -------------------------
+    std::fprintf(stderr, "robot-agent: the setpoint stream broke (%s); reconnecting for up to %.1f s\n",
+                 last_error.empty() ? "closed by the controller" : last_error.c_str(), o.reconnect_timeout_s);
+    const auto lost_at = Clock::now();
+    double backoff = 0.05;
+    bool reopen = false;
+    while (!reopen) {
+      if (g_interrupted) {
+        StopAndWaitHeld(ctl, motion, tracker, &out.last);
+        out.end = MotionEnd::kAborted;
+        out.message = "interrupted by " + SignalName();
+        return out;
+      }
+      if (Seconds(lost_at) > o.reconnect_timeout_s) {
+        out.end = MotionEnd::kLost;
+        out.message = "lost the controller: not resumable within " + std::to_string(o.reconnect_timeout_s) +
+                      " s (" + (last_error.empty() ? ModeText(out.last) : last_error) + ")";
+        return out;
+      }
+      sv1::ControllerState st;
+      auto gctx = ControllerCall(std::chrono::seconds(1));
+      const grpc::Status s = ctl.GetState(gctx.get(), sv1::GetStateRequest(), &st);
+      if (!s.ok()) {
+        last_error = "GetState: " + client::FormatStatus(s);
+        std::this_thread::sleep_for(std::chrono::duration<double>(backoff));
+        backoff = std::min(1.0, backoff * 2.0);
+        continue;
+      }
+      std::optional<MotionOutcome> finished;
+      observe(st, &finished);
+      if (finished) {
+        finished->rewinds = out.rewinds;
+        finished->resumes = out.resumes;
+        return *finished;
+      }
+      if (st.motion() == motion && st.mode() == sv1::MODE_HOLD) {
+        scheduler.RestartAfter(st.last_received_seq(), st.last_executed_seq());
+        resume = true;
+        ++out.resumes;
+        std::fprintf(stderr, "robot-agent: resuming motion '%s' from seq %llu (%s)\n", motion.c_str(),
+                     static_cast<unsigned long long>(st.last_received_seq() + 1), ModeText(st).c_str());
+        reopen = true;
+      } else if (st.motion() == motion && st.mode() == sv1::MODE_RUNNING) {
+        // It has not noticed the lost stream yet (it holds within 3 cycles), or another stream is ours.
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      } else if (st.mode() == sv1::MODE_IDLE && st.motion() != motion && scheduler.last_received() == 0) {
+        scheduler.RestartAfter(0, 0);  // the motion never opened: start it afresh
+        resume = false;
+        reopen = true;
+      } else {
+        out.end = MotionEnd::kLost;
+        out.message = "cannot resume: the controller is in " + ModeText(st);
+        return out;
+      }
+    }
+  }
+}
+
+// ---- report and output ----------------------------------------------------------------------------------------------
+
+v1::Outcome ToProto(Outcome o) {
+  switch (o) {
+    case Outcome::kSucceeded: return v1::OUTCOME_SUCCEEDED;
+    case Outcome::kFailed: return v1::OUTCOME_FAILED;
+    case Outcome::kAborted: return v1::OUTCOME_ABORTED;
+    case Outcome::kSkipped: return v1::OUTCOME_SKIPPED;
+  }
+  return v1::OUTCOME_UNSPECIFIED;
+}
+
+struct RunSummary {
+  std::string plan_id;
+  std::vector<OperationResult> operations;
+  double lateness_p99_ms = 0.0;
+  double slowdown = 1.0;
+  std::uint64_t rewinds = 0, resumes = 0;
+};
+
+void Print(const RunSummary& s, bool json) {
+  if (json) {
+    nlohmann::json j;
+    j["plan_id"] = s.plan_id;
+    j["operations"] = nlohmann::json::array();
+    for (const OperationResult& r : s.operations) {
+      j["operations"].push_back({{"operation", r.operation}, {"outcome", OutcomeName(r.outcome)},
+                                 {"reason", r.reason}, {"seconds", r.seconds}});
+    }
+    j["lateness_p99_ms"] = s.lateness_p99_ms;
+    j["slowdown"] = s.slowdown;
+    j["rewinds"] = s.rewinds;
+    j["resumes"] = s.resumes;
+    std::printf("%s\n", j.dump(2).c_str());
+    return;
+  }
+  std::printf("plan %s:\n", s.plan_id.c_str());
+  for (const OperationResult& r : s.operations) {
+    std::printf("  operation %d: %-9s %6.2f s%s%s\n", r.operation, OutcomeName(r.outcome), r.seconds,
+                r.reason.empty() ? "" : "  ", r.reason.c_str());
+  }
+  std::printf("  setpoint lateness p99 %.3f ms, slowdown %.2fx, %llu rewinds, %llu resumes\n", s.lateness_p99_ms,
+              s.slowdown, static_cast<unsigned long long>(s.rewinds), static_cast<unsigned long long>(s.resumes));
+}
+
+int ExitCode(const std::vector<OperationResult>& ops) {
+  bool aborted = false, failed = false;
+  for (const OperationResult& r : ops) {
+    aborted = aborted || r.outcome == Outcome::kAborted;
+    failed = failed || r.outcome == Outcome::kFailed;
+  }
+  if (aborted) return kExitInterrupted;
+  return failed ? kExitFailed : kExitOk;
+}
+
+// Returns false (after saying why) if the report could not be stored.
+bool Report(v1::SkillService::Stub& server, const client::Connection& c, const std::string& cell,
+            const RunSummary& s) {
+  if (s.plan_id.empty()) {
+    std::fprintf(stderr, "robot-agent: the plan was not stored (no plan id): no execution report\n");
+    return false;
+  }
+  v1::ExecutionReport report;
+  report.set_plan_id(s.plan_id);
+  report.set_cell(cell);
+  for (const OperationResult& r : s.operations) {
+    v1::OperationOutcome* o = report.add_operations();
+    o->set_operation(static_cast<std::uint32_t>(r.operation));
+    o->set_outcome(ToProto(r.outcome));
+    o->set_reason(r.reason);
+    o->set_seconds(r.seconds);
+  }
+  // The report goes out even after a signal: a fresh context the signal does not cancel.
+  grpc::ClientContext ctx;
+  if (!c.token.empty()) ctx.AddMetadata("authorization", "Bearer " + c.token);
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+  v1::ExecutionReport stored;
+  const grpc::Status status = server.ReportExecution(&ctx, report, &stored);
+  if (!status.ok()) {
+    std::fprintf(stderr, "robot-agent: ReportExecution: %s\n", client::FormatStatus(status).c_str());
+    return false;
+  }
+  return true;
+}
+
+// ---- the run ----------------------------------------------------------------------------------------------------------
+
+int Run(const AgentOptions& o) {
+  const client::Connection connection = client::ResolveConnection(o.server);
+  if (o.controller.find(':') == std::string::npos) {
+    throw client::InputError("--controller: '" + o.controller + "' has no port, expected HOST:PORT");
+  }
+  auto server = v1::SkillService::NewStub(client::CreateChannel(connection));
+  auto ctl = sv1::Controller::NewStub(grpc::CreateChannel(o.controller, grpc::InsecureChannelCredentials()));
+  std::string cell = o.cell;
+  if (cell.empty()) {
+    char host[256] = {};
+    cell = ::gethostname(host, sizeof host - 1) == 0 ? host : "cell";
+  }
+
+  // The controller first: it must be ready before anything is planned.
+  sv1::ControllerState state = GetState(*ctl);
+  if (state.mode() != sv1::MODE_IDLE) {
+    if (!o.reset) {
+      throw ControllerError("the controller is in " + ModeText(state) + ", not MODE_IDLE: give --reset to reset it");
+    }
+    sv1::ControllerState after;
+    auto ctx = ControllerCall(std::chrono::seconds(5));
+    CheckController(ctl->Reset(ctx.get(), sv1::ResetRequest(), &after), "Reset");
+    state = GetState(*ctl);
+  }
+  const double rate = o.rate_hz > 0.0 ? o.rate_hz : state.rate_hz();
+  if (!(rate > 0.0)) throw ControllerError("the controller reports no control rate (rate_hz " + std::to_string(state.rate_hz()) + ")");
+  if (!o.dry_run && std::abs(rate - state.rate_hz()) > 1e-9) {
+    throw client::InputError("--rate " + std::to_string(rate) + " Hz: the controller runs at " +
+                             std::to_string(state.rate_hz()) + " Hz and refuses setpoints at another period");
+  }
+
+  // 1. Capture.
+  sv1::CaptureResponse image;
+  {
+    auto ctx = ControllerCall(std::chrono::seconds(10));
+    CheckController(ctl->Capture(ctx.get(), sv1::CaptureRequest(), &image), "Capture");
+  }
+  // 2. Plan.
+  v1::PlanTaskRequest req;
+  req.set_task(o.task);
+  req.set_skill(o.skill);
+  req.set_calibration(o.calibration);
+  req.set_image(image.png());
+  req.set_dt(o.dt);
+  req.set_store(!o.dry_run);
+  req.set_skip_unfound(true);
+  v1::Plan proto;
+  {
+    auto ctx = ServerCall(connection, std::chrono::minutes(2));
+    auto reader = server->PlanTask(ctx.get(), req);
+    proto = ReadPlan(reader.get());
+  }
+  ThrowIfInterrupted();
+  RunSummary summary;
+  summary.plan_id = proto.id();
+  std::vector<OperationResult> skipped;
+  for (const v1::OperationGoals& g : proto.goals().operations()) {
+    if (g.pick().found() && g.place().found()) continue;
+    OperationResult r;
+    r.operation = static_cast<int>(g.operation());
+    r.outcome = Outcome::kSkipped;
+    r.reason = std::string("match rejected: ") + (g.pick().found() ? "place" : "pick") + " not found: " +
+               (g.pick().found() ? g.place().rejection() : g.pick().rejection());
+    skipped.push_back(r);
+  }
+  auto finish = [&](std::vector<OperationResult> ops, int code_if_ok) {
+    ops.insert(ops.end(), skipped.begin(), skipped.end());
+    std::sort(ops.begin(), ops.end(), [](const OperationResult& a, const OperationResult& b) {
+      return a.operation < b.operation;
+    });
+    summary.operations = ops;
+    const bool reported = o.dry_run || Report(*server, connection, cell, summary);
+    Print(summary, o.json);
+    const int code = code_if_ok != kExitOk ? code_if_ok : ExitCode(summary.operations);
+    return code == kExitOk && !reported ? kExitRpc : code;
+  };
+  if (proto.points_size() == 0) {
+    std::fprintf(stderr, "robot-agent: nothing to execute: every operation's goals were rejected\n");
+    return finish({}, kExitFailed);
+  }
+
+  // 3. Check, before any motion, against the arm's state now.
+  state = GetState(*ctl);
+  const learning::JointState measured = FromJoints(state.measured_position());
+  ExecutionOptions eo;
+  eo.rate_hz = rate;
+  eo.gripper_dwell_s = o.gripper_dwell_s;
+  eo.ease_s = o.ease_s;
+  eo.max_slowdown = o.max_slowdown;
+  // The elbow: as given; else the arm's branch; with the arm stretched (J2 = 0 belongs to both) the first
+  // branch, right then left, on which the whole plan passes.
+  std::vector<learning::Elbow> elbows;
+  if (o.elbow == "left") {
+    elbows = {learning::Elbow::kLeft};
+  } else if (o.elbow == "right") {
+    elbows = {learning::Elbow::kRight};
+  } else if (std::abs(measured.j2) <= eo.tolerances.start.j2) {
+    elbows = {learning::Elbow::kRight, learning::Elbow::kLeft};
+  } else {
+    elbows = {measured.j2 < 0.0 ? learning::Elbow::kLeft : learning::Elbow::kRight};
+  }
+  const TaskPlan plan = TaskPlanFromProto(proto);
+  PreparedExecution ex;
+  std::vector<std::pair<learning::Elbow, PlanError>> refusals;
+  for (learning::Elbow elbow : elbows) {
+    eo.elbow = elbow;
+    try {
+      ex = PrepareExecution(plan, measured, eo);
+      refusals.clear();
+      break;
+    } catch (const PlanError& e) {
+      refusals.emplace_back(elbow, e);
+    }
+  }
+  if (!refusals.empty()) {
+    std::string reason;
+    for (const auto& [elbow, e] : refusals) {
+      std::fprintf(stderr, "robot-agent: refused plan %s before any motion on the %s elbow:\n", plan.id.c_str(),
+                   learning::ElbowName(elbow));
+      for (const std::string& line : e.details().empty() ? std::vector<std::string>{e.what()} : e.details()) {
+        std::fprintf(stderr, "  %s\n", line.c_str());
+      }
+      reason += std::string(reason.empty() ? "" : "; ") + learning::ElbowName(elbow) + " elbow: " + e.what();
+    }
+    std::vector<OperationResult> refused;
+    for (int op : plan.operations) {
+      refused.push_back(OperationResult{op, Outcome::kFailed, "plan refused before motion: " + reason, 0.0});
+    }
+    finish(refused, kExitInput);
+    return kExitInput;
+  }
+  summary.slowdown = ex.slowdown;
+  if (!ex.slowdown_note.empty()) std::fprintf(stderr, "robot-agent: %s\n", ex.slowdown_note.c_str());
+
+  if (o.dry_run) {
+    nlohmann::json j;
+    j["plan_id"] = plan.id;
+    j["rate_hz"] = rate;
+    j["elbow"] = learning::ElbowName(eo.elbow);
+    j["move_to_start"] = {{"setpoints", ex.move_to_start.size()}, {"seconds", ex.move_to_start.duration()}};
+    j["task"] = {{"setpoints", ex.task.size()}, {"seconds", ex.task.duration()}};
+    j["slowdown"] = ex.slowdown;
+    j["operations"] = nlohmann::json::array();
+    for (const OperationSpan& s : ex.operations) {
+      j["operations"].push_back({{"operation", s.operation}, {"first_seq", s.first_seq}, {"last_seq", s.last_seq},
+                                 {"close_seq", s.close_seq}, {"open_seq", s.open_seq},
+                                 {"seconds", static_cast<double>(s.last_seq - s.first_seq + 1) / rate}});
+    }
+    for (const OperationResult& r : skipped) {
+      j["skipped"].push_back({{"operation", r.operation}, {"reason", r.reason}});
+    }
+    if (o.json) {
+      std::printf("%s\n", j.dump(2).c_str());
+    } else {
+      std::printf("dry run: plan %s checked on the %s elbow at %.0f Hz%s\n", plan.id.c_str(),
+                  learning::ElbowName(eo.elbow), rate, ex.slowdown_note.empty() ? "" : (", " + ex.slowdown_note).c_str());
+      if (!ex.move_to_start.empty()) {
+        std::printf("  move to start: %llu setpoints, %.3f s\n",
+                    static_cast<unsigned long long>(ex.move_to_start.size()), ex.move_to_start.duration());
+      }
+      std::printf("  task: %llu setpoints, %.3f s, in batches of %lld\n", static_cast<unsigned long long>(ex.task.size()),
+                  ex.task.duration(), static_cast<long long>(std::llround(0.02 * rate)));
+      for (const OperationSpan& s : ex.operations) {
+        std::printf("  operation %d: seq %llu..%llu (%.3f s), close at seq %llu, open at seq %llu\n", s.operation,
+                    static_cast<unsigned long long>(s.first_seq), static_cast<unsigned long long>(s.last_seq),
+                    static_cast<double>(s.last_seq - s.first_seq + 1) / rate,
+                    static_cast<unsigned long long>(s.close_seq), static_cast<unsigned long long>(s.open_seq));
+      }
+      for (const OperationResult& r : skipped) std::printf("  operation %d: SKIPPED %s\n", r.operation, r.reason.c_str());
+    }
+    return kExitOk;
+  }
+
+  // 4. Stream: the move to the start, then the task.
+  std::vector<OperationResult> results;
+  auto not_run = [&](Outcome outcome, const std::string& reason) {
+    std::vector<OperationResult> ops;
+    for (const OperationSpan& s : ex.operations) ops.push_back(OperationResult{s.operation, outcome, reason, 0.0});
+    return ops;
+  };
+  if (!ex.move_to_start.empty()) {
+    const MotionOutcome m = RunMotion(*ctl, plan.id + "/start", eo.elbow, ex.move_to_start, o, state, nullptr);
+    if (m.end != MotionEnd::kCompleted) {
+      std::fprintf(stderr, "robot-agent: the move to the start did not complete: %s\n", m.message.c_str());
+      const Outcome outcome = m.end == MotionEnd::kAborted ? Outcome::kAborted : Outcome::kFailed;
+      const int code = finish(not_run(outcome, "the move to the start: " + m.message),
+                              m.end == MotionEnd::kAborted ? kExitInterrupted : kExitRpc);
+      return code;
+    }
+    // The arm must have settled where the task starts (the controller checks it against the first setpoint).
+    const auto since = Clock::now();
+    for (;;) {
+      state = GetState(*ctl);
+      const learning::JointState at = FromJoints(state.measured_position());
+      bool there = state.mode() == sv1::MODE_IDLE;
+      for (learning::Joint j : {learning::Joint::kJ1, learning::Joint::kJ2, learning::Joint::kZ, learning::Joint::kR}) {
+        there = there && std::abs(at[j] - ex.start[j]) <= 0.5 * eo.tolerances.start[j];
+      }
+      if (there) break;
+      if (Seconds(since) > 2.0) {
+        std::fprintf(stderr, "robot-agent: the arm did not settle at the plan's first point within 2 s: %s\n",
+                     ModeText(state).c_str());
+        return finish(not_run(Outcome::kFailed, "did not settle at the plan's first point"), kExitRpc);
+      }
+      if (g_interrupted) return finish(not_run(Outcome::kAborted, "interrupted by " + SignalName()), kExitInterrupted);
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+  }
+  OperationTracker tracker(ex.operations, rate);
+  const MotionOutcome m = RunMotion(*ctl, plan.id, eo.elbow, ex.task, o, state, &tracker);
+  summary.lateness_p99_ms = m.last.lateness().p99_ms();
+  summary.rewinds = m.rewinds;
+  summary.resumes = m.resumes;
+  if (m.end != MotionEnd::kCompleted) std::fprintf(stderr, "robot-agent: the motion ended: %s\n", m.message.c_str());
+  results = tracker.Finish(m.end, m.message);
+  // 5. Report.
+  const int code = finish(results, m.end == MotionEnd::kAborted ? kExitInterrupted : kExitOk);
+  if (code == kExitOk && (m.end == MotionEnd::kFault || m.end == MotionEnd::kLost)) return kExitFailed;
+  return code;
+}
+
+}  // namespace
+}  // namespace skill::robot_agent
+
+int main(int argc, char** argv) {
+  using namespace skill::robot_agent;
+  // Block the signals in every thread (gRPC's too, created later) and take them in one thread with sigwait.
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &set, nullptr);
+  std::thread(WatchSignals, set).detach();
+
+  AgentOptions o;
+  CLI::App app{"robot-agent: capture the cell, plan the task on the skill server, check it, stream it to the "
+               "SCARA controller, report the outcome"};
+  app.add_option("--server", o.server.server, "skill server HOST:PORT (default: $SKILL_SERVER)");
+  app.add_option("--token", o.server.token, "bearer token (default: $SKILL_TOKEN)");
+  app.add_option("--token-file", o.server.token_file, "file whose first line is the bearer token");
+  app.add_option("--controller", o.controller, "the arm's controller HOST:PORT (scara.v1.Controller)")->required();
+  app.add_option("--task", o.task, "the task to execute")->required();
+  app.add_option("--skill", o.skill, "the skill that moves between the goals")->required();
+  app.add_option("--calibration", o.calibration, "the stored camera calibration (default: \"default\")");
+  app.add_option("--cell", o.cell, "this cell's name in the execution report (default: the host name)");
+  app.add_option("--elbow", o.elbow, "elbow branch (default: the one the arm is on)")
+      ->check(CLI::IsMember({"left", "right"}));
+  app.add_option("--rate", o.rate_hz, "setpoint rate, Hz (default: the controller's)");
+  app.add_option("--gripper-dwell", o.gripper_dwell_s, "wait at each gripper event, s")->capture_default_str();
+  app.add_option("--ease", o.ease_s, "re-time each stretch between gripper events to start and end at rest over "
+                                     "this much of its plan time, s (0: off)")->capture_default_str();
+  app.add_option("--lookahead", o.lookahead_s, "motion kept buffered ahead in the controller, s")->capture_default_str();
+  app.add_option("--reconnect-timeout", o.reconnect_timeout_s, "give up resuming after a lost connection after, s")
+      ->capture_default_str();
+  app.add_option("--max-slowdown", o.max_slowdown, "refuse a plan needing more slow-down than this")
+      ->capture_default_str();
+  app.add_option("--dt", o.dt, "plan resolution, s")->capture_default_str();
+  app.add_flag("--reset", o.reset, "reset a controller found in HOLD, FAULT or ESTOP before starting");
+  app.add_flag("--json", o.json, "print the outcome as JSON");
+  app.add_flag("--dry-run", o.dry_run, "capture, plan and check; print what would be streamed; no motion");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 1;
+  }
+  try {
+    return Run(o);
+  } catch (const Interrupted&) {
+    std::fprintf(stderr, "robot-agent: interrupted before any motion\n");
+    return kExitInterrupted;
+  } catch (const skill::client::InputError& e) {
+    std::fprintf(stderr, "robot-agent: error: %s\n", e.what());
+    return kExitInput;
+  } catch (const PlanError& e) {
+    std::fprintf(stderr, "robot-agent: error: %s\n", e.what());
+    return kExitInput;
+  } catch (const skill::client::RpcError& e) {
+    if (g_interrupted && e.status().error_code() == grpc::StatusCode::CANCELLED) {
+      std::fprintf(stderr, "robot-agent: interrupted before any motion\n");
+      return kExitInterrupted;
+    }
+    std::fprintf(stderr, "robot-agent: skill server: %s\n", e.what());
+    const auto code = e.status().error_code();
+    return code == grpc::StatusCode::INVALID_ARGUMENT || code == grpc::StatusCode::NOT_FOUND ||
+                   code == grpc::StatusCode::FAILED_PRECONDITION
+               ? kExitInput
+               : kExitRpc;
+  } catch (const ControllerError& e) {
+    std::fprintf(stderr, "robot-agent: %s\n", e.what());
+    return kExitRpc;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "robot-agent: error: %s\n", e.what());
+    return kExitRpc;
+  }
+}

@@ -1,0 +1,98 @@
+// The whole product end to end, as the README's main job runs it (issue 5, acceptance 6): skill-demo starts the
+// real skill-server and scara-sim processes, learns the skill and the task through skillctl, and robot-agent
+// assembles the experiments; the simulator's truth judges every subtask. Kinematic mode for all six
+// experiments, physics (MuJoCo) for one, within the CI budget.
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "client/process.h"
+
+namespace skill {
+namespace {
+
+namespace fs = std::filesystem;
+
+fs::path TempDir(const std::string& name) {
+  const fs::path dir = fs::temp_directory_path() / ("skill_cell_demo_test_" + std::to_string(::getpid()) + "_" + name);
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  return dir;
+}
+
+std::string Tail(const fs::path& path) {
+  std::ifstream f(path);
+  std::string all((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  return all.size() > 3000 ? all.substr(all.size() - 3000) : all;
+}
+
+// Runs skill-demo with `args` into a fresh directory and returns its summary.json.
+nlohmann::json RunDemo(const std::string& name, std::vector<std::string> args, int* exit_code) {
+  const fs::path out = TempDir(name);
+  std::vector<std::string> argv = {std::string(SKILL_BINARY_DIR) + "/client/skill-demo", "--out", out.string()};
+  argv.insert(argv.end(), args.begin(), args.end());
+  *exit_code = client::RunToEnd(argv, out / "demo.out", out / "demo.err", std::chrono::seconds(900));
+  std::ifstream f(out / "summary.json");
+  EXPECT_TRUE(f.good()) << "no summary.json; stdout:\n" << Tail(out / "demo.out") << "\nstderr:\n" << Tail(out / "demo.err");
+  if (!f.good()) return nlohmann::json::object();
+  nlohmann::json summary = nlohmann::json::parse(f);
+  if (!::testing::Test::HasFailure() && *exit_code == 0) fs::remove_all(out);
+  else std::fprintf(stderr, "kept %s for inspection\n%s\n", out.c_str(), Tail(out / "demo.out").c_str());
+  return summary;
+}
+
+int CountSucceeded(const nlohmann::json& summary, int* total) {
+  int ok = 0;
+  *total = 0;
+  for (const auto& e : summary["experiments"]) {
+    for (const auto& s : e["subtasks"]) {
+      ++*total;
+      ok += s["success"].get<bool>() ? 1 : 0;
+      if (!s["success"].get<bool>()) {
+        ADD_FAILURE() << "experiment " << e["experiment"] << " subtask " << s["operation"] << ": "
+                      << s.value("reason", std::string("?"));
+      }
+    }
+  }
+  return ok;
+}
+
+TEST(CellDemoTest, KinematicModeAssemblesAllSixExperiments) {
+  int code = -1;
+  const nlohmann::json summary = RunDemo("kinematic", {"--mode", "kinematic", "--seed", "1", "--speed", "0"}, &code);
+  EXPECT_EQ(code, 0);
+  ASSERT_EQ(summary["experiments"].size(), 6u);
+  int total = 0;
+  EXPECT_EQ(CountSucceeded(summary, &total), 24);
+  EXPECT_EQ(total, 24);
+  EXPECT_DOUBLE_EQ(summary["success_rate"].get<double>(), 1.0);
+  // Similarity (eq. 13) against the skill's GMR reference: the first subtask starts where the demonstrations
+  // did (P_initial); the later ones start at P_final, where the previous withdraw ended, so their approach
+  // runs the other way from the demonstrated one and their similarity is lower (measured 0.42-0.60).
+  for (const auto& e : summary["experiments"]) {
+    for (const auto& s : e["subtasks"]) {
+      ASSERT_TRUE(s["similarity"].is_number());
+      const double similarity = s["similarity"].get<double>();
+      EXPECT_GT(similarity, s["operation"].get<int>() == 1 ? 0.7 : 0.3) << "experiment " << e["experiment"];
+      EXPECT_LE(similarity, 1.0);
+      EXPECT_GT(s["smoothness"].get<double>(), 0.0);
+    }
+  }
+}
+
+TEST(CellDemoTest, PhysicsModeAssemblesOneExperiment) {
+  int code = -1;
+  const nlohmann::json summary = RunDemo("physics", {"--mode", "physics", "--seed", "1", "--experiments", "3", "--speed", "2"}, &code);
+  EXPECT_EQ(code, 0);
+  ASSERT_EQ(summary["experiments"].size(), 1u);
+  int total = 0;
+  EXPECT_EQ(CountSucceeded(summary, &total), 4);
+  EXPECT_EQ(total, 4);
+}
+
+}  // namespace
+}  // namespace skill
