@@ -275,6 +275,10 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
         }
       }
     }
+    // The arm stopped because Z could not follow: the peg stuck on its way into the hole.
+    if (!seated && reason.rfind("FAULT_TRACKING: ", 0) == 0 && reason.find(": Z measured") != std::string::npos) {
+      reason = "jammed (" + reason + ")";
+    }
     if (!reason.empty()) sub["reason"] = reason;
     subtasks.push_back(sub);
   }
