@@ -34,7 +34,7 @@ struct ExecutionOptions {
   /// smoothstep (continuous acceleration); each ramp adds ease_s to the stretch. 0 turns it off.
   double ease_s = 0.3;
   /// A plan needing more slow-down than this is refused rather than slowed (it is not the learned motion).
-  double max_slowdown = 3.0;
+  double max_slowdown = 5.0;
   /// ScaleTimeToLimits brings speeds and accelerations within this fraction of the limits.
   double limit_fraction = 1.0;
   /// The move-to-start motion's speeds and accelerations stay within this fraction of the limits.

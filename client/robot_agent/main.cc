@@ -60,7 +60,7 @@ struct AgentOptions {
   double ease_s = 0.3;
   double lookahead_s = 0.5;
   double reconnect_timeout_s = 10.0;
-  double max_slowdown = 3.0;
+  double max_slowdown = 5.0;
   bool reset = false;
   bool json = false;
   bool dry_run = false;
