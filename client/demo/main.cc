@@ -64,6 +64,7 @@ struct Options {
   std::vector<int> experiments{1, 2, 3, 4, 5, 6};
   bool keep = false;
   int random = 0;
+  double limit_fraction = -1.0;  // robot-agent's --limit-fraction; < 0: 0.5 in physics, 1 in kinematic mode
 };
 
 // The directory the other programs are built in: this program lives in BIN/client/.
@@ -171,6 +172,23 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
                               const learning::SkillModel& skill, const learning::GoalLearningParams& params) {
   CheckInterrupted();
   const auto t0 = Clock::now();
+  // A previous scene's motion may still be braking (an agent that ended on a fault): stop, wait, reset.
+  for (int i = 0; i < 500; ++i) {
+    grpc::ClientContext ctx;
+    ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+    scara::v1::ControllerState st;
+    Check(controller_stub_->GetState(&ctx, scara::v1::GetStateRequest(), &st), "scara-sim: state");
+    if (st.mode() == scara::v1::MODE_IDLE && st.rate_scale() == 0.0) break;
+    grpc::ClientContext again;
+    again.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+    if (st.mode() == scara::v1::MODE_RUNNING) {
+      scara::v1::StopRequest stop;
+      controller_stub_->Stop(&again, stop, &st);
+    } else if (st.mode() != scara::v1::MODE_IDLE) {
+      controller_stub_->Reset(&again, scara::v1::ResetRequest(), &st);
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
   scara::v1::WorldState before;
   {
     grpc::ClientContext ctx;
@@ -195,11 +213,13 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
   // The agent: capture, plan, check, stream, report.
   const fs::path agent_out = logs_ / ("agent_" + label + ".json");
   const fs::path agent_err = logs_ / ("agent_" + label + ".err");
-  agent_ = std::make_unique<ChildProcess>(
-      std::vector<std::string>{(bin_ / "client/robot_agent/robot-agent").string(), "--server", server_address_,
-                               "--controller", sim_address_, "--task", kTask, "--skill", kSkill, "--token-file",
-                               (work_ / "cell.token").string(), "--cell", "sim-" + o_.mode, "--json"},
-      agent_out, agent_err);
+  // In physics the pegs are carried by friction alone: at the joints' full speeds a carried peg creeps along
+  // the pads by up to the clearance, so the cell runs its joints within half their limits there.
+  std::vector<std::string> agent_args = {(bin_ / "client/robot_agent/robot-agent").string(), "--server", server_address_,
+                                         "--controller", sim_address_, "--task", kTask, "--skill", kSkill,
+                                         "--token-file", (work_ / "cell.token").string(), "--cell", "sim-" + o_.mode,
+                                         "--json", "--limit-fraction", std::to_string(o_.limit_fraction)};
+  agent_ = std::make_unique<ChildProcess>(agent_args, agent_out, agent_err);
   int code = -1;
   while (!agent_->Poll(&code)) {
     if (g_interrupted || Seconds(t0, Clock::now()) > 600) {
@@ -474,7 +494,10 @@ int main(int argc, char** argv) {
                                       "scenes' seeds: 1000 * seed + k)")
       ->check(CLI::Range(0, 100000));
   app.add_flag("--keep", o.keep, "keep the temporary work directory (without --out)");
+  app.add_option("--limit-fraction", o.limit_fraction, "robot-agent's joint speed and acceleration fraction of the "
+                                                     "limits (default: 0.5 in physics, 1 in kinematic mode)");
   CLI11_PARSE(app, argc, argv);
+  if (o.limit_fraction < 0.0) o.limit_fraction = o.mode == "physics" ? 0.5 : 1.0;
   struct sigaction sa {};
   sa.sa_handler = OnSignal;
   sigaction(SIGINT, &sa, nullptr);

@@ -379,6 +379,16 @@ PreparedExecution PrepareExecution(const TaskPlan& plan, const JointState& measu
         worst_what = what;
       }
       joints = scaled.trajectory;
+    } else if (options.limit_fraction < 1.0) {
+      // Within the limits, but asked to stay within a fraction of them (a gentler carry).
+      const learning::TimeScaling scaled =
+          learning::ScaleTimeToLimits(joints, limits, options.limit_fraction, /*rest_at_ends=*/true);
+      scale = scaled.scale;
+      if (scale > out.slowdown) {
+        out.slowdown = scale;
+        worst_what = Num(100.0 * options.limit_fraction, 3) + "% of the limits";
+      }
+      joints = scaled.trajectory;
     }
     const JointTrajectory streamed = learning::ResampleToRate(joints, options.rate_hz);
     const double t0 = plan.tool.t(a);

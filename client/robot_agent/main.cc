@@ -61,6 +61,7 @@ struct AgentOptions {
   double lookahead_s = 0.5;
   double reconnect_timeout_s = 10.0;
   double max_slowdown = 5.0;
+  double limit_fraction = 1.0;
   bool reset = false;
   bool json = false;
   bool dry_run = false;
@@ -604,6 +605,7 @@ int Run(const AgentOptions& o) {
   eo.gripper_dwell_s = o.gripper_dwell_s;
   eo.ease_s = o.ease_s;
   eo.max_slowdown = o.max_slowdown;
+  eo.limit_fraction = o.limit_fraction;
   // The elbow: as given; else the arm's branch; with the arm stretched (J2 = 0 belongs to both) the first
   // branch, right then left, on which the whole plan passes.
   std::vector<learning::Elbow> elbows;
@@ -771,6 +773,11 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--max-slowdown", o.max_slowdown, "refuse a plan needing more slow-down than this")
       ->capture_default_str();
+  app.add_option("--limit-fraction", o.limit_fraction,
+                 "keep joint speeds and accelerations within this fraction of the limits (slowing the plan down "
+                 "where needed), in (0, 1]")
+      ->capture_default_str()
+      ->check(CLI::Range(0.01, 1.0));
   app.add_option("--dt", o.dt, "plan resolution, s")->capture_default_str();
   app.add_flag("--reset", o.reset, "reset a controller found in HOLD, FAULT or ESTOP before starting");
   app.add_flag("--json", o.json, "print the outcome as JSON");

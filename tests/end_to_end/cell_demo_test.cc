@@ -86,7 +86,7 @@ TEST(CellDemoTest, KinematicModeAssemblesAllSixExperiments) {
 
 TEST(CellDemoTest, PhysicsModeAssemblesOneExperiment) {
   int code = -1;
-  const nlohmann::json summary = RunDemo("physics", {"--mode", "physics", "--seed", "1", "--experiments", "3", "--speed", "2"}, &code);
+  const nlohmann::json summary = RunDemo("physics", {"--mode", "physics", "--seed", "1", "--experiments", "3", "--speed", "3"}, &code);
   EXPECT_EQ(code, 0);
   ASSERT_EQ(summary["experiments"].size(), 1u);
   int total = 0;
