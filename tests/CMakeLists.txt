@@ -13,8 +13,11 @@ function(skill_add_test_program name folder)
 endfunction()
 
 skill_add_test_program(learning_tests learning skill::learning skill::sim skill::proto_codec)
-skill_add_test_program(sim_tests sim skill::sim skill::scara_proto)
-add_dependencies(sim_tests scara-sim)
+# A streaming client for the test that SIGKILLs one mid-motion (a process of its own: gRPC does not survive fork).
+add_executable(scara-stream-probe tools/scara_stream_probe.cc)
+target_link_libraries(scara-stream-probe PRIVATE skill::scara_proto skill::options)
+skill_add_test_program(sim_tests sim skill::sim skill::scara_proto skill::client_process)
+add_dependencies(sim_tests scara-sim scara-stream-probe)
 skill_add_test_program(storage_tests storage skill::storage)
 skill_add_test_program(client_tests client skill::client_io skill::learning skill::sim skill::robot_agent_core)
 add_dependencies(client_tests skillctl)
