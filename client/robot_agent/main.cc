@@ -621,14 +621,32 @@ int Run(const AgentOptions& o) {
   const TaskPlan plan = TaskPlanFromProto(proto);
   PreparedExecution ex;
   std::vector<std::pair<learning::Elbow, PlanError>> refusals;
+  // The task's yaws are those of square objects and holes, folded modulo a quarter turn (the server's goal
+  // generalisation): the whole plan turned by a quarter turn grasps and seats the same. When the plan as given
+  // would take R out of its range, the turned ones are tried too, on each branch.
+  constexpr double kQuarter = 0.5 * 3.14159265358979323846;
+  bool prepared = false;
   for (learning::Elbow elbow : elbows) {
     eo.elbow = elbow;
-    try {
-      ex = PrepareExecution(plan, measured, eo);
+    for (int quarter : {0, 1, -1, 2, -2}) {
+      TaskPlan turned = plan;
+      turned.tool.pose.col(3).array() += quarter * kQuarter;
+      try {
+        ex = PrepareExecution(turned, measured, eo);
+        if (quarter != 0) {
+          std::fprintf(stderr, "robot-agent: the gripper works turned by %d deg (the same square grasp) to keep R "
+                               "within its range\n", quarter * 90);
+        }
+        prepared = true;
+        break;
+      } catch (const PlanError& e) {
+        if (quarter == 0) refusals.emplace_back(elbow, e);
+        if (quarter == 0 && std::string(e.what()).find(": R = ") == std::string::npos) break;  // not about R
+      }
+    }
+    if (prepared) {
       refusals.clear();
       break;
-    } catch (const PlanError& e) {
-      refusals.emplace_back(elbow, e);
     }
   }
   if (!refusals.empty()) {
