@@ -59,7 +59,7 @@ struct Options {
   std::string out;
   std::uint64_t seed = 1;
   std::string mode = "physics";
-  double speed = 1.0;
+  double speed = 3.0;  // scara-sim runs 3x faster than real time: 500 Hz control, headless
   std::string bin_dir;
   std::vector<int> experiments{1, 2, 3, 4, 5, 6};
   bool keep = false;
