@@ -8,7 +8,8 @@ target_link_libraries(skill_client_io PUBLIC skill::learning opencv_imgcodecs PR
 add_library(skill_client_rpc STATIC skill_client.cc)
 add_library(skill::client_rpc ALIAS skill_client_rpc)
 target_include_directories(skill_client_rpc PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(skill_client_rpc PUBLIC skill::service_proto skill::client_io PRIVATE skill::options)
+target_link_libraries(skill_client_rpc PUBLIC skill::service_proto skill::client_io PRIVATE skill::plan_codec
+                      skill::options)
 
 file(GLOB skillctl_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/skillctl/*.cc)
 add_executable(skillctl ${skillctl_sources})

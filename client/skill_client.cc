@@ -15,6 +15,8 @@
 #include <thread>
 
 #include "client/trajectory_io.h"
+#include "learning/error.h"
+#include "proto/codec/plan_codec.h"
 
 namespace skill::client {
 namespace {
@@ -208,5 +210,27 @@ std::shared_ptr<grpc::ClientContext> Session::Context(std::chrono::milliseconds 
 }
 
 bool Session::interrupted() const { return g_interrupted.load(); }
+
+v1::Plan ReadPlan(grpc::ClientReaderInterface<v1::PlanChunk>* reader) {
+  codec::PlanAssembler assembler;
+  std::string malformed;  // the stream's first fault; the call's own status goes first
+  v1::PlanChunk chunk;
+  while (reader->Read(&chunk)) {
+    if (!malformed.empty()) continue;
+    try {
+      assembler.Add(chunk);
+    } catch (const learning::LearningError& e) {
+      malformed = e.what();
+    }
+  }
+  CheckStatus(reader->Finish());
+  try {
+    if (!malformed.empty()) throw learning::LearningError(malformed);
+    return assembler.Finish();
+  } catch (const learning::LearningError& e) {
+    CheckStatus(grpc::Status(grpc::StatusCode::DATA_LOSS, e.what()));
+  }
+  return {};
+}
 
 }  // namespace skill::client

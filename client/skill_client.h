@@ -71,6 +71,12 @@ class RpcError : public std::runtime_error {
 /// Throws RpcError unless `status` is OK.
 void CheckStatus(const grpc::Status& status);
 
+/// Reads a whole PlanTask stream into one plan: the header, then the points in order (proto/codec/plan_codec.h
+/// knows the points' wire format; their r is the absolute tool yaw). Throws RpcError with the call's status if
+/// it failed, or DATA_LOSS if the stream is malformed (no header, points before it, columns of different
+/// lengths, another number of points than announced, points outside the header's segments).
+v1::Plan ReadPlan(grpc::ClientReaderInterface<v1::PlanChunk>* reader);
+
 /// One client's connection to the server: the stub, and a fresh context per call carrying the token and a
 /// deadline. While a Session lives, SIGINT and SIGTERM cancel the call in flight (the latest context made by
 /// Context()) instead of killing the process; the call then fails with CANCELLED and interrupted() is true.

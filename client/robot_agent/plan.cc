@@ -4,11 +4,6 @@
 #include <cmath>
 #include <sstream>
 
-#include "client/skill_client.h"
-#include "learning/error.h"
-#include "proto/codec/plan_codec.h"
-#include "learning/error.h"
-#include "proto/codec/plan_codec.h"
 
 namespace skill::robot_agent {
 namespace {
@@ -23,30 +18,6 @@ std::string Num(double v) {
 }
 
 }  // namespace
-
-v1::Plan ReadPlan(grpc::ClientReaderInterface<v1::PlanChunk>* reader) {
-  // Today's wire format: column chunks with the header's segments (proto/codec/plan_codec.h); the points'
-  // r is the absolute tool yaw, as the execution reads it.
-  codec::PlanAssembler assembler;
-  std::string malformed;  // the stream's first fault; the call's own status goes first
-  v1::PlanChunk chunk;
-  while (reader->Read(&chunk)) {
-    if (!malformed.empty()) continue;
-    try {
-      assembler.Add(chunk);
-    } catch (const learning::LearningError& e) {
-      malformed = e.what();
-    }
-  }
-  client::CheckStatus(reader->Finish());
-  try {
-    if (!malformed.empty()) throw learning::LearningError(malformed);
-    return assembler.Finish();
-  } catch (const learning::LearningError& e) {
-    client::CheckStatus(grpc::Status(grpc::StatusCode::DATA_LOSS, e.what()));
-  }
-  return {};
-}
 
 const char* GripperCommandName(GripperCommand command) {
   switch (command) {

@@ -9,6 +9,7 @@
 
 #include <grpcpp/support/sync_stream.h>
 
+#include "client/skill_client.h"
 #include "learning/scara.h"
 #include "skill/v1/service.pb.h"
 
@@ -26,12 +27,8 @@ class PlanError : public std::runtime_error {
   std::vector<std::string> details_;
 };
 
-/// Reads a whole PlanTask stream: the header, then the points in order. The returned plan's points carry the
-/// absolute tool yaw (base frame, rad) in `r`; if the server's wire format of the points changes, this is the
-/// function to adapt. Throws client::RpcError (client/skill_client.h) with the call's status if it failed, or
-/// DATA_LOSS if the stream is malformed (no header, points before it, columns of different lengths, another
-/// number of points than announced, points outside the header's segments).
-v1::Plan ReadPlan(grpc::ClientReaderInterface<v1::PlanChunk>* reader);
+/// Reads a whole PlanTask stream (client/skill_client.h; skillctl's plan reads it the same way).
+using client::ReadPlan;
 
 /// A gripper command at a plan point.
 enum class GripperCommand { kNone, kOpen, kClose };

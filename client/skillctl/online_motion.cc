@@ -223,25 +223,7 @@ int RunPlan(Client& c, const PlanOptions& o) {
   }
   auto ctx = c.Call();
   auto reader = c.stub().PlanTask(ctx.get(), req);
-  codec::PlanAssembler assembler;
-  std::string malformed;  // the first fault of the stream; the call's own status goes first
-  v1::PlanChunk chunk;
-  while (reader->Read(&chunk)) {
-    if (!malformed.empty()) continue;
-    try {
-      assembler.Add(chunk);
-    } catch (const learning::LearningError& e) {
-      malformed = e.what();
-    }
-  }
-  client::CheckStatus(reader->Finish());
-  v1::Plan plan;
-  try {
-    if (!malformed.empty()) throw learning::LearningError(malformed);
-    plan = assembler.Finish();
-  } catch (const learning::LearningError& e) {
-    client::CheckStatus(grpc::Status(grpc::StatusCode::DATA_LOSS, e.what()));
-  }
+  const v1::Plan plan = client::ReadPlan(reader.get());
 
   if (o.json) {
     PrintJson(plan);
