@@ -38,6 +38,7 @@ struct PegStatus {
   double yaw = 0.0;                                       ///< rad
   int in_hole = -1;   ///< the hole it is seated in (resting on the hole floor, inside the hole), or -1
   bool held = false;  ///< between the gripper's closed fingers
+  double tilt_rad = 0.0;  ///< the angle between its axis and the vertical, rad (0: upright)
 };
 
 /// The world under the controller.

@@ -662,6 +662,7 @@ class PhysicsWorld final : public CellWorld {
     s.top_centre = Eigen::Vector3d(pos[0] + r[2] * half_h, pos[1] + r[5] * half_h, pos[2] + r[8] * half_h);
     s.yaw = WrapAngle(std::atan2(r[3], r[0]));
     s.held = peg_pads_[p] == 3;
+    s.tilt_rad = std::acos(std::clamp(static_cast<double>(r[8]), -1.0, 1.0));
     const double bottom_z = pos[2] - r[8] * half_h;
     const bool upright = r[8] > std::cos(kSeatedTilt_rad);
     const bool on_floor = std::abs(bottom_z - g.hole_floor_z()) <= kSeatedFloorTolerance_m;

@@ -3,7 +3,7 @@
 // cell's numbers (sim/cell.h) whenever a scene is loaded.
 //
 // The arm is driven as a real one would be: every joint has a PD loop with velocity and inertial feed-forward
-// and gravity compensation, run at the physics rate (1 kHz by default). Within Step's period the position
+// and gravity compensation, run at the physics rate (2 kHz by default). Within Step's period the position
 // target ramps from the previous setpoint to the new one (a servo drive's fine interpolation) while the
 // commanded velocity, and the acceleration estimated from consecutive velocities, are held. The gripper is a position servo on the finger gap with a dead time and
 // a bounded squeeze, so a peg is carried by friction alone (no welds, no attachment) and falls out when the
@@ -22,8 +22,9 @@ namespace skill::sim {
 /// The physics world's numerical choices. The arm's masses and rotor inertias are fixed assumptions of a
 /// ~2 kg desktop SCARA (see physics_world.cc); the gains follow from them and the bandwidth asked for here.
 struct PhysicsParams {
-  /// The MuJoCo step, s. Step(dt) runs round(dt / timestep_s) of them (at least one).
-  double timestep_s = 0.001;
+  /// The MuJoCo step, s. Step(dt) runs round(dt / timestep_s) of them (at least one); the PD loops run at
+  /// this rate (2 kHz).
+  double timestep_s = 0.0005;
   /// Natural frequency of every arm joint's PD loop, Hz, at the arm's stretched pose (where J1's inertia is
   /// largest; elsewhere the loops are stiffer relative to the inertia and more damped).
   double arm_bandwidth_hz = 25.0;
@@ -39,8 +40,11 @@ struct PhysicsParams {
   double pad_friction = 1.0;
   /// Coulomb friction of the pegs, the table and the base among each other.
   double peg_friction = 0.5;
-  /// Contact stiffness as MuJoCo's solref time constant, s (critically damped); >= 2 timestep_s.
-  double contact_time_constant_s = 0.004;
+  /// Contact stiffness as MuJoCo's solref time constant, s (critically damped); >= 2 timestep_s. Soft contacts
+  /// let a carried peg walk along the pads while the arm swings (~0.9 mm over a long transport at 0.004 s,
+  /// ~0.1 mm at 0.001 s with the 0.5 ms step, measured on random scene 1001); half the 2 mm clearance is all a
+  /// place can spare.
+  double contact_time_constant_s = 0.001;
 
   /// Throws LearningError naming the field unless every value is finite and positive, the damping ratio and
   /// the efforts included, and contact_time_constant_s >= 2 timestep_s.

@@ -64,6 +64,7 @@ struct Options {
   std::vector<int> experiments{1, 2, 3, 4, 5, 6};
   bool keep = false;
   int random = 0;
+  int random_first = 0;  // the first random scene's k
   double limit_fraction = -1.0;  // robot-agent's --limit-fraction; < 0: 0.5 in physics, 1 in kinematic mode
 };
 
@@ -213,8 +214,8 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
   // The agent: capture, plan, check, stream, report.
   const fs::path agent_out = logs_ / ("agent_" + label + ".json");
   const fs::path agent_err = logs_ / ("agent_" + label + ".err");
-  // In physics the pegs are carried by friction alone: at the joints' full speeds a carried peg creeps along
-  // the pads by up to the clearance, so the cell runs its joints within half their limits there.
+  // In physics the pegs are carried by friction alone and must arrive within half the clearance of where they
+  // were grasped: the cell runs its joints within half their limits there (--limit-fraction).
   std::vector<std::string> agent_args = {(bin_ / "client/robot_agent/robot-agent").string(), "--server", server_address_,
                                          "--controller", sim_address_, "--task", kTask, "--skill", kSkill,
                                          "--token-file", (work_ / "cell.token").string(), "--cell", "sim-" + o_.mode,
@@ -289,7 +290,8 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
       for (const scara::v1::PegTruth& peg : after.pegs()) {
         if (static_cast<int>(peg.peg()) == i) {
           char b[160];
-          std::snprintf(b, sizeof b, "jammed or dropped: peg top at (%.4f, %.4f, %.4f)%s", peg.x(), peg.y(), peg.z(),
+          std::snprintf(b, sizeof b, "jammed or dropped: peg top at (%.4f, %.4f, %.4f), tilted %.1f deg%s", peg.x(),
+                        peg.y(), peg.z(), peg.tilt_rad() * 180.0 / 3.14159265358979323846,
                         peg.held() ? ", still held" : "");
           reason = b;
         }
@@ -298,6 +300,15 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
     // The arm stopped because Z could not follow: the peg stuck on its way into the hole.
     if (!seated && reason.rfind("FAULT_TRACKING: ", 0) == 0 && reason.find(": Z measured") != std::string::npos) {
       reason = "jammed (" + reason + ")";
+    }
+    if (!seated && reason.rfind("jammed (", 0) == 0) {  // where the peg ended, for the report
+      for (const scara::v1::PegTruth& peg : after.pegs()) {
+        if (static_cast<int>(peg.peg()) != i) continue;
+        char b[200];
+        std::snprintf(b, sizeof b, "; peg top at (%.4f, %.4f, %.4f), tilted %.1f deg%s", peg.x(), peg.y(), peg.z(),
+                      peg.tilt_rad() * 180.0 / 3.14159265358979323846, peg.held() ? ", still held" : "");
+        reason += b;
+      }
     }
     if (!reason.empty()) sub["reason"] = reason;
     subtasks.push_back(sub);
@@ -400,7 +411,7 @@ int Demo::Run() {
   };
   if (o_.random > 0) {
     nlohmann::json scenes = nlohmann::json::array();
-    for (int k = 0; k < o_.random; ++k) {
+    for (int k = o_.random_first; k < o_.random_first + o_.random; ++k) {
       scara::v1::LoadScenarioRequest load;
       load.set_random_seed(o_.seed * 1000 + static_cast<std::uint64_t>(k));
       char label[32];
@@ -493,6 +504,10 @@ int main(int argc, char** argv) {
   app.add_option("--random", o.random, "instead of the six experiments, this many seeded random scenes (the "
                                       "scenes' seeds: 1000 * seed + k)")
       ->check(CLI::Range(0, 100000));
+  app.add_option("--random-first", o.random_first, "the first random scene's k (to rerun scene k alone: --random 1 "
+                                                  "--random-first k)")
+      ->check(CLI::Range(0, 999))
+      ->capture_default_str();
   app.add_flag("--keep", o.keep, "keep the temporary work directory (without --out)");
   app.add_option("--limit-fraction", o.limit_fraction, "robot-agent's joint speed and acceleration fraction of the "
                                                      "limits (default: 0.5 in physics, 1 in kinematic mode)");

@@ -513,6 +513,7 @@ void FillWorld(const Controller& controller, v1::WorldState* out) {
       t->set_yaw(p.yaw);
       t->set_in_hole(p.in_hole);
       t->set_held(p.held);
+      t->set_tilt_rad(p.tilt_rad);
     }
     out->set_base_x(scene.base.x);
     out->set_base_y(scene.base.y);

@@ -26,13 +26,13 @@ constexpr double kPi = 3.14159265358979323846;
 constexpr double kDeg = kPi / 180.0;
 constexpr double kControlPeriod = 0.002;  // 500 Hz, as the controller steps the world
 constexpr double kApproachZ = 0.12;
-// How far a carried peg may creep along the pads over a transport at the arm's full joint speeds (measured up
-// to ~1.5 mm at J1 180 deg/s over 0.3-0.4 m; it shrinks in proportion to the speed). Half the 2 mm clearance
-// would be the bar for a place that aligns the tool, not the peg, within the clearance.
-constexpr double kMaxSlip = 0.002;
-// The transport runs at half the joint speed limits: at full speed the creep reaches ~2 mm (see kMaxSlip), as
-// much as the clearance, and some places jam.
-constexpr double kTransportSlowdown = 2.0;
+// How far a carried peg may creep along the pads over a transport at the arm's full joint speeds: up to 0.36 mm
+// over these scripts with the default stiff contacts (PhysicsParams::contact_time_constant_s; ~1.5-2 mm with
+// the softer 0.004 s contacts of before, as much as the 2 mm clearance). Half the clearance would be the bar
+// for a place that aligns the tool, not the peg, within the clearance.
+constexpr double kMaxSlip = 0.0005;
+// The transport runs at the joints' full speed and acceleration limits.
+constexpr double kTransportSlowdown = 1.0;
 
 double MinimumJerk(double s) { return s * s * s * (10.0 + s * (-15.0 + 6.0 * s)); }
 double MinimumJerkRate(double s) { return 30.0 * s * s * (1.0 - s) * (1.0 - s); }
@@ -304,7 +304,7 @@ TEST(PhysicsWorld, RefusesWhatItCannotLoad) {
   nan.r = std::nan("");
   ExpectThrowNaming([&] { world->Step(nan, JointState{}, false, kControlPeriod); }, "commanded R");
   PhysicsParams params;
-  params.contact_time_constant_s = 0.001;
+  params.contact_time_constant_s = 0.0009;  // below 2 steps of 0.5 ms
   ExpectThrowNaming([&] { MakePhysicsWorld(limits, {}, params); }, "contact_time_constant_s");
   params = PhysicsParams{};
   params.grip_force_n = -1.0;
