@@ -76,9 +76,9 @@ class CellWorld {
   /// The arm itself is not rendered.
   virtual CellScene scene() const = 0;
 
-  /// Collisions of the arm or the gripper with the cell (the table, the base, a peg it does not hold) since
-  /// Load, and a description of the last one ("finger hit the base at (0.251, 0.118, 0.029)"); a controller
-  /// faults on a new one.
+  /// Collisions of the arm or the gripper with the cell (the table, the base, a peg it neither holds nor is
+  /// letting go of while the fingers open) since Load, and a description of the last one ("finger hit the base
+  /// at (0.251, 0.118, 0.029)"); a controller faults on a new one.
   virtual std::uint64_t collisions() const = 0;
   virtual std::string last_collision() const = 0;
 };

@@ -319,6 +319,7 @@ class PhysicsWorld final : public CellWorld {
     close_command_ = false;
     servo_close_ = false;
     servo_pending_ = false;
+    released_peg_ = -1;
     servo_switch_time_ = 0.0;
     servo_gap_ = gripper_.open_width_m;
     servo_rate_ = 0.0;
@@ -545,6 +546,12 @@ class PhysicsWorld final : public CellWorld {
   // The servo moves its gap target at its speed once the dead time since the command has passed.
   void UpdateServo() {
     if (servo_pending_ && data_->time >= servo_switch_time_) {
+      if (servo_close_ && !close_command_) {  // opening: the peg held now is being let go
+        released_peg_ = -1;
+        for (int p = 0; p < kPegCount; ++p) {
+          if (peg_pads_[p] == 3) released_peg_ = p;
+        }
+      }
       servo_close_ = close_command_;
       servo_pending_ = false;
     }
@@ -630,6 +637,12 @@ class PhysicsWorld final : public CellWorld {
           const double along_closing =
               std::abs(contact.frame[0] * tool[0] + contact.frame[1] * tool[3] + contact.frame[2] * tool[6]);
           if (close_command_ && IsPad(arm.part) && along_closing > kGraspNormalCos) continue;  // the grasp
+          // The release: a pad parting from the peg it let go touches it again while the fingers open (the
+          // peg settles in its hole's clearance).
+          if (IsPad(arm.part) && other.peg == released_peg_ && !servo_close_ &&
+              gripper_opening() < gripper_.open_width_m - kGapReached_m) {
+            continue;
+          }
         }
         ++collisions_;
         std::ostringstream what;
@@ -698,6 +711,7 @@ class PhysicsWorld final : public CellWorld {
   bool close_command_ = false;   // as last commanded
   bool servo_close_ = false;     // as the servo executes it
   bool servo_pending_ = false;   // close_command_ reaches the servo at servo_switch_time_
+  int released_peg_ = -1;        // the peg held when the servo last began to open, or -1
   double servo_switch_time_ = 0.0;
   double servo_gap_ = 0.0;       // the servo's gap target, m
   double servo_rate_ = 0.0;      // its rate, m/s
