@@ -65,6 +65,8 @@ struct Options {
   bool keep = false;
   int random = 0;
   int random_first = 0;  // the first random scene's k
+  std::string recover;    // robot-agent's --recover, if given
+  int collide_when_held = -1;  // for the test of recovery: inject a collision when this peg is first held
   double limit_fraction = -1.0;  // robot-agent's --limit-fraction; < 0: 0.5 in physics, 1 in kinematic mode
 };
 
@@ -220,9 +222,32 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
                                          "--controller", sim_address_, "--task", kTask, "--skill", kSkill,
                                          "--token-file", (work_ / "cell.token").string(), "--cell", "sim-" + o_.mode,
                                          "--json", "--limit-fraction", std::to_string(o_.limit_fraction)};
+  if (!o_.recover.empty()) {
+    agent_args.push_back("--recover");
+    agent_args.push_back(o_.recover);
+  }
   agent_ = std::make_unique<ChildProcess>(agent_args, agent_out, agent_err);
   int code = -1;
+  bool injected = o_.collide_when_held < 0;
   while (!agent_->Poll(&code)) {
+    if (!injected) {  // the test of recovery: an obstacle hits the arm as soon as it holds that peg
+      grpc::ClientContext ctx;
+      ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(5));
+      scara::v1::WorldState world;
+      if (scenario_stub_->GetWorld(&ctx, scara::v1::GetWorldRequest(), &world).ok()) {
+        for (const scara::v1::PegTruth& peg : world.pegs()) {
+          if (static_cast<int>(peg.peg()) != o_.collide_when_held || !peg.held()) continue;
+          grpc::ClientContext inject;
+          inject.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(5));
+          scara::v1::InjectFaultRequest fault;
+          fault.set_collision(true);
+          scara::v1::InjectFaultResponse none;
+          Check(scenario_stub_->InjectFault(&inject, fault, &none), "scara-sim: inject a collision");
+          std::printf("    (a collision injected while peg %d was held)\n", o_.collide_when_held);
+          injected = true;
+        }
+      }
+    }
     if (g_interrupted || Seconds(t0, Clock::now()) > 600) {
       agent_->Stop();  // SIGTERM: the agent stops the arm in a controlled way and reports ABORTED
       throw std::runtime_error(g_interrupted ? "interrupted" : "robot-agent ran over 10 minutes");
@@ -511,6 +536,11 @@ int main(int argc, char** argv) {
   app.add_flag("--keep", o.keep, "keep the temporary work directory (without --out)");
   app.add_option("--limit-fraction", o.limit_fraction, "robot-agent's joint speed and acceleration fraction of the "
                                                      "limits (default: 0.5 in physics, 1 in kinematic mode)");
+  app.add_option("--recover", o.recover, "robot-agent's --recover (none, jams or faults; default: the agent's, jams)")
+      ->check(CLI::IsMember({"none", "jams", "faults"}));
+  app.add_option("--collide-when-held", o.collide_when_held, "for tests: make an obstacle hit the arm as soon as it "
+                                                             "holds this peg (0..3), in every scene")
+      ->check(CLI::Range(0, 3));
   CLI11_PARSE(app, argc, argv);
   if (o.limit_fraction < 0.0) o.limit_fraction = o.mode == "physics" ? 0.5 : 1.0;
   struct sigaction sa {};

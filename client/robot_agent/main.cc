@@ -65,6 +65,7 @@ struct AgentOptions {
   bool reset = false;
   bool json = false;
   bool dry_run = false;
+  std::string recover = "jams";  // "none", "jams", "faults"
 };
 
 // ---- signals: a sigwait thread, no RPCs in a handler ----------------------------------------------------------
@@ -442,11 +443,13 @@ v1::Outcome ToProto(Outcome o) {
 }
 
 struct RunSummary {
-  std::string plan_id;
+  std::string plan_id;             // the (first) plan's id
+  std::vector<std::string> plans;  // every plan executed: the first, then one per recovery
   std::vector<OperationResult> operations;
   double lateness_p99_ms = 0.0;
   double slowdown = 1.0;
   std::uint64_t rewinds = 0, resumes = 0;
+  int recoveries = 0;
 };
 
 void Print(const RunSummary& s, bool json) {
@@ -462,6 +465,8 @@ void Print(const RunSummary& s, bool json) {
     j["slowdown"] = s.slowdown;
     j["rewinds"] = s.rewinds;
     j["resumes"] = s.resumes;
+    j["plans"] = s.plans;
+    j["recoveries"] = s.recoveries;
     std::printf("%s\n", j.dump(2).c_str());
     return;
   }
@@ -470,8 +475,9 @@ void Print(const RunSummary& s, bool json) {
     std::printf("  operation %d: %-9s %6.2f s%s%s\n", r.operation, OutcomeName(r.outcome), r.seconds,
                 r.reason.empty() ? "" : "  ", r.reason.c_str());
   }
-  std::printf("  setpoint lateness p99 %.3f ms, slowdown %.2fx, %llu rewinds, %llu resumes\n", s.lateness_p99_ms,
-              s.slowdown, static_cast<unsigned long long>(s.rewinds), static_cast<unsigned long long>(s.resumes));
+  std::printf("  setpoint lateness p99 %.3f ms, slowdown %.2fx, %llu rewinds, %llu resumes, %d recoveries\n",
+              s.lateness_p99_ms, s.slowdown, static_cast<unsigned long long>(s.rewinds),
+              static_cast<unsigned long long>(s.resumes), s.recoveries);
 }
 
 int ExitCode(const std::vector<OperationResult>& ops) {
@@ -516,62 +522,123 @@ bool Report(v1::SkillService::Stub& server, const client::Connection& c, const s
 
 // ---- the run ----------------------------------------------------------------------------------------------------------
 
-int Run(const AgentOptions& o) {
-  const client::Connection connection = client::ResolveConnection(o.server);
-  if (o.controller.find(':') == std::string::npos) {
-    throw client::InputError("--controller: '" + o.controller + "' has no port, expected HOST:PORT");
-  }
-  auto server = v1::SkillService::NewStub(client::CreateChannel(connection));
-  auto ctl = sv1::Controller::NewStub(grpc::CreateChannel(o.controller, grpc::InsecureChannelCredentials()));
-  std::string cell = o.cell;
-  if (cell.empty()) {
-    char host[256] = {};
-    cell = ::gethostname(host, sizeof host - 1) == 0 ? host : "cell";
-  }
+// What every round of a run shares: the connections and the controller's rate.
+struct Env {
+  client::Connection connection;
+  std::unique_ptr<v1::SkillService::Stub> server;
+  std::unique_ptr<sv1::Controller::Stub> ctl;
+  std::string cell;
+  double rate = 0.0;
+};
 
-  // The controller first: it must be ready before anything is planned.
-  sv1::ControllerState state = GetState(*ctl);
-  if (state.mode() != sv1::MODE_IDLE) {
-    if (!o.reset) {
-      throw ControllerError("the controller is in " + ModeText(state) + ", not MODE_IDLE: give --reset to reset it");
-    }
-    sv1::ControllerState after;
-    auto ctx = ControllerCall(std::chrono::seconds(5));
-    CheckController(ctl->Reset(ctx.get(), sv1::ResetRequest(), &after), "Reset");
-    state = GetState(*ctl);
-  }
-  const double rate = o.rate_hz > 0.0 ? o.rate_hz : state.rate_hz();
-  if (!(rate > 0.0)) throw ControllerError("the controller reports no control rate (rate_hz " + std::to_string(state.rate_hz()) + ")");
-  if (!o.dry_run && std::abs(rate - state.rate_hz()) > 1e-9) {
-    throw client::InputError("--rate " + std::to_string(rate) + " Hz: the controller runs at " +
-                             std::to_string(state.rate_hz()) + " Hz and refuses setpoints at another period");
-  }
+// What one round (capture, plan, check, stream, report) did.
+struct RoundResult {
+  RunSummary summary;  // its plan and its operations, in the task's numbering
+  int code = kExitOk;  // the round's exit code
+  bool dry_run = false;
+  MotionEnd end = MotionEnd::kCompleted;
+  sv1::FaultCode fault = sv1::FAULT_NONE;  // the controller's fault, when the motion ended in one
+  learning::Elbow elbow = learning::Elbow::kLeft;
+  std::vector<int> not_attempted;  // task operations the fault left unattempted
+};
 
+// The fault kinds `--recover` goes on after: "jams" a tracking fault (a peg stuck in a hole's mouth, the arm
+// unable to follow), "faults" every fault but an e-stop; "none" stops at the first.
+bool Recoverable(const std::string& recover, sv1::FaultCode fault) {
+  if (recover == "jams") return fault == sv1::FAULT_TRACKING;
+  if (recover == "faults") return fault != sv1::FAULT_NONE;
+  return false;
+}
+
+// One round. `only` empty: every operation, its goals found in a new capture by PlanTask; otherwise just
+// these task operations, their goals found in a new capture (GeneralizeGoals) and planned as explicit goals.
+RoundResult RunRound(const AgentOptions& o, Env& env, const std::vector<int>& only) {
+  RoundResult round;
+  sv1::ControllerState state = GetState(*env.ctl);
+  const double rate = env.rate;
   // 1. Capture.
   sv1::CaptureResponse image;
   {
     auto ctx = ControllerCall(std::chrono::seconds(10));
-    CheckController(ctl->Capture(ctx.get(), sv1::CaptureRequest(), &image), "Capture");
+    CheckController(env.ctl->Capture(ctx.get(), sv1::CaptureRequest(), &image), "Capture");
   }
   // 2. Plan.
   v1::PlanTaskRequest req;
   req.set_task(o.task);
   req.set_skill(o.skill);
   req.set_calibration(o.calibration);
-  req.set_image(image.png());
   req.set_dt(o.dt);
   req.set_store(!o.dry_run);
-  req.set_skip_unfound(true);
+  std::vector<int> task_operation;  // explicit plans: the task's number of the plan's operation k + 1
+  std::vector<OperationResult> unfound;  // task numbering
+  if (only.empty()) {
+    req.set_image(image.png());
+    req.set_skip_unfound(true);
+  } else {
+    v1::GeneralizeGoalsRequest greq;
+    greq.set_task(o.task);
+    greq.set_calibration(o.calibration);
+    greq.set_image(image.png());
+    v1::GeneralizedGoals goals;
+    {
+      auto ctx = ServerCall(env.connection, std::chrono::minutes(2));
+      const grpc::Status status = env.server->GeneralizeGoals(ctx.get(), greq, &goals);
+      if (!status.ok()) throw client::RpcError(status);
+    }
+    for (int op : only) {
+      const v1::OperationGoals* g = nullptr;
+      for (const v1::OperationGoals& candidate : goals.operations()) {
+        if (static_cast<int>(candidate.operation()) == op) g = &candidate;
+      }
+      if (g == nullptr || !g->pick().found() || !g->place().found()) {
+        const std::string why = g == nullptr ? "the task has no such operation"
+                                : !g->pick().found() ? "pick not found: " + g->pick().rejection()
+                                                     : "place not found: " + g->place().rejection();
+        unfound.push_back(OperationResult{op, Outcome::kSkipped, "match rejected after recovery: " + why, 0.0});
+        continue;
+      }
+      v1::ExplicitGoal* e = req.mutable_explicit_goals()->add_operations();
+      *e->mutable_pick() = g->pick().point();
+      *e->mutable_place() = g->place().point();
+      const double pick_yaw = std::isfinite(g->pick_yaw_rad()) ? g->pick_yaw_rad() : 0.0;
+      e->set_pick_yaw_rad(pick_yaw);
+      e->set_gripper_rotation_rad(std::isfinite(g->place_yaw_rad()) ? g->place_yaw_rad() - pick_yaw
+                                                                    : g->gripper_rotation_rad());
+      task_operation.push_back(op);
+    }
+  }
+  // The task's number of the plan's operation `k` (1-based).
+  const auto to_task = [&](int k) {
+    return task_operation.empty() || k < 1 || k > static_cast<int>(task_operation.size()) ? k : task_operation[k - 1];
+  };
+  // Reports `ops` (the plan's numbering) with the operations not found, sets the round's operations in the
+  // task's numbering and its code.
+  std::vector<OperationResult> skipped;  // the plan's numbering
+  auto finish = [&](std::vector<OperationResult> ops, int code_if_ok) {
+    ops.insert(ops.end(), skipped.begin(), skipped.end());
+    std::sort(ops.begin(), ops.end(), [](const OperationResult& a, const OperationResult& b) {
+      return a.operation < b.operation;
+    });
+    round.summary.operations = ops;
+    const bool reported = o.dry_run || ops.empty() || Report(*env.server, env.connection, env.cell, round.summary);
+    for (OperationResult& r : round.summary.operations) r.operation = to_task(r.operation);
+    round.summary.operations.insert(round.summary.operations.end(), unfound.begin(), unfound.end());
+    const int code = code_if_ok != kExitOk ? code_if_ok : ExitCode(round.summary.operations);
+    round.code = code == kExitOk && !reported ? kExitRpc : code;
+    return round;
+  };
+  if (!only.empty() && task_operation.empty()) {
+    std::fprintf(stderr, "robot-agent: nothing left to execute: no remaining operation's goals were found\n");
+    return finish({}, kExitOk);
+  }
   v1::Plan proto;
   {
-    auto ctx = ServerCall(connection, std::chrono::minutes(2));
-    auto reader = server->PlanTask(ctx.get(), req);
+    auto ctx = ServerCall(env.connection, std::chrono::minutes(2));
+    auto reader = env.server->PlanTask(ctx.get(), req);
     proto = ReadPlan(reader.get());
   }
   ThrowIfInterrupted();
-  RunSummary summary;
-  summary.plan_id = proto.id();
-  std::vector<OperationResult> skipped;
+  round.summary.plan_id = proto.id();
   for (const v1::OperationGoals& g : proto.goals().operations()) {
     if (g.pick().found() && g.place().found()) continue;
     OperationResult r;
@@ -581,24 +648,13 @@ int Run(const AgentOptions& o) {
                (g.pick().found() ? g.place().rejection() : g.pick().rejection());
     skipped.push_back(r);
   }
-  auto finish = [&](std::vector<OperationResult> ops, int code_if_ok) {
-    ops.insert(ops.end(), skipped.begin(), skipped.end());
-    std::sort(ops.begin(), ops.end(), [](const OperationResult& a, const OperationResult& b) {
-      return a.operation < b.operation;
-    });
-    summary.operations = ops;
-    const bool reported = o.dry_run || Report(*server, connection, cell, summary);
-    Print(summary, o.json);
-    const int code = code_if_ok != kExitOk ? code_if_ok : ExitCode(summary.operations);
-    return code == kExitOk && !reported ? kExitRpc : code;
-  };
   if (proto.points_size() == 0) {
     std::fprintf(stderr, "robot-agent: nothing to execute: every operation's goals were rejected\n");
     return finish({}, kExitFailed);
   }
 
   // 3. Check, before any motion, against the arm's state now.
-  state = GetState(*ctl);
+  state = GetState(*env.ctl);
   const learning::JointState measured = FromJoints(state.measured_position());
   ExecutionOptions eo;
   eo.rate_hz = rate;
@@ -649,6 +705,7 @@ int Run(const AgentOptions& o) {
       break;
     }
   }
+  round.elbow = eo.elbow;
   if (!refusals.empty()) {
     std::string reason;
     for (const auto& [elbow, e] : refusals) {
@@ -664,12 +721,13 @@ int Run(const AgentOptions& o) {
       refused.push_back(OperationResult{op, Outcome::kFailed, "plan refused before motion: " + reason, 0.0});
     }
     finish(refused, kExitInput);
-    return kExitInput;
+    return round;
   }
-  summary.slowdown = ex.slowdown;
+  round.summary.slowdown = ex.slowdown;
   if (!ex.slowdown_note.empty()) std::fprintf(stderr, "robot-agent: %s\n", ex.slowdown_note.c_str());
 
   if (o.dry_run) {
+    round.dry_run = true;
     nlohmann::json j;
     j["plan_id"] = plan.id;
     j["rate_hz"] = rate;
@@ -705,29 +763,28 @@ int Run(const AgentOptions& o) {
       }
       for (const OperationResult& r : skipped) std::printf("  operation %d: SKIPPED %s\n", r.operation, r.reason.c_str());
     }
-    return kExitOk;
+    round.code = kExitOk;
+    return round;
   }
 
   // 4. Stream: the move to the start, then the task.
-  std::vector<OperationResult> results;
   auto not_run = [&](Outcome outcome, const std::string& reason) {
     std::vector<OperationResult> ops;
     for (const OperationSpan& s : ex.operations) ops.push_back(OperationResult{s.operation, outcome, reason, 0.0});
     return ops;
   };
   if (!ex.move_to_start.empty()) {
-    const MotionOutcome m = RunMotion(*ctl, plan.id + "/start", eo.elbow, ex.move_to_start, o, state, nullptr);
+    const MotionOutcome m = RunMotion(*env.ctl, plan.id + "/start", eo.elbow, ex.move_to_start, o, state, nullptr);
     if (m.end != MotionEnd::kCompleted) {
       std::fprintf(stderr, "robot-agent: the move to the start did not complete: %s\n", m.message.c_str());
       const Outcome outcome = m.end == MotionEnd::kAborted ? Outcome::kAborted : Outcome::kFailed;
-      const int code = finish(not_run(outcome, "the move to the start: " + m.message),
-                              m.end == MotionEnd::kAborted ? kExitInterrupted : kExitRpc);
-      return code;
+      return finish(not_run(outcome, "the move to the start: " + m.message),
+                    m.end == MotionEnd::kAborted ? kExitInterrupted : kExitRpc);
     }
     // The arm must have settled where the task starts (the controller checks it against the first setpoint).
     const auto since = Clock::now();
     for (;;) {
-      state = GetState(*ctl);
+      state = GetState(*env.ctl);
       const learning::JointState at = FromJoints(state.measured_position());
       bool there = state.mode() == sv1::MODE_IDLE;
       for (learning::Joint j : {learning::Joint::kJ1, learning::Joint::kJ2, learning::Joint::kZ, learning::Joint::kR}) {
@@ -744,15 +801,131 @@ int Run(const AgentOptions& o) {
     }
   }
   OperationTracker tracker(ex.operations, rate);
-  const MotionOutcome m = RunMotion(*ctl, plan.id, eo.elbow, ex.task, o, state, &tracker);
-  summary.lateness_p99_ms = m.last.lateness().p99_ms();
-  summary.rewinds = m.rewinds;
-  summary.resumes = m.resumes;
+  const MotionOutcome m = RunMotion(*env.ctl, plan.id, eo.elbow, ex.task, o, state, &tracker);
+  round.summary.lateness_p99_ms = m.last.lateness().p99_ms();
+  round.summary.rewinds = m.rewinds;
+  round.summary.resumes = m.resumes;
+  round.end = m.end;
+  if (m.end == MotionEnd::kFault) round.fault = m.last.fault();
   if (m.end != MotionEnd::kCompleted) std::fprintf(stderr, "robot-agent: the motion ended: %s\n", m.message.c_str());
-  results = tracker.Finish(m.end, m.message);
+  const std::vector<OperationResult> results = tracker.Finish(m.end, m.message);
   // 5. Report.
-  const int code = finish(results, m.end == MotionEnd::kAborted ? kExitInterrupted : kExitOk);
-  if (code == kExitOk && (m.end == MotionEnd::kFault || m.end == MotionEnd::kLost)) return kExitFailed;
+  finish(results, m.end == MotionEnd::kAborted ? kExitInterrupted : kExitOk);
+  if (round.code == kExitOk && (m.end == MotionEnd::kFault || m.end == MotionEnd::kLost)) round.code = kExitFailed;
+  if (m.end == MotionEnd::kFault) {
+    for (const OperationResult& r : results) {
+      if (r.outcome == Outcome::kSkipped) round.not_attempted.push_back(to_task(r.operation));
+    }
+  }
+  return round;
+}
+
+// After a fault: reset the controller, open the gripper where the arm stands (letting go of what it held) and
+// lift the tool straight up to the homes' height, clear of the cell. Returns "" or why it could not.
+std::string Recover(const AgentOptions& o, Env& env, learning::Elbow elbow, const std::string& motion) {
+  {
+    sv1::ControllerState after;
+    auto ctx = ControllerCall(std::chrono::seconds(5));
+    const grpc::Status status = env.ctl->Reset(ctx.get(), sv1::ResetRequest(), &after);
+    if (!status.ok()) return "Reset: " + client::FormatStatus(status);
+  }
+  const sv1::ControllerState state = GetState(*env.ctl);
+  if (state.mode() != sv1::MODE_IDLE) return "the controller is in " + ModeText(state) + " after Reset";
+  const learning::JointState from = FromJoints(state.measured_position());
+  ExecutionOptions eo;
+  eo.rate_hz = env.rate;
+  learning::JointState up = from;
+  constexpr double kClearZ = 0.15;  // the homes' height: above every peg and the base
+  up.z = std::max(from.z, kClearZ);
+  JointStream stream;
+  stream.rate_hz = env.rate;
+  const auto dwell = std::max<std::size_t>(1, static_cast<std::size_t>(std::llround(o.gripper_dwell_s * env.rate)));
+  for (std::size_t k = 0; k < dwell; ++k) {
+    stream.points.push_back(StreamPoint{from, learning::JointState{}, k == 0 ? GripperCommand::kOpen : GripperCommand::kNone, 0});
+  }
+  const JointStream lift = MinimumJerkMove(from, up, eo);
+  stream.points.insert(stream.points.end(), lift.points.begin() + 1, lift.points.end());
+  const MotionOutcome m = RunMotion(*env.ctl, motion, elbow, stream, o, state, nullptr);
+  if (m.end != MotionEnd::kCompleted) return "the recovery motion: " + m.message;
+  return "";
+}
+
+int Run(const AgentOptions& o) {
+  Env env;
+  env.connection = client::ResolveConnection(o.server);
+  if (o.controller.find(':') == std::string::npos) {
+    throw client::InputError("--controller: '" + o.controller + "' has no port, expected HOST:PORT");
+  }
+  env.server = v1::SkillService::NewStub(client::CreateChannel(env.connection));
+  env.ctl = sv1::Controller::NewStub(grpc::CreateChannel(o.controller, grpc::InsecureChannelCredentials()));
+  env.cell = o.cell;
+  if (env.cell.empty()) {
+    char host[256] = {};
+    env.cell = ::gethostname(host, sizeof host - 1) == 0 ? host : "cell";
+  }
+
+  // The controller first: it must be ready before anything is planned.
+  sv1::ControllerState state = GetState(*env.ctl);
+  if (state.mode() != sv1::MODE_IDLE) {
+    if (!o.reset) {
+      throw ControllerError("the controller is in " + ModeText(state) + ", not MODE_IDLE: give --reset to reset it");
+    }
+    sv1::ControllerState after;
+    auto ctx = ControllerCall(std::chrono::seconds(5));
+    CheckController(env.ctl->Reset(ctx.get(), sv1::ResetRequest(), &after), "Reset");
+    state = GetState(*env.ctl);
+  }
+  env.rate = o.rate_hz > 0.0 ? o.rate_hz : state.rate_hz();
+  if (!(env.rate > 0.0)) {
+    throw ControllerError("the controller reports no control rate (rate_hz " + std::to_string(state.rate_hz()) + ")");
+  }
+  if (!o.dry_run && std::abs(env.rate - state.rate_hz()) > 1e-9) {
+    throw client::InputError("--rate " + std::to_string(env.rate) + " Hz: the controller runs at " +
+                             std::to_string(state.rate_hz()) + " Hz and refuses setpoints at another period");
+  }
+
+  // Rounds: the whole task, then (after a fault --recover goes on after) the operations it left unattempted.
+  RunSummary merged;
+  int code = kExitOk;
+  std::vector<int> only;
+  for (int round_number = 1;; ++round_number) {
+    const RoundResult round = RunRound(o, env, only);
+    if (round.dry_run) return round.code;
+    if (round_number == 1) merged.plan_id = round.summary.plan_id;
+    if (!round.summary.plan_id.empty()) merged.plans.push_back(round.summary.plan_id);
+    for (const OperationResult& r : round.summary.operations) {
+      auto same = std::find_if(merged.operations.begin(), merged.operations.end(),
+                               [&](const OperationResult& m) { return m.operation == r.operation; });
+      if (same == merged.operations.end()) {
+        merged.operations.push_back(r);
+      } else {
+        *same = r;
+      }
+    }
+    merged.lateness_p99_ms = std::max(merged.lateness_p99_ms, round.summary.lateness_p99_ms);
+    merged.slowdown = std::max(merged.slowdown, round.summary.slowdown);
+    merged.rewinds += round.summary.rewinds;
+    merged.resumes += round.summary.resumes;
+    if (round.code != kExitOk && round.code != kExitFailed && code == kExitOk) code = round.code;
+    if (round.end != MotionEnd::kFault || round.not_attempted.empty() || !Recoverable(o.recover, round.fault) ||
+        g_interrupted) {
+      break;
+    }
+    std::fprintf(stderr, "robot-agent: recovering (--recover %s): letting go, lifting, then operations", o.recover.c_str());
+    for (int op : round.not_attempted) std::fprintf(stderr, " %d", op);
+    std::fprintf(stderr, " from a new capture\n");
+    const std::string why = Recover(o, env, round.elbow, round.summary.plan_id + "/recover");
+    if (!why.empty()) {
+      std::fprintf(stderr, "robot-agent: could not recover: %s\n", why.c_str());
+      break;
+    }
+    ++merged.recoveries;
+    only = round.not_attempted;
+  }
+  std::sort(merged.operations.begin(), merged.operations.end(),
+            [](const OperationResult& a, const OperationResult& b) { return a.operation < b.operation; });
+  Print(merged, o.json);
+  if (code == kExitOk) code = ExitCode(merged.operations);
   return code;
 }
 
@@ -800,6 +973,11 @@ int main(int argc, char** argv) {
   app.add_flag("--reset", o.reset, "reset a controller found in HOLD, FAULT or ESTOP before starting");
   app.add_flag("--json", o.json, "print the outcome as JSON");
   app.add_flag("--dry-run", o.dry_run, "capture, plan and check; print what would be streamed; no motion");
+  app.add_option("--recover", o.recover, "after a fault: 'jams' (a tracking fault: a peg stuck in a hole's mouth), "
+                                         "'faults' (any but an e-stop) or 'none': reset, let go, lift straight up "
+                                         "and go on with the operations not yet attempted, from a new capture")
+      ->check(CLI::IsMember({"none", "jams", "faults"}))
+      ->capture_default_str();
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

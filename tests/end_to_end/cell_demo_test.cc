@@ -31,7 +31,8 @@ std::string Tail(const fs::path& path) {
 }
 
 // Runs skill-demo with `args` into a fresh directory and returns its summary.json.
-nlohmann::json RunDemo(const std::string& name, std::vector<std::string> args, int* exit_code) {
+nlohmann::json RunDemo(const std::string& name, std::vector<std::string> args, int* exit_code,
+                       int expected_code = 0) {
   const fs::path out = TempDir(name);
   std::vector<std::string> argv = {std::string(SKILL_BINARY_DIR) + "/client/skill-demo", "--out", out.string()};
   argv.insert(argv.end(), args.begin(), args.end());
@@ -40,7 +41,7 @@ nlohmann::json RunDemo(const std::string& name, std::vector<std::string> args, i
   EXPECT_TRUE(f.good()) << "no summary.json; stdout:\n" << Tail(out / "demo.out") << "\nstderr:\n" << Tail(out / "demo.err");
   if (!f.good()) return nlohmann::json::object();
   nlohmann::json summary = nlohmann::json::parse(f);
-  if (!::testing::Test::HasFailure() && *exit_code == 0) fs::remove_all(out);
+  if (!::testing::Test::HasFailure() && *exit_code == expected_code) fs::remove_all(out);
   else std::fprintf(stderr, "kept %s for inspection\n%s\n", out.c_str(), Tail(out / "demo.out").c_str());
   return summary;
 }
@@ -92,6 +93,29 @@ TEST(CellDemoTest, PhysicsModeAssemblesOneExperiment) {
   int total = 0;
   EXPECT_EQ(CountSucceeded(summary, &total), 4);
   EXPECT_EQ(total, 4);
+}
+
+TEST(CellDemoTest, TheAgentRecoversFromAFaultAndGoesOnWithTheOperationsLeft) {
+  // An obstacle hits the arm as soon as it holds peg 1 (operation 2): the controller faults, and robot-agent
+  // --recover faults resets it, lets go, lifts, captures the scene again and executes operations 3 and 4.
+  int code = -1;
+  const nlohmann::json summary =
+      RunDemo("recover", {"--mode", "kinematic", "--seed", "1", "--experiments", "1", "--speed", "3", "--recover",
+                          "faults", "--collide-when-held", "1"},
+              &code, 3);
+  EXPECT_EQ(code, 3);  // a subtask failed
+  ASSERT_EQ(summary["experiments"].size(), 1u);
+  const auto& subtasks = summary["experiments"][0]["subtasks"];
+  ASSERT_EQ(subtasks.size(), 4u);
+  for (const auto& s : subtasks) {
+    const int op = s["operation"].get<int>();
+    if (op == 2) {
+      EXPECT_FALSE(s["success"].get<bool>());
+      EXPECT_NE(s.value("reason", "").find("FAULT_COLLISION"), std::string::npos) << s.dump();
+    } else {
+      EXPECT_TRUE(s["success"].get<bool>()) << s.dump();
+    }
+  }
 }
 
 }  // namespace
