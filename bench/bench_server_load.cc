@@ -5,7 +5,7 @@
 // the empty RPC's rate with 16 clients.
 //
 //   bench_server_load [--server HOST:PORT --token-file F] [--clients 16] [--seconds 10] [--rpc plan|health|both]
-//                     [--seed 1] [--goal-spread 0.02]
+//                     [--seed 1] [--goal-spread 0.02] [--dt 0.02] [--rounds 1]
 //
 // Every plan call asks for new goals: each pick and place point of the task's reproduction moved by a uniform
 // draw within +-spread in x and y (a seeded generator per client), so that no two calls plan the same request.
@@ -13,8 +13,9 @@
 // Without --server it starts its own skill-server on 127.0.0.1:0 with a temporary data directory (removed at the
 // end). It sets up what the plan needs itself: simulated demonstrations uploaded and learned into a skill, and a
 // task learned in-process from rendered keyframes and imported (an existing skill and task of those names on the
-// server are reused). With --rpc both the two kinds run one after the other, each alone on the server for T s.
-// Exit status 0 when every call succeeded.
+// server are reused). With --rpc both the two kinds run one after the other, each alone on the server for T s;
+// with --rounds R they alternate R times, T / R s each, and each kind's figures pool its rounds (on a machine
+// shared with other work both kinds then meet the same other load). Exit status 0 when every call succeeded.
 #include <signal.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
@@ -36,6 +37,7 @@
 #include <vector>
 
 #include <CLI/CLI.hpp>
+#include <absl/synchronization/mutex.h>
 #include <grpcpp/grpcpp.h>
 
 #include "grpc/health/v1/health.grpc.pb.h"
@@ -55,7 +57,7 @@ using Clock = std::chrono::steady_clock;
 
 constexpr const char* kSkill = "bench-load-skill";
 constexpr const char* kTask = "bench-load-task";
-constexpr double kDt = 0.02;
+constexpr double kDefaultDt = 0.02;  // s: the acceptance figure's plans (~1400 points, ~90 kB)
 constexpr int kMaxMessageBytes = 64 << 20;
 
 // ---- the server: someone else's, or our own child process ------------------------------------------------------
@@ -156,7 +158,7 @@ void Check(const grpc::Status& status, const std::string& what) {
 }
 
 // Sets up the skill and the task the plan needs; returns the plan request (explicit goals, 4 operations).
-v1::PlanTaskRequest SetUp(v1::SkillService::Stub& stub, const std::string& token) {
+v1::PlanTaskRequest SetUp(v1::SkillService::Stub& stub, const std::string& token, double dt) {
   bool have_skill = false, have_task = false;
   {
     grpc::ClientContext ctx;
@@ -230,7 +232,7 @@ v1::PlanTaskRequest SetUp(v1::SkillService::Stub& stub, const std::string& token
   v1::PlanTaskRequest plan;
   plan.set_task(kTask);
   plan.set_skill(kSkill);
-  plan.set_dt(kDt);
+  plan.set_dt(dt);
   const learning::GoalLearningParams& p = model.params;
   const auto to_proto = [](const Eigen::Vector3d& v) {
     v1::Vector3 out;
@@ -263,10 +265,16 @@ enum class Kind { kPlan, kHealth };
 // The plan request with every pick and place moved within +-spread m in x and y (z kept: the surfaces' heights).
 class GoalJitter {
  public:
-  GoalJitter(const v1::PlanTaskRequest& base, double spread, std::uint64_t seed, int client)
+  /// Draws from the seed sequence {seed, client} in the first round, {seed, client, round} in the others.
+  GoalJitter(const v1::PlanTaskRequest& base, double spread, std::uint64_t seed, int client, int round)
       : request_(base), base_(base), draw_(-spread, spread) {
-    std::seed_seq sequence{seed, static_cast<std::uint64_t>(client)};
-    rng_.seed(sequence);
+    if (round == 0) {
+      std::seed_seq sequence{seed, static_cast<std::uint64_t>(client)};
+      rng_.seed(sequence);
+    } else {
+      std::seed_seq sequence{seed, static_cast<std::uint64_t>(client), static_cast<std::uint64_t>(round)};
+      rng_.seed(sequence);
+    }
   }
 
   const v1::PlanTaskRequest& Next() {
@@ -290,25 +298,25 @@ class GoalJitter {
 };
 
 // Returns an empty string on success, else why not.
+// `chunk` is the client's read buffer, kept from call to call (its columns' capacity is reused).
 std::string PlanOnce(v1::SkillService::Stub& stub, const std::string& token, const v1::PlanTaskRequest& request,
-                     long* points) {
+                     v1::PlanChunk& chunk, long* points) {
   grpc::ClientContext ctx;
   Authorize(&ctx, token, 10);
   auto reader = stub.PlanTask(&ctx, request);
   // The points arrive as columns (TrajectoryChunk); the client checks their lengths and the header's count and
   // segments, and reads the last point, but does not turn them into one message per point.
-  v1::PlanChunk chunk;
   std::uint32_t announced = 0, segmented = 0;
   long received = 0;
   bool columns_agree = true;
   double last_x = 0.0;
   while (reader->Read(&chunk)) {
-    if (chunk.has_header()) {
+    if (chunk.has_header()) {  // the first message: the header, and normally every point with it
       announced = chunk.header().points();
       const auto& segments = chunk.header().segments();
       if (!segments.empty()) segmented = segments.Get(segments.size() - 1).last() + 1;
-      continue;
     }
+    if (!chunk.has_points()) continue;
     const v1::TrajectoryChunk& c = chunk.points();
     const int n = c.t_size();
     columns_agree = columns_agree && c.x_size() == n && c.y_size() == n && c.z_size() == n && c.vx_size() == n &&
@@ -361,8 +369,18 @@ double Percentile(const std::vector<double>& sorted, double q) {
   return sorted[i];
 }
 
-Figures Run(Kind kind, const std::vector<std::shared_ptr<grpc::Channel>>& channels, const std::string& token,
-            const v1::PlanTaskRequest& plan, double spread, std::uint64_t seed, double seconds, double warmup_s) {
+// What the rounds of one kind of call measured, pooled.
+struct Pooled {
+  std::vector<double> latencies_ms;
+  long errors = 0, points = 0, calls_with_warmup = 0;
+  double elapsed_s = 0.0;         // measured time, summed over the rounds
+  double client_cpu_s = 0.0, server_cpu_s = 0.0;
+};
+
+// One round of `kind`: the clients call for warmup_s, then for `seconds` measured; adds to `out`.
+void Run(Kind kind, const std::vector<std::shared_ptr<grpc::Channel>>& channels, const std::string& token,
+         const v1::PlanTaskRequest& plan, double spread, std::uint64_t seed, int round, double seconds,
+         double warmup_s, Pooled* out) {
   const int n = static_cast<int>(channels.size());
   std::vector<Tally> tallies(static_cast<std::size_t>(n));
   const Clock::time_point begin = Clock::now() + std::chrono::milliseconds(50);  // every thread started
@@ -376,7 +394,8 @@ Figures Run(Kind kind, const std::vector<std::shared_ptr<grpc::Channel>>& channe
       auto skill_stub = v1::SkillService::NewStub(channels[static_cast<std::size_t>(c)]);
       auto health_stub = grpc::health::v1::Health::NewStub(channels[static_cast<std::size_t>(c)]);
       tally.latencies_ms.reserve(1 << 16);
-      GoalJitter goals(plan, spread, seed, c);
+      GoalJitter goals(plan, spread, seed, c, round);
+      v1::PlanChunk buffer;
       std::this_thread::sleep_until(begin);
       long ignored_points = 0;
       for (;;) {
@@ -384,7 +403,8 @@ Figures Run(Kind kind, const std::vector<std::shared_ptr<grpc::Channel>>& channe
         if (start >= end) break;
         const bool counted = start >= measured;
         const std::string error = kind == Kind::kPlan
-                                      ? PlanOnce(*skill_stub, token, goals.Next(), counted ? &tally.points : &ignored_points)
+                                      ? PlanOnce(*skill_stub, token, goals.Next(), buffer,
+                                                 counted ? &tally.points : &ignored_points)
                                       : HealthOnce(*health_stub, token);
         const Clock::time_point stop = Clock::now();
         all_calls.fetch_add(1, std::memory_order_relaxed);
@@ -399,25 +419,32 @@ Figures Run(Kind kind, const std::vector<std::shared_ptr<grpc::Channel>>& channe
   for (std::thread& t : threads) t.join();
   // Calls that started in the window but ended after it count: the window is [measured, end) of starts, and
   // the rate divides by the time until the last of them ended.
-  const double elapsed = std::chrono::duration<double>(Clock::now() - measured).count();
-
-  Figures f;
-  std::vector<double> all;
-  long points = 0;
+  out->elapsed_s += std::chrono::duration<double>(Clock::now() - measured).count();
   for (const Tally& t : tallies) {
-    all.insert(all.end(), t.latencies_ms.begin(), t.latencies_ms.end());
-    f.errors += t.errors;
-    points += t.points;
+    out->latencies_ms.insert(out->latencies_ms.end(), t.latencies_ms.begin(), t.latencies_ms.end());
+    out->errors += t.errors;
+    out->points += t.points;
     if (t.errors > 0) std::fprintf(stderr, "  error (first of %ld on a client): %s\n", t.errors, t.first_error.c_str());
   }
-  std::sort(all.begin(), all.end());
-  f.calls = static_cast<long>(all.size());
-  f.rate = static_cast<double>(f.calls) / elapsed;
-  f.p50 = Percentile(all, 0.50);
-  f.p99 = Percentile(all, 0.99);
-  f.max = all.empty() ? 0.0 : all.back();
-  f.points_per_call = f.calls > f.errors ? static_cast<double>(points) / static_cast<double>(f.calls - f.errors) : 0.0;
-  f.calls_with_warmup = all_calls.load();
+  out->calls_with_warmup += all_calls.load();
+}
+
+// The figures of the pooled rounds: the rate over their summed measured time, percentiles over every call.
+Figures Summarise(Pooled& p) {
+  Figures f;
+  std::sort(p.latencies_ms.begin(), p.latencies_ms.end());
+  f.errors = p.errors;
+  f.calls = static_cast<long>(p.latencies_ms.size());
+  f.rate = p.elapsed_s > 0.0 ? static_cast<double>(f.calls) / p.elapsed_s : 0.0;
+  f.p50 = Percentile(p.latencies_ms, 0.50);
+  f.p99 = Percentile(p.latencies_ms, 0.99);
+  f.max = p.latencies_ms.empty() ? 0.0 : p.latencies_ms.back();
+  f.points_per_call =
+      f.calls > f.errors ? static_cast<double>(p.points) / static_cast<double>(f.calls - f.errors) : 0.0;
+  f.calls_with_warmup = p.calls_with_warmup;
+  const double calls = static_cast<double>(std::max<long>(1, p.calls_with_warmup));
+  f.client_cpu_us = 1e6 * p.client_cpu_s / calls;
+  f.server_cpu_us = p.server_cpu_s < 0.0 ? -1.0 : 1e6 * p.server_cpu_s / calls;
   return f;
 }
 
@@ -448,7 +475,8 @@ int main(int argc, char** argv) {
   int clients = 16;
   std::uint64_t seed = 1;
   double spread = 0.02;
-  double seconds = 10.0, warmup_s = 1.0;
+  double seconds = 10.0, warmup_s = 1.0, dt = kDefaultDt;
+  int rounds = 1;
   app.add_option("--server", server_address, "HOST:PORT of a running skill-server (default: start one)");
   app.add_option("--token-file", token_file, "a file holding an operator token (default: the started server's)");
   app.add_option("--server-binary", server_binary, "skill-server to start when --server is absent")
@@ -464,10 +492,19 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"plan", "health", "both"}));
   app.add_option("--seed", seed, "seed of the goals' draws (client c draws from the seed sequence {seed, c})")
       ->capture_default_str();
+  app.add_option("--rounds", rounds, "alternate the kinds this many times, T / rounds s each (pooled figures)")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 100));
+  app.add_option("--dt", dt, "the plans' time step, s (the acceptance figure: 0.02; larger: fewer points per plan)")
+      ->capture_default_str()
+      ->check(CLI::Range(0.001, 1.0));
   app.add_option("--goal-spread", spread, "each pick and place moves within +-this in x and y, m, per call")
       ->capture_default_str()
       ->check(CLI::Range(0.0, 0.05));
   CLI11_PARSE(app, argc, argv);
+  // As skill-server does: Debian's Abseil keeps a global lock-order graph for every gRPC mutex operation (its
+  // debug checks), a cost of both kinds of call that a deployed client would not pay.
+  absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
 
   try {
     std::unique_ptr<OwnServer> own;
@@ -489,7 +526,7 @@ int main(int argc, char** argv) {
     }
     auto setup_stub = v1::SkillService::NewStub(setup_channel);
     const auto setup_start = Clock::now();
-    const v1::PlanTaskRequest plan = SetUp(*setup_stub, token);
+    const v1::PlanTaskRequest plan = SetUp(*setup_stub, token, dt);
 
     std::vector<std::shared_ptr<grpc::Channel>> channels;
     for (int c = 0; c < clients; ++c) {
@@ -499,33 +536,40 @@ int main(int argc, char** argv) {
       }
     }
     std::printf("bench_server_load: %s, %u hardware threads; server %s%s; %d clients (one channel each), %.1f s "
-                "per kind after %.1f s warm-up; set-up %.1f s\n",
+                "per kind in %d round(s) after %.1f s warm-up; set-up %.1f s\n",
                 CpuModel().c_str(), std::thread::hardware_concurrency(), server_address.c_str(),
-                own ? (" (started here, log level " + server_log_level + ")").c_str() : "", clients, seconds, warmup_s,
-                std::chrono::duration<double>(Clock::now() - setup_start).count());
+                own ? (" (started here, log level " + server_log_level + ")").c_str() : "", clients, seconds, rounds,
+                warmup_s, std::chrono::duration<double>(Clock::now() - setup_start).count());
     std::printf("plan: PlanTask with explicit goals, %d operations, dt = %.3f s, every pick and place moved within "
                 "+-%.3f m in x and y per call (seed %llu)\n",
-                plan.explicit_goals().operations_size(), kDt, spread, static_cast<unsigned long long>(seed));
+                plan.explicit_goals().operations_size(), plan.dt(), spread, static_cast<unsigned long long>(seed));
 
     // CPU per call over the whole run of a kind, warm-up included: this process's, and the server's when it is
     // our child (both share this machine's cores, so both limit the rate).
-    const auto measure = [&](Kind kind) {
+    // With --rounds R the kinds alternate R times (health, plan, health, plan, ...), each round T / R s after
+    // its own warm-up (the first round's is --warmup, the others' a tenth of a round), so that both kinds see
+    // the same other load on a shared machine; the figures pool the rounds.
+    const auto measure = [&](Kind kind, int round, Pooled* pooled) {
       const double client0 = ProcessCpuSeconds(), server0 = own ? own->CpuSeconds() : 0.0;
-      Figures f = Run(kind, channels, token, plan, spread, seed, seconds, warmup_s);
-      const double calls = static_cast<double>(std::max<long>(1, f.calls_with_warmup));
-      f.client_cpu_us = 1e6 * (ProcessCpuSeconds() - client0) / calls;
-      if (own) f.server_cpu_us = 1e6 * (own->CpuSeconds() - server0) / calls;
-      return f;
+      const double slice = seconds / rounds;
+      Run(kind, channels, token, plan, spread, seed, round, slice, round == 0 ? warmup_s : 0.1 * slice, pooled);
+      pooled->client_cpu_s += ProcessCpuSeconds() - client0;
+      pooled->server_cpu_s = own ? pooled->server_cpu_s + (own->CpuSeconds() - server0) : -1.0;
     };
+    Pooled health_rounds, plan_rounds;
+    for (int round = 0; round < rounds; ++round) {
+      if (rpc == "health" || rpc == "both") measure(Kind::kHealth, round, &health_rounds);
+      if (rpc == "plan" || rpc == "both") measure(Kind::kPlan, round, &plan_rounds);
+    }
     Figures health, planned;
     long errors = 0;
     if (rpc == "health" || rpc == "both") {
-      health = measure(Kind::kHealth);
+      health = Summarise(health_rounds);
       Print("health", health);
       errors += health.errors + (health.calls == 0);
     }
     if (rpc == "plan" || rpc == "both") {
-      planned = measure(Kind::kPlan);
+      planned = Summarise(plan_rounds);
       Print("plan", planned);
       errors += planned.errors + (planned.calls == 0);
     }

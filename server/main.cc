@@ -2,20 +2,23 @@
 //   skill-server --data-dir DIR --listen HOST:PORT [--config FILE]
 // On first start with an empty data directory it creates an operator token in DIR/operator.token (mode 0600).
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include <csignal>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <memory>
+#include <mutex>
 #include <thread>
 
 #include <CLI/CLI.hpp>
+#include <absl/synchronization/mutex.h>
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/grpcpp.h>
 #include <grpcpp/health_check_service_interface.h>
+#include <spdlog/sinks/base_sink.h>
 #include <spdlog/sinks/basic_file_sink.h>
-#include <spdlog/sinks/stdout_sinks.h>
 #include <spdlog/spdlog.h>
 
 #include "learning/allocator_tuning.h"
@@ -33,6 +36,40 @@ std::string ReadFileText(const std::string& path) {
   if (!f) throw ConfigError(path + ": cannot open");
   return std::string((std::istreambuf_iterator<char>(f)), {});
 }
+
+// stderr through a stdio buffer of its own. spdlog's stderr sink flushes every line: one write(2) per call, made
+// while holding the sink's lock, which 16 concurrent calls then queue on. Here a line is copied into the buffer and
+// the logger's policy flushes it (main: at once from warnings up, else within a second).
+class BufferedStderrSink final : public spdlog::sinks::base_sink<std::mutex> {
+ public:
+  BufferedStderrSink() {
+    const int fd = ::dup(STDERR_FILENO);
+    file_ = fd >= 0 ? ::fdopen(fd, "w") : nullptr;
+    if (file_ == nullptr) {
+      if (fd >= 0) ::close(fd);
+      file_ = stderr;  // unbuffered, but still the log
+      return;
+    }
+    std::setvbuf(file_, nullptr, _IOFBF, 1 << 16);
+  }
+  ~BufferedStderrSink() override {
+    std::fflush(file_);
+    if (file_ != stderr) std::fclose(file_);
+  }
+  BufferedStderrSink(const BufferedStderrSink&) = delete;
+  BufferedStderrSink& operator=(const BufferedStderrSink&) = delete;
+
+ protected:
+  void sink_it_(const spdlog::details::log_msg& msg) override {
+    spdlog::memory_buf_t line;
+    formatter_->format(msg, line);
+    std::fwrite(line.data(), 1, line.size(), file_);
+  }
+  void flush_() override { std::fflush(file_); }
+
+ private:
+  std::FILE* file_ = nullptr;
+};
 
 // The first operator token, written where only the server's user can read it.
 void BootstrapOperatorToken(skill::storage::SkillLibrary& library, const std::filesystem::path& dir,
@@ -70,6 +107,10 @@ int main(int argc, char** argv) {
   std::signal(SIGPIPE, SIG_IGN);
 
   skill::learning::TuneAllocatorForVision();  // SIFT's pyramids stay on the heap between images
+  // Debian builds Abseil with its debug checks on: every absl::Mutex operation in gRPC then also updated a global
+  // lock-order graph (~3% of a plan's CPU, and a global lock shared by every thread). gRPC's locking is not ours to
+  // debug here.
+  absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
   CLI::App app{"skill-server: the skill library behind an authenticated gRPC API"};
   std::string config_file, data_dir, listen;
   bool allow_insecure = false;
@@ -91,14 +132,18 @@ int main(int argc, char** argv) {
     return 2;
   }
 
+  // One line per call: buffered, flushed at once from warnings up and otherwise every second (so an info line of
+  // the last second can be lost if the process is killed; a refused or failed call's line never is).
   std::shared_ptr<spdlog::logger> log;
   if (config.log_file.empty()) {
-    log = spdlog::stderr_logger_mt("skill-server");
+    log = std::make_shared<spdlog::logger>("skill-server", std::make_shared<BufferedStderrSink>());
+    spdlog::register_logger(log);
   } else {
     log = spdlog::basic_logger_mt("skill-server", config.log_file);
   }
   log->set_level(spdlog::level::from_str(config.log_level));
-  log->flush_on(spdlog::level::info);
+  log->flush_on(spdlog::level::warn);
+  spdlog::flush_every(std::chrono::seconds(1));
 
   try {
     std::filesystem::create_directories(config.data_dir);
@@ -137,6 +182,7 @@ int main(int argc, char** argv) {
     const std::string host = config.listen.substr(0, config.listen.rfind(':'));
     log->info("listening on {}:{} tls={} learning_threads={} max_message_mb={}", host, port,
               config.tls.enabled() ? "on" : "off", config.learning_threads, config.limits.max_message_bytes >> 20);
+    log->flush();  // the start-up facts at once
     // The actual port, for tests and scripts that asked for port 0.
     std::printf("listening on %s:%d\n", host.c_str(), port);
     std::fflush(stdout);
@@ -152,6 +198,7 @@ int main(int argc, char** argv) {
     server->Wait();
     waiter.join();
     log->info("stopped");
+    log->flush();
   } catch (const skill::storage::StorageError& e) {
     log->error("storage: {}", e.what());
     return 1;

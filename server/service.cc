@@ -22,6 +22,7 @@
 #include "proto/codec/task_codec.h"
 #include "server/roles.h"
 #include "server/status.h"
+#include "storage/sha256.h"
 
 namespace skill::server {
 namespace {
@@ -38,10 +39,14 @@ struct RemoveOnExit {
   }
 };
 
-// Points per streamed chunk of a trajectory or plan: 8 columns of doubles, 64 000 bytes, within the 64 KiB initial
-// HTTP/2 window of a new stream. A four-operation plan at 50 Hz is one or two chunks (900 points without the
-// approach clearance, 1400 with it).
+// Points per streamed chunk of a trajectory: 8 columns of doubles, 64 000 bytes, within the 64 KiB initial HTTP/2
+// window of a new stream.
 constexpr int kPointsPerChunk = 1000;
+// Points per message of a plan: 16384 points are 1 MiB, a quarter of gRPC's default receive limit (4 MiB), so a
+// plan (a four-operation plan at 50 Hz has 900 points without the approach clearance, 1400 with it) is one
+// message, header included: one write, one read. A message over the stream's flow-control window waits for the
+// client's window update (gRPC grows the window with the connection's bandwidth-delay product).
+constexpr int kPlanPointsPerMessage = 16384;
 // Bytes per streamed chunk of a backup.
 constexpr std::size_t kBackupChunkBytes = 1 << 20;
 
@@ -311,20 +316,24 @@ learning::OperationYaw GripperYaws(const learning::OperationGoals& g) {
 // Points of a trajectory with finite-difference velocities, as column chunks; `yaw` (empty, or one per row)
 // fills r.
 template <typename Push>
-void StreamPoints(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, Push push) {
+void StreamPoints(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, int points_per_chunk, Push push) {
   const Eigen::Index n = tr.size();
   const bool with_yaw = yaw.size() == n;
-  for (Eigen::Index begin = 0; begin < n; begin += kPointsPerChunk) {
-    const Eigen::Index end = std::min<Eigen::Index>(n, begin + kPointsPerChunk);
+  for (Eigen::Index begin = 0; begin < n; begin += points_per_chunk) {
+    const Eigen::Index end = std::min<Eigen::Index>(n, begin + points_per_chunk);
     const int count = static_cast<int>(end - begin);
     v1::TrajectoryChunk chunk;
     google::protobuf::RepeatedField<double>* columns[8] = {
         chunk.mutable_t(),  chunk.mutable_x(),  chunk.mutable_y(),  chunk.mutable_z(),
         chunk.mutable_vx(), chunk.mutable_vy(), chunk.mutable_vz(), chunk.mutable_r()};
-    for (int c = 0; c < (with_yaw ? 8 : 7); ++c) columns[c]->Resize(count, 0.0);
-    double* t = columns[0]->mutable_data();
-    double* position[3] = {columns[1]->mutable_data(), columns[2]->mutable_data(), columns[3]->mutable_data()};
-    double* velocity[3] = {columns[4]->mutable_data(), columns[5]->mutable_data(), columns[6]->mutable_data()};
+    double* data[8] = {};
+    for (int c = 0; c < (with_yaw ? 8 : 7); ++c) {
+      columns[c]->Reserve(count);
+      data[c] = columns[c]->AddNAlreadyReserved(count);  // left uninitialised: every value is written below
+    }
+    double* t = data[0];
+    double* position[3] = {data[1], data[2], data[3]};
+    double* velocity[3] = {data[4], data[5], data[6]};
     for (Eigen::Index i = begin; i < end; ++i) {
       const Eigen::Index k = i - begin;
       t[k] = tr.t(i);
@@ -335,7 +344,7 @@ void StreamPoints(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, Pu
         velocity[axis][k] = (tr.x(b, axis) - tr.x(a, axis)) * rate;
       }
     }
-    if (with_yaw) std::copy(yaw.data() + begin, yaw.data() + end, columns[7]->mutable_data());
+    if (with_yaw) std::copy(yaw.data() + begin, yaw.data() + end, data[7]);
     push(std::move(chunk));
   }
 }
@@ -703,47 +712,75 @@ Caller SkillServiceImpl::Authorize(const grpc::CallbackServerContext* ctx, const
   if (value.compare(0, kBearer.size(), kBearer) != 0) {
     Fail(StatusCode::UNAUTHENTICATED, "authorization metadata must be 'Bearer <token>'");
   }
-  const std::string secret = value.substr(kBearer.size());
-  const std::optional<v1::TokenInfo> token = library_.tokens().Find(secret);
-  if (!token || token->revoked()) Fail(StatusCode::UNAUTHENTICATED, "unknown or revoked token");
-  const std::string full = std::string("/skill.v1.SkillService/") + method;
-  if (!RoleAllows(token->role(), full)) {
-    Fail(StatusCode::PERMISSION_DENIED, std::string("role ") + RoleName(token->role()) + " may not call " + method);
+  const std::string_view secret = std::string_view(value).substr(kBearer.size());
+  const storage::Sha256Digest digest = storage::Sha256(secret);
+  const std::string key(reinterpret_cast<const char*>(digest.data()), digest.size());
+  const std::uint64_t generation = library_.tokens().generation();  // before the query: see GenerationCache
+  std::optional<KnownToken> token = known_tokens_.Find(key, generation);
+  if (!token) {
+    const std::optional<v1::TokenInfo> stored = library_.tokens().Find(secret);
+    if (!stored) Fail(StatusCode::UNAUTHENTICATED, "unknown or revoked token");
+    token = KnownToken{{stored->role(), stored->id()}, stored->revoked()};
+    known_tokens_.Put(key, generation, *token);
   }
-  return {token->role(), token->id()};
+  if (token->revoked) Fail(StatusCode::UNAUTHENTICATED, "unknown or revoked token");
+  const std::string full = std::string("/skill.v1.SkillService/") + method;
+  if (!RoleAllows(token->caller.role, full)) {
+    Fail(StatusCode::PERMISSION_DENIED, std::string("role ") + RoleName(token->caller.role) + " may not call " + method);
+  }
+  return token->caller;
 }
 
 namespace {
 
-// The cached model of the served version of `name`. The cache key (name@version@created_at) comes from
+// The key of GenerationCache answers for (name, requested version).
+std::string ServedKey(const std::string& name, std::uint32_t version) {
+  std::string key = name;
+  key.push_back('\n');
+  key += std::to_string(version);
+  return key;
+}
+
+// The cached model of the served version of `name`. First the (name, version) -> served model answer kept while
+// the store is not written (GenerationCache): no query at all. Else the cache key (name@version@created_at) from
 // Resolve, which does not read the record: a hit costs one small indexed query instead of reading and parsing
 // the whole record (a task's is ~1 MB of PNG observations). created_at in the key keeps a name that was deleted
 // and learnt again from hitting the old model. On a miss the key is rebuilt from the record actually read, so a
 // version replaced between the two queries is never cached under the other's key.
 template <typename Model, typename Record, typename Decode>
-std::shared_ptr<const Model> CachedModel(const storage::VersionedStore<Record>& store, std::mutex& mutex,
-                                         std::map<std::string, std::shared_ptr<const Model>>& cache,
-                                         const std::string& name, std::uint32_t version, Decode decode,
-                                         ServedVersion* served) {
+std::shared_ptr<const Model> CachedModel(
+    const storage::VersionedStore<Record>& store, std::mutex& mutex,
+    std::map<std::string, std::shared_ptr<const Model>>& cache,
+    GenerationCache<std::pair<ServedVersion, std::shared_ptr<const Model>>>& served_cache, const std::string& name,
+    std::uint32_t version, Decode decode, ServedVersion* served) {
+  const std::uint64_t generation = store.generation();  // before any query: see GenerationCache
+  const std::string served_key = ServedKey(name, version);
+  if (auto hit = served_cache.Find(served_key, generation)) {
+    if (served) *served = hit->first;
+    return hit->second;
+  }
   const auto key_of = [&name](std::uint32_t v, const std::string& created_at) {
     return name + "@" + std::to_string(v) + "@" + created_at;
   };
   const storage::VersionInfo info = store.Resolve(name, version);
+  std::shared_ptr<const Model> model;
   {
     std::lock_guard<std::mutex> lock(mutex);
     const auto it = cache.find(key_of(info.version, info.created_at));
-    if (it != cache.end()) {
-      if (served) *served = {name, info.version};
-      return it->second;
+    if (it != cache.end()) model = it->second;
+  }
+  ServedVersion answer{name, info.version};
+  if (!model) {
+    const Record message = store.Get(name, info.version);
+    model = std::make_shared<const Model>(decode(message));
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      cache[key_of(message.version(), message.created_at())] = model;
     }
+    answer = {message.name(), message.version()};
   }
-  const Record message = store.Get(name, info.version);
-  auto model = std::make_shared<const Model>(decode(message));
-  {
-    std::lock_guard<std::mutex> lock(mutex);
-    cache[key_of(message.version(), message.created_at())] = model;
-  }
-  if (served) *served = {message.name(), message.version()};
+  served_cache.Put(served_key, generation, {answer, model});
+  if (served) *served = answer;
   return model;
 }
 
@@ -752,14 +789,14 @@ std::shared_ptr<const Model> CachedModel(const storage::VersionedStore<Record>& 
 std::shared_ptr<const learning::SkillModel> SkillServiceImpl::Skill(const std::string& name, std::uint32_t version,
                                                                     ServedVersion* served) {
   return CachedModel<learning::SkillModel>(
-      library_.skills(), cache_mutex_, skills_, name, version,
+      library_.skills(), cache_mutex_, skills_, served_skills_, name, version,
       [](const v1::Skill& m) { return codec::DecodeSkill(m); }, served);
 }
 
 std::shared_ptr<const learning::GoalGeneraliser> SkillServiceImpl::Task(const std::string& name, std::uint32_t version,
                                                                         ServedVersion* served) {
   return CachedModel<learning::GoalGeneraliser>(
-      library_.tasks(), cache_mutex_, tasks_, name, version,
+      library_.tasks(), cache_mutex_, tasks_, served_tasks_, name, version,
       [](const v1::Task& m) { return codec::DecodeTask(m); }, served);
 }
 
@@ -1092,125 +1129,139 @@ grpc::ServerWriteReactor<v1::TrajectoryChunk>* SkillServiceImpl::GenerateTraject
                                              : skill->primitive(phase).duration_s / 99.0;
         const learning::Trajectory tr = learning::GeneratePhase(*skill, phase, start, goal, dt);
         std::vector<v1::TrajectoryChunk> chunks;
-        StreamPoints(tr, Eigen::VectorXd(), [&chunks](v1::TrajectoryChunk c) { chunks.push_back(std::move(c)); });
+        StreamPoints(tr, Eigen::VectorXd(), kPointsPerChunk,
+                     [&chunks](v1::TrajectoryChunk c) { chunks.push_back(std::move(c)); });
         out->PushAllAndClose(std::move(chunks));
       });
 }
 
+namespace {
+
+// Plans `request` and writes the stream: the header with the first points in one message, the rest (a plan of
+// more than kPlanPointsPerMessage points) after it.
+void PlanAndWrite(SkillServiceImpl& service, const v1::PlanTaskRequest& request, QueueWriter<v1::PlanChunk>* out) {
+  if (!std::isfinite(request.dt()) || request.dt() < 1e-4 || request.dt() > 1.0) {
+    InvalidArgument("dt: " + std::to_string(request.dt()) + " s, expected in [0.0001, 1]");
+  }
+  ServedVersion task_served;
+  const auto task = service.Task(request.task(), request.task_version(), &task_served);
+  ServedVersion skill_served;
+  const auto skill = service.Skill(request.skill(), request.skill_version(), &skill_served);
+  const learning::GoalLearningParams& p = task->task().params;
+  learning::TaskPoints points;
+  points.initial = p.initial_point;
+  points.final_point = p.final_point;
+  points.approach_clearance_m = p.approach_clearance_m;
+  std::vector<learning::OperationYaw> yaws;
+  std::vector<std::uint32_t> operation_numbers;  // the task's number of each planned operation
+  v1::GeneralizedGoals goals;
+  if (request.has_explicit_goals()) {
+    const auto& ops = request.explicit_goals().operations();
+    if (ops.empty()) InvalidArgument("explicit_goals.operations: empty");
+    for (int i = 0; i < ops.size(); ++i) {
+      const std::string f = "explicit_goals.operations[" + std::to_string(i) + "]";
+      if (!ops[i].has_pick()) InvalidArgument(f + ".pick: missing");
+      if (!ops[i].has_place()) InvalidArgument(f + ".place: missing");
+      const Eigen::Vector3d pick = FromVector3(ops[i].pick(), f + ".pick");
+      const Eigen::Vector3d place = FromVector3(ops[i].place(), f + ".place");
+      points.operations.emplace_back(pick, place);
+      const double pick_yaw = ops[i].pick_yaw_rad(), turn = ops[i].gripper_rotation_rad();
+      if (!std::isfinite(pick_yaw)) InvalidArgument(f + ".pick_yaw_rad: " + std::to_string(pick_yaw) + " is not finite");
+      if (!std::isfinite(turn)) InvalidArgument(f + ".gripper_rotation_rad: " + std::to_string(turn) + " is not finite");
+      yaws.push_back({pick_yaw, pick_yaw + turn});
+      operation_numbers.push_back(static_cast<std::uint32_t>(i + 1));
+      v1::OperationGoals* g = goals.add_operations();
+      g->set_operation(static_cast<std::uint32_t>(i + 1));
+      g->mutable_pick()->set_found(true);
+      *g->mutable_pick()->mutable_point() = ops[i].pick();
+      g->mutable_place()->set_found(true);
+      *g->mutable_place()->mutable_point() = ops[i].place();
+      g->set_gripper_rotation_rad(ops[i].gripper_rotation_rad());
+    }
+  } else if (request.goals_case() == v1::PlanTaskRequest::kImage) {
+    const learning::CameraCalibration calibration = codec::DecodeCalibration(
+        service.library().calibrations().Get(request.calibration().empty() ? "default" : request.calibration()));
+    const cv::Mat image = DecodeRequestImage(request.image(), service.config().limits, calibration);
+    const std::vector<learning::OperationGoals> found = task->Generalise(image, calibration);
+    goals = codec::EncodeGoals(found);
+    for (const learning::OperationGoals& g : found) {
+      if (!g.pick.found || !g.place.found) {
+        if (request.skip_unfound()) continue;
+        Fail(StatusCode::FAILED_PRECONDITION,
+             "operation " + std::to_string(g.operation) + ": " + (g.pick.found ? "place" : "pick") +
+                 " not found in the image: " + (g.pick.found ? g.place.rejection : g.pick.rejection));
+      }
+      points.operations.emplace_back(g.pick.point, g.place.point);
+      yaws.push_back(GripperYaws(g));
+      operation_numbers.push_back(static_cast<std::uint32_t>(g.operation));
+    }
+    if (points.operations.empty()) {
+      Fail(StatusCode::FAILED_PRECONDITION, "no operation's goals were found in the image (skip_unfound): " +
+                                                 (found.empty() ? std::string("the task has none")
+                                                                : "operation 1: " + (found[0].pick.found
+                                                                                         ? found[0].place.rejection
+                                                                                         : found[0].pick.rejection)));
+    }
+  } else {
+    InvalidArgument("goals: give an image or explicit_goals");
+  }
+  for (std::size_t i = 0; i < points.operations.size(); ++i) {
+    if ((points.operations[i].first - points.operations[i].second).norm() < 1e-6) {
+      InvalidArgument("operation " + std::to_string(i + 1) + ": pick == place");
+    }
+  }
+  const learning::TaskTrajectory plan = learning::GenerateTask(*skill, points, request.dt());
+  v1::PlanChunk header;
+  v1::PlanHeader* h = header.mutable_header();
+  h->set_task(task_served.name);
+  h->set_task_version(task_served.version);
+  h->set_skill(skill_served.name);
+  h->set_skill_version(skill_served.version);
+  *h->mutable_goals() = goals;
+  h->set_points(static_cast<std::uint32_t>(plan.trajectory.size()));
+  h->set_dt(request.dt());
+  for (const learning::GripperEvent& e : plan.gripper) {
+    v1::GripperEvent* g = h->add_gripper_events();
+    g->set_t(e.t);
+    g->set_action(e.action == learning::GripperAction::kClose ? v1::GRIPPER_CLOSE : v1::GRIPPER_OPEN);
+    g->set_operation(operation_numbers[static_cast<std::size_t>(e.operation - 1)]);
+  }
+  const Eigen::VectorXd yaw = learning::ToolYawProfile(plan, yaws);
+  std::vector<v1::TrajectoryChunk> chunks;
+  AddSegments(plan.segments, operation_numbers, h->mutable_segments());
+  StreamPoints(plan.trajectory, yaw, kPlanPointsPerMessage,
+               [&chunks](v1::TrajectoryChunk c) { chunks.push_back(std::move(c)); });
+  if (request.store()) {
+    v1::Plan stored;
+    stored.set_id(std::to_string(std::chrono::system_clock::now().time_since_epoch().count()) + "-" +
+                  std::to_string(std::random_device{}() % 100000));
+    stored.set_task(h->task());
+    stored.set_task_version(h->task_version());
+    stored.set_skill(h->skill());
+    stored.set_skill_version(h->skill_version());
+    *stored.mutable_goals() = goals;
+    stored.set_dt(request.dt());
+    for (const auto& c : chunks) codec::AppendPoints(c, h->segments(), stored.mutable_points());
+    *stored.mutable_gripper_events() = h->gripper_events();
+    h->set_plan_id(service.library().plans().Add(std::move(stored)).id());
+  }
+  std::vector<v1::PlanChunk> messages(std::max<std::size_t>(1, chunks.size()));
+  messages[0] = std::move(header);
+  for (std::size_t i = 0; i < chunks.size(); ++i) *messages[i].mutable_points() = std::move(chunks[i]);
+  out->PushAllAndClose(std::move(messages));
+}
+
+}  // namespace
+
 grpc::ServerWriteReactor<v1::PlanChunk>* SkillServiceImpl::PlanTask(grpc::CallbackServerContext* ctx,
                                                                     const v1::PlanTaskRequest* req) {
+  // On the compute pool, also with explicit goals (~50 us of work): planned on the RPC thread the plans held up
+  // the polling of the other connections (bench_server_load: lower rate, p99 twice as long on 2 cores).
   const v1::PlanTaskRequest request = *req;
-  return Stream<v1::PlanChunk>(this, compute_pool_, ctx, "PlanTask", [this, request](const Caller&,
-                                                                                      QueueWriter<v1::PlanChunk>* out) {
-    if (!std::isfinite(request.dt()) || request.dt() < 1e-4 || request.dt() > 1.0) {
-      InvalidArgument("dt: " + std::to_string(request.dt()) + " s, expected in [0.0001, 1]");
-    }
-    ServedVersion task_served;
-    const auto task = Task(request.task(), request.task_version(), &task_served);
-    ServedVersion skill_served;
-    const auto skill = Skill(request.skill(), request.skill_version(), &skill_served);
-    const learning::GoalLearningParams& p = task->task().params;
-    learning::TaskPoints points;
-    points.initial = p.initial_point;
-    points.final_point = p.final_point;
-    points.approach_clearance_m = p.approach_clearance_m;
-    std::vector<learning::OperationYaw> yaws;
-    std::vector<std::uint32_t> operation_numbers;  // the task's number of each planned operation
-    v1::GeneralizedGoals goals;
-    if (request.has_explicit_goals()) {
-      const auto& ops = request.explicit_goals().operations();
-      if (ops.empty()) InvalidArgument("explicit_goals.operations: empty");
-      for (int i = 0; i < ops.size(); ++i) {
-        const std::string f = "explicit_goals.operations[" + std::to_string(i) + "]";
-        if (!ops[i].has_pick()) InvalidArgument(f + ".pick: missing");
-        if (!ops[i].has_place()) InvalidArgument(f + ".place: missing");
-        const Eigen::Vector3d pick = FromVector3(ops[i].pick(), f + ".pick");
-        const Eigen::Vector3d place = FromVector3(ops[i].place(), f + ".place");
-        points.operations.emplace_back(pick, place);
-        const double pick_yaw = ops[i].pick_yaw_rad(), turn = ops[i].gripper_rotation_rad();
-        if (!std::isfinite(pick_yaw)) InvalidArgument(f + ".pick_yaw_rad: " + std::to_string(pick_yaw) + " is not finite");
-        if (!std::isfinite(turn)) InvalidArgument(f + ".gripper_rotation_rad: " + std::to_string(turn) + " is not finite");
-        yaws.push_back({pick_yaw, pick_yaw + turn});
-        operation_numbers.push_back(static_cast<std::uint32_t>(i + 1));
-        v1::OperationGoals* g = goals.add_operations();
-        g->set_operation(static_cast<std::uint32_t>(i + 1));
-        g->mutable_pick()->set_found(true);
-        *g->mutable_pick()->mutable_point() = ops[i].pick();
-        g->mutable_place()->set_found(true);
-        *g->mutable_place()->mutable_point() = ops[i].place();
-        g->set_gripper_rotation_rad(ops[i].gripper_rotation_rad());
-      }
-    } else if (request.goals_case() == v1::PlanTaskRequest::kImage) {
-      const learning::CameraCalibration calibration = codec::DecodeCalibration(
-          library_.calibrations().Get(request.calibration().empty() ? "default" : request.calibration()));
-      const cv::Mat image = DecodeRequestImage(request.image(), config_.limits, calibration);
-      const std::vector<learning::OperationGoals> found = task->Generalise(image, calibration);
-      goals = codec::EncodeGoals(found);
-      for (const learning::OperationGoals& g : found) {
-        if (!g.pick.found || !g.place.found) {
-          if (request.skip_unfound()) continue;
-          Fail(StatusCode::FAILED_PRECONDITION,
-               "operation " + std::to_string(g.operation) + ": " + (g.pick.found ? "place" : "pick") +
-                   " not found in the image: " + (g.pick.found ? g.place.rejection : g.pick.rejection));
-        }
-        points.operations.emplace_back(g.pick.point, g.place.point);
-        yaws.push_back(GripperYaws(g));
-        operation_numbers.push_back(static_cast<std::uint32_t>(g.operation));
-      }
-      if (points.operations.empty()) {
-        Fail(StatusCode::FAILED_PRECONDITION, "no operation's goals were found in the image (skip_unfound): " +
-                                                   (found.empty() ? std::string("the task has none")
-                                                                  : "operation 1: " + (found[0].pick.found
-                                                                                           ? found[0].place.rejection
-                                                                                           : found[0].pick.rejection)));
-      }
-    } else {
-      InvalidArgument("goals: give an image or explicit_goals");
-    }
-    for (std::size_t i = 0; i < points.operations.size(); ++i) {
-      if ((points.operations[i].first - points.operations[i].second).norm() < 1e-6) {
-        InvalidArgument("operation " + std::to_string(i + 1) + ": pick == place");
-      }
-    }
-    const learning::TaskTrajectory plan = learning::GenerateTask(*skill, points, request.dt());
-    v1::PlanChunk header;
-    v1::PlanHeader* h = header.mutable_header();
-    h->set_task(task_served.name);
-    h->set_task_version(task_served.version);
-    h->set_skill(skill_served.name);
-    h->set_skill_version(skill_served.version);
-    *h->mutable_goals() = goals;
-    h->set_points(static_cast<std::uint32_t>(plan.trajectory.size()));
-    h->set_dt(request.dt());
-    for (const learning::GripperEvent& e : plan.gripper) {
-      v1::GripperEvent* g = h->add_gripper_events();
-      g->set_t(e.t);
-      g->set_action(e.action == learning::GripperAction::kClose ? v1::GRIPPER_CLOSE : v1::GRIPPER_OPEN);
-      g->set_operation(operation_numbers[static_cast<std::size_t>(e.operation - 1)]);
-    }
-    const Eigen::VectorXd yaw = learning::ToolYawProfile(plan, yaws);
-    std::vector<v1::TrajectoryChunk> chunks;
-    AddSegments(plan.segments, operation_numbers, h->mutable_segments());
-    StreamPoints(plan.trajectory, yaw, [&chunks](v1::TrajectoryChunk c) { chunks.push_back(std::move(c)); });
-    if (request.store()) {
-      v1::Plan stored;
-      stored.set_id(std::to_string(std::chrono::system_clock::now().time_since_epoch().count()) + "-" +
-                    std::to_string(std::random_device{}() % 100000));
-      stored.set_task(h->task());
-      stored.set_task_version(h->task_version());
-      stored.set_skill(h->skill());
-      stored.set_skill_version(h->skill_version());
-      *stored.mutable_goals() = goals;
-      stored.set_dt(request.dt());
-      for (const auto& c : chunks) codec::AppendPoints(c, h->segments(), stored.mutable_points());
-      *stored.mutable_gripper_events() = h->gripper_events();
-      h->set_plan_id(library_.plans().Add(std::move(stored)).id());
-    }
-    std::vector<v1::PlanChunk> messages(chunks.size() + 1);
-    messages[0] = std::move(header);
-    for (std::size_t i = 0; i < chunks.size(); ++i) *messages[i + 1].mutable_points() = std::move(chunks[i]);
-    out->PushAllAndClose(std::move(messages));
-  });
+  return Stream<v1::PlanChunk>(this, compute_pool_, ctx, "PlanTask",
+                               [this, request](const Caller&, QueueWriter<v1::PlanChunk>* out) {
+                                 PlanAndWrite(*this, request, out);
+                               });
 }
 
 // ---- executions --------------------------------------------------------------------------------------------------

@@ -3,6 +3,7 @@
 // that it never stalls the RPC threads. One log line per call: method, peer, role, status, latency.
 #pragma once
 
+#include <cstdint>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -13,6 +14,7 @@
 #include "learning/goal_generalisation.h"
 #include "learning/skill_learner.h"
 #include "server/config.h"
+#include "server/generation_cache.h"
 #include "server/worker_pool.h"
 #include "skill/v1/service.grpc.pb.h"
 #include "storage/skill_library.h"
@@ -106,7 +108,8 @@ class SkillServiceImpl final : public v1::SkillService::CallbackService {
                                                   const v1::BackupRequest* req) override;
 
   /// Authenticates the call's bearer token and checks the role may call `method` (the short name, e.g.
-  /// "PlanTask"). Throws ServiceError UNAUTHENTICATED or PERMISSION_DENIED.
+  /// "PlanTask"). Known tokens are cached (GenerationCache): a token created or revoked counts from the next
+  /// call on. Throws ServiceError UNAUTHENTICATED or PERMISSION_DENIED, or what the token store throws.
   Caller Authorize(const grpc::CallbackServerContext* ctx, const char* method) const;
 
   // Shared by the reactors (service.cc).
@@ -117,7 +120,9 @@ class SkillServiceImpl final : public v1::SkillService::CallbackService {
   WorkerPool& compute_pool() { return compute_pool_; }
   /// The skill (name, version: 0 = pinned or latest) ready to generate, from a cache keyed by stored version
   /// (name, version, created_at). The record is read and decoded only on a cache miss; `served` (optional)
-  /// gets the name and version that served. Throws StorageError kNotFound as SkillStore::Get.
+  /// gets the name and version that served. Which stored version serves a (name, version) is cached too
+  /// (GenerationCache), so a call whose skill store was not written since costs no query; a pin, unpin,
+  /// relearn, import or delete counts from the next call on. Throws StorageError kNotFound as SkillStore::Get.
   std::shared_ptr<const learning::SkillModel> Skill(const std::string& name, std::uint32_t version,
                                                     ServedVersion* served);
   /// The task ready to generalise (its observations' features computed once per stored version); as Skill.
@@ -131,6 +136,16 @@ class SkillServiceImpl final : public v1::SkillService::CallbackService {
   std::mutex cache_mutex_;
   std::map<std::string, std::shared_ptr<const learning::SkillModel>> skills_;
   std::map<std::string, std::shared_ptr<const learning::GoalGeneraliser>> tasks_;
+  // A stored token as Authorize needs it, keyed by the SHA-256 of its secret (known tokens only, revoked ones
+  // included: unknown secrets are not kept, so guessing cannot fill the cache).
+  struct KnownToken {
+    Caller caller;
+    bool revoked = false;
+  };
+  mutable GenerationCache<KnownToken> known_tokens_;
+  // The model serving (name, requested version), keyed by name '\n' version.
+  GenerationCache<std::pair<ServedVersion, std::shared_ptr<const learning::SkillModel>>> served_skills_;
+  GenerationCache<std::pair<ServedVersion, std::shared_ptr<const learning::GoalGeneraliser>>> served_tasks_;
   WorkerPool learning_pool_;
   WorkerPool compute_pool_;
 };

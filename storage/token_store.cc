@@ -14,12 +14,25 @@ using internal::Query;
 
 std::string Named(const std::string& id) { return "token " + Quoted(id); }
 
+// Counts one write of a store when it ends, however it ends (see generation() in the header).
+class CountWriteOnExit {
+ public:
+  explicit CountWriteOnExit(std::atomic<std::uint64_t>& generation) : generation_(generation) {}
+  ~CountWriteOnExit() { generation_.fetch_add(1, std::memory_order_acq_rel); }
+  CountWriteOnExit(const CountWriteOnExit&) = delete;
+  CountWriteOnExit& operator=(const CountWriteOnExit&) = delete;
+
+ private:
+  std::atomic<std::uint64_t>& generation_;
+};
+
 std::string_view Bytes(const Sha256Digest& digest) {
   return std::string_view(reinterpret_cast<const char*>(digest.data()), digest.size());
 }
 }  // namespace
 
 v1::TokenInfo TokenStore::Add(std::string_view secret, v1::TokenInfo info) {
+  const CountWriteOnExit count(generation_);
   CheckName("token id", info.id());
   if (secret.size() < kMinTokenSecretBytes) {
     throw StorageError(ErrorCode::kInvalidArgument, Named(info.id()) + ": its secret has " +
@@ -82,6 +95,7 @@ std::vector<v1::TokenInfo> TokenStore::List() const {
 }
 
 void TokenStore::Revoke(const std::string& id) {
+  const CountWriteOnExit count(generation_);
   database_.Write([&](Connection& c) {
     v1::TokenInfo info;
     {
@@ -97,6 +111,7 @@ void TokenStore::Revoke(const std::string& id) {
 }
 
 void TokenStore::Delete(const std::string& id) {
+  const CountWriteOnExit count(generation_);
   database_.Write([&](Connection& c) {
     Query remove(c, "DELETE FROM tokens WHERE id = ?1");
     remove.BindText(1, id).Run();

@@ -2,7 +2,9 @@
 // so a copy of the library file grants nothing.
 #pragma once
 
+#include <atomic>
 #include <cstddef>
+#include <cstdint>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -44,8 +46,14 @@ class TokenStore {
   /// Deletes token `id`; kNotFound if there is none.
   void Delete(const std::string& id);
 
+  /// How many writes (Add, Revoke, Delete) of this store have ended, committed or refused. A cache of Find's
+  /// answers read while it had one value is valid while it keeps that value: read it before Find, keep the
+  /// answer only if it is unchanged. Writes by another process or another TokenStore are not counted.
+  std::uint64_t generation() const { return generation_.load(std::memory_order_acquire); }
+
  private:
   Database& database_;
+  std::atomic<std::uint64_t> generation_{0};
 };
 
 }  // namespace skill::storage

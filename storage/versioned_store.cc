@@ -12,6 +12,18 @@ namespace {
 using internal::Connection;
 using internal::Query;
 
+// Counts one write of a store when it ends, however it ends (see generation() in the header).
+class CountWriteOnExit {
+ public:
+  explicit CountWriteOnExit(std::atomic<std::uint64_t>& generation) : generation_(generation) {}
+  ~CountWriteOnExit() { generation_.fetch_add(1, std::memory_order_acq_rel); }
+  CountWriteOnExit(const CountWriteOnExit&) = delete;
+  CountWriteOnExit& operator=(const CountWriteOnExit&) = delete;
+
+ private:
+  std::atomic<std::uint64_t>& generation_;
+};
+
 // The SQL of one kind of versioned record, with its table names filled in once.
 struct VersionedSql {
   const char* noun;
@@ -110,6 +122,7 @@ HeadState ReadHead(Connection& c, const VersionedSql& sql, const std::string& na
 
 template <typename Record>
 Record VersionedStore<Record>::Add(Record record) {
+  const CountWriteOnExit count(generation_);
   const VersionedSql& sql = Sql<Record>();
   CheckName(std::string(sql.noun) + " name", record.name());
   CheckTimestamp(Named(sql, record.name()), record.created_at());
@@ -205,6 +218,7 @@ std::vector<VersionInfo> VersionedStore<Record>::Versions(const std::string& nam
 
 template <typename Record>
 void VersionedStore<Record>::Pin(const std::string& name, std::uint32_t version) {
+  const CountWriteOnExit count(generation_);
   const VersionedSql& sql = Sql<Record>();
   if (version == 0) {
     throw StorageError(ErrorCode::kInvalidArgument, "cannot pin version 0 of " + Named(sql, name) + ": use Unpin");
@@ -219,6 +233,7 @@ void VersionedStore<Record>::Pin(const std::string& name, std::uint32_t version)
 
 template <typename Record>
 void VersionedStore<Record>::Unpin(const std::string& name) {
+  const CountWriteOnExit count(generation_);
   const VersionedSql& sql = Sql<Record>();
   database_.Write([&](Connection& c) {
     Query update(c, sql.pin);
@@ -229,6 +244,7 @@ void VersionedStore<Record>::Unpin(const std::string& name) {
 
 template <typename Record>
 void VersionedStore<Record>::Delete(const std::string& name) {
+  const CountWriteOnExit count(generation_);
   const VersionedSql& sql = Sql<Record>();
   database_.Write([&](Connection& c) {
     Query remove(c, sql.remove);

@@ -2,6 +2,7 @@
 // one is pinned, else the latest. Deleting a name deletes all its versions.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -68,8 +69,15 @@ class VersionedStore {
   /// Deletes `name` with all its versions; kNotFound if it does not exist.
   void Delete(const std::string& name);
 
+  /// How many writes (Add, Pin, Unpin, Delete) of this store have ended, committed or refused. A cache of
+  /// Resolve's or Get's answers read while it had one value is valid while it keeps that value: read it before
+  /// the query, keep the answer only if it is unchanged. Writes by another process or another store object on
+  /// the same file are not counted.
+  std::uint64_t generation() const { return generation_.load(std::memory_order_acquire); }
+
  private:
   Database& database_;
+  std::atomic<std::uint64_t> generation_{0};
 };
 
 using SkillStore = VersionedStore<v1::Skill>;

@@ -276,14 +276,16 @@ class SkillClient:
         header: Optional[service_pb2.PlanHeader] = None
         points: List[skill_pb2.TrajectoryPoint] = []
         for chunk in self._stream("PlanTask", self._stub.PlanTask, request):
+            # The first message carries the header and (normally all) the points; later ones only points.
             if chunk.HasField("header"):
                 if header is not None:
                     raise SkillServerError("DATA_LOSS", "the plan stream carried a second header", "PlanTask")
                 header = chunk.header
-            elif header is None:
+            if not chunk.HasField("points"):
+                continue
+            if header is None:
                 raise SkillServerError("DATA_LOSS", "the plan stream sent points before its header", "PlanTask")
-            else:
-                _append_points(chunk.points, header.segments, points)
+            _append_points(chunk.points, header.segments, points)
         if header is None:
             raise SkillServerError("DATA_LOSS", "the plan stream carried no header", "PlanTask")
         if header.points != len(points):

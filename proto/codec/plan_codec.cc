@@ -51,8 +51,8 @@ void PlanAssembler::Add(const v1::PlanChunk& chunk) {
     SKILL_THROW_UNLESS(!have_header_, "plan stream: a second header");
     have_header_ = true;
     header_ = chunk.header();
-    return;
   }
+  if (!chunk.has_points()) return;
   SKILL_THROW_UNLESS(have_header_, "plan stream: points before the header");
   AppendPoints(chunk.points(), header_.segments(), plan_.mutable_points());
 }

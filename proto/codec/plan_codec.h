@@ -17,11 +17,13 @@ void AppendPoints(const v1::TrajectoryChunk& chunk,
                   const google::protobuf::RepeatedPtrField<v1::TrajectorySegment>& segments,
                   google::protobuf::RepeatedPtrField<v1::TrajectoryPoint>* points);
 
-/// Reads a PlanTask stream into the stored form: the header's fields and the points of the chunks that follow
-/// it (AppendPoints with the header's segments). Add each message in order, then take the plan.
+/// Reads a PlanTask stream into the stored form: the header's fields and the points of its message and of the
+/// messages that follow it (AppendPoints with the header's segments). Add each message in order, then take the
+/// plan.
 class PlanAssembler {
  public:
-  /// Throws learning::LearningError for a second header, points before the header, or what AppendPoints throws.
+  /// Throws learning::LearningError for a second header, points before the header (a message with points and
+  /// without a header before any header), or what AppendPoints throws.
   void Add(const v1::PlanChunk& chunk);
   /// The plan with id, names, versions, goals, dt, gripper events and points. Throws learning::LearningError
   /// when no header came, or the points received differ from the header's count or its segments' extent.
