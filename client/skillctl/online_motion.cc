@@ -172,6 +172,7 @@ struct PlanOptions {
   std::uint32_t skill_version = 0;
   double dt = 1.0 / 15.0;
   bool store = false;
+  bool skip_unfound = false;
   bool json = false;
   bool csv = false;
 };
@@ -204,6 +205,7 @@ int RunPlan(Client& c, const PlanOptions& o) {
   req.set_calibration(o.calibration);
   req.set_dt(o.dt);
   req.set_store(o.store);
+  req.set_skip_unfound(o.skip_unfound);
   if (o.image.empty() == o.picks.empty()) {
     throw client::InputError("give the scene (--image FILE) or the goals (--pick X,Y,Z --place X,Y,Z per operation), "
                              "one of them");
@@ -338,6 +340,8 @@ void AddMotionCommands(CLI::App& app, const Options& g) {
   plan->add_option("--skill-version", p->skill_version, "skill version (default: the pinned, else the latest)");
   plan->add_option("--dt", p->dt, "seconds between points")->capture_default_str();
   plan->add_flag("--store", p->store, "keep the plan on the server (for execution reports); prints its id");
+  plan->add_flag("--skip-unfound", p->skip_unfound, "with --image: plan the operations whose goals were found and "
+                                                    "leave out the others (default: fail naming the first)");
   CLI::Option* json = plan->add_flag("--json", p->json, "print the skill.v1.Plan as JSON (goals, gripper events, points)");
   plan->add_flag("--csv", p->csv, "print the points as CSV t,x,y,z,vx,vy,vz,r,operation,phase")->excludes(json);
   plan->callback(Online(g, [p](Client& c) { return RunPlan(c, *p); }));

@@ -10,6 +10,7 @@
 #include <fstream>
 #include <memory>
 #include <sstream>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -325,6 +326,23 @@ TEST_F(SkillctlOnlineTest, LearnsATaskFromKeyframesAndPlansIt) {
   EXPECT_EQ(rows.size(), p["points"].size() + 1);
   EXPECT_NE(rows[1].find(",1,approach-pick"), std::string::npos) << rows[1];
   EXPECT_NE(rows.back().find(",4,withdraw"), std::string::npos) << rows.back();
+
+  // A scene without the blue peg (keyframe 1: lifted out of view): the plan fails naming operation 1, unless
+  // --skip-unfound plans the other three.
+  const std::string no_blue = Path("cell/k1.png");
+  const Result refused = Online("plan pegs --skill plan-peg --image " + no_blue + " --dt 0.05 --json");
+  EXPECT_EQ(refused.exit_code, 2) << refused.out;
+  EXPECT_NE(refused.err.find("FAILED_PRECONDITION"), std::string::npos) << refused.err;
+  EXPECT_NE(refused.err.find("operation 1: pick not found"), std::string::npos) << refused.err;
+  const Result skipped = Online("plan pegs --skill plan-peg --image " + no_blue + " --dt 0.05 --skip-unfound --json");
+  ASSERT_EQ(skipped.exit_code, 0) << skipped.err;
+  const nlohmann::json q = nlohmann::json::parse(skipped.out);
+  ASSERT_EQ(q["goals"]["operations"].size(), 4u);
+  EXPECT_FALSE(q["goals"]["operations"][0]["pick"].value("found", false)) << q["goals"]["operations"][0].dump();
+  EXPECT_EQ(q["gripper_events"].size(), 6u);
+  std::set<int> planned;
+  for (const auto& point : q["points"]) planned.insert(point["operation"].get<int>());
+  EXPECT_EQ(planned, (std::set<int>{2, 3, 4}));
 }
 
 // Verifies the exit statuses: 2 with "CODE: message" for what the server refuses or cannot be reached, 1 for a
