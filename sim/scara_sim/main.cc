@@ -7,8 +7,11 @@
 // (TIMER_ABSTIME, CLOCK_MONOTONIC) so that lateness does not accumulate. --speed K runs the controller's clock
 // K times faster than the wall clock; 0 runs it as fast as the world steps (lateness is measured at K = 1 only).
 // The arm starts at HomeJoints() (sim/controller.h): stretched along +x at Z = 0.15 m, on both elbow branches.
+#include <pthread.h>
+#include <sched.h>
 #include <time.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <cmath>
@@ -43,10 +46,20 @@ void AddNanoseconds(timespec* t, long long ns) {
 
 double Seconds(const timespec& t) { return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec); }
 
-// Ticks `controller` every period (scaled by `speed`) until `stop`.
-void ControlLoop(skill::sim::Controller& controller, double speed, const std::atomic<bool>& stop) {
+// Ticks `controller` every period (scaled by `speed`) until `stop`. A paced loop asks for real-time scheduling
+// (SCHED_FIFO, as an arm's controller runs), so that other work on the machine does not make its ticks late; it
+// sets `realtime` to whether it got it (root or CAP_SYS_NICE; otherwise it runs at normal priority).
+void ControlLoop(skill::sim::Controller& controller, double speed, const std::atomic<bool>& stop,
+                 std::atomic<int>* realtime) {
   const long long wall_period_ns =
       speed > 0.0 ? static_cast<long long>(std::llround(1e9 * controller.period() / speed)) : 0;
+  if (wall_period_ns > 0) {  // never for the unpaced loop: it would take a core from everything else
+    sched_param param{};
+    param.sched_priority = std::min(50, sched_get_priority_max(SCHED_FIFO));
+    realtime->store(pthread_setschedparam(pthread_self(), SCHED_FIFO, &param) == 0 ? 1 : 0);
+  } else {
+    realtime->store(0);
+  }
   timespec next{};
   clock_gettime(CLOCK_MONOTONIC, &next);
   while (!stop.load(std::memory_order_relaxed)) {
@@ -147,11 +160,15 @@ int main(int argc, char** argv) {
   }
 
   std::atomic<bool> stop{false};
-  std::thread loop([&] { ControlLoop(*controller, speed, stop); });
+  std::atomic<int> realtime{-1};
+  std::thread loop([&] { ControlLoop(*controller, speed, stop, &realtime); });
+  while (realtime.load() < 0) std::this_thread::sleep_for(std::chrono::milliseconds(1));
 
   const std::string host = listen.substr(0, listen.rfind(':'));
-  log->info("listening on {}:{} mode={} rate_hz={} speed={} clearance_m={} home=(J1 0, J2 0, Z 0.15, R 0)", host,
-            port, mode, rate, speed, clearance);
+  log->info("listening on {}:{} mode={} rate_hz={} speed={} clearance_m={} home=(J1 0, J2 0, Z 0.15, R 0) "
+            "control_thread={}",
+            host, port, mode, rate, speed, clearance,
+            realtime.load() == 1 ? "SCHED_FIFO" : speed > 0.0 ? "normal (no permission for SCHED_FIFO)" : "normal");
   std::printf("listening on %s:%d\n", host.c_str(), port);
   std::fflush(stdout);
 
