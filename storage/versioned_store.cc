@@ -5,24 +5,14 @@
 #include "storage/error.h"
 #include "storage/sqlite.h"
 #include "storage/validation.h"
+#include "storage/write_generation.h"
 
 namespace skill::storage {
 namespace {
 
 using internal::Connection;
+using internal::CountWriteOnExit;
 using internal::Query;
-
-// Counts one write of a store when it ends, however it ends (see generation() in the header).
-class CountWriteOnExit {
- public:
-  explicit CountWriteOnExit(std::atomic<std::uint64_t>& generation) : generation_(generation) {}
-  ~CountWriteOnExit() { generation_.fetch_add(1, std::memory_order_acq_rel); }
-  CountWriteOnExit(const CountWriteOnExit&) = delete;
-  CountWriteOnExit& operator=(const CountWriteOnExit&) = delete;
-
- private:
-  std::atomic<std::uint64_t>& generation_;
-};
 
 // The SQL of one kind of versioned record, with its table names filled in once.
 struct VersionedSql {
