@@ -14,6 +14,7 @@
 //  If the arm is not at the plan's first point, a separate minimum-jerk joint motion gets it there first.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -46,6 +47,11 @@ struct ExecutionOptions {
   /// the fractions (in (0, 1]) are finite and in range, and the limits and tolerances are valid.
   void CheckInvariants() const;
 };
+
+/// The turns of the whole plan's tool yaw the agent tries, in quarter turns, in order, when the plan as given
+/// would take R out of its range: the task's objects and holes are square (their yaws folded modulo a quarter
+/// turn by the server's goal generalisation), so a turned plan grasps and seats the same.
+inline constexpr std::array<int, 5> kQuarterTurns = {0, 1, -1, 2, -2};
 
 /// The times of a stretch's samples `t` re-timed as ExecutionOptions::ease_s says (the path is untouched):
 /// the pace ramps up over the first min(ease_s, duration / 4) of plan time and down over the last.

@@ -554,7 +554,6 @@ bool Recoverable(const std::string& recover, sv1::FaultCode fault) {
 // these task operations, their goals found in a new capture (GeneralizeGoals) and planned as explicit goals.
 RoundResult RunRound(const AgentOptions& o, Env& env, const std::vector<int>& only) {
   RoundResult round;
-  sv1::ControllerState state = GetState(*env.ctl);
   const double rate = env.rate;
   // 1. Capture.
   sv1::CaptureResponse image;
@@ -654,7 +653,7 @@ RoundResult RunRound(const AgentOptions& o, Env& env, const std::vector<int>& on
   }
 
   // 3. Check, before any motion, against the arm's state now.
-  state = GetState(*env.ctl);
+  sv1::ControllerState state = GetState(*env.ctl);
   const learning::JointState measured = FromJoints(state.measured_position());
   ExecutionOptions eo;
   eo.rate_hz = rate;
@@ -684,7 +683,7 @@ RoundResult RunRound(const AgentOptions& o, Env& env, const std::vector<int>& on
   bool prepared = false;
   for (learning::Elbow elbow : elbows) {
     eo.elbow = elbow;
-    for (int quarter : {0, 1, -1, 2, -2}) {
+    for (int quarter : kQuarterTurns) {
       TaskPlan turned = plan;
       turned.tool.pose.col(3).array() += quarter * kQuarter;
       try {

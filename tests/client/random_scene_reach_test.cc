@@ -11,6 +11,7 @@
 
 #include <gtest/gtest.h>
 
+#include "client/robot_agent/execution.h"
 #include "learning/camera.h"
 #include "learning/scara.h"
 #include "learning/skill_learner.h"
@@ -69,7 +70,7 @@ TEST(RandomSceneReachTest, VerifiesThatEveryRandomScenesPlanIsReachableOnTheLeft
     const Eigen::VectorXd yaw = learning::ToolYawProfile(task, yaws);
     std::string first;
     bool reachable = false;
-    for (int quarter : {0, 1, -1, 2, -2}) {  // the robot agent's order
+    for (int quarter : robot_agent::kQuarterTurns) {
       const std::string why = FirstUnreachable(task, yaw, quarter, limits, &max_abs_j1);
       if (why.empty()) {
         reachable = true;
