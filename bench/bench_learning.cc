@@ -73,7 +73,8 @@ void BM_DmpRollout100(benchmark::State& state) {
 }
 BENCHMARK(BM_DmpRollout100)->Unit(benchmark::kMicrosecond);
 
-void BM_TaskTrajectory4(benchmark::State& state) {
+// A task of four operations about the demonstrated cell.
+learning::TaskPoints FourOperations() {
   learning::TaskPoints pts;
   pts.initial = Eigen::Vector3d(0.25, -0.22, 0.15);
   pts.final_point = Eigen::Vector3d(0.22, 0.22, 0.15);
@@ -81,9 +82,23 @@ void BM_TaskTrajectory4(benchmark::State& state) {
     pts.operations.emplace_back(Eigen::Vector3d(0.30 + 0.01 * i, -0.14 + 0.02 * i, 0.03),
                                 Eigen::Vector3d(0.28 - 0.01 * i, 0.15 + 0.01 * i, 0.05));
   }
+  return pts;
+}
+
+void BM_TaskTrajectory4(benchmark::State& state) {
+  const learning::TaskPoints pts = FourOperations();
   for (auto _ : state) benchmark::DoNotOptimize(learning::GenerateTask(Skill(), pts, 0.01));
 }
 BENCHMARK(BM_TaskTrajectory4)->Unit(benchmark::kMicrosecond);
+
+// The same with the phases' rollouts prepared once (PrepareTaskRollouts), as the server plans: no per-call
+// lookup of the shared rollouts (a hash and a field-by-field comparison of each phase's model).
+void BM_TaskTrajectory4Prepared(benchmark::State& state) {
+  const learning::TaskPoints pts = FourOperations();
+  const learning::TaskRollouts rollouts = learning::PrepareTaskRollouts(Skill(), 0.01);
+  for (auto _ : state) benchmark::DoNotOptimize(learning::GenerateTask(Skill(), pts, rollouts));
+}
+BENCHMARK(BM_TaskTrajectory4Prepared)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 

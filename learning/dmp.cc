@@ -1083,20 +1083,28 @@ PreparedRollout::PreparedRollout(const DmpModel& model, double dt, double durati
 }
 
 Trajectory PreparedRollout::Rollout(const Eigen::Vector3d& start, const Eigen::Vector3d& goal) const {
-  CheckFinite(start, "start");
-  CheckFinite(goal, "goal");
-  const StartAndGoal c = MakeStartAndGoal(model_, start, goal);
   Trajectory result;
   result.t = t_;
   result.x.resize(t_.size(), 3);
-  for (Eigen::Index k = 0; k < t_.size(); ++k) {
+  RolloutInto(start, goal, 0, result.x);
+  return result;
+}
+
+void PreparedRollout::RolloutInto(const Eigen::Vector3d& start, const Eigen::Vector3d& goal, Eigen::Index first,
+                                  Eigen::Ref<Positions> out) const {
+  CheckFinite(start, "start");
+  CheckFinite(goal, "goal");
+  SKILL_THROW_UNLESS(first >= 0 && first < t_.size() && out.rows() == t_.size() - first,
+                     "PreparedRollout::RolloutInto: instants " << first << ".." << t_.size() - 1 << " into "
+                                                               << out.rows() << " rows");
+  const StartAndGoal c = MakeStartAndGoal(model_, start, goal);
+  for (Eigen::Index k = first; k < t_.size(); ++k) {
     double position[3];
     const Lanes r = response_.row(k).transpose().array();
     Combine(c, u_(k), decay_(k), r, position);
-    for (int axis = 0; axis < 3; ++axis) result.x(k, axis) = position[axis];
+    for (int axis = 0; axis < 3; ++axis) out(k - first, axis) = position[axis];
   }
-  result.x.row(0) = start.transpose();
-  return result;
+  if (first == 0) out.row(0) = start.transpose();  // exactly the start, as the integration begins
 }
 
 namespace {

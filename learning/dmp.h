@@ -208,6 +208,12 @@ class PreparedRollout {
   /// LearningError if start or goal is not finite.
   Trajectory Rollout(const Eigen::Vector3d& start, const Eigen::Vector3d& goal) const;
 
+  /// The positions of Rollout(start, goal) at instants first..size()-1, written into `out` (which must have
+  /// size() - first rows), without allocating. Throws LearningError if start or goal is not finite, or the sizes
+  /// do not fit.
+  void RolloutInto(const Eigen::Vector3d& start, const Eigen::Vector3d& goal, Eigen::Index first,
+                   Eigen::Ref<Positions> out) const;
+
   /// The instants, s.
   const Eigen::VectorXd& t() const { return t_; }
   /// The model it was prepared for (a copy).

@@ -142,39 +142,17 @@ std::array<std::pair<Eigen::Vector3d, Eigen::Vector3d>, 3> PhaseLegs(const Eigen
 
 namespace {
 
-// A straight minimum-jerk move from `from` to `to` over `duration` s, sampled every `step` s (the last sample
-// exactly at the end).
-Trajectory VerticalMove(const Eigen::Vector3d& from, const Eigen::Vector3d& to, double duration, double step) {
-  const auto n = static_cast<Eigen::Index>(std::ceil(duration / step - 1e-9)) + 1;
-  Trajectory move;
-  move.t.resize(n);
-  move.x.resize(n, 3);
-  for (Eigen::Index k = 0; k < n; ++k) {
-    const double t = std::min(duration, static_cast<double>(k) * step);
-    const double s = t / duration;
-    move.t(k) = t;
-    move.x.row(k) = (from + (to - from) * (s * s * s * (10.0 - 15.0 * s + 6.0 * s * s))).transpose();
-  }
-  return move;
+// Rows of VerticalMove(from, to, duration, step).
+Eigen::Index VerticalRows(double duration, double step) {
+  return static_cast<Eigen::Index>(std::ceil(duration / step - 1e-9)) + 1;
 }
 
-// `b` after `a`, in time; b's first sample (a's last, repeated) dropped.
-Trajectory Concatenate(const Trajectory& a, const Trajectory& b) {
-  Trajectory out;
-  const Eigen::Index n = a.size() + b.size() - 1;
-  out.t.resize(n);
-  out.x.resize(n, 3);
-  out.t.head(a.size()) = a.t;
-  out.x.topRows(a.size()) = a.x;
-  const double end = a.t(a.size() - 1);
-  out.t.tail(b.size() - 1) = (b.t.tail(b.size() - 1).array() - b.t(0) + end).matrix();
-  out.x.bottomRows(b.size() - 1) = b.x.bottomRows(b.size() - 1);
-  return out;
-}
-
-}  // namespace
-
-TaskTrajectory GenerateTask(const SkillModel& skill, const TaskPoints& points, double dt) {
+// GenerateTask's assembly: each phase's piece is [a vertical lift], the phase's rollout, [a vertical descent]
+// (Concatenate of VerticalMove and the rollout), and the pieces follow one another in time, each after the first
+// without its first sample. Written straight into the task's rows (counted first), with the very arithmetic of
+// Concatenate and VerticalMove, so the values equal those of concatenating the parts, bit for bit.
+TaskTrajectory AssembleTask(const SkillModel& skill, const TaskPoints& points, double dt,
+                            const TaskRollouts* rollouts) {
   SKILL_THROW_UNLESS(!points.operations.empty(), "task: no operations");
   SKILL_THROW_UNLESS(points.initial.allFinite() && points.final_point.allFinite(),
                      "task: initial or final point not finite");
@@ -183,68 +161,143 @@ TaskTrajectory GenerateTask(const SkillModel& skill, const TaskPoints& points, d
                      "task: approach clearance " << points.approach_clearance_m << " m is not in [0, 0.2]");
   SKILL_THROW_UNLESS(std::isfinite(points.vertical_move_s) && points.vertical_move_s > 0.0,
                      "task: vertical move duration " << points.vertical_move_s << " s is not > 0");
-  TaskTrajectory task;
-  std::vector<Eigen::VectorXd> times;
-  std::vector<Positions> pieces;
+  for (std::size_t i = 0; i < points.operations.size(); ++i) {
+    SKILL_THROW_UNLESS(points.operations[i].first.allFinite() && points.operations[i].second.allFinite(),
+                       "task: operation " << i + 1 << ": pick or place point not finite");
+  }
+  const double c = points.approach_clearance_m;
+  const double move_s = points.vertical_move_s;
+  const Eigen::Vector3d up(0.0, 0.0, c);
+  // Per phase (the same in every operation): the rollout's instants, the vertical moves' step and rows.
+  std::array<Eigen::VectorXd, 3> uniform;  // dt <= 0: the demonstrated instants
+  std::array<const Eigen::VectorXd*, 3> instants{};
+  std::array<double, 3> step{};
+  std::array<Eigen::Index, 3> move_rows{};
   Eigen::Index rows = 0;
-  double clock = 0.0;
-  // Each phase's instants are the same for every operation and every call at this dt: its rollout is prepared
-  // once (SharedPreparedRollout).
-  std::array<std::shared_ptr<const PreparedRollout>, 3> prepared;
-  // The first operation starts at the initial point; each later one where the previous withdraw ended.
+  for (Phase phase : kPhases) {
+    const auto p = static_cast<std::size_t>(phase);
+    const DmpModel& dmp = skill.primitive(phase).dmp;
+    if (rollouts != nullptr) {
+      instants[p] = &rollouts->phases[p]->t();
+    } else {
+      uniform[p] = UniformTimeline(0.0, dmp.tau, dmp.samples);
+      instants[p] = &uniform[p];
+    }
+    step[p] = dt > 0.0 ? dt : dmp.tau / std::max<Eigen::Index>(1, dmp.samples - 1);
+    move_rows[p] = c > 0.0 ? VerticalRows(move_s, step[p]) : 0;
+    const int moves = c > 0.0 ? (phase == Phase::kArrivePlace ? 2 : 1) : 0;
+    rows += instants[p]->size() + moves * (move_rows[p] - 1);
+  }
+  rows = static_cast<Eigen::Index>(points.operations.size()) * rows - (3 * static_cast<Eigen::Index>(points.operations.size()) - 1);
+
+  TaskTrajectory task;
+  task.trajectory.t.resize(rows);
+  task.trajectory.x.resize(rows, 3);
+  Eigen::VectorXd& t_out = task.trajectory.t;
+  Positions& x_out = task.trajectory.x;
+  Positions scratch;  // dt <= 0: one rollout at the demonstrated instants
+  Eigen::Index row = 0;  // the next row to write
+  double clock = 0.0;    // the task's time at the current piece's start
+  bool first_piece = true;
   Eigen::Vector3d current = points.initial;
   for (std::size_t i = 0; i < points.operations.size(); ++i) {
     const auto& [pick, place] = points.operations[i];
-    SKILL_THROW_UNLESS(pick.allFinite() && place.allFinite(),
-                       "task: operation " << i + 1 << ": pick or place point not finite");
-    const double c = points.approach_clearance_m;
-    const Eigen::Vector3d up(0.0, 0.0, c);
     const auto legs = PhaseLegs(current, pick + up, place + up, points.final_point);
+    const int operation = static_cast<int>(i) + 1;
     for (Phase phase : kPhases) {
-      const auto& [from, to] = legs[static_cast<int>(phase)];
-      const DmpModel& dmp = skill.primitive(phase).dmp;
-      Trajectory piece;
-      if (dt > 0.0) {
-        std::shared_ptr<const PreparedRollout>& rollout = prepared[static_cast<std::size_t>(phase)];
-        if (!rollout) rollout = SharedPreparedRollout(dmp, dt);
-        piece = rollout->Rollout(from, to);
-      } else {
-        piece.t = UniformTimeline(0.0, dmp.tau, dmp.samples);
-        RolloutInto(dmp, from, to, dmp.samples, dmp.tau, &piece.x);
-      }
-      if (c > 0.0) {
-        const double step = dt > 0.0 ? dt : dmp.tau / std::max<Eigen::Index>(1, dmp.samples - 1);
-        if (phase != Phase::kApproachPick) {
-          const Eigen::Vector3d& low = phase == Phase::kArrivePlace ? pick : place;
-          piece = Concatenate(VerticalMove(low, low + up, points.vertical_move_s, step), piece);
+      const auto p = static_cast<std::size_t>(phase);
+      const auto& [from, to] = legs[p];
+      const Eigen::Index skip = first_piece ? 0 : 1;  // the piece's first sample repeats the previous piece's last
+      const Eigen::Index first_row = row - skip;
+      // Within the piece: `end` is the piece time of the last sample written (Concatenate's a.t(last)).
+      double end = 0.0;
+      bool first_part = true;
+      // A part of the piece with instants part_t: its samples from `from_k` on go to rows row.. (the first
+      // part's sample 0 is the piece's sample 0, dropped when skip; a later part's sample 0 repeats the one
+      // before it). Returns the first part sample written.
+      const auto times = [&](const auto& part_t, Eigen::Index n) {
+        const Eigen::Index from_k = first_part ? skip : 1;
+        for (Eigen::Index k = from_k; k < n; ++k) {
+          const double piece_t = first_part ? part_t(k) : (part_t(k) - part_t(0)) + end;
+          t_out(row + k - from_k) = piece_t + clock;
         }
-        if (phase != Phase::kWithdraw) {
-          const Eigen::Vector3d& low = phase == Phase::kApproachPick ? pick : place;
-          piece = Concatenate(piece, VerticalMove(low + up, low, points.vertical_move_s, step));
+        end = first_part ? part_t(n - 1) : (part_t(n - 1) - part_t(0)) + end;
+        first_part = false;
+        return from_k;
+      };
+      const auto vertical = [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+        const Eigen::Index n = move_rows[p];
+        const auto move_t = [&](Eigen::Index k) { return std::min(move_s, static_cast<double>(k) * step[p]); };
+        const Eigen::Index from_k = times(move_t, n);
+        for (Eigen::Index k = from_k; k < n; ++k) {
+          const double s = move_t(k) / move_s;
+          x_out.row(row + k - from_k) = (a + (b - a) * (s * s * s * (10.0 - 15.0 * s + 6.0 * s * s))).transpose();
         }
+        row += n - from_k;
+      };
+      if (c > 0.0 && phase != Phase::kApproachPick) {
+        const Eigen::Vector3d& low = phase == Phase::kArrivePlace ? pick : place;
+        vertical(low, low + up);
       }
-      const Eigen::Index skip = pieces.empty() ? 0 : 1;  // repeats the previous phase's last sample
-      const Eigen::Index keep = piece.size() - skip;
-      const int operation = static_cast<int>(i) + 1;
-      task.segments.push_back({operation, phase, rows - (skip ? 1 : 0), rows + keep - 1});
-      times.push_back((piece.t.tail(keep).array() + clock).matrix());
-      pieces.push_back(piece.x.bottomRows(keep));
-      rows += keep;
-      clock += piece.t(piece.size() - 1);
+      {
+        const Eigen::VectorXd& rollout_t = *instants[p];
+        const Eigen::Index n = rollout_t.size();
+        const Eigen::Index from_k = times([&rollout_t](Eigen::Index k) { return rollout_t(k); }, n);
+        if (rollouts != nullptr) {
+          rollouts->phases[p]->RolloutInto(from, to, from_k, x_out.middleRows(row, n - from_k));
+        } else {
+          const DmpModel& dmp = skill.primitive(phase).dmp;
+          RolloutInto(dmp, from, to, dmp.samples, dmp.tau, &scratch);
+          x_out.middleRows(row, n - from_k) = scratch.bottomRows(n - from_k);
+        }
+        row += n - from_k;
+      }
+      if (c > 0.0 && phase != Phase::kWithdraw) {
+        const Eigen::Vector3d& low = phase == Phase::kApproachPick ? pick : place;
+        vertical(low + up, low);
+      }
+      task.segments.push_back({operation, phase, first_row, row - 1});
+      clock += end;
       if (phase == Phase::kApproachPick) task.gripper.push_back({clock, GripperAction::kClose, operation});
       if (phase == Phase::kArrivePlace) task.gripper.push_back({clock, GripperAction::kOpen, operation});
+      first_piece = false;
     }
     current = points.final_point;
   }
-  task.trajectory.t.resize(rows);
-  task.trajectory.x.resize(rows, 3);
-  Eigen::Index at = 0;
-  for (std::size_t k = 0; k < pieces.size(); ++k) {
-    task.trajectory.t.segment(at, times[k].size()) = times[k];
-    task.trajectory.x.middleRows(at, pieces[k].rows()) = pieces[k];
-    at += pieces[k].rows();
-  }
+  SKILL_THROW_UNLESS(row == rows, "task: assembled " << row << " rows of " << rows << " counted");
   return task;
+}
+
+}  // namespace
+
+TaskRollouts PrepareTaskRollouts(const SkillModel& skill, double dt) {
+  SKILL_THROW_UNLESS(std::isfinite(dt) && dt > 0.0, "task rollouts: dt " << dt << " s is not > 0");
+  TaskRollouts r;
+  r.dt = dt;
+  for (Phase phase : kPhases) {
+    r.phases[static_cast<std::size_t>(phase)] = SharedPreparedRollout(skill.primitive(phase).dmp, dt);
+  }
+  return r;
+}
+
+TaskTrajectory GenerateTask(const SkillModel& skill, const TaskPoints& points, const TaskRollouts& rollouts) {
+  for (Phase phase : kPhases) {
+    const auto& prepared = rollouts.phases[static_cast<std::size_t>(phase)];
+    SKILL_THROW_UNLESS(prepared != nullptr, "task rollouts: phase " << PhaseName(phase) << " not prepared");
+    const DmpModel& dmp = skill.primitive(phase).dmp;
+    SKILL_THROW_UNLESS(prepared->dt() == rollouts.dt && prepared->model().tau == dmp.tau &&
+                           prepared->model().samples == dmp.samples,
+                       "task rollouts: phase " << PhaseName(phase) << " was prepared for another skill or dt");
+  }
+  return AssembleTask(skill, points, rollouts.dt, &rollouts);
+}
+
+TaskTrajectory GenerateTask(const SkillModel& skill, const TaskPoints& points, double dt) {
+  if (dt > 0.0) {
+    const TaskRollouts rollouts = PrepareTaskRollouts(skill, dt);
+    return AssembleTask(skill, points, dt, &rollouts);
+  }
+  return AssembleTask(skill, points, dt, nullptr);
 }
 
 Eigen::VectorXd ToolYawProfile(const TaskTrajectory& task, const std::vector<OperationYaw>& yaws,

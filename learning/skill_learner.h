@@ -3,6 +3,7 @@
 #pragma once
 
 #include <array>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -124,6 +125,21 @@ struct TaskTrajectory {
 /// pick and opening at each place. Sampled every dt seconds, or at each phase's demonstrated step count
 /// when dt <= 0 (the resolution of the GMR reference, as the paper's metrics use).
 TaskTrajectory GenerateTask(const SkillModel& skill, const TaskPoints& points, double dt);
+
+/// GenerateTask's set-up for one skill at one dt > 0: each phase's prepared rollout (PreparedRollout), which
+/// depends on the model and the instants only. A caller that plans many tasks with one skill at one dt (the
+/// server) prepares it once and passes it to every call. Throws LearningError unless dt > 0.
+struct TaskRollouts {
+  double dt = 0.0;
+  std::array<std::shared_ptr<const PreparedRollout>, 3> phases;  ///< indexed by Phase
+};
+TaskRollouts PrepareTaskRollouts(const SkillModel& skill, double dt);
+
+/// GenerateTask(skill, points, rollouts.dt) with rollouts prepared for this skill (PrepareTaskRollouts; the
+/// same values, bit for bit). Throws LearningError as GenerateTask does, or if `rollouts` is incomplete or its
+/// phases' durations differ from the skill's (the cheap part of "prepared for this skill"; the caller keeps the
+/// rest of that promise).
+TaskTrajectory GenerateTask(const SkillModel& skill, const TaskPoints& points, const TaskRollouts& rollouts);
 
 /// The yaw the gripper must have at one operation's pick (aligned with the object's faces) and at its place
 /// (the object aligned with the hole), base frame, rad. Square objects and holes: any quarter turn will do.

@@ -97,7 +97,9 @@ TEST(SkillLearnerTest, ToolYawTurnsToEachPickAndPlaceAndHolds) {
   const TaskSegment& approach = task.segments[0];
   const double t0 = task.trajectory.t(approach.first_row), t1 = task.trajectory.t(approach.last_row);
   for (Eigen::Index row = approach.first_row; row <= approach.last_row; ++row) {
-    if (task.trajectory.t(row) >= t0 + 0.7 * (t1 - t0)) EXPECT_NEAR(yaw(row), 10 * kDeg, 1e-12);
+    if (task.trajectory.t(row) >= t0 + 0.7 * (t1 - t0)) {
+      EXPECT_NEAR(yaw(row), 10 * kDeg, 1e-12);
+    }
   }
   // Smooth: no step larger than a minimum-jerk turn of 45 deg over the shortest phase allows.
   for (Eigen::Index i = 1; i < yaw.size(); ++i) EXPECT_LT(std::abs(yaw(i) - yaw(i - 1)), 2.0 * kDeg) << i;
@@ -144,6 +146,50 @@ TEST(SkillLearnerTest, GeneratesWholeTask) {
       EXPECT_LT((task.trajectory.x.row(i) - task.trajectory.x.row(i - 1)).norm(), 1.5 * step) << "row " << i;
     }
   }
+}
+
+// Verifies the assembly written straight into the task's rows: each phase's rollout rows are the phase's own
+// rollout (GeneratePhase) bit for bit, the vertical moves meet every pick and place exactly, and a task planned
+// with rollouts prepared once equals the one GenerateTask prepares itself, bit for bit; rollouts of another dt
+// are refused.
+TEST(SkillLearnerTest, PreparedRolloutsGiveTheSameTask) {
+  TaskPoints pts;
+  pts.initial = Eigen::Vector3d(0.25, -0.25, 0.15);
+  pts.final_point = Eigen::Vector3d(0.25, 0.25, 0.15);
+  pts.operations.emplace_back(Eigen::Vector3d(0.30, -0.14, 0.03), Eigen::Vector3d(0.28, 0.15, 0.05));
+  pts.operations.emplace_back(Eigen::Vector3d(0.33, -0.09, 0.03), Eigen::Vector3d(0.26, 0.17, 0.05));
+  pts.approach_clearance_m = 0.06;
+  const double dt = 0.02;
+  const TaskRollouts prepared = PrepareTaskRollouts(Learned(), dt);
+  const TaskTrajectory task = GenerateTask(Learned(), pts, dt);
+  const TaskTrajectory again = GenerateTask(Learned(), pts, prepared);
+  EXPECT_EQ(task.trajectory.t, again.trajectory.t);
+  EXPECT_EQ(task.trajectory.x, again.trajectory.x);
+  ASSERT_EQ(task.segments.size(), 6u);
+  // The first approach-pick: the rollout to above the pick, then the descent onto it.
+  const Eigen::Vector3d up(0.0, 0.0, pts.approach_clearance_m);
+  const Trajectory approach = GeneratePhase(Learned(), Phase::kApproachPick, pts.initial, pts.operations[0].first + up, dt);
+  EXPECT_EQ(Positions(task.trajectory.x.topRows(approach.size())), approach.x);
+  EXPECT_EQ(Eigen::VectorXd(task.trajectory.t.head(approach.size())), approach.t);
+  for (std::size_t k = 0; k < task.segments.size(); ++k) {
+    const TaskSegment& s = task.segments[k];
+    const auto& [pick, place] = pts.operations[k / 3];
+    if (s.phase == Phase::kApproachPick) {
+      EXPECT_EQ(task.trajectory.x.row(s.last_row).transpose(), pick);
+    }
+    if (s.phase == Phase::kArrivePlace) {
+      EXPECT_EQ(task.trajectory.x.row(s.first_row).transpose(), pick);
+      EXPECT_EQ(task.trajectory.x.row(s.last_row).transpose(), place);
+    }
+    if (s.phase == Phase::kWithdraw) {
+      EXPECT_EQ(task.trajectory.x.row(s.first_row).transpose(), place);
+    }
+  }
+  EXPECT_THROW(GenerateTask(Learned(), pts, TaskRollouts{}), LearningError);
+  TaskRollouts other = PrepareTaskRollouts(Learned(), 0.01);
+  other.dt = dt;
+  EXPECT_THROW(GenerateTask(Learned(), pts, other), LearningError);
+  EXPECT_THROW(PrepareTaskRollouts(Learned(), 0.0), LearningError);
 }
 
 // Verifies that learning is deterministic: the same demonstrations give the same skill, bit for bit.
