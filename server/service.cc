@@ -1,5 +1,6 @@
 #include "server/service.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <deque>
@@ -228,6 +229,65 @@ class QueueWriter final : public grpc::ServerWriteReactor<T> {
   std::shared_ptr<QueueWriter> self_;
 };
 
+// A server stream whose messages are all made before it starts (a plan with explicit goals, made on the RPC
+// thread): it writes them in order, the last with the status, and frees itself in OnDone. The messages live on
+// the arena it owns, so a plan's hundreds of fields cost a block or two to allocate and free, not one each.
+// Its reactions run one at a time (each write starts from the end of the one before), so it needs no lock.
+template <typename T>
+class PresetStream final : public grpc::ServerWriteReactor<T> {
+ public:
+  PresetStream(SkillServiceImpl* service, grpc::CallbackServerContext* ctx, const char* method)
+      : log_(service->log(), method, ctx) {}
+
+  void set_role(v1::Role role) { log_.set_role(role); }
+
+  /// Writes `messages` (on `arena`, which the stream keeps) and ends the call with OK. Call once.
+  void Start(std::unique_ptr<google::protobuf::Arena> arena, std::vector<T*> messages) {
+    arena_ = std::move(arena);
+    messages_ = std::move(messages);
+    WriteNext();
+  }
+  /// Ends the call with `status` (not OK), writing nothing. Call once, instead of Start.
+  void Fail(const grpc::Status& status) {
+    final_ = status;
+    this->Finish(final_);
+  }
+
+  void OnWriteDone(bool ok) override {
+    if (!ok) {  // the client went away
+      final_ = grpc::Status(StatusCode::CANCELLED, "the client stopped reading");
+      this->Finish(final_);
+      return;
+    }
+    WriteNext();
+  }
+  void OnCancel() override {}
+  void OnDone() override {
+    log_.Done(final_);
+    delete this;
+  }
+
+ private:
+  void WriteNext() {
+    if (next_ == messages_.size()) {
+      this->Finish(final_);
+      return;
+    }
+    const T* message = messages_[next_++];
+    if (next_ == messages_.size()) {
+      this->StartWriteAndFinish(message, grpc::WriteOptions(), final_);  // the last message carries the status
+    } else {
+      this->StartWrite(message);
+    }
+  }
+
+  CallLog log_;
+  std::unique_ptr<google::protobuf::Arena> arena_;
+  std::vector<T*> messages_;
+  std::size_t next_ = 0;
+  grpc::Status final_;
+};
+
 // Starts a server stream whose messages `produce` computes on `pool` (pushing as it goes).
 template <typename T, typename Produce>
 grpc::ServerWriteReactor<T>* Stream(SkillServiceImpl* service, WorkerPool& pool, grpc::CallbackServerContext* ctx,
@@ -313,38 +373,43 @@ learning::OperationYaw GripperYaws(const learning::OperationGoals& g) {
   return {pick, place};
 }
 
-// Points of a trajectory with finite-difference velocities, as column chunks; `yaw` (empty, or one per row)
-// fills r.
-template <typename Push>
-void StreamPoints(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, int points_per_chunk, Push push) {
+// Points begin..end-1 of a trajectory with finite-difference velocities into the columns of `chunk` (empty);
+// `yaw` (empty, or one per row) fills r.
+void FillPoints(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, Eigen::Index begin, Eigen::Index end,
+                v1::TrajectoryChunk* chunk) {
   const Eigen::Index n = tr.size();
   const bool with_yaw = yaw.size() == n;
-  for (Eigen::Index begin = 0; begin < n; begin += points_per_chunk) {
-    const Eigen::Index end = std::min<Eigen::Index>(n, begin + points_per_chunk);
-    const int count = static_cast<int>(end - begin);
+  const int count = static_cast<int>(end - begin);
+  google::protobuf::RepeatedField<double>* columns[8] = {
+      chunk->mutable_t(),  chunk->mutable_x(),  chunk->mutable_y(),  chunk->mutable_z(),
+      chunk->mutable_vx(), chunk->mutable_vy(), chunk->mutable_vz(), chunk->mutable_r()};
+  double* data[8] = {};
+  for (int c = 0; c < (with_yaw ? 8 : 7); ++c) {
+    columns[c]->Reserve(count);
+    data[c] = columns[c]->AddNAlreadyReserved(count);  // left uninitialised: every value is written below
+  }
+  double* t = data[0];
+  double* position[3] = {data[1], data[2], data[3]};
+  double* velocity[3] = {data[4], data[5], data[6]};
+  for (Eigen::Index i = begin; i < end; ++i) {
+    const Eigen::Index k = i - begin;
+    t[k] = tr.t(i);
+    const Eigen::Index a = std::max<Eigen::Index>(0, i - 1), b = std::min<Eigen::Index>(n - 1, i + 1);
+    const double rate = b > a ? 1.0 / (tr.t(b) - tr.t(a)) : 0.0;
+    for (int axis = 0; axis < 3; ++axis) {
+      position[axis][k] = tr.x(i, axis);
+      velocity[axis][k] = (tr.x(b, axis) - tr.x(a, axis)) * rate;
+    }
+  }
+  if (with_yaw) std::copy(yaw.data() + begin, yaw.data() + end, data[7]);
+}
+
+// The points of a trajectory as column chunks of at most `points_per_chunk` (FillPoints), each handed to `push`.
+template <typename Push>
+void StreamPoints(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, int points_per_chunk, Push push) {
+  for (Eigen::Index begin = 0; begin < tr.size(); begin += points_per_chunk) {
     v1::TrajectoryChunk chunk;
-    google::protobuf::RepeatedField<double>* columns[8] = {
-        chunk.mutable_t(),  chunk.mutable_x(),  chunk.mutable_y(),  chunk.mutable_z(),
-        chunk.mutable_vx(), chunk.mutable_vy(), chunk.mutable_vz(), chunk.mutable_r()};
-    double* data[8] = {};
-    for (int c = 0; c < (with_yaw ? 8 : 7); ++c) {
-      columns[c]->Reserve(count);
-      data[c] = columns[c]->AddNAlreadyReserved(count);  // left uninitialised: every value is written below
-    }
-    double* t = data[0];
-    double* position[3] = {data[1], data[2], data[3]};
-    double* velocity[3] = {data[4], data[5], data[6]};
-    for (Eigen::Index i = begin; i < end; ++i) {
-      const Eigen::Index k = i - begin;
-      t[k] = tr.t(i);
-      const Eigen::Index a = std::max<Eigen::Index>(0, i - 1), b = std::min<Eigen::Index>(n - 1, i + 1);
-      const double rate = b > a ? 1.0 / (tr.t(b) - tr.t(a)) : 0.0;
-      for (int axis = 0; axis < 3; ++axis) {
-        position[axis][k] = tr.x(i, axis);
-        velocity[axis][k] = (tr.x(b, axis) - tr.x(a, axis)) * rate;
-      }
-    }
-    if (with_yaw) std::copy(yaw.data() + begin, yaw.data() + end, data[7]);
+    FillPoints(tr, yaw, begin, std::min<Eigen::Index>(tr.size(), begin + points_per_chunk), &chunk);
     push(std::move(chunk));
   }
 }
@@ -793,6 +858,28 @@ std::shared_ptr<const learning::SkillModel> SkillServiceImpl::Skill(const std::s
       [](const v1::Skill& m) { return codec::DecodeSkill(m); }, served);
 }
 
+std::shared_ptr<const learning::TaskRollouts> SkillServiceImpl::Rollouts(
+    const std::shared_ptr<const learning::SkillModel>& skill, double dt) {
+  const auto same_skill = [&skill](const PreparedRollouts& e) {
+    return !e.skill.owner_before(skill) && !skill.owner_before(e.skill);
+  };
+  {
+    std::lock_guard<std::mutex> lock(rollouts_mutex_);
+    for (const PreparedRollouts& e : rollouts_) {
+      if (e.dt == dt && same_skill(e)) return e.rollouts;
+    }
+  }
+  // Prepared outside the lock (two calls missing at once both prepare; the results are equal).
+  auto made = std::make_shared<const learning::TaskRollouts>(learning::PrepareTaskRollouts(*skill, dt));
+  std::lock_guard<std::mutex> lock(rollouts_mutex_);
+  rollouts_.erase(std::remove_if(rollouts_.begin(), rollouts_.end(),
+                                 [](const PreparedRollouts& e) { return e.skill.expired(); }),
+                  rollouts_.end());
+  rollouts_.push_front({skill, dt, made});
+  if (rollouts_.size() > 16) rollouts_.pop_back();
+  return made;
+}
+
 std::shared_ptr<const learning::GoalGeneraliser> SkillServiceImpl::Task(const std::string& name, std::uint32_t version,
                                                                         ServedVersion* served) {
   return CachedModel<learning::GoalGeneraliser>(
@@ -1137,9 +1224,20 @@ grpc::ServerWriteReactor<v1::TrajectoryChunk>* SkillServiceImpl::GenerateTraject
 
 namespace {
 
-// Plans `request` and writes the stream: the header with the first points in one message, the rest (a plan of
-// more than kPlanPointsPerMessage points) after it.
-void PlanAndWrite(SkillServiceImpl& service, const v1::PlanTaskRequest& request, QueueWriter<v1::PlanChunk>* out) {
+// A plan's stream: the header with the first points in one message, the rest (a plan of more than
+// kPlanPointsPerMessage points) after it; made on `arena`.
+struct PlanMessages {
+  std::unique_ptr<google::protobuf::Arena> arena;
+  std::vector<v1::PlanChunk*> messages;
+};
+
+// Explicit-goal plans at a dt of at least this many seconds are made on the RPC thread (a four-operation plan
+// at 2 ms has ~14 000 points, well under a millisecond of work); finer ones, plans from an image and plans to
+// store go to the compute pool.
+constexpr double kInlinePlanMinDt = 0.002;
+
+// Plans `request` (which the caller may call): the stream's messages.
+PlanMessages MakePlan(SkillServiceImpl& service, const v1::PlanTaskRequest& request) {
   if (!std::isfinite(request.dt()) || request.dt() < 1e-4 || request.dt() > 1.0) {
     InvalidArgument("dt: " + std::to_string(request.dt()) + " s, expected in [0.0001, 1]");
   }
@@ -1154,7 +1252,7 @@ void PlanAndWrite(SkillServiceImpl& service, const v1::PlanTaskRequest& request,
   points.approach_clearance_m = p.approach_clearance_m;
   std::vector<learning::OperationYaw> yaws;
   std::vector<std::uint32_t> operation_numbers;  // the task's number of each planned operation
-  v1::GeneralizedGoals goals;
+  v1::GeneralizedGoals found_goals;              // from the image
   if (request.has_explicit_goals()) {
     const auto& ops = request.explicit_goals().operations();
     if (ops.empty()) InvalidArgument("explicit_goals.operations: empty");
@@ -1170,20 +1268,13 @@ void PlanAndWrite(SkillServiceImpl& service, const v1::PlanTaskRequest& request,
       if (!std::isfinite(turn)) InvalidArgument(f + ".gripper_rotation_rad: " + std::to_string(turn) + " is not finite");
       yaws.push_back({pick_yaw, pick_yaw + turn});
       operation_numbers.push_back(static_cast<std::uint32_t>(i + 1));
-      v1::OperationGoals* g = goals.add_operations();
-      g->set_operation(static_cast<std::uint32_t>(i + 1));
-      g->mutable_pick()->set_found(true);
-      *g->mutable_pick()->mutable_point() = ops[i].pick();
-      g->mutable_place()->set_found(true);
-      *g->mutable_place()->mutable_point() = ops[i].place();
-      g->set_gripper_rotation_rad(ops[i].gripper_rotation_rad());
     }
   } else if (request.goals_case() == v1::PlanTaskRequest::kImage) {
     const learning::CameraCalibration calibration = codec::DecodeCalibration(
         service.library().calibrations().Get(request.calibration().empty() ? "default" : request.calibration()));
     const cv::Mat image = DecodeRequestImage(request.image(), service.config().limits, calibration);
     const std::vector<learning::OperationGoals> found = task->Generalise(image, calibration);
-    goals = codec::EncodeGoals(found);
+    found_goals = codec::EncodeGoals(found);
     for (const learning::OperationGoals& g : found) {
       if (!g.pick.found || !g.place.found) {
         if (request.skip_unfound()) continue;
@@ -1210,15 +1301,40 @@ void PlanAndWrite(SkillServiceImpl& service, const v1::PlanTaskRequest& request,
       InvalidArgument("operation " + std::to_string(i + 1) + ": pick == place");
     }
   }
-  const learning::TaskTrajectory plan = learning::GenerateTask(*skill, points, request.dt());
-  v1::PlanChunk header;
-  v1::PlanHeader* h = header.mutable_header();
+  const learning::TaskTrajectory plan = learning::GenerateTask(*skill, points, *service.Rollouts(skill, request.dt()));
+  const Eigen::VectorXd yaw = learning::ToolYawProfile(plan, yaws);
+  const Eigen::Index n = plan.trajectory.size();
+
+  // One arena block for the whole stream: 8 columns of doubles per point, and room for the header.
+  PlanMessages out;
+  google::protobuf::ArenaOptions arena_options;
+  arena_options.start_block_size = static_cast<std::size_t>(n) * 8 * sizeof(double) + (16 << 10);
+  arena_options.max_block_size = std::max<std::size_t>(arena_options.start_block_size, 1 << 20);
+  out.arena = std::make_unique<google::protobuf::Arena>(arena_options);
+  const Eigen::Index count = std::max<Eigen::Index>(1, (n + kPlanPointsPerMessage - 1) / kPlanPointsPerMessage);
+  for (Eigen::Index i = 0; i < count; ++i) {
+    out.messages.push_back(google::protobuf::Arena::CreateMessage<v1::PlanChunk>(out.arena.get()));
+  }
+  v1::PlanHeader* h = out.messages[0]->mutable_header();
   h->set_task(task_served.name);
   h->set_task_version(task_served.version);
   h->set_skill(skill_served.name);
   h->set_skill_version(skill_served.version);
-  *h->mutable_goals() = goals;
-  h->set_points(static_cast<std::uint32_t>(plan.trajectory.size()));
+  if (request.has_explicit_goals()) {
+    const auto& ops = request.explicit_goals().operations();
+    for (int i = 0; i < ops.size(); ++i) {
+      v1::OperationGoals* g = h->mutable_goals()->add_operations();
+      g->set_operation(static_cast<std::uint32_t>(i + 1));
+      g->mutable_pick()->set_found(true);
+      *g->mutable_pick()->mutable_point() = ops[i].pick();
+      g->mutable_place()->set_found(true);
+      *g->mutable_place()->mutable_point() = ops[i].place();
+      g->set_gripper_rotation_rad(ops[i].gripper_rotation_rad());
+    }
+  } else {
+    *h->mutable_goals() = found_goals;
+  }
+  h->set_points(static_cast<std::uint32_t>(n));
   h->set_dt(request.dt());
   for (const learning::GripperEvent& e : plan.gripper) {
     v1::GripperEvent* g = h->add_gripper_events();
@@ -1226,11 +1342,12 @@ void PlanAndWrite(SkillServiceImpl& service, const v1::PlanTaskRequest& request,
     g->set_action(e.action == learning::GripperAction::kClose ? v1::GRIPPER_CLOSE : v1::GRIPPER_OPEN);
     g->set_operation(operation_numbers[static_cast<std::size_t>(e.operation - 1)]);
   }
-  const Eigen::VectorXd yaw = learning::ToolYawProfile(plan, yaws);
-  std::vector<v1::TrajectoryChunk> chunks;
   AddSegments(plan.segments, operation_numbers, h->mutable_segments());
-  StreamPoints(plan.trajectory, yaw, kPlanPointsPerMessage,
-               [&chunks](v1::TrajectoryChunk c) { chunks.push_back(std::move(c)); });
+  for (Eigen::Index i = 0; i < count; ++i) {
+    const Eigen::Index begin = i * kPlanPointsPerMessage;
+    FillPoints(plan.trajectory, yaw, begin, std::min<Eigen::Index>(n, begin + kPlanPointsPerMessage),
+               out.messages[static_cast<std::size_t>(i)]->mutable_points());
+  }
   if (request.store()) {
     v1::Plan stored;
     stored.set_id(std::to_string(std::chrono::system_clock::now().time_since_epoch().count()) + "-" +
@@ -1239,28 +1356,39 @@ void PlanAndWrite(SkillServiceImpl& service, const v1::PlanTaskRequest& request,
     stored.set_task_version(h->task_version());
     stored.set_skill(h->skill());
     stored.set_skill_version(h->skill_version());
-    *stored.mutable_goals() = goals;
+    *stored.mutable_goals() = h->goals();
     stored.set_dt(request.dt());
-    for (const auto& c : chunks) codec::AppendPoints(c, h->segments(), stored.mutable_points());
+    for (const v1::PlanChunk* m : out.messages) codec::AppendPoints(m->points(), h->segments(), stored.mutable_points());
     *stored.mutable_gripper_events() = h->gripper_events();
     h->set_plan_id(service.library().plans().Add(std::move(stored)).id());
   }
-  std::vector<v1::PlanChunk> messages(std::max<std::size_t>(1, chunks.size()));
-  messages[0] = std::move(header);
-  for (std::size_t i = 0; i < chunks.size(); ++i) *messages[i].mutable_points() = std::move(chunks[i]);
-  out->PushAllAndClose(std::move(messages));
+  return out;
 }
 
 }  // namespace
 
 grpc::ServerWriteReactor<v1::PlanChunk>* SkillServiceImpl::PlanTask(grpc::CallbackServerContext* ctx,
                                                                     const v1::PlanTaskRequest* req) {
-  // On the compute pool, also with explicit goals (~50 us of work): planned on the RPC thread the plans held up
-  // the polling of the other connections (bench_server_load: lower rate, p99 twice as long on 2 cores).
+  // A plan with explicit goals is tens of microseconds of work: made here, on the RPC thread, it saves the two
+  // thread switches of the pool's hand-off (bench_server_load: a higher plan rate on 2 cores).
+  if (req->has_explicit_goals() && !req->store() && req->dt() >= kInlinePlanMinDt) {
+    auto* stream = new PresetStream<v1::PlanChunk>(this, ctx, "PlanTask");
+    try {
+      stream->set_role(Authorize(ctx, "PlanTask").role);
+      PlanMessages plan = MakePlan(*this, *req);
+      stream->Start(std::move(plan.arena), std::move(plan.messages));
+    } catch (const std::exception& e) {
+      stream->Fail(ToStatus(e));
+    }
+    return stream;
+  }
   const v1::PlanTaskRequest request = *req;
   return Stream<v1::PlanChunk>(this, compute_pool_, ctx, "PlanTask",
                                [this, request](const Caller&, QueueWriter<v1::PlanChunk>* out) {
-                                 PlanAndWrite(*this, request, out);
+                                 PlanMessages plan = MakePlan(*this, request);
+                                 std::vector<v1::PlanChunk> messages;
+                                 for (const v1::PlanChunk* m : plan.messages) messages.push_back(*m);
+                                 out->PushAllAndClose(std::move(messages));
                                });
 }
 

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstdint>
+#include <deque>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -125,6 +126,11 @@ class SkillServiceImpl final : public v1::SkillService::CallbackService {
   /// relearn, import or delete counts from the next call on. Throws StorageError kNotFound as SkillStore::Get.
   std::shared_ptr<const learning::SkillModel> Skill(const std::string& name, std::uint32_t version,
                                                     ServedVersion* served);
+  /// GenerateTask's prepared rollouts of `skill` (as Skill returned it) at dt, made once per decoded skill and
+  /// dt: a plan's per-call set-up is then a lookup. The decoded skill is immutable, so the shared_ptr's owner
+  /// identifies it (an entry of a skill that was dropped is never matched again). Holds the 16 most recent.
+  std::shared_ptr<const learning::TaskRollouts> Rollouts(const std::shared_ptr<const learning::SkillModel>& skill,
+                                                         double dt);
   /// The task ready to generalise (its observations' features computed once per stored version); as Skill.
   std::shared_ptr<const learning::GoalGeneraliser> Task(const std::string& name, std::uint32_t version,
                                                         ServedVersion* served);
@@ -146,6 +152,13 @@ class SkillServiceImpl final : public v1::SkillService::CallbackService {
   // The model serving (name, requested version), keyed by name '\n' version.
   GenerationCache<std::pair<ServedVersion, std::shared_ptr<const learning::SkillModel>>> served_skills_;
   GenerationCache<std::pair<ServedVersion, std::shared_ptr<const learning::GoalGeneraliser>>> served_tasks_;
+  struct PreparedRollouts {
+    std::weak_ptr<const learning::SkillModel> skill;
+    double dt = 0.0;
+    std::shared_ptr<const learning::TaskRollouts> rollouts;
+  };
+  std::mutex rollouts_mutex_;
+  std::deque<PreparedRollouts> rollouts_;  // most recently made first
   WorkerPool learning_pool_;
   WorkerPool compute_pool_;
 };
