@@ -93,6 +93,57 @@ PlanResult Plan(v1::SkillService::Stub& stub, const std::string& token, const st
   return out;
 }
 
+// PlanTask with explicit goals (planned on the RPC thread, written from one arena).
+PlanResult PlanExplicit(v1::SkillService::Stub& stub, const std::string& token, const learning::TaskPoints& points,
+                        double dt) {
+  v1::PlanTaskRequest req;
+  req.set_task("pegs");
+  req.set_skill("peg-in-hole");
+  req.set_dt(dt);
+  for (const auto& [pick, place] : points.operations) {
+    v1::ExplicitGoal* g = req.mutable_explicit_goals()->add_operations();
+    g->mutable_pick()->set_x(pick.x());
+    g->mutable_pick()->set_y(pick.y());
+    g->mutable_pick()->set_z(pick.z());
+    g->mutable_place()->set_x(place.x());
+    g->mutable_place()->set_y(place.y());
+    g->mutable_place()->set_z(place.z());
+  }
+  auto ctx = Authorized(token);
+  auto reader = stub.PlanTask(ctx.get(), req);
+  PlanResult out;
+  codec::PlanAssembler assembler;
+  v1::PlanChunk chunk;
+  int messages = 0;
+  while (reader->Read(&chunk)) {
+    ++messages;
+    if (chunk.has_header()) out.header = chunk.header();
+    assembler.Add(chunk);
+  }
+  const grpc::Status status = reader->Finish();
+  EXPECT_TRUE(status.ok()) << status.error_message();
+  if (!status.ok()) return out;
+  // 16384 points per message at most: a longer plan comes in several.
+  EXPECT_EQ(messages, static_cast<int>((out.header.points() + 16383) / 16384));
+  const v1::Plan plan = assembler.Finish();
+  out.points.assign(plan.points().begin(), plan.points().end());
+  return out;
+}
+
+// The largest difference between a plan's points and the library's trajectory, m (and times within 1e-9 s).
+double WorstDifference(const PlanResult& plan, const learning::TaskTrajectory& direct) {
+  double worst = 0.0;
+  for (std::size_t i = 0; i < plan.points.size(); ++i) {
+    const auto& p = plan.points[i].position();
+    const auto row = static_cast<Eigen::Index>(i);
+    worst = std::max(worst, (Eigen::Vector3d(p.x(), p.y(), p.z()) - direct.trajectory.x.row(row).transpose())
+                                .cwiseAbs()
+                                .maxCoeff());
+    EXPECT_NEAR(plan.points[i].t(), direct.trajectory.t(row), 1e-9);
+  }
+  return worst;
+}
+
 class EndToEndTest : public ::testing::Test {
  protected:
   void SetUp() override { dir_ = testing::TempDir(::testing::UnitTest::GetInstance()->current_test_info()->name()); }
@@ -191,15 +242,7 @@ TEST_F(EndToEndTest, PlansThroughTheServerEqualTheLibrarysAndSurviveExportAndImp
     for (const auto& g : goals) points.operations.emplace_back(g.pick.point, g.place.point);
     const learning::TaskTrajectory direct = learning::GenerateTask(skill, points, dt);
     ASSERT_EQ(plan.points.size(), static_cast<std::size_t>(direct.trajectory.size())) << "experiment " << e;
-    double worst = 0.0;
-    for (std::size_t i = 0; i < plan.points.size(); ++i) {
-      const auto& p = plan.points[i].position();
-      worst = std::max(worst, (Eigen::Vector3d(p.x(), p.y(), p.z()) - direct.trajectory.x.row(static_cast<Eigen::Index>(i)).transpose())
-                                  .cwiseAbs()
-                                  .maxCoeff());
-      EXPECT_NEAR(plan.points[i].t(), direct.trajectory.t(static_cast<Eigen::Index>(i)), 1e-9);
-    }
-    EXPECT_LE(worst, 1e-9) << "experiment " << e;
+    EXPECT_LE(WorstDifference(plan, direct), 1e-9) << "experiment " << e;
     EXPECT_EQ(plan.header.gripper_events_size(), 8) << "experiment " << e;
     // Each point carries its phase's operation and phase; a phase's first row (the previous one's last) stays
     // with the previous phase.
@@ -211,6 +254,28 @@ TEST_F(EndToEndTest, PlansThroughTheServerEqualTheLibrarysAndSurviveExportAndImp
         ASSERT_EQ(static_cast<int>(p.phase()), static_cast<int>(s.phase) + 1) << "experiment " << e << ", point " << row;
       }
     }
+  }
+
+  // Explicit goals: experiment 6's eight picks and places, twice over, at 400 Hz (more points than one
+  // message holds).
+  {
+    const std::string image = Png(camera.Render(sim::ExperimentScene(6, 1)));
+    const auto goals = generaliser.Generalise(
+        learning::DecodeImage(std::vector<std::uint8_t>(image.begin(), image.end()), "i"), calibration);
+    learning::TaskPoints points;
+    points.initial = generaliser.task().params.initial_point;
+    points.final_point = generaliser.task().params.final_point;
+    points.approach_clearance_m = generaliser.task().params.approach_clearance_m;
+    for (int round = 0; round < 2; ++round) {
+      for (const auto& g : goals) points.operations.emplace_back(g.pick.point, g.place.point);
+    }
+    const double fine = 0.0025;
+    const PlanResult plan = PlanExplicit(*stub, token, points, fine);
+    const learning::TaskTrajectory direct = learning::GenerateTask(skill, points, fine);
+    ASSERT_EQ(plan.points.size(), static_cast<std::size_t>(direct.trajectory.size()));
+    EXPECT_GT(plan.points.size(), 16384u);
+    EXPECT_LE(WorstDifference(plan, direct), 1e-9);
+    EXPECT_EQ(plan.header.goals().operations_size(), 2 * static_cast<int>(goals.size()));
   }
 
   // Export both, import into a fresh server, plan again: identical.
