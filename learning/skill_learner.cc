@@ -328,8 +328,15 @@ Eigen::VectorXd ToolYawProfile(const TaskTrajectory& task, const std::vector<Ope
     if (segment.phase == Phase::kArrivePlace) to = nearest(op.place, from);
     const double t0 = t(segment.first_row);
     const double span = turn_fraction * (t(segment.last_row) - t0);
+    // Past the turn (s = 1) the blend is from + (to - from) exactly: no division there.
+    const double turned = from + (to - from);
     for (Eigen::Index row = segment.first_row; row <= segment.last_row; ++row) {
-      const double s = span > 0.0 ? std::clamp((t(row) - t0) / span, 0.0, 1.0) : 1.0;
+      const double elapsed = t(row) - t0;
+      if (span <= 0.0 || elapsed >= span) {
+        yaw(row) = turned;
+        continue;
+      }
+      const double s = std::max(0.0, elapsed / span);
       yaw(row) = from + (to - from) * s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
     }
     current = to;

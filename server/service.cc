@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <deque>
 #include <filesystem>
 #include <fstream>
@@ -230,9 +231,8 @@ class QueueWriter final : public grpc::ServerWriteReactor<T> {
 };
 
 // A server stream whose messages are all made before it starts (a plan with explicit goals, made on the RPC
-// thread): it writes them in order, the last with the status, and frees itself in OnDone. The messages live on
-// the arena it owns, so a plan's hundreds of fields cost a block or two to allocate and free, not one each.
-// Its reactions run one at a time (each write starts from the end of the one before), so it needs no lock.
+// thread): it writes them in order, the last with the status, and frees itself in OnDone. Its reactions run one
+// at a time (each write starts from the end of the one before), so it needs no lock.
 template <typename T>
 class PresetStream final : public grpc::ServerWriteReactor<T> {
  public:
@@ -241,9 +241,8 @@ class PresetStream final : public grpc::ServerWriteReactor<T> {
 
   void set_role(v1::Role role) { log_.set_role(role); }
 
-  /// Writes `messages` (on `arena`, which the stream keeps) and ends the call with OK. Call once.
-  void Start(std::unique_ptr<google::protobuf::Arena> arena, std::vector<T*> messages) {
-    arena_ = std::move(arena);
+  /// Writes `messages` and ends the call with OK. Call once.
+  void Start(std::vector<T> messages) {
     messages_ = std::move(messages);
     WriteNext();
   }
@@ -273,7 +272,7 @@ class PresetStream final : public grpc::ServerWriteReactor<T> {
       this->Finish(final_);
       return;
     }
-    const T* message = messages_[next_++];
+    const T* message = &messages_[next_++];
     if (next_ == messages_.size()) {
       this->StartWriteAndFinish(message, grpc::WriteOptions(), final_);  // the last message carries the status
     } else {
@@ -282,8 +281,7 @@ class PresetStream final : public grpc::ServerWriteReactor<T> {
   }
 
   CallLog log_;
-  std::unique_ptr<google::protobuf::Arena> arena_;
-  std::vector<T*> messages_;
+  std::vector<T> messages_;
   std::size_t next_ = 0;
   grpc::Status final_;
 };
@@ -373,12 +371,51 @@ learning::OperationYaw GripperYaws(const learning::OperationGoals& g) {
   return {pick, place};
 }
 
+// The velocities of rows begin..end-1 of a trajectory, finite differences (x(b) - x(a)) / (t(b) - t(a)) with
+// a = max(0, i - 1), b = min(n - 1, i + 1), written as doubles at out[axis] + 8 (i - begin) bytes (by memcpy: the
+// columns of a wire buffer need not be aligned). Rows 1..n-2 take their neighbours, in loops the compiler
+// vectorises; each row's reciprocal time step waits in z's column until z's velocity replaces it.
+void WriteVelocities(const learning::Trajectory& tr, Eigen::Index begin, Eigen::Index end, char* const out[3]) {
+  const Eigen::Index n = tr.size();
+  const Eigen::Index inner_begin = std::max<Eigen::Index>(begin, 1), inner_end = std::min<Eigen::Index>(end, n - 1);
+  const auto put = [](char* column, Eigen::Index k, double v) { std::memcpy(column + 8 * k, &v, sizeof v); };
+  const auto get = [](const char* column, Eigen::Index k) {
+    double v;
+    std::memcpy(&v, column + 8 * k, sizeof v);
+    return v;
+  };
+  const auto ends = [&](const auto& row) {
+    if (begin == 0) row(0);
+    if (end == n && n > 1) row(n - 1);
+  };
+  const auto neighbours = [n](Eigen::Index i) {
+    return std::make_pair(std::max<Eigen::Index>(0, i - 1), std::min<Eigen::Index>(n - 1, i + 1));
+  };
+  const double* t = tr.t.data();
+  char* rate = out[2];
+  for (Eigen::Index i = inner_begin; i < inner_end; ++i) put(rate, i - begin, 1.0 / (t[i + 1] - t[i - 1]));
+  ends([&](Eigen::Index i) {
+    const auto [a, b] = neighbours(i);
+    put(rate, i - begin, b > a ? 1.0 / (t[b] - t[a]) : 0.0);
+  });
+  for (int axis : {0, 1, 2}) {  // z last: its velocities overwrite the reciprocals, each after its last use
+    const double* x = tr.x.col(axis).data();
+    char* v = out[axis];
+    for (Eigen::Index i = inner_begin; i < inner_end; ++i) {
+      put(v, i - begin, (x[i + 1] - x[i - 1]) * get(rate, i - begin));
+    }
+    ends([&](Eigen::Index i) {
+      const auto [a, b] = neighbours(i);
+      put(v, i - begin, (x[b] - x[a]) * get(rate, i - begin));
+    });
+  }
+}
+
 // Points begin..end-1 of a trajectory with finite-difference velocities into the columns of `chunk` (empty);
 // `yaw` (empty, or one per row) fills r.
 void FillPoints(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, Eigen::Index begin, Eigen::Index end,
                 v1::TrajectoryChunk* chunk) {
-  const Eigen::Index n = tr.size();
-  const bool with_yaw = yaw.size() == n;
+  const bool with_yaw = yaw.size() == tr.size();
   const int count = static_cast<int>(end - begin);
   google::protobuf::RepeatedField<double>* columns[8] = {
       chunk->mutable_t(),  chunk->mutable_x(),  chunk->mutable_y(),  chunk->mutable_z(),
@@ -388,20 +425,70 @@ void FillPoints(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, Eige
     columns[c]->Reserve(count);
     data[c] = columns[c]->AddNAlreadyReserved(count);  // left uninitialised: every value is written below
   }
-  double* t = data[0];
-  double* position[3] = {data[1], data[2], data[3]};
-  double* velocity[3] = {data[4], data[5], data[6]};
-  for (Eigen::Index i = begin; i < end; ++i) {
-    const Eigen::Index k = i - begin;
-    t[k] = tr.t(i);
-    const Eigen::Index a = std::max<Eigen::Index>(0, i - 1), b = std::min<Eigen::Index>(n - 1, i + 1);
-    const double rate = b > a ? 1.0 / (tr.t(b) - tr.t(a)) : 0.0;
-    for (int axis = 0; axis < 3; ++axis) {
-      position[axis][k] = tr.x(i, axis);
-      velocity[axis][k] = (tr.x(b, axis) - tr.x(a, axis)) * rate;
-    }
+  std::copy(tr.t.data() + begin, tr.t.data() + end, data[0]);
+  for (int axis = 0; axis < 3; ++axis) {
+    const double* x = tr.x.col(axis).data();
+    std::copy(x + begin, x + end, data[1 + axis]);
   }
+  char* const velocity[3] = {reinterpret_cast<char*>(data[4]), reinterpret_cast<char*>(data[5]),
+                             reinterpret_cast<char*>(data[6])};
+  WriteVelocities(tr, begin, end, velocity);
   if (with_yaw) std::copy(yaw.data() + begin, yaw.data() + end, data[7]);
+}
+
+static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "the wire's doubles are little-endian, as this host's");
+
+std::size_t VarintSize(std::uint64_t v) {
+  std::size_t n = 1;
+  for (; v >= 0x80; v >>= 7) ++n;
+  return n;
+}
+char* PutVarint(char* p, std::uint64_t v) {
+  for (; v >= 0x80; v >>= 7) *p++ = static_cast<char>(v | 0x80);
+  *p++ = static_cast<char>(v);
+  return p;
+}
+
+// One skill.v1.PlanChunk on the wire, written straight from the plan into one buffer: `header` (null: none) as
+// field 1, then points begin..end-1 (end > begin) as field 2, a TrajectoryChunk whose packed columns are fields
+// t = 2, x, y, z, vx, vy, vz, r = 9, exactly as protobuf would serialize the message FillPoints fills.
+grpc::ByteBuffer EncodePlanChunk(const v1::PlanHeader* header, const learning::Trajectory& tr,
+                                 const Eigen::VectorXd& yaw, Eigen::Index begin, Eigen::Index end) {
+  const std::size_t column = static_cast<std::size_t>(end - begin) * sizeof(double);
+  const std::size_t points_size = 8 * (1 + VarintSize(column) + column);
+  const std::size_t header_size = header != nullptr ? header->ByteSizeLong() : 0;
+  const std::size_t total =
+      (header != nullptr ? 1 + VarintSize(header_size) + header_size : 0) + 1 + VarintSize(points_size) + points_size;
+  grpc_slice slice = grpc_slice_malloc(total);
+  char* const start = reinterpret_cast<char*>(GRPC_SLICE_START_PTR(slice));
+  char* p = start;
+  if (header != nullptr) {
+    *p++ = 0x0a;  // field 1, length-delimited
+    p = PutVarint(p, header_size);
+    header->SerializeWithCachedSizesToArray(reinterpret_cast<std::uint8_t*>(p));
+    p += header_size;
+  }
+  *p++ = 0x12;  // field 2, length-delimited
+  p = PutVarint(p, points_size);
+  char* columns[8];
+  for (int c = 0; c < 8; ++c) {
+    *p++ = static_cast<char>(((c + 2) << 3) | 2);  // field c + 2, packed
+    p = PutVarint(p, column);
+    columns[c] = p;
+    p += column;
+  }
+  std::memcpy(columns[0], tr.t.data() + begin, column);
+  for (int axis = 0; axis < 3; ++axis) std::memcpy(columns[1 + axis], tr.x.col(axis).data() + begin, column);
+  char* const velocity[3] = {columns[4], columns[5], columns[6]};
+  WriteVelocities(tr, begin, end, velocity);
+  std::memcpy(columns[7], yaw.data() + begin, column);
+  if (p != start + total) {
+    grpc_slice_unref(slice);
+    Fail(StatusCode::INTERNAL, "plan encoding: wrote " + std::to_string(p - start) + " of " + std::to_string(total) +
+                                   " bytes");
+  }
+  grpc::Slice owned(slice, grpc::Slice::STEAL_REF);
+  return grpc::ByteBuffer(&owned, 1);
 }
 
 // The points of a trajectory as column chunks of at most `points_per_chunk` (FillPoints), each handed to `push`.
@@ -1224,20 +1311,14 @@ grpc::ServerWriteReactor<v1::TrajectoryChunk>* SkillServiceImpl::GenerateTraject
 
 namespace {
 
-// A plan's stream: the header with the first points in one message, the rest (a plan of more than
-// kPlanPointsPerMessage points) after it; made on `arena`.
-struct PlanMessages {
-  std::unique_ptr<google::protobuf::Arena> arena;
-  std::vector<v1::PlanChunk*> messages;
-};
-
 // Explicit-goal plans at a dt of at least this many seconds are made on the RPC thread (a four-operation plan
 // at 2 ms has ~14 000 points, well under a millisecond of work); finer ones, plans from an image and plans to
 // store go to the compute pool.
 constexpr double kInlinePlanMinDt = 0.002;
 
-// Plans `request` (which the caller may call): the stream's messages.
-PlanMessages MakePlan(SkillServiceImpl& service, const v1::PlanTaskRequest& request) {
+// Plans `request`: the stream's messages, the header with the first points in one message, the rest (a plan of
+// more than kPlanPointsPerMessage points) after it.
+std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::PlanTaskRequest& request) {
   if (!std::isfinite(request.dt()) || request.dt() < 1e-4 || request.dt() > 1.0) {
     InvalidArgument("dt: " + std::to_string(request.dt()) + " s, expected in [0.0001, 1]");
   }
@@ -1305,17 +1386,8 @@ PlanMessages MakePlan(SkillServiceImpl& service, const v1::PlanTaskRequest& requ
   const Eigen::VectorXd yaw = learning::ToolYawProfile(plan, yaws);
   const Eigen::Index n = plan.trajectory.size();
 
-  // One arena block for the whole stream: 8 columns of doubles per point, and room for the header.
-  PlanMessages out;
-  google::protobuf::ArenaOptions arena_options;
-  arena_options.start_block_size = static_cast<std::size_t>(n) * 8 * sizeof(double) + (16 << 10);
-  arena_options.max_block_size = std::max<std::size_t>(arena_options.start_block_size, 1 << 20);
-  out.arena = std::make_unique<google::protobuf::Arena>(arena_options);
-  const Eigen::Index count = std::max<Eigen::Index>(1, (n + kPlanPointsPerMessage - 1) / kPlanPointsPerMessage);
-  for (Eigen::Index i = 0; i < count; ++i) {
-    out.messages.push_back(google::protobuf::Arena::CreateMessage<v1::PlanChunk>(out.arena.get()));
-  }
-  v1::PlanHeader* h = out.messages[0]->mutable_header();
+  v1::PlanHeader header;
+  v1::PlanHeader* h = &header;
   h->set_task(task_served.name);
   h->set_task_version(task_served.version);
   h->set_skill(skill_served.name);
@@ -1343,11 +1415,6 @@ PlanMessages MakePlan(SkillServiceImpl& service, const v1::PlanTaskRequest& requ
     g->set_operation(operation_numbers[static_cast<std::size_t>(e.operation - 1)]);
   }
   AddSegments(plan.segments, operation_numbers, h->mutable_segments());
-  for (Eigen::Index i = 0; i < count; ++i) {
-    const Eigen::Index begin = i * kPlanPointsPerMessage;
-    FillPoints(plan.trajectory, yaw, begin, std::min<Eigen::Index>(n, begin + kPlanPointsPerMessage),
-               out.messages[static_cast<std::size_t>(i)]->mutable_points());
-  }
   if (request.store()) {
     v1::Plan stored;
     stored.set_id(std::to_string(std::chrono::system_clock::now().time_since_epoch().count()) + "-" +
@@ -1358,38 +1425,44 @@ PlanMessages MakePlan(SkillServiceImpl& service, const v1::PlanTaskRequest& requ
     stored.set_skill_version(h->skill_version());
     *stored.mutable_goals() = h->goals();
     stored.set_dt(request.dt());
-    for (const v1::PlanChunk* m : out.messages) codec::AppendPoints(m->points(), h->segments(), stored.mutable_points());
+    StreamPoints(plan.trajectory, yaw, kPlanPointsPerMessage, [&](const v1::TrajectoryChunk& c) {
+      codec::AppendPoints(c, h->segments(), stored.mutable_points());
+    });
     *stored.mutable_gripper_events() = h->gripper_events();
     h->set_plan_id(service.library().plans().Add(std::move(stored)).id());
   }
-  return out;
+  std::vector<grpc::ByteBuffer> messages;
+  for (Eigen::Index begin = 0; begin < n; begin += kPlanPointsPerMessage) {
+    messages.push_back(EncodePlanChunk(begin == 0 ? h : nullptr, plan.trajectory, yaw, begin,
+                                       std::min<Eigen::Index>(n, begin + kPlanPointsPerMessage)));
+  }
+  return messages;
 }
 
 }  // namespace
 
-grpc::ServerWriteReactor<v1::PlanChunk>* SkillServiceImpl::PlanTask(grpc::CallbackServerContext* ctx,
-                                                                    const v1::PlanTaskRequest* req) {
+grpc::ServerWriteReactor<grpc::ByteBuffer>* SkillServiceImpl::PlanTask(grpc::CallbackServerContext* ctx,
+                                                                      const grpc::ByteBuffer* req) {
+  v1::PlanTaskRequest request;
+  grpc::ByteBuffer wire(*req);  // Deserialize consumes its buffer; this copy shares the slices
+  const bool parsed = grpc::SerializationTraits<v1::PlanTaskRequest>::Deserialize(&wire, &request).ok();
   // A plan with explicit goals is tens of microseconds of work: made here, on the RPC thread, it saves the two
   // thread switches of the pool's hand-off (bench_server_load: a higher plan rate on 2 cores).
-  if (req->has_explicit_goals() && !req->store() && req->dt() >= kInlinePlanMinDt) {
-    auto* stream = new PresetStream<v1::PlanChunk>(this, ctx, "PlanTask");
+  if (!parsed || (request.has_explicit_goals() && !request.store() && request.dt() >= kInlinePlanMinDt)) {
+    auto* stream = new PresetStream<grpc::ByteBuffer>(this, ctx, "PlanTask");
     try {
       stream->set_role(Authorize(ctx, "PlanTask").role);
-      PlanMessages plan = MakePlan(*this, *req);
-      stream->Start(std::move(plan.arena), std::move(plan.messages));
+      if (!parsed) InvalidArgument("request: not a skill.v1.PlanTaskRequest (" + std::to_string(req->Length()) + " bytes)");
+      stream->Start(MakePlan(*this, request));
     } catch (const std::exception& e) {
       stream->Fail(ToStatus(e));
     }
     return stream;
   }
-  const v1::PlanTaskRequest request = *req;
-  return Stream<v1::PlanChunk>(this, compute_pool_, ctx, "PlanTask",
-                               [this, request](const Caller&, QueueWriter<v1::PlanChunk>* out) {
-                                 PlanMessages plan = MakePlan(*this, request);
-                                 std::vector<v1::PlanChunk> messages;
-                                 for (const v1::PlanChunk* m : plan.messages) messages.push_back(*m);
-                                 out->PushAllAndClose(std::move(messages));
-                               });
+  return Stream<grpc::ByteBuffer>(this, compute_pool_, ctx, "PlanTask",
+                                  [this, request](const Caller&, QueueWriter<grpc::ByteBuffer>* out) {
+                                    out->PushAllAndClose(MakePlan(*this, request));
+                                  });
 }
 
 // ---- executions --------------------------------------------------------------------------------------------------

@@ -37,7 +37,12 @@ struct Caller {
 /// A new access token's secret: 40 characters from [A-Za-z0-9] drawn from std::random_device (~238 bits).
 std::string NewTokenSecret();
 
-class SkillServiceImpl final : public v1::SkillService::CallbackService {
+// PlanTask is registered raw (its messages are ByteBuffers): a plan's stream is encoded straight from the planned
+// trajectory into one buffer per message (no message objects, one copy of the points fewer); the wire format is
+// skill.v1.PlanChunk exactly, and the request is parsed as skill.v1.PlanTaskRequest.
+using SkillServiceBase = v1::SkillService::WithRawCallbackMethod_PlanTask<v1::SkillService::CallbackService>;
+
+class SkillServiceImpl final : public SkillServiceBase {
  public:
   SkillServiceImpl(storage::SkillLibrary& library, const ServerConfig& config, std::shared_ptr<spdlog::logger> log);
   ~SkillServiceImpl() override;
@@ -91,8 +96,8 @@ class SkillServiceImpl final : public v1::SkillService::CallbackService {
                                             v1::GeneralizedGoals* resp) override;
   grpc::ServerWriteReactor<v1::TrajectoryChunk>* GenerateTrajectory(grpc::CallbackServerContext* ctx,
                                                                     const v1::GenerateTrajectoryRequest* req) override;
-  grpc::ServerWriteReactor<v1::PlanChunk>* PlanTask(grpc::CallbackServerContext* ctx,
-                                                    const v1::PlanTaskRequest* req) override;
+  grpc::ServerWriteReactor<grpc::ByteBuffer>* PlanTask(grpc::CallbackServerContext* ctx,
+                                                      const grpc::ByteBuffer* req) override;
   // Executions.
   grpc::ServerUnaryReactor* ReportExecution(grpc::CallbackServerContext* ctx, const v1::ExecutionReport* req,
                                             v1::ExecutionReport* resp) override;
