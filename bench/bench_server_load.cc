@@ -297,10 +297,32 @@ class GoalJitter {
   std::uniform_real_distribution<double> draw_;
 };
 
+// A client thread's read buffer for plans: an arena whose first block is the thread's own, reset before each
+// call, so a plan's header and columns are parsed without allocating. (A message kept from call to call would
+// not do: parsing starts with Clear(), which deletes the sub-messages and with them the columns' capacity.)
+class PlanBuffer {
+ public:
+  PlanBuffer() : block_(1 << 20), arena_(Options(block_)) {}
+  v1::PlanChunk* Fresh() {
+    arena_.Reset();
+    return google::protobuf::Arena::CreateMessage<v1::PlanChunk>(&arena_);
+  }
+
+ private:
+  static google::protobuf::ArenaOptions Options(std::vector<char>& block) {
+    google::protobuf::ArenaOptions options;
+    options.initial_block = block.data();
+    options.initial_block_size = block.size();
+    return options;
+  }
+  std::vector<char> block_;
+  google::protobuf::Arena arena_;
+};
+
 // Returns an empty string on success, else why not.
-// `chunk` is the client's read buffer, kept from call to call (its columns' capacity is reused).
 std::string PlanOnce(v1::SkillService::Stub& stub, const std::string& token, const v1::PlanTaskRequest& request,
-                     v1::PlanChunk& chunk, long* points) {
+                     PlanBuffer& buffer, long* points) {
+  v1::PlanChunk& chunk = *buffer.Fresh();
   grpc::ClientContext ctx;
   Authorize(&ctx, token, 10);
   auto reader = stub.PlanTask(&ctx, request);
@@ -323,6 +345,9 @@ std::string PlanOnce(v1::SkillService::Stub& stub, const std::string& token, con
                     c.vy_size() == n && c.vz_size() == n && c.r_size() == n;
     if (n > 0) last_x = c.x(n - 1);
     received += n;
+    // Every announced point is in: the status follows (Finish may be called once no more messages are
+    // expected, known implicitly here), so no Read that would only report the stream's end.
+    if (announced > 0 && received >= static_cast<long>(announced)) break;
   }
   const grpc::Status status = reader->Finish();
   if (!status.ok()) return "PlanTask status " + std::to_string(status.error_code()) + ": " + status.error_message();
@@ -395,7 +420,7 @@ void Run(Kind kind, const std::vector<std::shared_ptr<grpc::Channel>>& channels,
       auto health_stub = grpc::health::v1::Health::NewStub(channels[static_cast<std::size_t>(c)]);
       tally.latencies_ms.reserve(1 << 16);
       GoalJitter goals(plan, spread, seed, c, round);
-      v1::PlanChunk buffer;
+      PlanBuffer buffer;
       std::this_thread::sleep_until(begin);
       long ignored_points = 0;
       for (;;) {
