@@ -171,6 +171,9 @@ int main(int argc, char** argv) {
     }
     int port = 0;
     builder.AddListeningPort(config.listen, credentials, &port);
+    // A second server on a port in use must fail, not share it: gRPC sets SO_REUSEPORT by default, and the kernel
+    // would then split the connections between two servers (each with its own caches and tokens).
+    builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
     builder.SetMaxReceiveMessageSize(static_cast<int>(config.limits.max_message_bytes));
     builder.SetMaxSendMessageSize(static_cast<int>(config.limits.max_message_bytes));
     builder.RegisterService(&service);

@@ -26,7 +26,9 @@ struct RunResult {
 
 RunResult RunServer(const std::string& args, const std::filesystem::path& dir) {
   const std::string err = (dir / "err.txt").string();
-  const std::string cmd = std::string(SKILL_BINARY_DIR) + "/server/skill-server " + args + " >/dev/null 2>" + err;
+  // Under `timeout`: a server that starts when it should have refused is stopped (exit 124), not waited for.
+  const std::string cmd =
+      "timeout 20 " + std::string(SKILL_BINARY_DIR) + "/server/skill-server " + args + " >/dev/null 2>" + err;
   const int status = std::system(cmd.c_str());
   std::ifstream f(err);
   return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, std::string(std::istreambuf_iterator<char>(f), {})};
@@ -87,6 +89,19 @@ TEST_F(StartupTest, RefusesPlaintextOnTheNetworkAndABadConfigurationWithTheReaso
   r = RunServer("--config " + (dir_ / "none.yaml").string() + data, dir_);
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("none.yaml: cannot open"), std::string::npos) << r.err;
+}
+
+TEST_F(StartupTest, RefusesAPortAnotherServerListensOn) {
+  // Verifies that a second server on the first one's address exits non-zero naming the address, instead of
+  // sharing the port (gRPC's default SO_REUSEPORT), and that the first one still serves.
+  ServerProcess first(dir_ / "first");
+  const RunResult second = RunServer("--data-dir " + (dir_ / "second").string() + " --listen " + first.address(), dir_);
+  EXPECT_EQ(second.exit_code, 1) << second.err;
+  EXPECT_NE(second.err.find("cannot listen on " + first.address()), std::string::npos) << second.err;
+  auto stub = first.Stub();
+  v1::ListSkillsResponse resp;
+  auto ctx = Authorized(first.operator_token());
+  EXPECT_TRUE(stub->ListSkills(ctx.get(), v1::ListSkillsRequest(), &resp).ok());
 }
 
 TEST_F(StartupTest, RelearningAddsAVersionAndAPinnedVersionServes) {
