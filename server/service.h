@@ -1,6 +1,7 @@
 // skill.v1.SkillService on gRPC's callback API: handlers authenticate, validate and convert, then call the
-// learning library and the skill library; heavy work (learning, generalisation, planning) runs on worker pools so
-// that it never stalls the RPC threads. One log line per call: method, peer, role, status, latency.
+// learning library and the skill library; heavy work (learning, generalisation, planning from an image) runs on
+// worker pools so that it never stalls the RPC threads (an explicit-goal plan, tens of microseconds, is made on
+// the RPC thread). One log line per call: method, peer, role, status, latency.
 #pragma once
 
 #include <cstdint>
