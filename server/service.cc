@@ -1318,7 +1318,8 @@ constexpr double kInlinePlanMinDt = 0.002;
 
 // Plans `request`: the stream's messages, the header with the first points in one message, the rest (a plan of
 // more than kPlanPointsPerMessage points) after it.
-std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::PlanTaskRequest& request) {
+std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::PlanTaskRequest& request,
+                                       google::protobuf::Arena* arena = nullptr) {
   if (!std::isfinite(request.dt()) || request.dt() < 1e-4 || request.dt() > 1.0) {
     InvalidArgument("dt: " + std::to_string(request.dt()) + " s, expected in [0.0001, 1]");
   }
@@ -1386,8 +1387,8 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
   const Eigen::VectorXd yaw = learning::ToolYawProfile(plan, yaws);
   const Eigen::Index n = plan.trajectory.size();
 
-  v1::PlanHeader header;
-  v1::PlanHeader* h = &header;
+  v1::PlanHeader* h = google::protobuf::Arena::CreateMessage<v1::PlanHeader>(arena);
+  const std::unique_ptr<v1::PlanHeader> heap_header(arena == nullptr ? h : nullptr);
   h->set_task(task_served.name);
   h->set_task_version(task_served.version);
   h->set_skill(skill_served.name);
@@ -1443,7 +1444,20 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
 
 grpc::ServerWriteReactor<grpc::ByteBuffer>* SkillServiceImpl::PlanTask(grpc::CallbackServerContext* ctx,
                                                                       const grpc::ByteBuffer* req) {
-  v1::PlanTaskRequest request;
+  // The request and the plan's header live on this thread's arena, reset per call: a plan's ~50 small messages
+  // cost no allocation (the arena's first block is the thread's own; a plan made here never outlives the call).
+  thread_local std::vector<char> block(64 << 10);
+  thread_local google::protobuf::Arena arena([] {
+    google::protobuf::ArenaOptions options;
+    options.initial_block = block.data();
+    options.initial_block_size = block.size();
+    return options;
+  }());
+  struct ResetOnExit {
+    google::protobuf::Arena& arena;
+    ~ResetOnExit() { arena.Reset(); }  // also after a large request (an image): its blocks are freed at once
+  } reset{arena};
+  v1::PlanTaskRequest& request = *google::protobuf::Arena::CreateMessage<v1::PlanTaskRequest>(&arena);
   grpc::ByteBuffer wire(*req);  // Deserialize consumes its buffer; this copy shares the slices
   const bool parsed = grpc::SerializationTraits<v1::PlanTaskRequest>::Deserialize(&wire, &request).ok();
   // A plan with explicit goals is tens of microseconds of work: made here, on the RPC thread, it saves the two
@@ -1453,7 +1467,7 @@ grpc::ServerWriteReactor<grpc::ByteBuffer>* SkillServiceImpl::PlanTask(grpc::Cal
     try {
       stream->set_role(Authorize(ctx, "PlanTask").role);
       if (!parsed) InvalidArgument("request: not a skill.v1.PlanTaskRequest (" + std::to_string(req->Length()) + " bytes)");
-      stream->Start(MakePlan(*this, request));
+      stream->Start(MakePlan(*this, request, &arena));
     } catch (const std::exception& e) {
       stream->Fail(ToStatus(e));
     }
