@@ -173,7 +173,7 @@ TaskTrajectory AssembleTask(const SkillModel& skill, const TaskPoints& points, d
   std::array<const Eigen::VectorXd*, 3> instants{};
   std::array<double, 3> step{};
   std::array<Eigen::Index, 3> move_rows{};
-  Eigen::Index rows = 0;
+  Eigen::Index operation_rows = 0;  // the three pieces of one operation, each with its first sample
   for (Phase phase : kPhases) {
     const auto p = static_cast<std::size_t>(phase);
     const DmpModel& dmp = skill.primitive(phase).dmp;
@@ -186,9 +186,11 @@ TaskTrajectory AssembleTask(const SkillModel& skill, const TaskPoints& points, d
     step[p] = dt > 0.0 ? dt : dmp.tau / std::max<Eigen::Index>(1, dmp.samples - 1);
     move_rows[p] = c > 0.0 ? VerticalRows(move_s, step[p]) : 0;
     const int moves = c > 0.0 ? (phase == Phase::kArrivePlace ? 2 : 1) : 0;
-    rows += instants[p]->size() + moves * (move_rows[p] - 1);
+    operation_rows += instants[p]->size() + moves * (move_rows[p] - 1);
   }
-  rows = static_cast<Eigen::Index>(points.operations.size()) * rows - (3 * static_cast<Eigen::Index>(points.operations.size()) - 1);
+  // Every piece after the first drops its first sample.
+  const auto operations = static_cast<Eigen::Index>(points.operations.size());
+  const Eigen::Index rows = operations * operation_rows - (3 * operations - 1);
 
   TaskTrajectory task;
   task.trajectory.t.resize(rows);

@@ -411,29 +411,34 @@ void WriteVelocities(const learning::Trajectory& tr, Eigen::Index begin, Eigen::
   }
 }
 
+// Points begin..end-1 of a trajectory into the eight columns of a TrajectoryChunk, in field order (t, x, y, z,
+// vx, vy, vz, r), each at columns[c] (by memcpy: a wire buffer's columns need not be aligned). The velocities are
+// WriteVelocities'; `yaw` (one per row) fills r, or columns[7] is null and r is left out.
+void WriteColumns(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, Eigen::Index begin, Eigen::Index end,
+                  char* const columns[8]) {
+  const std::size_t bytes = static_cast<std::size_t>(end - begin) * sizeof(double);
+  std::memcpy(columns[0], tr.t.data() + begin, bytes);
+  for (int axis = 0; axis < 3; ++axis) std::memcpy(columns[1 + axis], tr.x.col(axis).data() + begin, bytes);
+  WriteVelocities(tr, begin, end, columns + 4);
+  if (columns[7] != nullptr) std::memcpy(columns[7], yaw.data() + begin, bytes);
+}
+
 // Points begin..end-1 of a trajectory with finite-difference velocities into the columns of `chunk` (empty);
 // `yaw` (empty, or one per row) fills r.
 void FillPoints(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, Eigen::Index begin, Eigen::Index end,
                 v1::TrajectoryChunk* chunk) {
   const bool with_yaw = yaw.size() == tr.size();
   const int count = static_cast<int>(end - begin);
-  google::protobuf::RepeatedField<double>* columns[8] = {
+  google::protobuf::RepeatedField<double>* fields[8] = {
       chunk->mutable_t(),  chunk->mutable_x(),  chunk->mutable_y(),  chunk->mutable_z(),
       chunk->mutable_vx(), chunk->mutable_vy(), chunk->mutable_vz(), chunk->mutable_r()};
-  double* data[8] = {};
+  char* columns[8] = {};
   for (int c = 0; c < (with_yaw ? 8 : 7); ++c) {
-    columns[c]->Reserve(count);
-    data[c] = columns[c]->AddNAlreadyReserved(count);  // left uninitialised: every value is written below
+    fields[c]->Reserve(count);
+    // Left uninitialised: WriteColumns writes every value.
+    columns[c] = reinterpret_cast<char*>(fields[c]->AddNAlreadyReserved(count));
   }
-  std::copy(tr.t.data() + begin, tr.t.data() + end, data[0]);
-  for (int axis = 0; axis < 3; ++axis) {
-    const double* x = tr.x.col(axis).data();
-    std::copy(x + begin, x + end, data[1 + axis]);
-  }
-  char* const velocity[3] = {reinterpret_cast<char*>(data[4]), reinterpret_cast<char*>(data[5]),
-                             reinterpret_cast<char*>(data[6])};
-  WriteVelocities(tr, begin, end, velocity);
-  if (with_yaw) std::copy(yaw.data() + begin, yaw.data() + end, data[7]);
+  WriteColumns(tr, yaw, begin, end, columns);
 }
 
 static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "the wire's doubles are little-endian, as this host's");
@@ -477,11 +482,7 @@ grpc::ByteBuffer EncodePlanChunk(const v1::PlanHeader* header, const learning::T
     columns[c] = p;
     p += column;
   }
-  std::memcpy(columns[0], tr.t.data() + begin, column);
-  for (int axis = 0; axis < 3; ++axis) std::memcpy(columns[1 + axis], tr.x.col(axis).data() + begin, column);
-  char* const velocity[3] = {columns[4], columns[5], columns[6]};
-  WriteVelocities(tr, begin, end, velocity);
-  std::memcpy(columns[7], yaw.data() + begin, column);
+  WriteColumns(tr, yaw, begin, end, columns);
   if (p != start + total) {
     grpc_slice_unref(slice);
     Fail(StatusCode::INTERNAL, "plan encoding: wrote " + std::to_string(p - start) + " of " + std::to_string(total) +
@@ -1318,8 +1319,9 @@ constexpr double kInlinePlanMinDt = 0.002;
 
 // Plans `request`: the stream's messages, the header with the first points in one message, the rest (a plan of
 // more than kPlanPointsPerMessage points) after it.
+// The header is made on `arena`.
 std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::PlanTaskRequest& request,
-                                       google::protobuf::Arena* arena = nullptr) {
+                                       google::protobuf::Arena* arena) {
   if (!std::isfinite(request.dt()) || request.dt() < 1e-4 || request.dt() > 1.0) {
     InvalidArgument("dt: " + std::to_string(request.dt()) + " s, expected in [0.0001, 1]");
   }
@@ -1388,7 +1390,6 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
   const Eigen::Index n = plan.trajectory.size();
 
   v1::PlanHeader* h = google::protobuf::Arena::CreateMessage<v1::PlanHeader>(arena);
-  const std::unique_ptr<v1::PlanHeader> heap_header(arena == nullptr ? h : nullptr);
   h->set_task(task_served.name);
   h->set_task_version(task_served.version);
   h->set_skill(skill_served.name);
@@ -1475,7 +1476,8 @@ grpc::ServerWriteReactor<grpc::ByteBuffer>* SkillServiceImpl::PlanTask(grpc::Cal
   }
   return Stream<grpc::ByteBuffer>(this, compute_pool_, ctx, "PlanTask",
                                   [this, request](const Caller&, QueueWriter<grpc::ByteBuffer>* out) {
-                                    out->PushAllAndClose(MakePlan(*this, request));
+                                    google::protobuf::Arena arena;
+                                    out->PushAllAndClose(MakePlan(*this, request, &arena));
                                   });
 }
 
