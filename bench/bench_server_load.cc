@@ -43,6 +43,7 @@
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "learning/camera.h"
 #include "learning/vsl.h"
+#include "proto/codec/plan_codec.h"
 #include "proto/codec/skill_codec.h"
 #include "proto/codec/task_codec.h"
 #include "sim/cell.h"
@@ -330,7 +331,7 @@ std::string PlanOnce(v1::SkillService::Stub& stub, const std::string& token, con
   // segments, and reads the last point, but does not turn them into one message per point.
   std::uint32_t announced = 0, segmented = 0;
   long received = 0;
-  bool columns_agree = true;
+  bool columns_agree = true, velocities_finite = true;
   double last_x = 0.0;
   while (reader->Read(&chunk)) {
     if (chunk.has_header()) {  // the first message: the header, and normally every point with it
@@ -341,9 +342,18 @@ std::string PlanOnce(v1::SkillService::Stub& stub, const std::string& token, con
     if (!chunk.has_points()) continue;
     const v1::TrajectoryChunk& c = chunk.points();
     const int n = c.t_size();
-    columns_agree = columns_agree && c.x_size() == n && c.y_size() == n && c.z_size() == n && c.vx_size() == n &&
-                    c.vy_size() == n && c.vz_size() == n && c.r_size() == n;
+    columns_agree = columns_agree && c.x_size() == n && c.y_size() == n && c.z_size() == n && c.r_size() == n;
     if (n > 0) last_x = c.x(n - 1);
+    // The velocities, which a reader derives (the wire carries none), as codec::AppendPoints does: their cost is
+    // the client's. (Within this message; a plan here is one message.)
+    const double* t = c.t().data();
+    for (const double* x : {c.x().data(), c.y().data(), c.z().data()}) {
+      double sum = 0.0;
+      for (int i = 0; i < n; ++i) {
+        sum += codec::CentralDifference([x](int j) { return x[j]; }, [t](int j) { return t[j]; }, i, n);
+      }
+      velocities_finite = velocities_finite && std::isfinite(sum);
+    }
     received += n;
     // Every announced point is in: the status follows (Finish may be called once no more messages are
     // expected, known implicitly here), so no Read that would only report the stream's end.
@@ -352,9 +362,10 @@ std::string PlanOnce(v1::SkillService::Stub& stub, const std::string& token, con
   const grpc::Status status = reader->Finish();
   if (!status.ok()) return "PlanTask status " + std::to_string(status.error_code()) + ": " + status.error_message();
   if (received != static_cast<long>(announced) || received == 0 || segmented != announced || !columns_agree ||
-      !std::isfinite(last_x)) {
+      !std::isfinite(last_x) || !velocities_finite) {
     return "PlanTask: " + std::to_string(received) + " points, the header announced " + std::to_string(announced) +
-           ", its segments " + std::to_string(segmented) + (columns_agree ? "" : "; columns of unequal lengths");
+           ", its segments " + std::to_string(segmented) + (columns_agree ? "" : "; columns of unequal lengths") +
+           (velocities_finite ? "" : "; velocities not finite");
   }
   *points += received;
   return {};

@@ -41,12 +41,12 @@ struct RemoveOnExit {
   }
 };
 
-// Points per streamed chunk of a trajectory: 8 columns of doubles, 64 000 bytes, within the 64 KiB initial HTTP/2
+// Points per streamed chunk of a trajectory: 4 columns of doubles, 32 000 bytes, within the 64 KiB initial HTTP/2
 // window of a new stream.
 constexpr int kPointsPerChunk = 1000;
-// Points per message of a plan: 16384 points are 1 MiB, a quarter of gRPC's default receive limit (4 MiB), so a
-// plan (a four-operation plan at 50 Hz has 900 points without the approach clearance, 1400 with it) is one
-// message, header included: one write, one read. A message over the stream's flow-control window waits for the
+// Points per message of a plan: 16384 points are 640 KiB (5 columns), under a sixth of gRPC's default receive
+// limit (4 MiB), so a plan (a four-operation plan at 50 Hz has 900 points without the approach clearance, 1400
+// with it) is one message, header included: one write, one read. A message over the stream's flow-control window waits for the
 // client's window update (gRPC grows the window with the connection's bandwidth-delay product).
 constexpr int kPlanPointsPerMessage = 16384;
 // Bytes per streamed chunk of a backup.
@@ -371,69 +371,28 @@ learning::OperationYaw GripperYaws(const learning::OperationGoals& g) {
   return {pick, place};
 }
 
-// The velocities of rows begin..end-1 of a trajectory, finite differences (x(b) - x(a)) / (t(b) - t(a)) with
-// a = max(0, i - 1), b = min(n - 1, i + 1), written as doubles at out[axis] + 8 (i - begin) bytes (by memcpy: the
-// columns of a wire buffer need not be aligned). Rows 1..n-2 take their neighbours, in loops the compiler
-// vectorises; each row's reciprocal time step waits in z's column until z's velocity replaces it.
-void WriteVelocities(const learning::Trajectory& tr, Eigen::Index begin, Eigen::Index end, char* const out[3]) {
-  const Eigen::Index n = tr.size();
-  const Eigen::Index inner_begin = std::max<Eigen::Index>(begin, 1), inner_end = std::min<Eigen::Index>(end, n - 1);
-  const auto put = [](char* column, Eigen::Index k, double v) { std::memcpy(column + 8 * k, &v, sizeof v); };
-  const auto get = [](const char* column, Eigen::Index k) {
-    double v;
-    std::memcpy(&v, column + 8 * k, sizeof v);
-    return v;
-  };
-  const auto ends = [&](const auto& row) {
-    if (begin == 0) row(0);
-    if (end == n && n > 1) row(n - 1);
-  };
-  const auto neighbours = [n](Eigen::Index i) {
-    return std::make_pair(std::max<Eigen::Index>(0, i - 1), std::min<Eigen::Index>(n - 1, i + 1));
-  };
-  const double* t = tr.t.data();
-  char* rate = out[2];
-  for (Eigen::Index i = inner_begin; i < inner_end; ++i) put(rate, i - begin, 1.0 / (t[i + 1] - t[i - 1]));
-  ends([&](Eigen::Index i) {
-    const auto [a, b] = neighbours(i);
-    put(rate, i - begin, b > a ? 1.0 / (t[b] - t[a]) : 0.0);
-  });
-  for (int axis : {0, 1, 2}) {  // z last: its velocities overwrite the reciprocals, each after its last use
-    const double* x = tr.x.col(axis).data();
-    char* v = out[axis];
-    for (Eigen::Index i = inner_begin; i < inner_end; ++i) {
-      put(v, i - begin, (x[i + 1] - x[i - 1]) * get(rate, i - begin));
-    }
-    ends([&](Eigen::Index i) {
-      const auto [a, b] = neighbours(i);
-      put(v, i - begin, (x[b] - x[a]) * get(rate, i - begin));
-    });
-  }
-}
-
-// Points begin..end-1 of a trajectory into the eight columns of a TrajectoryChunk, in field order (t, x, y, z,
-// vx, vy, vz, r), each at columns[c] (by memcpy: a wire buffer's columns need not be aligned). The velocities are
-// WriteVelocities'; `yaw` (one per row) fills r, or columns[7] is null and r is left out.
+// Points begin..end-1 of a trajectory into the columns of a TrajectoryChunk, in field order (t, x, y, z, r), each
+// at columns[c] (by memcpy: a wire buffer's columns need not be aligned); `yaw` (one per row) fills r, or
+// columns[4] is null and r is left out. No velocities: the readers derive them (TrajectoryChunk).
+constexpr int kColumns = 5;
 void WriteColumns(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, Eigen::Index begin, Eigen::Index end,
-                  char* const columns[8]) {
+                  char* const columns[kColumns]) {
   const std::size_t bytes = static_cast<std::size_t>(end - begin) * sizeof(double);
   std::memcpy(columns[0], tr.t.data() + begin, bytes);
   for (int axis = 0; axis < 3; ++axis) std::memcpy(columns[1 + axis], tr.x.col(axis).data() + begin, bytes);
-  WriteVelocities(tr, begin, end, columns + 4);
-  if (columns[7] != nullptr) std::memcpy(columns[7], yaw.data() + begin, bytes);
+  if (columns[4] != nullptr) std::memcpy(columns[4], yaw.data() + begin, bytes);
 }
 
-// Points begin..end-1 of a trajectory with finite-difference velocities into the columns of `chunk` (empty);
-// `yaw` (empty, or one per row) fills r.
+// Points begin..end-1 of a trajectory into the columns of `chunk` (empty); `yaw` (empty, or one per row) fills r.
 void FillPoints(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, Eigen::Index begin, Eigen::Index end,
                 v1::TrajectoryChunk* chunk) {
   const bool with_yaw = yaw.size() == tr.size();
   const int count = static_cast<int>(end - begin);
-  google::protobuf::RepeatedField<double>* fields[8] = {
-      chunk->mutable_t(),  chunk->mutable_x(),  chunk->mutable_y(),  chunk->mutable_z(),
-      chunk->mutable_vx(), chunk->mutable_vy(), chunk->mutable_vz(), chunk->mutable_r()};
-  char* columns[8] = {};
-  for (int c = 0; c < (with_yaw ? 8 : 7); ++c) {
+  google::protobuf::RepeatedField<double>* fields[kColumns] = {chunk->mutable_t(), chunk->mutable_x(),
+                                                               chunk->mutable_y(), chunk->mutable_z(),
+                                                               chunk->mutable_r()};
+  char* columns[kColumns] = {};
+  for (int c = 0; c < (with_yaw ? kColumns : kColumns - 1); ++c) {
     fields[c]->Reserve(count);
     // Left uninitialised: WriteColumns writes every value.
     columns[c] = reinterpret_cast<char*>(fields[c]->AddNAlreadyReserved(count));
@@ -456,11 +415,11 @@ char* PutVarint(char* p, std::uint64_t v) {
 
 // One skill.v1.PlanChunk on the wire, written straight from the plan into one buffer: `header` (null: none) as
 // field 1, then points begin..end-1 (end > begin) as field 2, a TrajectoryChunk whose packed columns are fields
-// t = 2, x, y, z, vx, vy, vz, r = 9, exactly as protobuf would serialize the message FillPoints fills.
+// t = 2, x, y, z = 5 and r = 9, exactly as protobuf would serialize the message FillPoints fills.
 grpc::ByteBuffer EncodePlanChunk(const v1::PlanHeader* header, const learning::Trajectory& tr,
                                  const Eigen::VectorXd& yaw, Eigen::Index begin, Eigen::Index end) {
   const std::size_t column = static_cast<std::size_t>(end - begin) * sizeof(double);
-  const std::size_t points_size = 8 * (1 + VarintSize(column) + column);
+  const std::size_t points_size = kColumns * (1 + VarintSize(column) + column);
   const std::size_t header_size = header != nullptr ? header->ByteSizeLong() : 0;
   const std::size_t total =
       (header != nullptr ? 1 + VarintSize(header_size) + header_size : 0) + 1 + VarintSize(points_size) + points_size;
@@ -475,9 +434,10 @@ grpc::ByteBuffer EncodePlanChunk(const v1::PlanHeader* header, const learning::T
   }
   *p++ = 0x12;  // field 2, length-delimited
   p = PutVarint(p, points_size);
-  char* columns[8];
-  for (int c = 0; c < 8; ++c) {
-    *p++ = static_cast<char>(((c + 2) << 3) | 2);  // field c + 2, packed
+  char* columns[kColumns];
+  for (int c = 0; c < kColumns; ++c) {
+    const int field = c < 4 ? c + 2 : 9;
+    *p++ = static_cast<char>((field << 3) | 2);  // packed
     p = PutVarint(p, column);
     columns[c] = p;
     p += column;

@@ -317,9 +317,11 @@ def _vector(p: Sequence[float]) -> skill_pb2.Vector3:
 def _append_points(chunk: service_pb2.TrajectoryChunk, segments: Sequence[service_pb2.TrajectorySegment],
                    points: List[skill_pb2.TrajectoryPoint]) -> None:
     """Appends the chunk's columns to ``points`` as one TrajectoryPoint each, with the operation and phase of the
-    header segment holding it (the chunk's first point is point ``len(points)`` of the plan)."""
+    header segment holding it (the chunk's first point is point ``len(points)`` of the plan), and sets the
+    velocities of the new points and of the one before them (_set_velocities)."""
     n = len(chunk.t)
-    columns = {"x": chunk.x, "y": chunk.y, "z": chunk.z, "vx": chunk.vx, "vy": chunk.vy, "vz": chunk.vz}
+    first = len(points)
+    columns = {"x": chunk.x, "y": chunk.y, "z": chunk.z}
     if chunk.r:
         columns["r"] = chunk.r
     for name, column in columns.items():
@@ -335,9 +337,23 @@ def _append_points(chunk: service_pb2.TrajectoryChunk, segments: Sequence[servic
         if segment == len(segments) or segments[segment].first > index:
             raise SkillServerError("DATA_LOSS", f"trajectory chunk: point {index} lies in no segment", "PlanTask")
         points.append(skill_pb2.TrajectoryPoint(
-            t=chunk.t[k], position=skill_pb2.Vector3(x=chunk.x[k], y=chunk.y[k], z=chunk.z[k]),
-            velocity=skill_pb2.Vector3(x=chunk.vx[k], y=chunk.vy[k], z=chunk.vz[k]), r=r[k],
+            t=chunk.t[k], position=skill_pb2.Vector3(x=chunk.x[k], y=chunk.y[k], z=chunk.z[k]), r=r[k],
             operation=segments[segment].operation, phase=segments[segment].phase))
+    _set_velocities(points, max(0, first - 1))
+
+
+def _set_velocities(points: List[skill_pb2.TrajectoryPoint], begin: int) -> None:
+    """The wire carries no velocities: point i's is the central difference of the positions,
+    (x[b] - x[a]) * (1 / (t[b] - t[a])) with a = max(0, i - 1), b = min(n - 1, i + 1), 0 for a single point,
+    as skill::codec::CentralDifference computes it (the same doubles). Sets points begin.. of ``points``."""
+    n = len(points)
+    for i in range(begin, n):
+        a, b = max(0, i - 1), min(n - 1, i + 1)
+        rate = 1.0 / (points[b].t - points[a].t) if b > a else 0.0
+        pa, pb = points[a].position, points[b].position
+        points[i].velocity.x = (pb.x - pa.x) * rate
+        points[i].velocity.y = (pb.y - pa.y) * rate
+        points[i].velocity.z = (pb.z - pa.z) * rate
 
 
 def _matrix(rows: Sequence[Sequence[float]], n_rows: int, n_cols: int, what: str) -> skill_pb2.Matrix:

@@ -16,9 +16,6 @@ void AppendPoints(const v1::TrajectoryChunk& chunk,
   check("x", chunk.x_size());
   check("y", chunk.y_size());
   check("z", chunk.z_size());
-  check("vx", chunk.vx_size());
-  check("vy", chunk.vy_size());
-  check("vz", chunk.vz_size());
   const bool yaw = chunk.r_size() > 0;
   if (yaw) check("r", chunk.r_size());
   const std::uint64_t first = static_cast<std::uint64_t>(points->size());
@@ -32,10 +29,6 @@ void AppendPoints(const v1::TrajectoryChunk& chunk,
     position->set_x(chunk.x(k));
     position->set_y(chunk.y(k));
     position->set_z(chunk.z(k));
-    v1::Vector3* velocity = p->mutable_velocity();
-    velocity->set_x(chunk.vx(k));
-    velocity->set_y(chunk.vy(k));
-    velocity->set_z(chunk.vz(k));
     if (yaw) p->set_r(chunk.r(k));
     if (segments.empty()) continue;
     while (segment < segments.size() && segments.Get(segment).last() < index) ++segment;
@@ -43,6 +36,19 @@ void AppendPoints(const v1::TrajectoryChunk& chunk,
                        "trajectory chunk: point " << index << " lies in no segment");
     p->set_operation(segments.Get(segment).operation());
     p->set_phase(segments.Get(segment).phase());
+  }
+  // The velocities of the new points and of the one before them, which had no next point until now.
+  const int total = points->size();
+  const auto time = [points](int j) { return points->Get(j).t(); };
+  const auto axis = [points](double (v1::Vector3::*get)() const) {
+    return [points, get](int j) { return (points->Get(j).position().*get)(); };
+  };
+  const auto px = axis(&v1::Vector3::x), py = axis(&v1::Vector3::y), pz = axis(&v1::Vector3::z);
+  for (int i = first > 0 ? static_cast<int>(first) - 1 : 0; i < total; ++i) {
+    v1::Vector3* velocity = points->Mutable(i)->mutable_velocity();
+    velocity->set_x(CentralDifference(px, time, i, total));
+    velocity->set_y(CentralDifference(py, time, i, total));
+    velocity->set_z(CentralDifference(pz, time, i, total));
   }
 }
 

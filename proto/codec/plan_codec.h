@@ -9,10 +9,22 @@
 
 namespace skill::codec {
 
+/// The velocity of point i of a trajectory's n points along one axis (x: its positions, t: its times): the
+/// central difference (x[b] - x[a]) * (1 / (t[b] - t[a])) with a = max(0, i - 1), b = min(n - 1, i + 1), and 0
+/// for a single point. The wire's chunks carry no velocities (TrajectoryChunk): this is how readers get them.
+template <typename Position, typename Time>
+double CentralDifference(Position x, Time t, int i, int n) {
+  const int a = i > 0 ? i - 1 : 0, b = i + 1 < n ? i + 1 : n - 1;
+  const double rate = b > a ? 1.0 / (t(b) - t(a)) : 0.0;
+  return (x(b) - x(a)) * rate;
+}
+
 /// Appends the points of `chunk` to `points`, one TrajectoryPoint each (r left 0 when the chunk carries no yaw).
 /// The chunk's first point is point points->size() of the whole trajectory; each point gets the operation and
-/// phase of the segment holding it (none given: operation 0, PHASE_UNSPECIFIED). Throws learning::LearningError
-/// naming the column and its length when the columns differ in length, or the point when no segment holds it.
+/// phase of the segment holding it (none given: operation 0, PHASE_UNSPECIFIED). Velocities are the
+/// CentralDifference of the points so far: the last one's is one-sided until the next chunk's first point comes,
+/// which also recomputes it. Throws learning::LearningError naming the column and its length when the columns
+/// differ in length, or the point when no segment holds it.
 void AppendPoints(const v1::TrajectoryChunk& chunk,
                   const google::protobuf::RepeatedPtrField<v1::TrajectorySegment>& segments,
                   google::protobuf::RepeatedPtrField<v1::TrajectoryPoint>* points);

@@ -334,9 +334,6 @@ std::vector<v1::PlanChunk> Chunks(const v1::Plan& plan, std::uint32_t announced)
       columns->add_x(p.position().x());
       columns->add_y(p.position().y());
       columns->add_z(p.position().z());
-      columns->add_vx(p.velocity().x());
-      columns->add_vy(p.velocity().y());
-      columns->add_vz(p.velocity().z());
       columns->add_r(p.r());
     }
     out.push_back(std::move(c));

@@ -130,16 +130,23 @@ PlanResult PlanExplicit(v1::SkillService::Stub& stub, const std::string& token, 
   return out;
 }
 
-// The largest difference between a plan's points and the library's trajectory, m (and times within 1e-9 s).
+// The largest difference between a plan's points and the library's trajectory, m (and times within 1e-9 s, and
+// velocities within 1e-6 m/s of the central differences of the library's positions: the wire carries none).
 double WorstDifference(const PlanResult& plan, const learning::TaskTrajectory& direct) {
   double worst = 0.0;
-  for (std::size_t i = 0; i < plan.points.size(); ++i) {
+  const auto& tr = direct.trajectory;
+  const Eigen::Index n = tr.size();
+  EXPECT_EQ(static_cast<Eigen::Index>(plan.points.size()), n);
+  for (std::size_t i = 0; i < plan.points.size() && static_cast<Eigen::Index>(i) < n; ++i) {
     const auto& p = plan.points[i].position();
     const auto row = static_cast<Eigen::Index>(i);
-    worst = std::max(worst, (Eigen::Vector3d(p.x(), p.y(), p.z()) - direct.trajectory.x.row(row).transpose())
-                                .cwiseAbs()
-                                .maxCoeff());
-    EXPECT_NEAR(plan.points[i].t(), direct.trajectory.t(row), 1e-9);
+    worst = std::max(worst, (Eigen::Vector3d(p.x(), p.y(), p.z()) - tr.x.row(row).transpose()).cwiseAbs().maxCoeff());
+    EXPECT_NEAR(plan.points[i].t(), tr.t(row), 1e-9);
+    const Eigen::Index a = std::max<Eigen::Index>(0, row - 1), b = std::min<Eigen::Index>(n - 1, row + 1);
+    const Eigen::Vector3d v = b > a ? Eigen::Vector3d((tr.x.row(b) - tr.x.row(a)).transpose() / (tr.t(b) - tr.t(a)))
+                                    : Eigen::Vector3d::Zero();
+    const auto& got = plan.points[i].velocity();
+    EXPECT_LE((Eigen::Vector3d(got.x(), got.y(), got.z()) - v).cwiseAbs().maxCoeff(), 1e-6) << "point " << i;
   }
   return worst;
 }

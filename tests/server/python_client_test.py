@@ -215,6 +215,14 @@ class PythonClientTest(unittest.TestCase):
         for operation, r in carried.items():
             self.assertAlmostEqual(r, 0.1 * operation, places=6)
         self.assertLess(max(abs(b.r - a.r) for a, b in zip(points, points[1:])), 0.1)
+        # The velocities (not on the wire) are the positions' central differences, one-sided at the ends, and
+        # the trajectory moves.
+        for i in (0, len(points) // 3, len(points) - 1):
+            a, b = points[max(0, i - 1)], points[min(len(points) - 1, i + 1)]
+            for axis in ("x", "y", "z"):
+                expected = (getattr(b.position, axis) - getattr(a.position, axis)) / (b.t - a.t)
+                self.assertAlmostEqual(getattr(points[i].velocity, axis), expected, places=12, msg=f"{i} {axis}")
+        self.assertGreater(max(abs(p.velocity.x) + abs(p.velocity.y) + abs(p.velocity.z) for p in points), 0.05)
 
     def test_refusals_raise_skill_server_error_with_code_and_message(self) -> None:
         """Verifies that the server's statuses arrive as SkillServerError carrying the code name and the message
