@@ -346,14 +346,12 @@ std::string PlanOnce(v1::SkillService::Stub& stub, const std::string& token, con
     if (n > 0) last_x = c.x(n - 1);
     // The velocities, which a reader derives (the wire carries none), as codec::AppendPoints does: their cost is
     // the client's. (Within this message; a plan here is one message.)
-    const double* t = c.t().data();
-    for (const double* x : {c.x().data(), c.y().data(), c.z().data()}) {
-      double sum = 0.0;
-      for (int i = 0; i < n; ++i) {
-        sum += codec::CentralDifference([x](int j) { return x[j]; }, [t](int j) { return t[j]; }, i, n);
-      }
-      velocities_finite = velocities_finite && std::isfinite(sum);
-    }
+    thread_local std::vector<double> velocities;
+    velocities.resize(3 * static_cast<std::size_t>(n));
+    const double* const positions[3] = {c.x().data(), c.y().data(), c.z().data()};
+    double* const v[3] = {velocities.data(), velocities.data() + n, velocities.data() + 2 * n};
+    codec::CentralDifferences(c.t().data(), positions, n, v);
+    if (n > 0) velocities_finite = velocities_finite && std::isfinite(v[0][n - 1] + v[1][n / 2] + v[2][0]);
     received += n;
     // Every announced point is in: the status follows (Finish may be called once no more messages are
     // expected, known implicitly here), so no Read that would only report the stream's end.

@@ -45,10 +45,28 @@ void AppendPoints(const v1::TrajectoryChunk& chunk,
   };
   const auto px = axis(&v1::Vector3::x), py = axis(&v1::Vector3::y), pz = axis(&v1::Vector3::z);
   for (int i = first > 0 ? static_cast<int>(first) - 1 : 0; i < total; ++i) {
+    const double rate = CentralDifference::Rate(time, i, total);
     v1::Vector3* velocity = points->Mutable(i)->mutable_velocity();
-    velocity->set_x(CentralDifference(px, time, i, total));
-    velocity->set_y(CentralDifference(py, time, i, total));
-    velocity->set_z(CentralDifference(pz, time, i, total));
+    velocity->set_x(CentralDifference::At(px, i, total, rate));
+    velocity->set_y(CentralDifference::At(py, i, total, rate));
+    velocity->set_z(CentralDifference::At(pz, i, total, rate));
+  }
+}
+
+void CentralDifferences(const double* t, const double* const x[3], int n, double* const v[3]) {
+  if (n <= 0) return;
+  double* rate = v[2];
+  for (int i = 1; i + 1 < n; ++i) rate[i] = 1.0 / (t[i + 1] - t[i - 1]);
+  const auto time = [t](int j) { return t[j]; };
+  rate[0] = CentralDifference::Rate(time, 0, n);
+  rate[n - 1] = CentralDifference::Rate(time, n - 1, n);
+  for (int axis = 0; axis < 3; ++axis) {  // z last: its velocities overwrite the rates, each after its last use
+    const double* p = x[axis];
+    double* out = v[axis];
+    for (int i = 1; i + 1 < n; ++i) out[i] = (p[i + 1] - p[i - 1]) * rate[i];
+    const auto position = [p](int j) { return p[j]; };
+    out[0] = CentralDifference::At(position, 0, n, rate[0]);
+    if (n > 1) out[n - 1] = CentralDifference::At(position, n - 1, n, rate[n - 1]);
   }
 }
 

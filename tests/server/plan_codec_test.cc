@@ -68,6 +68,24 @@ TEST(PlanCodec, VelocitiesAreCentralDifferencesWhateverTheChunks) {
   }
 }
 
+TEST(PlanCodec, ColumnVelocitiesAreAppendPointsDoubles) {
+  // Verifies that CentralDifferences on columns gives exactly the doubles AppendPoints gives, for 1, 2 and 7
+  // points.
+  const Columns c;
+  for (int n : {1, 2, 7}) {
+    const auto points = Read(c, {n});
+    std::vector<double> vx(n), vy(n), vz(n);
+    const double* const x[3] = {c.x.data(), c.y.data(), c.z.data()};
+    double* const v[3] = {vx.data(), vy.data(), vz.data()};
+    codec::CentralDifferences(c.t.data(), x, n, v);
+    for (int i = 0; i < n; ++i) {
+      EXPECT_EQ(vx[i], points.Get(i).velocity().x()) << i << " of " << n;
+      EXPECT_EQ(vy[i], points.Get(i).velocity().y()) << i << " of " << n;
+      EXPECT_EQ(vz[i], points.Get(i).velocity().z()) << i << " of " << n;
+    }
+  }
+}
+
 TEST(PlanCodec, OnePointIsAtRest) {
   // Verifies that a trajectory of one point gets velocity 0 (no neighbour to difference), not NaN.
   const Columns c;
