@@ -1,6 +1,7 @@
 // skill-server: the skill library behind an authenticated gRPC API.
 //   skill-server --data-dir DIR --listen HOST:PORT [--config FILE]
 // On first start with an empty data directory it creates an operator token in DIR/operator.token (mode 0600).
+#include <dlfcn.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -94,6 +95,22 @@ void BootstrapOperatorToken(skill::storage::SkillLibrary& library, const std::fi
   log.warn("created the first operator token in {} (mode 0600): use it to create the other tokens", path.string());
 }
 
+// Runs the work gRPC hands to its default executor on the thread that hands it over, at the end of that thread's
+// current gRPC work, instead of waking an executor thread. The callback API sends every server stream's OnDone
+// there (ServerCallbackWriterImpl::Finish passes inlineable_ondone=false): a futex wake and a sleep per PlanTask
+// call, ~10 us of the server's 66-76 us of CPU per plan (bench_server_load). Every OnDone and OnCancel here only
+// logs and frees, so they may run inline. This is gRPC's own unthreaded mode, the one it enters around fork() and
+// its API fuzzer runs in; the resolver's executor (blocking DNS) keeps its threads. grpc_core::Executor is not in
+// gRPC's installed headers, so the function is found by its symbol; without it (another gRPC) the executor keeps
+// its threads. Returns whether it is inline. Call after gRPC is initialised (a server built).
+bool InlineGrpcDefaultExecutor() {
+  using SetThreading = void (*)(bool);
+  auto* set = reinterpret_cast<SetThreading>(dlsym(RTLD_DEFAULT, "_ZN9grpc_core8Executor19SetThreadingDefaultEb"));
+  if (set == nullptr) return false;
+  set(false);
+  return true;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -182,9 +199,11 @@ int main(int argc, char** argv) {
       log->error("cannot listen on {}", config.listen);
       return 1;
     }
+    const bool inline_executor = InlineGrpcDefaultExecutor();
     const std::string host = config.listen.substr(0, config.listen.rfind(':'));
-    log->info("listening on {}:{} tls={} learning_threads={} max_message_mb={}", host, port,
-              config.tls.enabled() ? "on" : "off", config.learning_threads, config.limits.max_message_bytes >> 20);
+    log->info("listening on {}:{} tls={} learning_threads={} max_message_mb={} grpc_executor={}", host, port,
+              config.tls.enabled() ? "on" : "off", config.learning_threads, config.limits.max_message_bytes >> 20,
+              inline_executor ? "inline" : "threads");
     log->flush();  // the start-up facts at once
     // The actual port, for tests and scripts that asked for port 0.
     std::printf("listening on %s:%d\n", host.c_str(), port);
