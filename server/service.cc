@@ -46,8 +46,9 @@ struct RemoveOnExit {
 constexpr int kPointsPerChunk = 1000;
 // Points per message of a plan: 16384 points are 640 KiB (5 columns), under a sixth of gRPC's default receive
 // limit (4 MiB), so a plan (a four-operation plan at 50 Hz has 900 points without the approach clearance, 1400
-// with it) is one message, header included: one write, one read. A message over the stream's flow-control window waits for the
-// client's window update (gRPC grows the window with the connection's bandwidth-delay product).
+// with it) is one message, header included: one write, one read. A message over the stream's flow-control
+// window waits for the client's window update (gRPC grows the window with the connection's bandwidth-delay
+// product).
 constexpr int kPlanPointsPerMessage = 16384;
 // Bytes per streamed chunk of a backup.
 constexpr std::size_t kBackupChunkBytes = 1 << 20;
@@ -434,10 +435,12 @@ grpc::ByteBuffer EncodePlanChunk(const v1::PlanHeader* header, const learning::T
   }
   *p++ = 0x12;  // field 2, length-delimited
   p = PutVarint(p, points_size);
+  constexpr int kFields[kColumns] = {v1::TrajectoryChunk::kTFieldNumber, v1::TrajectoryChunk::kXFieldNumber,
+                                     v1::TrajectoryChunk::kYFieldNumber, v1::TrajectoryChunk::kZFieldNumber,
+                                     v1::TrajectoryChunk::kRFieldNumber};
   char* columns[kColumns];
   for (int c = 0; c < kColumns; ++c) {
-    const int field = c < 4 ? c + 2 : 9;
-    *p++ = static_cast<char>((field << 3) | 2);  // packed
+    *p++ = static_cast<char>((kFields[c] << 3) | 2);  // packed
     p = PutVarint(p, column);
     columns[c] = p;
     p += column;
