@@ -46,6 +46,7 @@
 #include "proto/codec/plan_codec.h"
 #include "proto/codec/skill_codec.h"
 #include "proto/codec/task_codec.h"
+#include "proto/codec/vector3.h"
 #include "sim/cell.h"
 #include "sim/demonstrator.h"
 #include "sim/top_camera.h"
@@ -235,18 +236,11 @@ v1::PlanTaskRequest SetUp(v1::SkillService::Stub& stub, const std::string& token
   plan.set_skill(kSkill);
   plan.set_dt(dt);
   const learning::GoalLearningParams& p = model.params;
-  const auto to_proto = [](const Eigen::Vector3d& v) {
-    v1::Vector3 out;
-    out.set_x(v.x());
-    out.set_y(v.y());
-    out.set_z(v.z());
-    return out;
-  };
   for (const learning::LearnedOperation& op : model.operations) {
     v1::ExplicitGoal* g = plan.mutable_explicit_goals()->add_operations();
-    *g->mutable_pick() = to_proto(learning::PixelToTable(calibration, {op.pick_px.x, op.pick_px.y}, p.pick_surface_m) +
-                                  p.pick_offset);
-    *g->mutable_place() = to_proto(
+    *g->mutable_pick() = codec::ToVector3(
+        learning::PixelToTable(calibration, {op.pick_px.x, op.pick_px.y}, p.pick_surface_m) + p.pick_offset);
+    *g->mutable_place() = codec::ToVector3(
         learning::PixelToTable(calibration, {op.place_px.x, op.place_px.y}, p.place_surface_m) + p.peg_offset);
     g->set_gripper_rotation_rad(op.transport_rotation_rad);
   }

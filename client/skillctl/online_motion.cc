@@ -15,6 +15,7 @@
 #include "learning/error.h"
 #include "proto/codec/plan_codec.h"
 #include "proto/codec/skill_codec.h"
+#include "proto/codec/vector3.h"
 
 namespace skill::skillctl::online {
 namespace {
@@ -27,12 +28,7 @@ constexpr double kPi = 3.14159265358979323846;
 double Seconds(Clock::time_point since) { return std::chrono::duration<double>(Clock::now() - since).count(); }
 
 v1::Vector3 ToVector3(const std::string& text, const std::string& flag) {
-  const Eigen::Vector3d p = client::ParseVector3(text, flag);
-  v1::Vector3 v;
-  v.set_x(p.x());
-  v.set_y(p.y());
-  v.set_z(p.z());
-  return v;
+  return codec::ToVector3(client::ParseVector3(text, flag));
 }
 
 std::string ImageBytes(const std::string& path) {

@@ -5,21 +5,12 @@
 #include <google/protobuf/util/json_util.h>
 
 #include "learning/error.h"
+#include "proto/codec/vector3.h"
 
 namespace skill::codec {
 namespace {
 
 using learning::LearningError;
-
-v1::Vector3 ToVector3(const Eigen::Vector3d& v) {
-  v1::Vector3 out;
-  out.set_x(v.x());
-  out.set_y(v.y());
-  out.set_z(v.z());
-  return out;
-}
-
-Eigen::Vector3d FromVector3(const v1::Vector3& v) { return {v.x(), v.y(), v.z()}; }
 
 template <typename Derived>
 void ToMatrix(const Eigen::MatrixBase<Derived>& m, v1::Matrix* out) {

@@ -4,19 +4,10 @@
 #include <opencv2/imgproc.hpp>
 
 #include "learning/error.h"
+#include "proto/codec/vector3.h"
 
 namespace skill::codec {
 namespace {
-
-v1::Vector3 ToVector3(const Eigen::Vector3d& v) {
-  v1::Vector3 out;
-  out.set_x(v.x());
-  out.set_y(v.y());
-  out.set_z(v.z());
-  return out;
-}
-
-Eigen::Vector3d FromVector3(const v1::Vector3& v) { return {v.x(), v.y(), v.z()}; }
 
 v1::Pixel ToPixel(const cv::Point2d& p) {
   v1::Pixel out;

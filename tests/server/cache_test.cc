@@ -15,6 +15,7 @@
 #include "proto/codec/plan_codec.h"
 #include "proto/codec/skill_codec.h"
 #include "proto/codec/task_codec.h"
+#include "proto/codec/vector3.h"
 #include "server/generation_cache.h"
 #include "sim/cell.h"
 #include "sim/demonstrator.h"
@@ -63,12 +64,8 @@ class CacheTest : public ::testing::Test {
           learning::PixelToTable(calibration, {op.pick_px.x, op.pick_px.y}, p.pick_surface_m) + p.pick_offset;
       const Eigen::Vector3d place =
           learning::PixelToTable(calibration, {op.place_px.x, op.place_px.y}, p.place_surface_m) + p.peg_offset;
-      g->mutable_pick()->set_x(pick.x());
-      g->mutable_pick()->set_y(pick.y());
-      g->mutable_pick()->set_z(pick.z());
-      g->mutable_place()->set_x(place.x());
-      g->mutable_place()->set_y(place.y());
-      g->mutable_place()->set_z(place.z());
+      *g->mutable_pick() = codec::ToVector3(pick);
+      *g->mutable_place() = codec::ToVector3(place);
       g->set_gripper_rotation_rad(op.transport_rotation_rad);
     }
   }

@@ -14,6 +14,7 @@
 #include "proto/codec/plan_codec.h"
 #include "proto/codec/skill_codec.h"
 #include "proto/codec/task_codec.h"
+#include "proto/codec/vector3.h"
 #include "sim/cell.h"
 #include "sim/demonstrator.h"
 #include "sim/top_camera.h"
@@ -102,12 +103,8 @@ PlanResult PlanExplicit(v1::SkillService::Stub& stub, const std::string& token, 
   req.set_dt(dt);
   for (const auto& [pick, place] : points.operations) {
     v1::ExplicitGoal* g = req.mutable_explicit_goals()->add_operations();
-    g->mutable_pick()->set_x(pick.x());
-    g->mutable_pick()->set_y(pick.y());
-    g->mutable_pick()->set_z(pick.z());
-    g->mutable_place()->set_x(place.x());
-    g->mutable_place()->set_y(place.y());
-    g->mutable_place()->set_z(place.z());
+    *g->mutable_pick() = codec::ToVector3(pick);
+    *g->mutable_place() = codec::ToVector3(place);
   }
   auto ctx = Authorized(token);
   auto reader = stub.PlanTask(ctx.get(), req);
