@@ -40,33 +40,31 @@ void AppendPoints(const v1::TrajectoryChunk& chunk,
   // The velocities of the new points and of the one before them, which had no next point until now.
   const int total = points->size();
   const auto time = [points](int j) { return points->Get(j).t(); };
-  const auto axis = [points](double (v1::Vector3::*get)() const) {
-    return [points, get](int j) { return (points->Get(j).position().*get)(); };
-  };
-  const auto px = axis(&v1::Vector3::x), py = axis(&v1::Vector3::y), pz = axis(&v1::Vector3::z);
+  const auto px = [points](int j) { return points->Get(j).position().x(); };
+  const auto py = [points](int j) { return points->Get(j).position().y(); };
+  const auto pz = [points](int j) { return points->Get(j).position().z(); };
   for (int i = first > 0 ? static_cast<int>(first) - 1 : 0; i < total; ++i) {
-    const double rate = CentralDifference::Rate(time, i, total);
+    const CentralDifference d(time, i, total);
     v1::Vector3* velocity = points->Mutable(i)->mutable_velocity();
-    velocity->set_x(CentralDifference::At(px, i, total, rate));
-    velocity->set_y(CentralDifference::At(py, i, total, rate));
-    velocity->set_z(CentralDifference::At(pz, i, total, rate));
+    velocity->set_x(d(px));
+    velocity->set_y(d(py));
+    velocity->set_z(d(pz));
   }
 }
 
 void CentralDifferences(const double* t, const double* const x[3], int n, double* const v[3]) {
   if (n <= 0) return;
+  const auto time = [t](int j) { return t[j]; };
+  const CentralDifference first(time, 0, n), last(time, n - 1, n);
   double* rate = v[2];
   for (int i = 1; i + 1 < n; ++i) rate[i] = 1.0 / (t[i + 1] - t[i - 1]);
-  const auto time = [t](int j) { return t[j]; };
-  rate[0] = CentralDifference::Rate(time, 0, n);
-  rate[n - 1] = CentralDifference::Rate(time, n - 1, n);
   for (int axis = 0; axis < 3; ++axis) {  // z last: its velocities overwrite the rates, each after its last use
     const double* p = x[axis];
     double* out = v[axis];
     for (int i = 1; i + 1 < n; ++i) out[i] = (p[i + 1] - p[i - 1]) * rate[i];
     const auto position = [p](int j) { return p[j]; };
-    out[0] = CentralDifference::At(position, 0, n, rate[0]);
-    if (n > 1) out[n - 1] = CentralDifference::At(position, n - 1, n, rate[n - 1]);
+    out[0] = first(position);
+    out[n - 1] = last(position);
   }
 }
 

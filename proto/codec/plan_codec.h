@@ -9,26 +9,26 @@
 
 namespace skill::codec {
 
-/// The velocities of a trajectory's points: point i's along an axis with positions x is the central difference
-/// (x[b] - x[a]) * rate(i) with a = max(0, i - 1), b = min(n - 1, i + 1) and rate(i) = 1 / (t[b] - t[a]), or 0 for
-/// a single point. The wire's chunks carry no velocities (TrajectoryChunk): this is how readers get them.
+/// The velocity of point i of a trajectory's n points: along an axis with positions x, the central difference
+/// (x[b] - x[a]) * rate with a = max(0, i - 1), b = min(n - 1, i + 1) and rate = 1 / (t[b] - t[a]), or 0 for a
+/// single point. The wire's chunks carry no velocities (TrajectoryChunk): this is how readers get them.
 struct CentralDifference {
-  /// rate(i) of n points with times t(j).
+  /// Point i's neighbours and rate, from the times t(j).
   template <typename Time>
-  static double Rate(Time t, int i, int n) {
-    const int a = i > 0 ? i - 1 : 0, b = i + 1 < n ? i + 1 : n - 1;
-    return b > a ? 1.0 / (t(b) - t(a)) : 0.0;
-  }
-  /// Point i's velocity along the axis with positions x(j), given its rate.
+  CentralDifference(Time t, int i, int n)
+      : a(i > 0 ? i - 1 : 0), b(i + 1 < n ? i + 1 : n - 1), rate(b > a ? 1.0 / (t(b) - t(a)) : 0.0) {}
+  /// The velocity along the axis with positions x(j).
   template <typename Position>
-  static double At(Position x, int i, int n, double rate) {
-    const int a = i > 0 ? i - 1 : 0, b = i + 1 < n ? i + 1 : n - 1;
+  double operator()(Position x) const {
     return (x(b) - x(a)) * rate;
   }
+  int a, b;
+  double rate;
 };
 
 /// The velocities of n points from their columns (t, x, y, z, each n long) into v[0..2] (each n long), the same
-/// doubles as CentralDifference's, in loops the compiler vectorises (v[2] holds the rates until z's turn).
+/// doubles as CentralDifference's, in loops the compiler vectorises (v[2] holds the inner points' rates until
+/// z's turn).
 void CentralDifferences(const double* t, const double* const x[3], int n, double* const v[3]);
 
 /// Appends the points of `chunk` to `points`, one TrajectoryPoint each (r left 0 when the chunk carries no yaw).
