@@ -17,6 +17,8 @@ add_library(skill_options INTERFACE)
 add_library(skill::options ALIAS skill_options)
 target_compile_features(skill_options INTERFACE cxx_std_17)
 target_compile_options(skill_options INTERFACE -Wall -Wextra -Wpedantic)
+# A program records only the shared libraries it calls: start-up cost is paid per library loaded.
+target_link_options(skill_options INTERFACE -Wl,--as-needed)
 if(SKILL_ENABLE_ASAN)
   target_compile_options(skill_options INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer)
   target_link_options(skill_options INTERFACE -fsanitize=address,undefined)
@@ -34,6 +36,9 @@ find_package(OpenCV REQUIRED COMPONENTS core calib3d imgproc imgcodecs features2
 # libqhull-dev provides (deploy/setup.sh installs it).
 find_package(mujoco REQUIRED)
 
+include(GNUInstallDirs)
+add_subdirectory(cli)
+add_subdirectory(media)
 add_subdirectory(proto)
 add_subdirectory(storage)
 add_subdirectory(learning)

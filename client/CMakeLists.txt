@@ -2,7 +2,7 @@
 add_library(skill_client_io STATIC trajectory_io.cc calibration_io.cc image_io.cc)
 add_library(skill::client_io ALIAS skill_client_io)
 target_include_directories(skill_client_io PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(skill_client_io PUBLIC skill::learning opencv_imgcodecs PRIVATE skill::options)
+target_link_libraries(skill_client_io PUBLIC skill::learning PRIVATE skill::media skill::options)
 
 # The online client: channel, bearer token, deadlines, cancellation and status names (skillctl, the robot agent).
 add_library(skill_client_rpc STATIC skill_client.cc)
@@ -14,8 +14,8 @@ target_link_libraries(skill_client_rpc PUBLIC skill::service_proto skill::client
 file(GLOB skillctl_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/skillctl/*.cc)
 add_executable(skillctl ${skillctl_sources})
 target_link_libraries(skillctl PRIVATE skill::client_io skill::learning skill::sim skill::proto_codec skill::plan_codec
-                      skill::task_codec skill::client_rpc skill::service_proto opencv_videoio
-                      CLI11::CLI11 nlohmann_json::nlohmann_json skill::options)
+                      skill::task_codec skill::client_rpc skill::service_proto skill::media
+                      skill::cli CLI11::CLI11 nlohmann_json::nlohmann_json skill::options)
 
 # The cell controller's client (issue 5).
 add_subdirectory(robot_agent)
@@ -28,7 +28,7 @@ target_link_libraries(skill_client_process PRIVATE skill::options)
 
 add_executable(skill-demo demo/main.cc)
 target_link_libraries(skill-demo PRIVATE skill::learning skill::proto_codec skill::service_proto skill::scara_proto
-                      skill::client_process CLI11::CLI11 nlohmann_json::nlohmann_json skill::options)
+                      skill::client_process skill::cli CLI11::CLI11 nlohmann_json::nlohmann_json skill::options)
 
 # The Python client's generated stubs.
 add_subdirectory(python)

@@ -3,10 +3,9 @@
 #include <fstream>
 #include <iterator>
 
-#include <opencv2/imgcodecs.hpp>
-
 #include "client/trajectory_io.h"
 #include "learning/error.h"
+#include "media/media.h"
 
 namespace skill::client {
 
@@ -32,7 +31,7 @@ cv::Mat ReadImage(const std::string& path, cv::Size expected, const ImageLimits&
 void WritePng(const std::string& path, const cv::Mat& image) {
   bool ok = false;
   try {
-    ok = cv::imwrite(path, image);
+    ok = media::WriteImage(path, image);
   } catch (const cv::Exception& e) {
     throw InputError(path + ": cannot write PNG: " + e.what());
   }

@@ -73,6 +73,12 @@ Connection ResolveConnection(const ConnectionFlags& flags) {
   if (c.address.empty()) {
     throw InputError(std::string("no server: give --server HOST:PORT or set ") + kServerEnv);
   }
+  for (const char* scheme : {"http://", "https://", "grpc://", "grpcs://"}) {
+    if (c.address.rfind(scheme, 0) == 0) {
+      throw InputError("--server: '" + c.address + "': give HOST:PORT without '" + scheme +
+                       "' (gRPC is not HTTP/1; for TLS add --tls-ca CA.pem)");
+    }
+  }
   if (c.address.find(':') == std::string::npos) {
     throw InputError("--server: '" + c.address + "' has no port, expected HOST:PORT");
   }
@@ -132,6 +138,43 @@ std::string FormatStatus(const grpc::Status& status) {
   std::string out = StatusCodeName(status.error_code());
   if (!status.error_message().empty()) out += ": " + status.error_message();
   return out;
+}
+
+std::string NextStep(const grpc::Status& status, const Connection& c) {
+  const std::string& m = status.error_message();
+  const auto has = [&m](const char* what) { return m.find(what) != std::string::npos; };
+  const bool tls = !c.tls_ca_file.empty();
+  switch (status.error_code()) {
+    case grpc::StatusCode::UNAVAILABLE:
+      if (has("Connection refused")) {
+        return "nothing listens at " + c.address + ": start skill-server (skill-server --data-dir DIR --listen " +
+               c.address + ", or systemctl start skill-server), or point --server / $SKILL_SERVER at it";
+      }
+      if (has("DNS resolution failed") || has("Name or service not known")) {
+        return "cannot resolve the host of '" + c.address + "': check --server / $SKILL_SERVER";
+      }
+      if (!tls && (has("Socket closed") || has("Connection reset") || has("connection closed"))) {
+        return "the server closed the connection: if it uses TLS (tls: in its config), add --tls-ca CA.pem (and "
+               "--tls-cert/--tls-key if it asks for a client certificate)";
+      }
+      if (tls && (has("andshake") || has("SSL") || has("Socket closed"))) {
+        return "the TLS handshake failed: the server may be plaintext (drop --tls-ca), or " + c.tls_ca_file +
+               " did not sign its certificate, or it wants a client certificate (--tls-cert, --tls-key)";
+      }
+      return "";
+    case grpc::StatusCode::UNAUTHENTICATED:
+      if (c.token.empty()) {
+        return std::string("no token was given: pass --token-file DATA_DIR/operator.token (or --token T, or set ") +
+               kTokenEnv + ")";
+      }
+      return "the server does not know this token: check it, or ask an operator for one (skillctl token create)";
+    case grpc::StatusCode::PERMISSION_DENIED:
+      return "this token's role may not make the call: use a token of the role the message names";
+    case grpc::StatusCode::DEADLINE_EXCEEDED:
+      return "the call ran out of time: a slow or busy server; --deadline SECONDS allows more";
+    default:
+      return "";
+  }
 }
 
 void CheckStatus(const grpc::Status& status) {

@@ -58,6 +58,11 @@ const char* StatusCodeName(grpc::StatusCode code);
 /// "CODE: message", e.g. "NOT_FOUND: skill 'x' not found"; "CODE" alone when the message is empty.
 std::string FormatStatus(const grpc::Status& status);
 
+/// What to do next about a failed call, for the common mistakes: nothing listening at the address, a plaintext
+/// client against a TLS server (or the reverse), an unknown host, no token or a refused one, a role that may not
+/// make the call. Empty when there is nothing useful to say.
+std::string NextStep(const grpc::Status& status, const Connection& c);
+
 /// A call that did not succeed; carries the server's status (or the transport's).
 class RpcError : public std::runtime_error {
  public:

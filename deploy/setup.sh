@@ -13,6 +13,7 @@ packages=(
   libsqlite3-dev libssl-dev openssl
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev nlohmann-json3-dev libyaml-cpp-dev
+  help2man dpkg-dev
   python3-grpcio python3-protobuf
   libmujoco-dev libqhull-dev
 )

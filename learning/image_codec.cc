@@ -3,9 +3,8 @@
 #include <algorithm>
 #include <cstring>
 
-#include <opencv2/imgcodecs.hpp>
-
 #include "learning/error.h"
+#include "media/media.h"
 
 namespace skill::learning {
 namespace {
@@ -96,7 +95,7 @@ cv::Mat DecodeImage(const std::vector<std::uint8_t>& bytes, const std::string& w
   }
   cv::Mat image;
   try {
-    image = cv::imdecode(bytes, cv::IMREAD_COLOR);
+    image = media::DecodeImage(bytes, media::kDecodeColor);
   } catch (const cv::Exception&) {
     image.release();
   }

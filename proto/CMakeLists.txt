@@ -17,7 +17,7 @@ target_link_libraries(skill_proto_codec PUBLIC skill::proto skill::learning PRIV
 add_library(skill_task_codec STATIC codec/task_codec.cc)
 add_library(skill::task_codec ALIAS skill_task_codec)
 target_include_directories(skill_task_codec PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(skill_task_codec PUBLIC skill::proto skill::learning PRIVATE opencv_imgcodecs skill::options)
+target_link_libraries(skill_task_codec PUBLIC skill::proto skill::learning PRIVATE skill::media skill::options)
 
 # The gRPC service (skill.v1.SkillService) and the vendored grpc.health.v1, with their stubs.
 add_library(skill_service_proto STATIC skill/v1/service.proto grpc/health/v1/health.proto)

@@ -2,15 +2,19 @@
 //   skill-server --data-dir DIR --listen HOST:PORT [--config FILE]
 // On first start with an empty data directory it creates an operator token in DIR/operator.token (mode 0600).
 #include <dlfcn.h>
+#include <netdb.h>
+#include <sys/socket.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <csignal>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <thread>
 
 #include <CLI/CLI.hpp>
@@ -22,8 +26,11 @@
 #include <spdlog/sinks/basic_file_sink.h>
 #include <spdlog/spdlog.h>
 
+#include "cli/conventions.h"
+#include "cli/logging.h"
 #include "learning/allocator_tuning.h"
 #include "server/config.h"
+#include "server/sd_notify.h"
 #include "server/service.h"
 #include "storage/error.h"
 
@@ -111,6 +118,59 @@ bool InlineGrpcDefaultExecutor() {
   return true;
 }
 
+// Refuses, before anything is created, a data directory that cannot be one and a listen address that is taken:
+// gRPC would report a busy port only after the library and its first token exist, and in its own words.
+void CheckStartable(const ServerConfig& config) {
+  std::error_code ec;
+  const std::filesystem::path dir(config.data_dir);
+  if (std::filesystem::exists(dir, ec) && !std::filesystem::is_directory(dir, ec)) {
+    throw ConfigError("data dir " + config.data_dir + ": exists and is not a directory (give --data-dir a directory)");
+  }
+  for (std::filesystem::path p = dir.parent_path(); !p.empty(); p = p.parent_path()) {
+    if (std::filesystem::exists(p, ec)) {
+      if (!std::filesystem::is_directory(p, ec)) {
+        throw ConfigError("data dir " + config.data_dir + ": " + p.string() + " is not a directory");
+      }
+      break;
+    }
+    if (p == p.parent_path()) break;
+  }
+  const std::string::size_type colon = config.listen.rfind(':');
+  if (colon == std::string::npos || config.listen.rfind("unix:", 0) == 0) return;
+  std::string host = config.listen.substr(0, colon);
+  const std::string port = config.listen.substr(colon + 1);
+  if (port == "0") return;
+  if (host.size() >= 2 && host.front() == '[' && host.back() == ']') host = host.substr(1, host.size() - 2);
+  addrinfo hints{};
+  hints.ai_family = AF_UNSPEC;
+  hints.ai_socktype = SOCK_STREAM;
+  hints.ai_flags = AI_PASSIVE;
+  addrinfo* found = nullptr;
+  const int rc = ::getaddrinfo(host.empty() ? nullptr : host.c_str(), port.c_str(), &hints, &found);
+  if (rc != 0) throw ConfigError("listen " + config.listen + ": " + ::gai_strerror(rc));
+  std::string error;
+  for (const addrinfo* a = found; a != nullptr && error.empty(); a = a->ai_next) {
+    const int fd = ::socket(a->ai_family, a->ai_socktype, a->ai_protocol);
+    if (fd < 0) continue;
+    const int one = 1;
+    ::setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);  // as gRPC binds: TIME_WAIT is no conflict
+    if (::bind(fd, a->ai_addr, a->ai_addrlen) != 0) {
+      const int err = errno;
+      if (err == EADDRINUSE) {
+        error = "listen " + config.listen + ": address already in use (another skill-server? stop it, or give "
+                "--listen HOST:PORT another port)";
+      } else if (err == EACCES) {
+        error = "listen " + config.listen + ": permission denied (ports below 1024 need privileges)";
+      } else if (err == EADDRNOTAVAIL) {
+        error = "listen " + config.listen + ": no such address on this machine";
+      }
+    }
+    ::close(fd);
+  }
+  ::freeaddrinfo(found);
+  if (!error.empty()) throw ConfigError(error);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -129,13 +189,16 @@ int main(int argc, char** argv) {
   // debug here.
   absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
   CLI::App app{"skill-server: the skill library behind an authenticated gRPC API"};
+  skill::cli::Prepare(app, "skill-server");
+  skill::cli::LogOptions log_options;
   std::string config_file, data_dir, listen;
   bool allow_insecure = false;
   app.add_option("--config", config_file, "YAML configuration (see deploy/skill-server.yaml)");
   app.add_option("--data-dir", data_dir, "data directory (default ./var)");
   app.add_option("--listen", listen, "HOST:PORT to listen on (default 127.0.0.1:50051; port 0 picks a free one)");
   app.add_flag("--allow-insecure-remote", allow_insecure, "accept plaintext on a non-loopback address");
-  CLI11_PARSE(app, argc, argv);
+  skill::cli::AddLogOptions(app, log_options);
+  if (const std::optional<int> code = skill::cli::Parse(app, argc, argv)) return *code;
 
   ServerConfig config;
   try {
@@ -143,7 +206,9 @@ int main(int argc, char** argv) {
     if (!data_dir.empty()) config.data_dir = data_dir;
     if (!listen.empty()) config.listen = listen;
     if (allow_insecure) config.allow_insecure_remote = true;
+    if (!log_options.level.empty()) config.log_level = log_options.level;
     config.Check();
+    CheckStartable(config);
   } catch (const ConfigError& e) {
     std::fprintf(stderr, "skill-server: error: %s\n", e.what());
     return 2;
@@ -158,7 +223,7 @@ int main(int argc, char** argv) {
   } else {
     log = spdlog::basic_logger_mt("skill-server", config.log_file);
   }
-  log->set_level(spdlog::level::from_str(config.log_level));
+  skill::cli::ApplyLogOptions(*log, log_options, config.log_level);
   log->flush_on(spdlog::level::warn);
   spdlog::flush_every(std::chrono::seconds(1));
 
@@ -196,7 +261,7 @@ int main(int argc, char** argv) {
     builder.RegisterService(&service);
     std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
     if (!server || port == 0) {
-      log->error("cannot listen on {}", config.listen);
+      log->error("cannot listen on {} (address in use, or not an address of this machine)", config.listen);
       return 1;
     }
     const bool inline_executor = InlineGrpcDefaultExecutor();
@@ -208,6 +273,8 @@ int main(int argc, char** argv) {
     // The actual port, for tests and scripts that asked for port 0.
     std::printf("listening on %s:%d\n", host.c_str(), port);
     std::fflush(stdout);
+    // Readiness for systemd (Type=notify): the port is bound and the library open.
+    skill::server::NotifyServiceManager("READY=1\nSTATUS=listening on " + host + ":" + std::to_string(port));
 
     // SIGINT / SIGTERM (blocked in every thread since the start of main): stop accepting, give calls in
     // flight 5 s, then stop.
@@ -215,6 +282,7 @@ int main(int argc, char** argv) {
       int sig = 0;
       sigwait(&signals, &sig);
       log->info("signal {}: shutting down", sig);
+      skill::server::NotifyServiceManager("STOPPING=1");
       server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(5));
     });
     server->Wait();
@@ -227,6 +295,9 @@ int main(int argc, char** argv) {
   } catch (const ConfigError& e) {
     log->error("{}", e.what());
     return 2;
+  } catch (const std::filesystem::filesystem_error& e) {
+    log->error("data dir {}: {}", config.data_dir, e.what());
+    return 1;
   }
   return 0;
 }

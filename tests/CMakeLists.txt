@@ -4,7 +4,9 @@ include(GoogleTest)
 function(skill_add_test_program name folder)
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*_test.cc)
   add_executable(${name} ${sources})
-  target_link_libraries(${name} PRIVATE ${ARGN} GTest::gtest GTest::gtest_main skill::options)
+  # Tests read and write images and videos with OpenCV directly (the programs go through skill::media).
+  target_link_libraries(${name} PRIVATE ${ARGN} opencv_imgcodecs opencv_videoio GTest::gtest GTest::gtest_main
+                        skill::options)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR})
   target_compile_definitions(${name} PRIVATE
     SKILL_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
@@ -38,3 +40,8 @@ if(TARGET python_stubs)
   set_tests_properties(python_client_test PROPERTIES TIMEOUT 60 ENVIRONMENT
     "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR};PYTHONPATH=${PROJECT_BINARY_DIR}/python:${PROJECT_SOURCE_DIR}/client/python")
 endif()
+
+# The command-line conventions and the common mistakes' messages and exit statuses (issue 18).
+add_test(NAME cli_conventions_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/cli_test.py)
+set_tests_properties(cli_conventions_test PROPERTIES TIMEOUT 120 ENVIRONMENT "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR}")
+

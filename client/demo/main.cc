@@ -18,6 +18,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -27,6 +28,7 @@
 #include <grpcpp/grpcpp.h>
 #include <nlohmann/json.hpp>
 
+#include "cli/conventions.h"
 #include "client/process.h"
 #include "learning/evaluation.h"
 #include "learning/skill_learner.h"
@@ -517,6 +519,7 @@ int main(int argc, char** argv) {
   CLI::App app{"skill-demo: the whole product on the simulated cell: learn from simulated demonstrations, then "
                "let the robot agent assemble the paper's six experiments in the simulator"};
   Options o;
+  skill::cli::Prepare(app, "skill-demo");
   app.add_option("--out", o.out, "directory for summary.json, skill.json and the run's files (run/)");
   app.add_option("--seed", o.seed, "seed of the demonstrations, the lighting and experiments 2-6's scenes")
       ->capture_default_str();
@@ -541,7 +544,7 @@ int main(int argc, char** argv) {
   app.add_option("--collide-when-held", o.collide_when_held, "for tests: make an obstacle hit the arm as soon as it "
                                                              "holds this peg (0..3), in every scene")
       ->check(CLI::Range(0, 3));
-  CLI11_PARSE(app, argc, argv);
+  if (const std::optional<int> code = skill::cli::Parse(app, argc, argv)) return *code;
   if (o.limit_fraction < 0.0) o.limit_fraction = o.mode == "physics" ? 0.5 : 1.0;
   struct sigaction sa {};
   sa.sa_handler = OnSignal;

@@ -9,4 +9,4 @@ target_link_libraries(skill_robot_agent_core PUBLIC skill::learning skill::clien
 find_package(Threads REQUIRED)
 add_executable(robot-agent main.cc)
 target_link_libraries(robot-agent PRIVATE skill::robot_agent_core skill::client_rpc skill::scara_proto
-                      skill::learning CLI11::CLI11 nlohmann_json::nlohmann_json Threads::Threads skill::options)
+                      skill::learning skill::cli CLI11::CLI11 nlohmann_json::nlohmann_json Threads::Threads skill::options)

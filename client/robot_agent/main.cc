@@ -29,6 +29,7 @@
 #include <grpcpp/grpcpp.h>
 #include <nlohmann/json.hpp>
 
+#include "cli/conventions.h"
 #include "client/robot_agent/execution.h"
 #include "client/robot_agent/flow.h"
 #include "client/robot_agent/plan.h"
@@ -944,6 +945,7 @@ int main(int argc, char** argv) {
   AgentOptions o;
   CLI::App app{"robot-agent: capture the cell, plan the task on the skill server, check it, stream it to the "
                "SCARA controller, report the outcome"};
+  skill::cli::Prepare(app, "robot-agent");
   app.add_option("--server", o.server.server, "skill server HOST:PORT (default: $SKILL_SERVER)");
   app.add_option("--token", o.server.token, "bearer token (default: $SKILL_TOKEN)");
   app.add_option("--token-file", o.server.token_file, "file whose first line is the bearer token");
@@ -977,11 +979,7 @@ int main(int argc, char** argv) {
                                          "and go on with the operations not yet attempted, from a new capture")
       ->check(CLI::IsMember({"none", "jams", "faults"}))
       ->capture_default_str();
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 1;
-  }
+  if (const std::optional<int> code = skill::cli::Parse(app, argc, argv)) return *code;
   try {
     return Run(o);
   } catch (const Interrupted&) {
@@ -999,6 +997,11 @@ int main(int argc, char** argv) {
       return kExitInterrupted;
     }
     std::fprintf(stderr, "robot-agent: skill server: %s\n", e.what());
+    try {
+      const std::string next = skill::client::NextStep(e.status(), skill::client::ResolveConnection(o.server));
+      if (!next.empty()) std::fprintf(stderr, "robot-agent: hint: %s\n", next.c_str());
+    } catch (const std::exception&) {
+    }
     const auto code = e.status().error_code();
     return code == grpc::StatusCode::INVALID_ARGUMENT || code == grpc::StatusCode::NOT_FOUND ||
                    code == grpc::StatusCode::FAILED_PRECONDITION

@@ -9,7 +9,6 @@
 #include <vector>
 
 #include <nlohmann/json.hpp>
-#include <opencv2/videoio.hpp>
 
 #include "client/calibration_io.h"
 #include "client/image_io.h"
@@ -21,6 +20,7 @@
 #include "learning/goal_generalisation.h"
 #include "learning/keyframes.h"
 #include "learning/vsl.h"
+#include "media/media.h"
 #include "proto/codec/skill_codec.h"
 #include "proto/codec/task_codec.h"
 
@@ -51,15 +51,15 @@ struct GeneralizeOptions {
 learning::ExtractedKeyframes ExtractFromVideo(const std::string& path, const learning::CameraCalibration& calibration,
                                               const learning::GoalLearningParams& params) {
   if (!std::filesystem::is_regular_file(path)) throw client::InputError(path + ": no such video file");
-  cv::VideoCapture capture(path);
-  if (!capture.isOpened()) throw client::InputError(path + ": cannot open as a video (unknown format or corrupt)");
-  const double total = capture.get(cv::CAP_PROP_FRAME_COUNT);
+  const std::unique_ptr<media::VideoReader> capture = media::OpenVideo(path);
+  if (!capture) throw client::InputError(path + ": cannot open as a video (unknown format or corrupt)");
+  const double total = capture->FrameCount();
   learning::KeyframeParams kp;
   kp.change = params;
   learning::KeyframeExtractor extractor(kp);
   const bool terminal = isatty(fileno(stderr)) != 0;
   cv::Mat frame;
-  while (capture.read(frame)) {
+  while (capture->Read(&frame)) {
     if (frame.cols != calibration.width || frame.rows != calibration.height) {
       throw client::InputError(path + ": frame " + std::to_string(extractor.frames()) + " is " +
                                std::to_string(frame.cols) + "x" + std::to_string(frame.rows) +

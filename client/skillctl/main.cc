@@ -2,9 +2,11 @@
 // skill server.
 #include <cstdio>
 #include <exception>
+#include <optional>
 
 #include <CLI/CLI.hpp>
 
+#include "cli/conventions.h"
 #include "learning/allocator_tuning.h"
 #include "client/skillctl/commands.h"
 #include "client/trajectory_io.h"
@@ -13,6 +15,7 @@
 int main(int argc, char** argv) {
   skill::learning::TuneAllocatorForVision();  // SIFT's pyramids stay on the heap between images
   CLI::App app{"skillctl: learn, inspect and generalise peg-in-hole skills"};
+  skill::cli::Prepare(app, "skillctl");  // --version, global options after the command too
   app.require_subcommand(1);
   skill::skillctl::AddSimulateCommands(app);
   skill::skillctl::AddTrajectoryCommands(app);
@@ -20,9 +23,7 @@ int main(int argc, char** argv) {
   skill::skillctl::AddCalibrateCommands(app);
   skill::skillctl::AddOnlineCommands(app);
   try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    if (const std::optional<int> code = skill::cli::Parse(app, argc, argv)) return *code;
   } catch (const skill::skillctl::ExitStatus& e) {
     std::fflush(stdout);
     return e.code;

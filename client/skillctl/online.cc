@@ -20,13 +20,14 @@ namespace {
 constexpr const char* kFooter =
     "Online commands (demo, skill, task learn|list|show|export|import|pin|delete, calibration, goals generalize\n"
     "without --calibration, plan, generate, token, backup) call skill-server at --server HOST:PORT (or\n"
-    "$SKILL_SERVER) with the bearer token of --token, --token-file (its first line) or $SKILL_TOKEN. Give these\n"
-    "options before the command: skillctl --server 127.0.0.1:50051 --token-file var/operator.token skill list.\n"
+    "$SKILL_SERVER) with the bearer token of --token, --token-file (its first line) or $SKILL_TOKEN. These\n"
+    "options go before or after the command: skillctl skill list --server 127.0.0.1:50051 --token-file T.\n"
     "Every call has a deadline (60 s; 600 s for learning, uploads of images and backups; --deadline overrides);\n"
     "Ctrl-C cancels the call in flight.\n"
     "\n"
-    "Exit status: 0 success; 1 a local input error (a bad file or flag value, no server given); 2 the server or\n"
-    "the connection failed or refused the call, printed as 'skillctl: error: CODE: message' with the gRPC status\n"
+    "Exit status: 0 success; 1 a local input error (a bad file or value, no server given); 2 a usage error (an\n"
+    "unknown command or option, a missing or malformed value: 'skillctl: error: ...' with a suggestion), or the\n"
+    "server or the connection failed or refused the call, printed as 'skillctl: error: CODE: message' with the gRPC status\n"
     "code's name (e.g. NOT_FOUND, PERMISSION_DENIED, UNAUTHENTICATED, UNAVAILABLE); 3 goals generalize found\n"
     "some goal not reliably; 130 interrupted.";
 
@@ -55,6 +56,8 @@ void RunOnline(const GlobalOptions& options, const Handler& handler) {
         code = kExitInterrupted;
       } else {
         std::fprintf(stderr, "skillctl: error: %s\n", e.what());
+        const std::string next = client::NextStep(e.status(), connection);
+        if (!next.empty()) std::fprintf(stderr, "skillctl: hint: %s\n", next.c_str());
         code = kExitServerError;
       }
     } catch (...) {

@@ -13,13 +13,13 @@
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
-#include <opencv2/videoio.hpp>
 
 #include "client/calibration_io.h"
 #include "client/skillctl/commands.h"
 #include "client/image_io.h"
 #include "client/trajectory_io.h"
 #include "learning/camera.h"
+#include "media/media.h"
 #include "sim/cell.h"
 #include "sim/top_camera.h"
 
@@ -161,19 +161,17 @@ void RunSimulateScenes(const ScenesOptions& o) {
   // OpenCV's own MJPEG writer honours the quality setting (Debian's FFmpeg backend ignores it and writes about
   // 45 kB a frame); any AVI reader, FFmpeg's included, decodes it.
   const std::string video_path = Join(o.out, "demo.avi");
-  cv::VideoWriter writer(video_path, cv::CAP_OPENCV_MJPEG, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), demo.fps(),
-                         cv::Size(camera.width(), camera.height()), true);
-  if (!writer.isOpened()) throw client::InputError(video_path + ": cannot open an MJPG video writer");
-  if (!writer.set(cv::VIDEOWRITER_PROP_QUALITY, o.quality)) {
-    throw client::InputError(video_path + ": the MJPG writer refused quality " + std::to_string(o.quality));
-  }
+  std::string writer_error;
+  std::unique_ptr<media::VideoWriter> writer = media::OpenMjpegWriter(
+      video_path, demo.fps(), cv::Size(camera.width(), camera.height()), o.quality, &writer_error);
+  if (!writer) throw client::InputError(video_path + ": " + writer_error);
   double render_s = 0.0;
   nlohmann::json frames = nlohmann::json::array();
   for (int i = 0; i < demo.frame_count(); ++i) {
     const auto t0 = std::chrono::steady_clock::now();
     const cv::Mat frame = demo.Frame(i);
     render_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    writer.write(frame);
+    writer->Write(frame);
     const sim::VideoFrameTruth& f = demo.frames()[i];
     frames.push_back({{"index", f.index},
                       {"time_s", f.time_s},
@@ -184,7 +182,7 @@ void RunSimulateScenes(const ScenesOptions& o) {
                       {"background_keyframe", f.background_state},
                       {"grasp_point", Json(f.grasp_point)}});
   }
-  writer.release();
+  writer.reset();
   d["video"] = {{"file", "demo.avi"}, {"codec", "MJPG"}, {"quality", o.quality}, {"fps", demo.fps()},
                 {"frame_count", demo.frame_count()},
                 {"frames", frames}};

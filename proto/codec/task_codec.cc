@@ -1,9 +1,9 @@
 #include "proto/codec/task_codec.h"
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "learning/error.h"
+#include "media/media.h"
 #include "proto/codec/vector3.h"
 
 namespace skill::codec {
@@ -25,7 +25,7 @@ v1::Observation EncodeObservation(const learning::ObservationPatch& patch) {
   planes[3] = patch.mask;
   cv::merge(planes, 4, bgra);
   std::vector<std::uint8_t> png;
-  SKILL_DEMAND(cv::imencode(".png", bgra, png));
+  SKILL_DEMAND(media::EncodeImage(".png", bgra, &png));
   v1::Observation out;
   out.set_png(png.data(), png.size());
   *out.mutable_centre() = ToPixel(patch.centre);
@@ -41,7 +41,7 @@ learning::ObservationPatch DecodeObservation(const v1::Observation& m, const std
   const std::vector<std::uint8_t> bytes(m.png().begin(), m.png().end());
   cv::Mat bgra;
   try {
-    bgra = cv::imdecode(bytes, cv::IMREAD_UNCHANGED);
+    bgra = media::DecodeImage(bytes, media::kDecodeUnchanged);
   } catch (const cv::Exception& e) {
     SKILL_THROW_UNLESS(false, field << ".png cannot be decoded: " << e.what());
   }

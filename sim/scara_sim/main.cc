@@ -18,6 +18,7 @@
 #include <csignal>
 #include <cstdio>
 #include <memory>
+#include <optional>
 #include <string>
 #include <thread>
 
@@ -27,6 +28,8 @@
 #include <spdlog/sinks/stdout_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include "cli/conventions.h"
+#include "cli/logging.h"
 #include "learning/error.h"
 #include "sim/cell.h"
 #include "sim/controller.h"
@@ -96,7 +99,9 @@ int main(int argc, char** argv) {
   std::signal(SIGPIPE, SIG_IGN);
 
   CLI::App app{"scara-sim: the simulated SCARA cell (scara.v1.Controller and scara.v1.Scenario)"};
-  std::string listen = "127.0.0.1:50061", mode = "kinematic", log_level = "info";
+  skill::cli::Prepare(app, "scara-sim");
+  skill::cli::LogOptions log_options;
+  std::string listen = "127.0.0.1:50061", mode = "kinematic";
   double rate = 500.0, speed = 1.0, clearance = 0.002;
   int experiment = 0;
   std::uint64_t seed = 1, random_seed = 0;
@@ -109,12 +114,12 @@ int main(int argc, char** argv) {
   app.add_option("--seed", seed, "the experiment's draw (as skillctl simulate scenes --seed)");
   auto* random_option = app.add_option("--random-seed", random_seed, "initial scene: a seeded random layout");
   app.add_option("--clearance", clearance, "hole clearance, m")->check(CLI::Range(0.0, 0.01));
-  app.add_option("--log-level", log_level, "trace, debug, info, warn, error");
+  skill::cli::AddLogOptions(app, log_options);
   experiment_option->excludes(random_option);
-  CLI11_PARSE(app, argc, argv);
+  if (const std::optional<int> code = skill::cli::Parse(app, argc, argv)) return *code;
 
   auto log = spdlog::stderr_logger_mt("scara-sim");
-  log->set_level(spdlog::level::from_str(log_level));
+  skill::cli::ApplyLogOptions(*log, log_options, "info");
   log->flush_on(spdlog::level::info);
 
   std::unique_ptr<skill::sim::Controller> controller;

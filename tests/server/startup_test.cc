@@ -96,11 +96,13 @@ TEST_F(StartupTest, RefusesPlaintextOnTheNetworkAndABadConfigurationWithTheReaso
 
 TEST_F(StartupTest, RefusesAPortAnotherServerListensOn) {
   // Verifies that a second server on the first one's address exits non-zero naming the address, instead of
-  // sharing the port (gRPC's default SO_REUSEPORT), and that the first one still serves.
+  // sharing the port (gRPC's default SO_REUSEPORT), before it creates a data directory or a token (issue 18), and
+  // that the first one still serves.
   ServerProcess first(dir_ / "first");
   const RunResult second = RunServer("--data-dir " + (dir_ / "second").string() + " --listen " + first.address(), dir_);
-  EXPECT_EQ(second.exit_code, 1) << second.err;
-  EXPECT_NE(second.err.find("cannot listen on " + first.address()), std::string::npos) << second.err;
+  EXPECT_EQ(second.exit_code, 2) << second.err;
+  EXPECT_NE(second.err.find("listen " + first.address() + ": address already in use"), std::string::npos) << second.err;
+  EXPECT_FALSE(std::filesystem::exists(dir_ / "second")) << "the refused server created its data directory";
   auto stub = first.Stub();
   v1::ListSkillsResponse resp;
   auto ctx = Authorized(first.operator_token());
