@@ -45,6 +45,7 @@ add_subdirectory(learning)
 add_subdirectory(sim)
 add_subdirectory(server)
 add_subdirectory(client)
+add_subdirectory(deploy)
 
 if(SKILL_BUILD_TESTS)
   enable_testing()

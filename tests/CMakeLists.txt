@@ -38,7 +38,15 @@ add_dependencies(end_to_end_tests skill-demo skill-server skillctl scara-sim rob
 if(TARGET python_stubs)
   add_test(NAME python_client_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/server/python_client_test.py)
   set_tests_properties(python_client_test PROPERTIES TIMEOUT 60 ENVIRONMENT
-    "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR};PYTHONPATH=${PROJECT_BINARY_DIR}/python:${PROJECT_SOURCE_DIR}/client/python")
+    "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR};PYTHONPATH=${PROJECT_BINARY_DIR}/python")
+endif()
+
+# The Debian package, built by cpack, unpacked into a scratch root and run from its unit's command line (label
+# `package`; ~15 s, most of it cpack and learning a skill).
+if(TARGET python_stubs)
+  add_test(NAME package_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/package_test.py)
+  set_tests_properties(package_test PROPERTIES TIMEOUT 180 LABELS package RUN_SERIAL ON
+    ENVIRONMENT "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR}")
 endif()
 
 # The command-line conventions and the common mistakes' messages and exit statuses (issue 18).
