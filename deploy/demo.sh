@@ -12,5 +12,8 @@ cd "$root"
 deploy/setup.sh >&2
 jobs=$(nproc 2>/dev/null || echo 2)
 cmake --preset release >/dev/null
-cmake --build --preset release -j "$jobs" --target skill-demo skill-server skillctl scara-sim robot-agent >&2
+# The programs, the Python package (build/release/python) and what the README's "Measured" quotes.
+targets=(skill-demo skill-server skillctl scara-sim robot-agent python_stubs)
+[ -f build/release/bench/CMakeFiles/bench_learning.dir/build.make ] && targets+=(bench_learning skill-report goal-report)
+cmake --build --preset release -j "$jobs" --target "${targets[@]}" >&2
 exec build/release/client/skill-demo "$@"

@@ -53,3 +53,9 @@ endif()
 add_test(NAME cli_conventions_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/cli_test.py)
 set_tests_properties(cli_conventions_test PROPERTIES TIMEOUT 120 ENVIRONMENT "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR}")
 
+# examples/ as written, with the build tree's programs on PATH (issue 18).
+if(TARGET python_stubs)
+  add_test(NAME examples_test COMMAND bash ${PROJECT_SOURCE_DIR}/examples/run-all.sh)
+  set_tests_properties(examples_test PROPERTIES TIMEOUT 180 ENVIRONMENT
+    "PATH=${PROJECT_BINARY_DIR}/client:${PROJECT_BINARY_DIR}/server:${PROJECT_BINARY_DIR}/client/robot_agent:${PROJECT_BINARY_DIR}/sim/scara_sim:/usr/bin:/bin;PYTHONPATH=${PROJECT_BINARY_DIR}/python;SKILL_SERVER=;SKILL_TOKEN=")
+endif()

@@ -88,6 +88,19 @@ class UsageTest(unittest.TestCase):
             self.assertEqual(r.returncode, 0, f"{name}: {r.stderr}")
             self.assertRegex(r.stdout.strip(), rf"^{name} \d+\.\d+\.\d+$")
 
+    def test_bash_completion(self) -> None:
+        """Verifies that the completion script completes commands, subcommands and options from the program."""
+        script = Path(__file__).resolve().parents[2] / "deploy/package/skillctl.bash-completion"
+        probe = f"""source {script}
+        complete_words() {{ COMP_WORDS=("$@"); COMP_CWORD=$(($# - 1)); _skill_server_complete; echo "${{COMPREPLY[*]}}"; }}
+        complete_words skillctl seg
+        complete_words skillctl skill l
+        complete_words skillctl --server x skill list --j
+        """
+        env = dict(ENV, PATH=f"{SKILLCTL.parent}:/usr/bin:/bin")
+        r = subprocess.run(["bash", "-c", probe], env=env, capture_output=True, text=True, timeout=30)
+        self.assertEqual(r.stdout.splitlines(), ["segment", "learn list", "--json"], r.stderr)
+
     def test_help_exits_0(self) -> None:
         r = run([SKILLCTL, "--help"])
         self.assertEqual(r.returncode, 0)
