@@ -30,3 +30,10 @@ if(SKILL_BUILD_TESTS)
   add_test(NAME bench_server_load_smoke COMMAND bench_server_load --clients 2 --seconds 1 --warmup 0.2 --rpc both)
   set_tests_properties(bench_server_load_smoke PROPERTIES TIMEOUT 60)
 endif()
+
+# The paper's Tables 1-7 and Figures 5-11 in one command (runs skill-demo for the cell's six experiments).
+add_executable(skill-paper skill_paper.cc)
+target_link_libraries(skill-paper PRIVATE skill::learning skill::sim skill::paper_tables skill::client_process
+                      CLI11::CLI11 nlohmann_json::nlohmann_json skill::options)
+target_compile_definitions(skill-paper PRIVATE SKILL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(skill-paper skill-demo skill-server skillctl scara-sim robot-agent)

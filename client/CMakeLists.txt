@@ -26,9 +26,15 @@ add_library(skill::client_process ALIAS skill_client_process)
 target_include_directories(skill_client_process PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(skill_client_process PRIVATE skill::options)
 
+# The paper's published tables and ours beside them (skill-demo and skill-paper).
+add_library(skill_paper_tables STATIC paper_tables.cc)
+add_library(skill::paper_tables ALIAS skill_paper_tables)
+target_include_directories(skill_paper_tables PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(skill_paper_tables PUBLIC skill::learning nlohmann_json::nlohmann_json PRIVATE skill::options)
+
 add_executable(skill-demo demo/main.cc)
 target_link_libraries(skill-demo PRIVATE skill::learning skill::proto_codec skill::service_proto skill::scara_proto
-                      skill::client_process CLI11::CLI11 nlohmann_json::nlohmann_json skill::options)
+                      skill::client_process skill::paper_tables CLI11::CLI11 nlohmann_json::nlohmann_json skill::options)
 
 # The Python client's generated stubs.
 add_subdirectory(python)

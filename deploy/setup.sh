@@ -14,6 +14,7 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev nlohmann-json3-dev libyaml-cpp-dev
   python3-grpcio python3-protobuf
+  python3-matplotlib chromium fonts-dejavu-core  # skill-paper's figures; the report's headless-browser test
   libmujoco-dev libqhull-dev
 )
 

@@ -23,6 +23,7 @@ GoalResult Resolve(const ObservationMatch& match, const ObservationPatch& patch,
   goal.inliers = match.inliers;
   goal.quality = match.quality;
   goal.inlier_rms_px = match.inlier_rms_px;
+  goal.outline = match.outline;
   if (!match.found) {
     goal.rejection = match.rejection;
     return goal;

@@ -44,6 +44,8 @@ struct GoalResult {
   double quality = 0.0;
   double inlier_rms_px = 0.0;
   double rotation_rad = 0.0;     ///< turn against the demonstration about base z (beyond the paper)
+  /// The observation patch's corners mapped into the new image (tl, tr, br, bl), when estimated (for figures).
+  std::vector<cv::Point2f> outline;
 };
 
 struct OperationGoals {

@@ -161,6 +161,8 @@ TaskTrajectory AssembleTask(const SkillModel& skill, const TaskPoints& points, d
                      "task: approach clearance " << points.approach_clearance_m << " m is not in [0, 0.2]");
   SKILL_THROW_UNLESS(std::isfinite(points.vertical_move_s) && points.vertical_move_s > 0.0,
                      "task: vertical move duration " << points.vertical_move_s << " s is not > 0");
+  SKILL_THROW_UNLESS(points.chain_operations || (std::isfinite(points.transfer_move_s) && points.transfer_move_s > 0.0),
+                     "task: transfer move duration " << points.transfer_move_s << " s is not > 0");
   for (std::size_t i = 0; i < points.operations.size(); ++i) {
     SKILL_THROW_UNLESS(points.operations[i].first.allFinite() && points.operations[i].second.allFinite(),
                        "task: operation " << i + 1 << ": pick or place point not finite");
@@ -190,7 +192,13 @@ TaskTrajectory AssembleTask(const SkillModel& skill, const TaskPoints& points, d
   }
   // Every piece after the first drops its first sample.
   const auto operations = static_cast<Eigen::Index>(points.operations.size());
-  const Eigen::Index rows = operations * operation_rows - (3 * operations - 1);
+  // Algorithm 2 line 12: the transfer P_final -> P_initial after every withdraw but the last (its first row
+  // repeats the withdraw's last).
+  const double transfer_s = points.transfer_move_s;
+  const Eigen::Index transfer_rows =
+      points.chain_operations ? 0 : VerticalRows(transfer_s, step[static_cast<std::size_t>(Phase::kWithdraw)]);
+  const Eigen::Index rows = operations * operation_rows - (3 * operations - 1) +
+                            (points.chain_operations ? 0 : (operations - 1) * (transfer_rows - 1));
 
   TaskTrajectory task;
   task.trajectory.t.resize(rows);
@@ -227,15 +235,18 @@ TaskTrajectory AssembleTask(const SkillModel& skill, const TaskPoints& points, d
         first_part = false;
         return from_k;
       };
-      const auto vertical = [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
-        const Eigen::Index n = move_rows[p];
-        const auto move_t = [&](Eigen::Index k) { return std::min(move_s, static_cast<double>(k) * step[p]); };
+      // A straight minimum-jerk move of `duration` s in `n` rows (the vertical moves; the transfer).
+      const auto straight = [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b, double duration, Eigen::Index n) {
+        const auto move_t = [&](Eigen::Index k) { return std::min(duration, static_cast<double>(k) * step[p]); };
         const Eigen::Index from_k = times(move_t, n);
         for (Eigen::Index k = from_k; k < n; ++k) {
-          const double s = move_t(k) / move_s;
+          const double s = move_t(k) / duration;
           x_out.row(row + k - from_k) = (a + (b - a) * (s * s * s * (10.0 - 15.0 * s + 6.0 * s * s))).transpose();
         }
         row += n - from_k;
+      };
+      const auto vertical = [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+        straight(a, b, move_s, move_rows[p]);
       };
       if (c > 0.0 && phase != Phase::kApproachPick) {
         const Eigen::Vector3d& low = phase == Phase::kArrivePlace ? pick : place;
@@ -258,13 +269,16 @@ TaskTrajectory AssembleTask(const SkillModel& skill, const TaskPoints& points, d
         const Eigen::Vector3d& low = phase == Phase::kApproachPick ? pick : place;
         vertical(low + up, low);
       }
+      if (phase == Phase::kWithdraw && !points.chain_operations && i + 1 < points.operations.size()) {
+        straight(points.final_point, points.initial, transfer_s, transfer_rows);  // Algorithm 2 line 12
+      }
       task.segments.push_back({operation, phase, first_row, row - 1});
       clock += end;
       if (phase == Phase::kApproachPick) task.gripper.push_back({clock, GripperAction::kClose, operation});
       if (phase == Phase::kArrivePlace) task.gripper.push_back({clock, GripperAction::kOpen, operation});
       first_piece = false;
     }
-    current = points.final_point;
+    current = points.chain_operations ? points.final_point : points.initial;
   }
   SKILL_THROW_UNLESS(row == rows, "task: assembled " << row << " rows of " << rows << " counted");
   return task;

@@ -88,6 +88,13 @@ struct TaskPoints {
   double approach_clearance_m = 0.0;
   /// Duration of each vertical move (minimum jerk), s.
   double vertical_move_s = 0.6;
+  /// Paper Algorithm 2, line 12: every operation's approach-pick starts at P_initial ("the initial points and
+  /// the final points are set the same for each peg-in-hole operation"). Between operations a transfer move
+  /// takes the tool from P_final back to P_initial: a straight minimum-jerk move of `transfer_move_s`, appended
+  /// to the previous operation's withdraw (its segment, so the task keeps three segments per operation).
+  /// true: beyond the paper, operation i + 1 starts where operation i's withdraw ended (P_final), no transfer.
+  bool chain_operations = false;
+  double transfer_move_s = 2.5;
 };
 
 /// The start and goal of each phase of one operation, indexed by Phase (paper 2.5): approach-pick from
@@ -120,7 +127,8 @@ struct TaskTrajectory {
 };
 
 /// Paper 2.5: for operation i, approach-pick from the initial point to pick(i), arrive-place from pick(i)
-/// to place(i), withdraw from place(i) to the final point; concatenated in task order (the first sample of
+/// to place(i), withdraw from place(i) to the final point (then the transfer back to the initial point unless
+/// points.chain_operations, when operation i + 1 starts at the final point); concatenated in task order (the first sample of
 /// each phase after the first is dropped, it repeats the previous phase's last), gripper closing at each
 /// pick and opening at each place. Sampled every dt seconds, or at each phase's demonstrated step count
 /// when dt <= 0 (the resolution of the GMR reference, as the paper's metrics use).

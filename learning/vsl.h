@@ -40,6 +40,10 @@ struct GoalLearningParams {
   /// the paper; learning::TaskPoints::approach_clearance_m). 0.06 lets a carried 50 mm peg pass over the pegs
   /// standing and seated, and the 22 mm fingers over the neighbours of the peg they reach for.
   double approach_clearance_m = 0.06;
+  /// Beyond the paper when true: operation i + 1 starts at P_final, where operation i ended. false (the
+  /// default): paper Algorithm 2 line 12, every operation from P_initial, with a transfer move P_final ->
+  /// P_initial between operations (learning::TaskPoints::chain_operations).
+  bool chain_operations = false;
   double change_threshold = 30.0;  ///< grey levels of |after - before| (after photometric matching) that change
   int min_change_area_px = 150;    ///< change regions smaller than this are noise
   int close_radius_px = 4;         ///< dilation then erosion that joins the parts of one object's change

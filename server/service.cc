@@ -1297,6 +1297,7 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
   points.initial = p.initial_point;
   points.final_point = p.final_point;
   points.approach_clearance_m = p.approach_clearance_m;
+  points.chain_operations = p.chain_operations;  // paper Algorithm 2 line 12 unless the task chains
   std::vector<learning::OperationYaw> yaws;
   std::vector<std::uint32_t> operation_numbers;  // the task's number of each planned operation
   v1::GeneralizedGoals found_goals;              // from the image

@@ -38,3 +38,14 @@ if(TARGET python_stubs)
   set_tests_properties(python_client_test PROPERTIES TIMEOUT 60 ENVIRONMENT
     "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR};PYTHONPATH=${PROJECT_BINARY_DIR}/python:${PROJECT_SOURCE_DIR}/client/python")
 endif()
+
+# skill-paper --quick end to end (Tables 1-7, the figures' data, the figures where matplotlib is installed), then
+# its HTML report in headless Chromium (skipped, saying why, where Chromium or the figures are absent).
+if(SKILL_BUILD_BENCHMARKS)  # skill-paper is a bench/ program
+  add_test(NAME skill_paper_quick COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/report/skill_paper_test.py
+           ${PROJECT_BINARY_DIR} ${PROJECT_BINARY_DIR}/paper-quick)
+  set_tests_properties(skill_paper_quick PROPERTIES TIMEOUT 300 FIXTURES_SETUP paper_quick)
+  add_test(NAME report_browser_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/report/report_browser_test.py
+           ${PROJECT_BINARY_DIR}/paper-quick)
+  set_tests_properties(report_browser_test PROPERTIES TIMEOUT 180 FIXTURES_REQUIRED paper_quick SKIP_RETURN_CODE 77)
+endif()

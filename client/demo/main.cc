@@ -7,11 +7,13 @@
 //   4. scara-sim (physics by default: MuJoCo, pegs really have to go into holes); for each of the paper's six
 //      experiments the scene is loaded and robot-agent captures, plans, checks, streams and reports;
 //   5. the simulator's truth judges every subtask (peg seated in its hole): the paper's Table 7; each subtask's
-//      planned trajectory is measured against the skill's GMR reference (eq. 13, eq. 14): Tables 2-3.
+//      trajectory (its three phases concatenated, from P_initial as paper Algorithm 2 plans it) is measured
+//      against the skill's concatenated GMR reference (eq. 13, eq. 14) beside the quintic baseline: Tables 2-6.
 // With --out DIR it writes DIR/summary.json; every process it started is stopped at the end, also on Ctrl-C.
 #include <signal.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstdio>
@@ -29,6 +31,7 @@
 
 #include "client/process.h"
 #include "learning/evaluation.h"
+#include "client/paper_tables.h"
 #include "learning/skill_learner.h"
 #include "learning/vsl.h"
 #include "proto/codec/skill_codec.h"
@@ -68,6 +71,7 @@ struct Options {
   std::string recover;    // robot-agent's --recover, if given
   int collide_when_held = -1;  // for the test of recovery: inject a collision when this peg is first held
   double limit_fraction = -1.0;  // robot-agent's --limit-fraction; < 0: 0.5 in physics, 1 in kinematic mode
+  bool chain_operations = false;  // the task's chain_operations: operations 2-4 from P_final (beyond the paper)
 };
 
 // The directory the other programs are built in: this program lives in BIN/client/.
@@ -229,7 +233,17 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
   agent_ = std::make_unique<ChildProcess>(agent_args, agent_out, agent_err);
   int code = -1;
   bool injected = o_.collide_when_held < 0;
+  nlohmann::json executed = nlohmann::json::array();  // the measured tool point, for Figure 10
   while (!agent_->Poll(&code)) {
+    {
+      grpc::ClientContext ctx;
+      ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(5));
+      scara::v1::ControllerState st;
+      if (controller_stub_->GetState(&ctx, scara::v1::GetStateRequest(), &st).ok() &&
+          st.mode() == scara::v1::MODE_RUNNING) {
+        executed.push_back({st.tool_x(), st.tool_y(), st.tool_z()});
+      }
+    }
     if (!injected) {  // the test of recovery: an obstacle hits the arm as soon as it holds that peg
       grpc::ClientContext ctx;
       ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(5));
@@ -272,7 +286,13 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
 
   // The truth: peg i seated in hole i (the task's order: blue, orange, green, red).
   nlohmann::json subtasks = nlohmann::json::array();
+  // Paper Algorithm 2 line 12: every operation from P_initial; chained, operations 2-4 from P_final.
   Eigen::Vector3d current = params.initial_point;
+  learning::TaskPoints planned_points;  // what the server planned, for Figure 10
+  planned_points.initial = params.initial_point;
+  planned_points.final_point = params.final_point;
+  planned_points.approach_clearance_m = params.approach_clearance_m;
+  planned_points.chain_operations = o_.chain_operations;
   for (int i = 0; i < goals.operations_size(); ++i) {
     const v1::OperationGoals& g = goals.operations(i);
     bool seated = false;
@@ -296,19 +316,24 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
     } else {
       const Eigen::Vector3d pick(g.pick().point().x(), g.pick().point().y(), g.pick().point().z());
       const Eigen::Vector3d place(g.place().point().x(), g.place().point().y(), g.place().point().z());
-      // The phases the plan rolled out: between the points straight above the pick and the place.
+      // The phases the plan rolled out: between the points straight above the pick and the place (the
+      // vertical moves onto them are beyond the paper and not measured), concatenated as Tables 2-5 define.
       const Eigen::Vector3d up(0.0, 0.0, params.approach_clearance_m);
-      const auto legs = learning::PhaseLegs(current, pick + up, place + up, params.final_point);
-      double similarity = 0.0, smoothness = 0.0;
-      for (learning::Phase p : learning::kPhases) {
-        const auto& leg = legs[static_cast<int>(p)];
-        const learning::PhaseEvaluation e = learning::EvaluatePhase(skill, p, leg.first, leg.second);
-        similarity += e.similarity / 3.0;
-        smoothness += e.smoothness / 3.0;
-      }
-      sub["similarity"] = similarity;
-      sub["smoothness"] = smoothness;
-      current = params.final_point;
+      const learning::SubtaskEvaluation e =
+          learning::EvaluateSubtask(skill, current, pick + up, place + up, params.final_point);
+      sub["pick"] = {pick.x(), pick.y(), pick.z()};
+      sub["place"] = {place.x(), place.y(), place.z()};
+      sub["from"] = {current.x(), current.y(), current.z()};
+      sub["similarity"] = e.normalised_similarity();
+      sub["similarity_raw"] = e.similarity;
+      sub["quintic_similarity"] = e.normalised_quintic_similarity();
+      sub["quintic_similarity_raw"] = e.quintic_similarity;
+      sub["smoothness"] = e.smoothness;
+      sub["quintic_smoothness"] = e.quintic_smoothness;
+      sub["reference_smoothness"] = e.reference_smoothness;
+      sub["steps"] = e.steps;
+      planned_points.operations.emplace_back(pick, place);
+      if (o_.chain_operations) current = params.final_point;
     }
     if (!seated && reason.empty()) {
       reason = "not seated";
@@ -338,7 +363,19 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
     if (!reason.empty()) sub["reason"] = reason;
     subtasks.push_back(sub);
   }
+  nlohmann::json planned = nlohmann::json::array();
+  if (!planned_points.operations.empty()) {
+    const learning::TaskTrajectory task = learning::GenerateTask(skill, planned_points, 0.02);
+    for (Eigen::Index r = 0; r < task.trajectory.size(); r += 5) {
+      planned.push_back({task.trajectory.x(r, 0), task.trajectory.x(r, 1), task.trajectory.x(r, 2)});
+    }
+  }
+  nlohmann::json thinned = nlohmann::json::array();  // at most ~2000 points of the measured path
+  const std::size_t every = std::max<std::size_t>(1, executed.size() / 2000);
+  for (std::size_t k = 0; k < executed.size(); k += every) thinned.push_back(executed[k]);
   nlohmann::json result = {{"subtasks", subtasks},
+                           {"planned_path", planned},
+                           {"executed_path", thinned},
                            {"seconds", Seconds(t0, t1)},
                            {"agent_exit", code},
                            {"collisions", after.collisions()}};
@@ -394,7 +431,9 @@ int Demo::Run() {
   SkillctlOffline("simulate-scenes", {"simulate", "scenes", "--seed", std::to_string(o_.seed), "--quality", "60",
                                       "--out", (work_ / "scenes").string()});
   Skillctl("calibration-put", {"calibration", "put", (work_ / "scenes/calibration.yaml").string()});
-  Skillctl("task-learn", {"task", "learn", kTask, "--video", (work_ / "scenes/demo.avi").string()});
+  std::vector<std::string> task_learn = {"task", "learn", kTask, "--video", (work_ / "scenes/demo.avi").string()};
+  if (o_.chain_operations) task_learn.push_back("--chain-operations");
+  Skillctl("task-learn", task_learn);
   const auto t_task = Clock::now();
   std::printf("  learned task '%s' from the demonstration video in %.1f s\n", kTask, Seconds(t_learn1, t_task));
 
@@ -478,22 +517,7 @@ int Demo::Run() {
   const double rate = total > 0 ? static_cast<double>(succeeded) / total : 0.0;
   std::printf("  success: %d of %d (%.1f%%; the paper: 20 of 24)\n", succeeded, total, 100.0 * rate);
 
-  std::printf("\nTables 2-3: similarity (eq. 13) and smoothness (eq. 14) per subtask, mean over its three phases\n");
-  std::printf("  %-12s", "subtask");
-  for (const auto& r : experiments) std::printf("  exp %d sim   smooth  ", r["experiment"].get<int>());
-  std::printf("\n");
-  for (int op = 0; op < 4; ++op) {
-    std::printf("  %-12d", op + 1);
-    for (const auto& r : experiments) {
-      const auto& subs = r["subtasks"];
-      if (op < static_cast<int>(subs.size()) && subs[op]["similarity"].is_number()) {
-        std::printf("  %9.4f %9.2e", subs[op]["similarity"].get<double>(), subs[op]["smoothness"].get<double>());
-      } else {
-        std::printf("  %9s %9s", "-", "-");
-      }
-    }
-    std::printf("\n");
-  }
+  paper::PrintTables2To6(experiments, o_.chain_operations, stdout);
   const auto t_end = Clock::now();
   std::printf("\nTimings: learn skill %.1f s, learn task %.1f s, experiments %.1f s, total %.1f s\n",
               Seconds(t_learn0, t_learn1), Seconds(t_learn1, t_task), Seconds(t_task, t_end), Seconds(t_start, t_end));
@@ -503,6 +527,10 @@ int Demo::Run() {
                               {"success_rate", rate},
                               {"seed", o_.seed},
                               {"mode", o_.mode},
+                              {"chain_operations", o_.chain_operations},
+                              {"similarity_normalisation", learning::kSimilarityNormalisation},
+                              {"smoothness_unit", learning::kSmoothnessUnit},
+                              {"tables_2_6", paper::Tables2To6Json(experiments)},
                               {"seconds", Seconds(t_start, t_end)}};
     std::ofstream(fs::path(o_.out) / "summary.json") << summary.dump(2) << "\n";
     Skillctl("skill-export", {"skill", "export", kSkill, "--out", (fs::path(o_.out) / "skill.json").string()});
@@ -533,6 +561,10 @@ int main(int argc, char** argv) {
                                                   "--random-first k)")
       ->check(CLI::Range(0, 999))
       ->capture_default_str();
+  app.add_flag("--chain-operations", o.chain_operations,
+               "learn the task with chained operations: operations 2-4 start at P_final, where the previous one "
+               "ended (beyond the paper; default: paper Algorithm 2, every operation from P_initial, a transfer "
+               "move P_final -> P_initial between operations)");
   app.add_flag("--keep", o.keep, "keep the temporary work directory (without --out)");
   app.add_option("--limit-fraction", o.limit_fraction, "robot-agent's joint speed and acceleration fraction of the "
                                                      "limits (default: 0.5 in physics, 1 in kinematic mode)");

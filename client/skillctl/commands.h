@@ -22,6 +22,8 @@ void AddTrajectoryCommands(CLI::App& app);
 void AddGoalsCommands(CLI::App& app);
 /// `calibrate camera`, `calibrate hand-eye`: the cell calibration file from chessboard photos and robot poses.
 void AddCalibrateCommands(CLI::App& app);
+/// `report`: one self-contained HTML page of skill-paper's results (RESULTS.md, figures) (client/skillctl/report.cc).
+void AddReportCommand(CLI::App& app);
 /// The online commands against skill-server (client/skillctl/online*.cc): the root options --server, --token,
 /// --token-file, and demo, skill, task learn|list|show|..., calibration, goals generalize (online form), plan,
 /// generate, token, backup. Call after AddTrajectoryCommands and AddGoalsCommands: it joins their `task` and

@@ -25,6 +25,10 @@ void GoalParameterOptions::Add(CLI::App* c) {
                                   "how far straight above each pick and place the gripper aligns before a vertical "
                                   "move onto it, m (0: the paper's phases exactly)")
                         ->capture_default_str());
+  options.push_back(c->add_flag("--chain-operations", chain_operations,
+                                "start each operation at P_final, where the previous one ended (beyond the paper; "
+                                "default: paper Algorithm 2, every operation from P_initial with a transfer move "
+                                "P_final -> P_initial between operations)"));
   options.push_back(
       c->add_option("--change-threshold", change_threshold, "grey levels that count as a change")->capture_default_str());
 }
@@ -48,6 +52,7 @@ learning::GoalLearningParams GoalParameterOptions::Params() const {
   p.place_surface_m = place_surface_m;
   p.base_surface_m = base_surface_m;
   p.approach_clearance_m = approach_clearance_m;
+  p.chain_operations = chain_operations;
   p.change_threshold = change_threshold;
   try {
     p.CheckInvariants();

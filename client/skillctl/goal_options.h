@@ -20,10 +20,11 @@ struct GoalParameterOptions {
   double base_surface_m = learning::GoalLearningParams{}.base_surface_m;
   double approach_clearance_m = learning::GoalLearningParams{}.approach_clearance_m;
   double change_threshold = learning::GoalLearningParams{}.change_threshold;
+  bool chain_operations = learning::GoalLearningParams{}.chain_operations;
   std::vector<const CLI::Option*> options;  ///< the registered options, to tell whether any was given
 
   /// Registers --pick-frame, --place-frame, --pick-offset, --peg-offset, --initial, --final, --pick-surface,
-  /// --place-surface, --base-surface and --change-threshold on `command`.
+  /// --place-surface, --base-surface, --chain-operations and --change-threshold on `command`.
   void Add(CLI::App* command);
   /// True if any of them was given on the command line.
   bool AnyGiven() const;

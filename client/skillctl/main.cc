@@ -18,6 +18,7 @@ int main(int argc, char** argv) {
   skill::skillctl::AddTrajectoryCommands(app);
   skill::skillctl::AddGoalsCommands(app);
   skill::skillctl::AddCalibrateCommands(app);
+  skill::skillctl::AddReportCommand(app);
   skill::skillctl::AddOnlineCommands(app);
   try {
     app.parse(argc, argv);

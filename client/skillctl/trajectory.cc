@@ -117,11 +117,19 @@ void RunSegment(const SegmentOptions& o) {
       const learning::ZcvSegmentation z = learning::SegmentZcv(tr, params);
       if (!z.ok) throw client::InputError(file + ": cannot segment (ZCV): " + z.problem);
       for (const auto& p : z.phases) demo["phases"].push_back(SpanJson(p));
+      demo["threshold"] = params.threshold;
+      demo["speed"] = std::vector<double>(z.speed.data(), z.speed.data() + z.speed.size());
       demo["rising_edges"] = z.rising_edges;
       demo["falling_edges"] = z.falling_edges;
     } else {
       const learning::Segmentation s = learning::SegmentOrThrow(tr, params, file.c_str());
       for (const auto& p : s.phases) demo["phases"].push_back(SpanJson(p));
+      // Figure 6: the normalised squared speed (Algorithm 1 line 6) on its timeline, and every set of lines 8-14.
+      demo["threshold"] = params.threshold;
+      demo["speed"] = std::vector<double>(s.speed.data(), s.speed.data() + s.speed.size());
+      demo["timeline_s"] = std::vector<double>(s.timeline_s.data(), s.timeline_s.data() + s.timeline_s.size());
+      demo["minima"] = s.minima;
+      demo["refined_boundaries"] = s.refined;
       demo["local_minima"] = s.local_minima;
       demo["eliminated_minima"] = s.eliminated_minima;
       demo["intersections"] = s.intersections;

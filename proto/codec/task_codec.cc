@@ -77,6 +77,7 @@ v1::GoalParameters EncodeGoalParameters(const learning::GoalLearningParams& p) {
   m.set_place_surface_m(p.place_surface_m);
   m.set_base_surface_m(p.base_surface_m);
   m.set_approach_clearance_m(p.approach_clearance_m);
+  m.set_chain_operations(p.chain_operations);
   m.set_change_threshold(p.change_threshold);
   m.set_min_change_area_px(static_cast<std::uint32_t>(p.min_change_area_px));
   return m;
@@ -98,6 +99,7 @@ learning::GoalLearningParams DecodeGoalParameters(const v1::GoalParameters& m) {
   p.place_surface_m = m.place_surface_m();
   p.base_surface_m = m.base_surface_m();
   p.approach_clearance_m = m.approach_clearance_m();
+  p.chain_operations = m.chain_operations();
   p.change_threshold = m.change_threshold();
   p.min_change_area_px = static_cast<int>(m.min_change_area_px());
   try {

@@ -206,10 +206,11 @@ TEST(DmpRolloutTest, SharedPreparedRolloutIsKeyedByModelContentAndInstants) {
 }
 
 // Verifies that GenerateTask, which prepares each phase's rollout once for all operations, equals the phases
-// rolled out one by one with learning::Rollout and concatenated.
+// rolled out one by one with learning::Rollout and concatenated (operations chained: each from P_final).
 TEST(DmpRolloutTest, TaskEqualsPhaseByPhaseRollouts) {
   const SkillModel& skill = SimulatedSkill();
   TaskPoints points;
+  points.chain_operations = true;
   points.initial = Eigen::Vector3d(0.25, -0.22, 0.15);
   points.final_point = Eigen::Vector3d(0.22, 0.22, 0.15);
   for (int i = 0; i < 4; ++i) {
