@@ -15,6 +15,7 @@ packages=(
   libcli11-dev nlohmann-json3-dev libyaml-cpp-dev
   help2man dpkg-dev
   python3-grpcio python3-protobuf
+  python3-matplotlib chromium fonts-dejavu-core  # skill-paper's figures; the report's headless-browser test
   libmujoco-dev libqhull-dev
 )
 

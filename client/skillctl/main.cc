@@ -21,6 +21,7 @@ int main(int argc, char** argv) {
   skill::skillctl::AddTrajectoryCommands(app);
   skill::skillctl::AddGoalsCommands(app);
   skill::skillctl::AddCalibrateCommands(app);
+  skill::skillctl::AddReportCommand(app);
   skill::skillctl::AddOnlineCommands(app);
   try {
     if (const std::optional<int> code = skill::cli::Parse(app, argc, argv)) return *code;
