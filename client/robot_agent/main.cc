@@ -3,8 +3,8 @@
 // them to the controller with flow control (flow.h), resumes after a lost connection, stops on SIGINT/SIGTERM,
 // and reports the outcome per operation to the skill server.
 //
-// Exit codes: 0 every executed operation succeeded; 1 bad input or a refused plan; 2 a server or controller
-// error; 3 some operation failed; 130 interrupted.
+// Exit codes: 0 every executed operation succeeded; 1 bad input or a refused plan; 2 a usage error (cli/conventions.h),
+// or a server or controller error; 3 some operation failed; 130 interrupted.
 #include <pthread.h>
 #include <signal.h>
 #include <unistd.h>
