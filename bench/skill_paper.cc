@@ -155,14 +155,14 @@ std::string Table1Markdown(const json& t) {
      << "work, so the figures are noisy):\n\n| method | total (s) | average (s) | sd (s) | segmented |\n|---|---|---|---|---|\n";
   for (const json& m : t.at("methods")) {
     char b[256];
-    std::snprintf(b, sizeof b, "| %s, ours | %.3e | %.3e | %.3e | %d of %zu |\n", m.at("method").get<std::string>().c_str(),
+    std::snprintf(b, sizeof b, "| here: %s | %.3e | %.3e | %.3e | %d of %zu |\n", m.at("method").get<std::string>().c_str(),
                   m.at("total_s").get<double>(), m.at("average_s").get<double>(), m.at("sd_s").get<double>(),
                   m.at("segmented").get<int>(), m.at("demonstrations").get<std::size_t>());
     md << b;
   }
   for (const json& m : t.at("paper")) {
     char b[256];
-    std::snprintf(b, sizeof b, "| %s, the paper | %.4f | %.5f | %.4f | 10 of 10 |\n",
+    std::snprintf(b, sizeof b, "| the paper: %s | %.4f | %.5f | %.4f | 10 of 10 |\n",
                   m.at("method").get<std::string>().c_str(), m.at("total_s").get<double>(),
                   m.at("average_s").get<double>(), m.at("sd_s").get<double>());
     md << b;
@@ -320,7 +320,8 @@ void WriteTaskFigure(const json& experiments, const fs::path& dir) {
                     {"executed", e.value("executed_path", json::array())}, {"picks", picks}, {"places", places}});
   }
   const json fig10 = {{"title", "Figure 10: the task's tool paths, planned (every operation from P_initial) against "
-                                "executed (the controller's measured tool point), with the pick (o) and place (+) points"},
+                                "executed (the controller's measured tool point, with the arm's move from its home "
+                                "to the start), with the pick (o) and place (+) points"},
                       {"experiments", exps}};
   std::ofstream(dir / "fig10.json") << fig10.dump() << "\n";
 }

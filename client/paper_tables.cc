@@ -106,8 +106,13 @@ json Tables2To6Json(const json& experiments) {
       if (r.is_number()) values["reference_smoothness"].push_back(r.get<double>());
     }
   }
+  json within = nullptr;
+  for (const json& e : experiments) {
+    for (int s = 0; s < 4 && within.is_null(); ++s) within = Field(e, s, "reference_phase_smoothness");
+  }
   out["demonstration_smoothness"] = {
       {"ours", values["reference_smoothness"].empty() ? json(nullptr) : json(values["reference_smoothness"][0])},
+      {"ours_within_phases", within},
       {"paper", kDemonstrationSmoothness}};
   const auto ours = [&](const char* field) { return learning::MeanAndSd(values[field]); };
   out["table6"] = {
@@ -128,12 +133,24 @@ json Tables2To6Json(const json& experiments) {
 
   // The paper's findings, checked cell by cell, and its ambiguities.
   int measured = 0, dmp_more_similar = 0, quintic_smoother = 0;
+  std::vector<double> displacements;
+  std::string exceptions;
+  double max_exception = 0.0;
   for (const json& e : experiments) {
     for (int s = 0; s < 4; ++s) {
       const json a = Field(e, s, "similarity"), b = Field(e, s, "quintic_similarity");
       const json c = Field(e, s, "smoothness"), d = Field(e, s, "quintic_smoothness");
       if (!a.is_number() || !b.is_number() || !c.is_number() || !d.is_number()) continue;
       ++measured;
+      const json disp = Field(e, s, "displacement_m");
+      if (disp.is_number()) displacements.push_back(disp.get<double>());
+      if (a.get<double>() <= b.get<double>()) {
+        exceptions += std::string(exceptions.empty() ? "" : "; ") + "experiment " +
+                      std::to_string(e.at("experiment").get<int>()) + " subtask " + std::to_string(s + 1) + " (" +
+                      Fixed(a.get<double>()) + " against " + Fixed(b.get<double>()) +
+                      (disp.is_number() ? ", its points up to " + Fixed(100.0 * disp.get<double>(), 1) + " cm from the demonstrated ones" : "") + ")";
+        if (disp.is_number()) max_exception = std::max(max_exception, disp.get<double>());
+      }
       dmp_more_similar += a.get<double>() > b.get<double>() ? 1 : 0;
       quintic_smoother += d.get<double>() < c.get<double>() ? 1 : 0;
     }
@@ -160,12 +177,27 @@ json Tables2To6Json(const json& experiments) {
                   " (0.8648, 0.0026), DMP smoothness mean " + Fixed(p3.mean) + " sd " + Fixed(p3.sd) +
                   " (0.1250, 0.0035). Ours are computed from our own tables.");
   notes.push_back("Table 3's caption gives the human demonstration's smoothness (0.0648) without saying which "
-                  "trajectory; here it is the concatenated GMR reference (the trajectory Tables 2-5 compare with).");
+                  "trajectory; here it is the concatenated GMR reference (the trajectory Tables 2-5 compare with), "
+                  "and beside it the same within each phase only: where the phases' references meet they need not "
+                  "join smoothly (each is the mean of its own segments), and those junctions dominate eq. 14. The "
+                  "paper found its DMP less smooth than the demonstration (0.1250 against 0.0648); compare our DMP "
+                  "with the within-phase figure.");
   if (measured > 0) {
-    notes.push_back("The paper's finding \"higher similarity but lower smoothness than the quintic\": the DMP is "
-                    "more similar in " + std::to_string(dmp_more_similar) + " of " + std::to_string(measured) +
-                    " subtasks and the quintic smoother in " + std::to_string(quintic_smoother) + " of " +
-                    std::to_string(measured) + ".");
+    std::string finding = "The paper's finding \"higher similarity but lower smoothness than the quintic\": the DMP "
+                          "is more similar in " + std::to_string(dmp_more_similar) + " of " + std::to_string(measured) +
+                          " subtasks and the quintic smoother in " + std::to_string(quintic_smoother) + " of " +
+                          std::to_string(measured) + ".";
+    if (!exceptions.empty()) {
+      const learning::MeanSd d = learning::MeanAndSd(displacements);
+      finding += " Not where: " + exceptions + ". Eq. 13 compares step directions with the demonstrated path (the "
+                 "GMR reference between the demonstrated points), not with a path to the new points. The DMP carries "
+                 "the demonstrated shape (the lift, the swoop) over to the new points; the quintic is a straight "
+                 "rest-to-rest leg between them, and in these subtasks its legs happen to run along the "
+                 "demonstrated directions (its similarity there is well above its mean). Distance alone does not "
+                 "explain it: the new points of all subtasks lie " + Fixed(100.0 * d.mean, 1) +
+                 " cm from the demonstrated ones on average, more than in these.";
+    }
+    notes.push_back(finding);
   }
   out["notes"] = notes;
   return out;
@@ -202,7 +234,9 @@ std::string Tables2To6Markdown(const json& t) {
   }
   const json& d = t.at("demonstration_smoothness");
   md << "The demonstration's own smoothness (the concatenated GMR reference): ours "
-     << (d.at("ours").is_number() ? Sci(d.at("ours").get<double>()) : "-") << ", the paper 0.0648.\n\n";
+     << (d.at("ours").is_number() ? Sci(d.at("ours").get<double>()) : "-") << " (within its phases only: "
+     << (d.at("ours_within_phases").is_number() ? Sci(d.at("ours_within_phases").get<double>()) : "-")
+     << "), the paper 0.0648.\n\n";
   md << "### Table 6: mean +/- sample standard deviation over the subtasks\n\n";
   md << "| | quintic, ours | DMP, ours | quintic, paper (Table 6) | DMP, paper (Table 6) | quintic, paper's Tables 4-5 "
         "recomputed | DMP, paper's Tables 2-3 recomputed |\n|---|---|---|---|---|---|---|\n";
@@ -257,8 +291,9 @@ void PrintTables2To6(const json& experiments, bool chained, std::FILE* out) {
     }
   }
   const json& d = t.at("demonstration_smoothness");
-  std::fprintf(out, "\nThe demonstration's own smoothness (concatenated GMR reference): %s (the paper: 0.0648)\n",
-               d.at("ours").is_number() ? Sci(d.at("ours").get<double>()).c_str() : "-");
+  std::fprintf(out, "\nThe demonstration's own smoothness (concatenated GMR reference): %s, within its phases %s "
+               "(the paper: 0.0648)\n", d.at("ours").is_number() ? Sci(d.at("ours").get<double>()).c_str() : "-",
+               d.at("ours_within_phases").is_number() ? Sci(d.at("ours_within_phases").get<double>()).c_str() : "-");
   std::fprintf(out, "\nTable 6: mean +/- sd          ours quintic            ours DMP                "
                     "paper quintic     paper DMP\n");
   for (const char* what : {"similarity", "smoothness"}) {

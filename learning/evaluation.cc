@@ -1,5 +1,6 @@
 #include "learning/evaluation.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include "learning/error.h"
@@ -42,10 +43,18 @@ SubtaskEvaluation EvaluateSubtask(const SkillModel& skill, const Eigen::Vector3d
   e.reference.resize(rows, 3);
   Eigen::Index row = 0;
   Positions rollout;
+  double within_sum = 0.0;
+  Eigen::Index within_count = 0;
   for (Phase phase : kPhases) {
     const Primitive& p = skill.primitive(phase);
     const auto& [start, goal] = legs[static_cast<int>(phase)];
     const Eigen::Index steps = p.gmr.mean.rows();
+    e.displacement_m = std::max({e.displacement_m, (p.gmr.mean.row(0).transpose() - start).norm(),
+                                 (p.gmr.mean.bottomRows(1).transpose() - goal).norm()});
+    if (steps >= 4) {
+      within_sum += Smoothness(p.gmr.mean) * static_cast<double>(steps - 3);
+      within_count += steps - 3;
+    }
     RolloutInto(p.dmp, start, goal, steps, p.dmp.tau, &rollout);
     const Positions quintic = QuinticRestToRest(start, goal, steps);
     const Eigen::Index skip = row == 0 ? 0 : 1;
@@ -60,6 +69,7 @@ SubtaskEvaluation EvaluateSubtask(const SkillModel& skill, const Eigen::Vector3d
   e.smoothness = Smoothness(e.dmp);
   e.quintic_smoothness = Smoothness(e.quintic);
   e.reference_smoothness = Smoothness(e.reference);
+  e.reference_phase_smoothness = within_count > 0 ? within_sum / static_cast<double>(within_count) : 0.0;
   return e;
 }
 

@@ -44,6 +44,12 @@ struct SubtaskEvaluation {
   double smoothness = 0.0;            ///< eq. 14 of the DMP subtask, kSmoothnessUnit
   double quintic_smoothness = 0.0;    ///< eq. 14 of the quintic subtask
   double reference_smoothness = 0.0;  ///< eq. 14 of the concatenated GMR reference (the demonstration's own)
+  /// eq. 14 over the quadruples within each phase's GMR reference (not across the junctions, where the phases'
+  /// references need not meet: their means are of different segments), weighted by their counts.
+  double reference_phase_smoothness = 0.0;
+  /// How far the new task is from the demonstrated one: the largest distance between a phase's new start or
+  /// goal and its GMR reference's first or last point, m.
+  double displacement_m = 0.0;
   Eigen::Index steps = 0;             ///< rows of the concatenated trajectories
   Positions dmp;                      ///< the concatenated DMP rollout (for figures)
   Positions quintic;                  ///< the concatenated quintic

@@ -331,6 +331,8 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
       sub["smoothness"] = e.smoothness;
       sub["quintic_smoothness"] = e.quintic_smoothness;
       sub["reference_smoothness"] = e.reference_smoothness;
+      sub["reference_phase_smoothness"] = e.reference_phase_smoothness;
+      sub["displacement_m"] = e.displacement_m;
       sub["steps"] = e.steps;
       planned_points.operations.emplace_back(pick, place);
       if (o_.chain_operations) current = params.final_point;

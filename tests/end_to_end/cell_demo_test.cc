@@ -71,16 +71,18 @@ TEST(CellDemoTest, KinematicModeAssemblesAllSixExperiments) {
   EXPECT_EQ(CountSucceeded(summary, &total), 24);
   EXPECT_EQ(total, 24);
   EXPECT_DOUBLE_EQ(summary["success_rate"].get<double>(), 1.0);
-  // Similarity (eq. 13) against the skill's GMR reference: the first subtask starts where the demonstrations
-  // did (P_initial); the later ones start at P_final, where the previous withdraw ended, so their approach
-  // runs the other way from the demonstrated one and their similarity is lower (measured 0.42-0.60).
+  // Similarity (eq. 13, normalised (1 + cos) / 2) of each subtask's concatenated phases against the skill's
+  // concatenated GMR reference: every operation starts at P_initial (paper Algorithm 2), as the demonstrations
+  // did, so every subtask resembles the demonstration (measured 0.81-0.96; the paper 0.885-0.918), and the
+  // quintic baseline is smoother.
   for (const auto& e : summary["experiments"]) {
     for (const auto& s : e["subtasks"]) {
       ASSERT_TRUE(s["similarity"].is_number());
       const double similarity = s["similarity"].get<double>();
-      EXPECT_GT(similarity, s["operation"].get<int>() == 1 ? 0.7 : 0.3) << "experiment " << e["experiment"];
+      EXPECT_GT(similarity, 0.75) << "experiment " << e["experiment"] << " subtask " << s["operation"];
       EXPECT_LE(similarity, 1.0);
-      EXPECT_GT(s["smoothness"].get<double>(), 0.0);
+      EXPECT_DOUBLE_EQ(similarity, 0.5 * (1.0 + s["similarity_raw"].get<double>()));
+      EXPECT_GT(s["smoothness"].get<double>(), s["quintic_smoothness"].get<double>());
     }
   }
 }
