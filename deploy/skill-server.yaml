@@ -28,6 +28,27 @@ limits:
   max_image_mb: 32          # bytes of one image
   max_video_mb: 1024        # bytes of one demonstration video
   max_keyframes: 41         # 2 * eta + 1 keyframes of one demonstration
+  # The rest of the limits table (README, "Limits"): each checked before the work it bounds, its range at start.
+  max_video_frames: 18000   # frames decoded from one video
+  max_name_length: 128
+  max_observation_px: 2048  # side of an imported task's observation PNG
+  max_plan_operations: 64   # operations of one plan or imported task
+  max_points_per_request: 1000000  # points of one plan or trajectory (estimated before it is made)
+  max_coordinate_m: 10      # |x|, |y|, |z| of every point a client gives, m
+  max_learning_steps: 1000  # LearnSkill parameters.steps and windows
+  max_learning_k: 20        # LearnSkill parameters.k_min, k_max
+  max_em_iterations: 10000
+  max_dmp_tau_s: 600        # an imported skill's phase duration, s
+  max_dmp_knots: 200000     # an imported DMP's integration knots
+  max_concurrent_streams: 128  # calls in flight per connection
+  max_connection_idle_s: 600
+  max_connection_age_s: 3600
+  handshake_timeout_s: 10
+  keepalive_s: 60
+  max_queued_jobs: 256      # calls waiting per worker pool
+  max_open_files: 0         # soft fd limit at start; 0: the hard limit
+  max_memory_mb: 4096       # gRPC's resource quota
+  watchdog_s: 5             # listener probe interval; 3 failures: exit 3
 
 learning:
   threads: 1                # workers for LearnSkill, LearnTask and Backup (off the RPC threads)

@@ -1,5 +1,6 @@
 #include "server/config.h"
 
+#include <cmath>
 #include <set>
 
 #include <yaml-cpp/yaml.h>
@@ -27,6 +28,41 @@ void RefuseUnknown(const YAML::Node& node, const std::set<std::string>& known, c
 
 }  // namespace
 
+const std::vector<LimitSpec>& LimitTable() {
+  constexpr std::int64_t kMiB = 1 << 20;
+  // max_message_mb stays under 2 GiB: gRPC takes it as an int (2048 MiB overflowed into its 4 MiB default).
+  static const std::vector<LimitSpec> table = {
+      {"max_message_mb", "MiB", 1, 1024, kMiB, nullptr, &Limits::max_message_bytes},
+      {"max_samples", "samples", 3, 10000000, 1, nullptr, &Limits::max_samples},
+      {"max_image_width", "px", 16, 65535, 1, &Limits::max_image_width, nullptr},
+      {"max_image_height", "px", 16, 65535, 1, &Limits::max_image_height, nullptr},
+      {"max_image_mb", "MiB", 1, 1024, kMiB, nullptr, &Limits::max_image_bytes},
+      {"max_video_mb", "MiB", 1, 65536, kMiB, nullptr, &Limits::max_video_bytes},
+      {"max_video_frames", "frames", 2, 10000000, 1, nullptr, &Limits::max_video_frames},
+      {"max_keyframes", "images", 3, 1001, 1, &Limits::max_keyframes, nullptr},
+      {"max_name_length", "characters", 8, 1024, 1, &Limits::max_name_length, nullptr},
+      {"max_observation_px", "px", 16, 65535, 1, &Limits::max_observation_px, nullptr},
+      {"max_plan_operations", "operations", 1, 100000, 1, &Limits::max_plan_operations, nullptr},
+      {"max_points_per_request", "points", 1000, 100000000, 1, nullptr, &Limits::max_points_per_request},
+      {"max_coordinate_m", "m", 1, 100000, 1, &Limits::max_coordinate_m, nullptr},
+      {"max_learning_steps", "steps", 10, 100000, 1, &Limits::max_learning_steps, nullptr},
+      {"max_learning_k", "components", 1, 100, 1, &Limits::max_learning_k, nullptr},
+      {"max_em_iterations", "iterations", 1, 1000000, 1, &Limits::max_em_iterations, nullptr},
+      {"max_dmp_tau_s", "s", 1, 86400, 1, &Limits::max_dmp_tau_s, nullptr},
+      {"max_dmp_knots", "knots", 100, 100000000, 1, nullptr, &Limits::max_dmp_knots},
+      {"max_concurrent_streams", "streams", 1, 100000, 1, &Limits::max_concurrent_streams, nullptr},
+      {"max_connection_idle_s", "s", 1, 86400 * 30, 1, &Limits::max_connection_idle_s, nullptr},
+      {"max_connection_age_s", "s", 60, 86400 * 365, 1, &Limits::max_connection_age_s, nullptr},
+      {"handshake_timeout_s", "s", 1, 3600, 1, &Limits::handshake_timeout_s, nullptr},
+      {"keepalive_s", "s", 1, 86400, 1, &Limits::keepalive_s, nullptr},
+      {"max_queued_jobs", "jobs", 1, 1000000, 1, &Limits::max_queued_jobs, nullptr},
+      {"max_open_files", "fds", 0, 100000000, 1, nullptr, &Limits::max_open_files},
+      {"max_memory_mb", "MiB", 64, 1048576, 1, nullptr, &Limits::max_memory_mb},
+      {"watchdog_s", "s", 1, 3600, 1, &Limits::watchdog_s, nullptr},
+  };
+  return table;
+}
+
 bool IsLoopback(const std::string& listen) {
   std::string host = listen;
   const auto colon = listen.rfind(':');
@@ -46,10 +82,13 @@ void ServerConfig::Check() const {
   }
   if (tls.enabled() && tls.key_file.empty()) throw ConfigError("tls.key: required with tls.cert");
   if (data_dir.empty()) throw ConfigError("data_dir: empty");
-  if (limits.max_message_bytes < (1 << 20)) throw ConfigError("limits.max_message_mb: must be >= 1");
-  if (limits.max_samples < 3) throw ConfigError("limits.max_samples: must be >= 3");
-  if (limits.max_image_width < 16 || limits.max_image_height < 16) throw ConfigError("limits.max_image_*: must be >= 16");
-  if (limits.max_keyframes < 3) throw ConfigError("limits.max_keyframes: must be >= 3");
+  for (const LimitSpec& spec : LimitTable()) {
+    const std::int64_t v = spec.Get(limits);
+    if (v < spec.min || v > spec.max) {
+      throw ConfigError("limits." + std::string(spec.key) + ": " + std::to_string(v) + " is not in [" +
+                        std::to_string(spec.min) + ", " + std::to_string(spec.max) + "] " + spec.unit);
+    }
+  }
   if (learning_threads < 1 || learning_threads > 64) throw ConfigError("learning.threads: must be in [1, 64]");
   static const std::set<std::string> levels{"trace", "debug", "info", "warn", "error"};
   if (!levels.count(log_level)) throw ConfigError("log.level: '" + log_level + "' is not one of trace debug info warn error");
@@ -78,22 +117,20 @@ ServerConfig LoadConfig(const std::string& path) {
     Read(tls, "client_ca", w + "tls.", &c.tls.client_ca_file);
   }
   if (const YAML::Node l = root["limits"]) {
-    RefuseUnknown(l, {"max_message_mb", "max_samples", "max_image_width", "max_image_height", "max_image_mb",
-                      "max_video_mb", "max_keyframes"},
-                  w + "limits");
-    std::int64_t mb = c.limits.max_message_bytes >> 20;
-    Read(l, "max_message_mb", w + "limits.", &mb);
-    c.limits.max_message_bytes = mb << 20;
-    Read(l, "max_samples", w + "limits.", &c.limits.max_samples);
-    Read(l, "max_image_width", w + "limits.", &c.limits.max_image_width);
-    Read(l, "max_image_height", w + "limits.", &c.limits.max_image_height);
-    mb = c.limits.max_image_bytes >> 20;
-    Read(l, "max_image_mb", w + "limits.", &mb);
-    c.limits.max_image_bytes = mb << 20;
-    mb = c.limits.max_video_bytes >> 20;
-    Read(l, "max_video_mb", w + "limits.", &mb);
-    c.limits.max_video_bytes = mb << 20;
-    Read(l, "max_keyframes", w + "limits.", &c.limits.max_keyframes);
+    std::set<std::string> known;
+    for (const LimitSpec& spec : LimitTable()) known.insert(spec.key);
+    RefuseUnknown(l, known, w + "limits");
+    for (const LimitSpec& spec : LimitTable()) {
+      if (!l[spec.key]) continue;
+      // Read as a double first, so that 1e300 or -5 is refused by range, not wrapped or read as another type.
+      double v = 0.0;
+      Read(l, spec.key, w + "limits.", &v);
+      if (!(v >= static_cast<double>(spec.min) && v <= static_cast<double>(spec.max)) || v != std::floor(v)) {
+        throw ConfigError(w + "limits." + spec.key + ": " + YAML::Dump(l[spec.key]) + " is not an integer in [" +
+                          std::to_string(spec.min) + ", " + std::to_string(spec.max) + "] " + spec.unit);
+      }
+      spec.Set(c.limits, static_cast<std::int64_t>(v));
+    }
   }
   if (const YAML::Node l = root["learning"]) {
     RefuseUnknown(l, {"threads"}, w + "learning");

@@ -1,12 +1,21 @@
 // skill-server: the skill library behind an authenticated gRPC API.
 //   skill-server --data-dir DIR --listen HOST:PORT [--config FILE]
 // On first start with an empty data directory it creates an operator token in DIR/operator.token (mode 0600).
-#include <dlfcn.h>
+#include <fcntl.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <sys/resource.h>
+#include <sys/socket.h>
 #include <sys/stat.h>
+#include <arpa/inet.h>
 #include <unistd.h>
 
+#include <atomic>
+#include <condition_variable>
 #include <csignal>
+#include <cerrno>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <memory>
@@ -18,6 +27,7 @@
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/grpcpp.h>
 #include <grpcpp/health_check_service_interface.h>
+#include <grpcpp/resource_quota.h>
 #include <spdlog/sinks/base_sink.h>
 #include <spdlog/sinks/basic_file_sink.h>
 #include <spdlog/spdlog.h>
@@ -82,33 +92,113 @@ void BootstrapOperatorToken(skill::storage::SkillLibrary& library, const std::fi
   info.set_role(skill::v1::ROLE_OPERATOR);
   info.set_label("created on first start");
   const std::filesystem::path path = dir / "operator.token";
-  {
-    const mode_t old = ::umask(077);
-    std::ofstream f(path, std::ios::trunc);
-    f << secret << '\n';
-    ::umask(old);
-    if (!f) throw ConfigError(path.string() + ": cannot write the operator token");
+  // O_EXCL: a token file that exists is never overwritten (nor followed through a symbolic link); fsync of the file
+  // and of the directory before the token is stored, so the secret is on disk before it can be used.
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC | O_NOFOLLOW, 0600);
+  if (fd < 0) {
+    throw ConfigError(path.string() + ": cannot create the operator token (" + std::strerror(errno) +
+                      "); the library has no token: remove the old file to have a new one made");
   }
-  std::filesystem::permissions(path, std::filesystem::perms::owner_read | std::filesystem::perms::owner_write,
-                               std::filesystem::perm_options::replace);
+  const std::string line = secret + "\n";
+  const bool written = ::write(fd, line.data(), line.size()) == static_cast<ssize_t>(line.size()) && ::fsync(fd) == 0;
+  ::close(fd);
+  if (!written) throw ConfigError(path.string() + ": cannot write the operator token");
+  const int dir_fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dir_fd >= 0) {
+    ::fsync(dir_fd);
+    ::close(dir_fd);
+  }
   library.tokens().Add(secret, info);
   log.warn("created the first operator token in {} (mode 0600): use it to create the other tokens", path.string());
 }
 
-// Runs the work gRPC hands to its default executor on the thread that hands it over, at the end of that thread's
-// current gRPC work, instead of waking an executor thread. The callback API sends every server stream's OnDone
-// there (ServerCallbackWriterImpl::Finish passes inlineable_ondone=false): a futex wake and a sleep per PlanTask
-// call, ~10 us of the server's 66-76 us of CPU per plan (bench_server_load). Every OnDone and OnCancel here only
-// logs and frees, so they may run inline. This is gRPC's own unthreaded mode, the one it enters around fork() and
-// its API fuzzer runs in; the resolver's executor (blocking DNS) keeps its threads. grpc_core::Executor is not in
-// gRPC's installed headers, so the function is found by its symbol; without it (another gRPC) the executor keeps
-// its threads. Returns whether it is inline. Call after gRPC is initialised (a server built).
-bool InlineGrpcDefaultExecutor() {
-  using SetThreading = void (*)(bool);
-  auto* set = reinterpret_cast<SetThreading>(dlsym(RTLD_DEFAULT, "_ZN9grpc_core8Executor19SetThreadingDefaultEb"));
-  if (set == nullptr) return false;
-  set(false);
-  return true;
+// Raises the soft limit of open files (to `wanted`, or to the hard limit when 0): every connection costs one, and
+// gRPC 1.51's listener stops accepting for good once accept() has failed with EMFILE. Returns the soft limit now.
+rlim_t RaiseOpenFileLimit(std::int64_t wanted) {
+  rlimit r{};
+  if (getrlimit(RLIMIT_NOFILE, &r) != 0) return 0;
+  const rlim_t target = wanted > 0 ? std::min<rlim_t>(static_cast<rlim_t>(wanted), r.rlim_max) : r.rlim_max;
+  if (target != r.rlim_cur) {
+    rlimit n = r;
+    n.rlim_cur = target;
+    if (setrlimit(RLIMIT_NOFILE, &n) == 0) r = n;
+  }
+  return r.rlim_cur;
+}
+
+// One probe of the listener: a new TCP connection that sends bytes no handshake accepts. A listening server
+// accepts it and closes it (HTTP/2's preface or TLS's record check fails) within the timeout; a dead listener
+// leaves it in the kernel's backlog, unread. True if the server closed it.
+bool ListenerAnswers(const std::string& host, int port, int timeout_ms) {
+  sockaddr_in6 a6{};
+  sockaddr_in a4{};
+  const bool v6 = host.find(':') != std::string::npos;
+  std::string h = host;
+  if (h.size() > 1 && h.front() == '[') h = h.substr(1, h.size() - 2);
+  if (h.empty() || h == "0.0.0.0" || h == "localhost") h = "127.0.0.1";
+  if (h == "::") h = "::1";
+  const int fd = ::socket(v6 ? AF_INET6 : AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+  if (fd < 0) return false;
+  bool ok = false;
+  if (v6) {
+    a6.sin6_family = AF_INET6;
+    a6.sin6_port = htons(static_cast<std::uint16_t>(port));
+    ok = inet_pton(AF_INET6, h.c_str(), &a6.sin6_addr) == 1 &&
+         ::connect(fd, reinterpret_cast<sockaddr*>(&a6), sizeof a6) == 0;
+  } else {
+    a4.sin_family = AF_INET;
+    a4.sin_port = htons(static_cast<std::uint16_t>(port));
+    ok = inet_pton(AF_INET, h.c_str(), &a4.sin_addr) == 1 &&
+         ::connect(fd, reinterpret_cast<sockaddr*>(&a4), sizeof a4) == 0;
+  }
+  if (ok) {
+    static const char kProbe[] = "skill-server watchdog probe\r\n\r\n\r\n";
+    ok = ::send(fd, kProbe, sizeof kProbe - 1, MSG_NOSIGNAL) > 0;
+  }
+  bool closed = false;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+  while (ok && !closed) {
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+    if (left.count() <= 0) break;
+    pollfd p{fd, POLLIN, 0};
+    if (::poll(&p, 1, static_cast<int>(left.count())) <= 0) break;
+    char buf[256];
+    const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+    if (n <= 0) closed = true;  // EOF or reset: the server read the probe and refused it
+  }
+  ::close(fd);
+  return closed;
+}
+
+// The data directory as only the server's user (and its group, reading) may use it: 0750, the library, its WAL,
+// backups and uploads 0600 (the process's umask 077 makes every new file so). Copies a crash left behind (a
+// backup being streamed, an uploaded video being read) are removed. Throws ConfigError for a zero-length library
+// file: SQLite would silently make a new, empty library of it (and a new operator token), hiding the loss.
+void PrepareDataDir(const std::filesystem::path& dir, const std::string& library_path, spdlog::logger& log) {
+  namespace fs = std::filesystem;
+  fs::create_directories(dir);
+  std::error_code ec;
+  fs::permissions(dir, fs::perms::owner_all | fs::perms::group_read | fs::perms::group_exec, fs::perm_options::replace, ec);
+  if (ec) log.warn("data_dir {}: cannot set its mode to 0750: {}", dir.string(), ec.message());
+  std::error_code size_ec;
+  if (fs::is_regular_file(library_path, size_ec) && fs::file_size(library_path, size_ec) == 0 && !size_ec) {
+    throw ConfigError(library_path + ": the library file is empty (0 bytes); refusing to make a new library over it "
+                      "(restore it from a backup, or remove it to start an empty library)");
+  }
+  for (const fs::directory_entry& e : fs::directory_iterator(dir, ec)) {
+    const std::string name = e.path().filename().string();
+    const auto ends_with = [&name](const std::string& tail) {
+      return name.size() >= tail.size() && name.compare(name.size() - tail.size(), tail.size(), tail) == 0;
+    };
+    const bool leftover = (name.rfind("backup-", 0) == 0 && (ends_with(".sqlite3") || ends_with(".sqlite3-journal"))) ||
+                          (name.rfind("upload-", 0) == 0 && ends_with(".video"));
+    if (leftover && e.is_regular_file()) {
+      fs::remove(e.path(), ec);
+      log.warn("data_dir: removed {} left by an earlier run", name);
+    } else if (e.is_regular_file() && name.rfind("skill_library.sqlite3", 0) == 0) {
+      fs::permissions(e.path(), fs::perms::owner_read | fs::perms::owner_write, fs::perm_options::replace, ec);
+    }
+  }
 }
 
 }  // namespace
@@ -120,6 +210,7 @@ int main(int argc, char** argv) {
   sigemptyset(&signals);
   sigaddset(&signals, SIGINT);
   sigaddset(&signals, SIGTERM);
+  sigaddset(&signals, SIGUSR2);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
   std::signal(SIGPIPE, SIG_IGN);
 
@@ -162,9 +253,11 @@ int main(int argc, char** argv) {
   log->flush_on(spdlog::level::warn);
   spdlog::flush_every(std::chrono::seconds(1));
 
+  const rlim_t open_files = RaiseOpenFileLimit(config.limits.max_open_files);
   try {
-    std::filesystem::create_directories(config.data_dir);
+    ::umask(077);  // every file and directory the server makes is its user's alone
     const std::string db = skill::storage::SkillLibrary::PathIn(config.data_dir);
+    PrepareDataDir(config.data_dir, db, *log);
     skill::storage::SkillLibrary library(db);
     log->info("start: data_dir={} library={} schema_version={} integrity=ok", config.data_dir, db,
               library.schema_version());
@@ -188,6 +281,19 @@ int main(int argc, char** argv) {
     }
     int port = 0;
     builder.AddListeningPort(config.listen, credentials, &port);
+    // Connections bounded (README, "Limits"): calls per connection, idle and age, the handshake, keepalive, and
+    // the memory of all of them.
+    const skill::server::Limits& limits = config.limits;
+    builder.AddChannelArgument(GRPC_ARG_MAX_CONCURRENT_STREAMS, limits.max_concurrent_streams);
+    builder.AddChannelArgument(GRPC_ARG_MAX_CONNECTION_IDLE_MS, limits.max_connection_idle_s * 1000);
+    builder.AddChannelArgument(GRPC_ARG_MAX_CONNECTION_AGE_MS, limits.max_connection_age_s * 1000);
+    builder.AddChannelArgument(GRPC_ARG_MAX_CONNECTION_AGE_GRACE_MS, 60 * 1000);
+    builder.AddChannelArgument(GRPC_ARG_SERVER_HANDSHAKE_TIMEOUT_MS, limits.handshake_timeout_s * 1000);
+    builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIME_MS, limits.keepalive_s * 1000);
+    builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, 20 * 1000);
+    grpc::ResourceQuota quota("skill-server");
+    quota.Resize(static_cast<std::size_t>(limits.max_memory_mb) << 20);
+    builder.SetResourceQuota(quota);
     // A second server on a port in use must fail, not share it: gRPC sets SO_REUSEPORT by default, and the kernel
     // would then split the connections between two servers (each with its own caches and tokens).
     builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
@@ -199,28 +305,83 @@ int main(int argc, char** argv) {
       log->error("cannot listen on {}", config.listen);
       return 1;
     }
-    const bool inline_executor = InlineGrpcDefaultExecutor();
     const std::string host = config.listen.substr(0, config.listen.rfind(':'));
-    log->info("listening on {}:{} tls={} learning_threads={} max_message_mb={} grpc_executor={}", host, port,
-              config.tls.enabled() ? "on" : "off", config.learning_threads, config.limits.max_message_bytes >> 20,
-              inline_executor ? "inline" : "threads");
+    log->info("listening on {}:{} tls={} learning_threads={} max_message_mb={} open_files={} "
+              "max_concurrent_streams={} max_connection_idle_s={} watchdog_s={}",
+              host, port, config.tls.enabled() ? "on" : "off", config.learning_threads,
+              config.limits.max_message_bytes >> 20,
+              static_cast<unsigned long long>(open_files), limits.max_concurrent_streams, limits.max_connection_idle_s,
+              limits.watchdog_s);
     log->flush();  // the start-up facts at once
     // The actual port, for tests and scripts that asked for port 0.
     std::printf("listening on %s:%d\n", host.c_str(), port);
     std::fflush(stdout);
+
+    // The watchdog: a listener that stops accepting (gRPC 1.51 after fd exhaustion) is noticed, reported as
+    // NOT_SERVING on the connections still open, logged, and the process exits 3 for the service manager to
+    // restart it.
+    std::mutex stop_mutex;
+    std::condition_variable stop_cv;
+    bool stopping = false;
+    std::atomic<bool> listener_dead{false};
+    std::thread watchdog([&] {
+      int failures = 0;
+      std::unique_lock<std::mutex> lock(stop_mutex);
+      while (!stop_cv.wait_for(lock, std::chrono::seconds(limits.watchdog_s), [&] { return stopping; })) {
+        lock.unlock();
+        const bool answers = ListenerAnswers(host, port, 3000);
+        lock.lock();
+        if (stopping) break;
+        failures = answers ? 0 : failures + 1;
+        if (!answers) log->warn("watchdog: the listener on {}:{} did not answer a probe ({} in a row)", host, port, failures);
+        if (failures >= 3) {
+          listener_dead = true;
+          server->GetHealthCheckService()->SetServingStatus(false);
+          log->error("watchdog: the listener on {}:{} has stopped accepting connections: health NOT_SERVING, exiting "
+                     "with status 3 for the service manager to restart the server", host, port);
+          log->flush();
+          lock.unlock();
+          server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2));
+          return;
+        }
+      }
+    });
 
     // SIGINT / SIGTERM (blocked in every thread since the start of main): stop accepting, give calls in
     // flight 5 s, then stop.
     std::thread waiter([&] {
       int sig = 0;
       sigwait(&signals, &sig);
-      log->info("signal {}: shutting down", sig);
+      if (sig == SIGUSR2) return;  // main's wake-up after a watchdog stop
+      {
+        std::lock_guard<std::mutex> lock(stop_mutex);
+        stopping = true;  // the watchdog stops probing
+      }
+      stop_cv.notify_all();
+      log->info("signal {}: shutting down (calls in flight get 5 s, the process ends within 10 s)", sig);
+      // The hard stop: work that does not end within the grace period (a long learning run; calls cancelled at 5 s
+      // stop at their next check) must not keep the service manager waiting. Every acknowledged write is already
+      // durable (synchronous=FULL), so exiting here is as safe as a SIGKILL.
+      std::thread([log] {
+        std::this_thread::sleep_for(std::chrono::seconds(10));
+        log->error("calls did not finish within 10 s of the stop signal: exiting now");
+        log->flush();
+        std::_Exit(1);
+      }).detach();
       server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(5));
     });
     server->Wait();
+    {
+      std::lock_guard<std::mutex> lock(stop_mutex);
+      stopping = true;
+    }
+    stop_cv.notify_all();
+    watchdog.join();
+    if (listener_dead) pthread_kill(waiter.native_handle(), SIGUSR2);
     waiter.join();
     log->info("stopped");
     log->flush();
+    if (listener_dead) return 3;
   } catch (const skill::storage::StorageError& e) {
     log->error("storage: {}", e.what());
     return 1;

@@ -3,12 +3,15 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <deque>
 #include <filesystem>
 #include <fstream>
 #include <optional>
+#include <limits>
 #include <random>
+#include <string_view>
 
 #include <opencv2/videoio.hpp>
 #include <spdlog/spdlog.h>
@@ -22,6 +25,7 @@
 #include "proto/codec/plan_codec.h"
 #include "proto/codec/status_names.h"
 #include "proto/codec/task_codec.h"
+#include "server/request_checks.h"
 #include "server/roles.h"
 #include "server/status.h"
 #include "storage/sha256.h"
@@ -53,42 +57,81 @@ constexpr int kPlanPointsPerMessage = 16384;
 // Bytes per streamed chunk of a backup.
 constexpr std::size_t kBackupChunkBytes = 1 << 20;
 
-// One structured log line per call, written when the call ends.
+// One structured log line per call, written when the call ends. Every string a client chose (names, units, its
+// messages echoed in a status) is escaped: a line cannot be forged. The token's public id says who called (also
+// on PERMISSION_DENIED, with the role the token has).
 class CallLog {
  public:
   CallLog(spdlog::logger& log, const char* method, const grpc::CallbackServerContext* ctx)
-      : log_(log), method_(method), peer_(ctx->peer()), start_(Clock::now()) {}
-  void set_role(v1::Role role) { role_ = role; }
-  void Done(const grpc::Status& status) const {
+      : log_(log), method_(method), ctx_(ctx), peer_(ctx->peer()), start_(Clock::now()) {}
+  void set_role(v1::Role role) { caller_.role = role; }
+  /// Where Authorize writes who called, as soon as the token is known.
+  Caller* caller() { return &caller_; }
+  void Done(const grpc::Status& given) const {
+    // A stream the client abandoned (cancelled, or its deadline passed) before it ended is not OK.
+    const grpc::Status status = given.ok() && ctx_->IsCancelled()
+                                    ? grpc::Status(StatusCode::CANCELLED, "the client cancelled or its deadline passed")
+                                    : given;
     const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start_).count();
     const auto level = status.ok() ? spdlog::level::info
                        : status.error_code() == StatusCode::INTERNAL || status.error_code() == StatusCode::DATA_LOSS
                            ? spdlog::level::err
                            : spdlog::level::warn;
-    log_.log(level, "call method={} peer={} role={} status={} latency_ms={:.3f}{}{}", method_, peer_, RoleName(role_),
+    log_.log(level, "call method={} peer={} role={} token={} status={} latency_ms={:.3f}{}{}", method_,
+             EscapeForLog(peer_), RoleName(caller_.role), caller_.token_id.empty() ? "-" : EscapeForLog(caller_.token_id),
              codec::StatusCodeName(status.error_code()), ms, status.ok() ? "" : " message=",
-             status.ok() ? std::string() : "\"" + status.error_message() + "\"");
+             status.ok() ? std::string() : "\"" + EscapeForLog(status.error_message()) + "\"");
   }
-
 
  private:
   spdlog::logger& log_;
   const char* method_;
+  const grpc::CallbackServerContext* ctx_;
   std::string peer_;
   Clock::time_point start_;
-  v1::Role role_ = v1::ROLE_UNSPECIFIED;
+  Caller caller_;
 };
+
+// The answer to a call whose work would wait behind max_queued_jobs others.
+grpc::Status QueueFull(const WorkerPool& pool) {
+  return {StatusCode::RESOURCE_EXHAUSTED, "max_queued_jobs: " + std::to_string(pool.max_queued()) +
+                                              " jobs already wait for a worker; try again later"};
+}
+
+// How a unary handler ends its call when the call is not gRPC's unary one: the unary methods are served as
+// streams whose request is read only after the token was checked (ReadAfterAuthorizing), and their reactor sets
+// this (for the thread that runs the handler) so that Unary and UnaryOnPool finish through it.
+class UnaryEnd {
+ public:
+  virtual void End(const grpc::Status& status) = 0;
+
+ protected:
+  ~UnaryEnd() = default;
+};
+thread_local UnaryEnd* t_unary_end = nullptr;
 
 // Runs `body` (which may throw) for a unary call and finishes it; inline on the RPC thread.
 template <typename Body>
 grpc::ServerUnaryReactor* Unary(SkillServiceImpl* service, grpc::CallbackServerContext* ctx, const char* method,
                                 Body&& body) {
+  if (UnaryEnd* end = t_unary_end) {
+    CallLog log(service->log(), method, ctx);
+    grpc::Status status;
+    try {
+      const Caller caller = service->Authorize(ctx, method, log.caller());
+      body(caller);
+    } catch (const std::exception& e) {
+      status = ToStatus(e);
+    }
+    log.Done(status);
+    end->End(status);
+    return nullptr;
+  }
   grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
   CallLog log(service->log(), method, ctx);
   grpc::Status status;
   try {
-    const Caller caller = service->Authorize(ctx, method);
-    log.set_role(caller.role);
+    const Caller caller = service->Authorize(ctx, method, log.caller());
     body(caller);
   } catch (const std::exception& e) {
     status = ToStatus(e);
@@ -102,19 +145,26 @@ grpc::ServerUnaryReactor* Unary(SkillServiceImpl* service, grpc::CallbackServerC
 template <typename Body>
 grpc::ServerUnaryReactor* UnaryOnPool(SkillServiceImpl* service, WorkerPool& pool, grpc::CallbackServerContext* ctx,
                                       const char* method, Body body) {
-  grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
+  UnaryEnd* const end = t_unary_end;
+  grpc::ServerUnaryReactor* reactor = end != nullptr ? nullptr : ctx->DefaultReactor();
+  const auto finish = [end, reactor](const grpc::Status& status) {
+    if (end != nullptr) {
+      end->End(status);
+    } else {
+      reactor->Finish(status);
+    }
+  };
   auto log = std::make_shared<CallLog>(service->log(), method, ctx);
   Caller caller;
   try {
-    caller = service->Authorize(ctx, method);
-    log->set_role(caller.role);
+    caller = service->Authorize(ctx, method, log->caller());
   } catch (const std::exception& e) {
     const grpc::Status status = ToStatus(e);
     log->Done(status);
-    reactor->Finish(status);
+    finish(status);
     return reactor;
   }
-  pool.Post([reactor, log, caller, ctx, body = std::move(body)]() mutable {
+  const bool queued = pool.TryPost([finish, log, caller, ctx, body = std::move(body)]() mutable {
     grpc::Status status;
     try {
       if (ctx->IsCancelled()) Fail(StatusCode::CANCELLED, "cancelled before the work started");
@@ -123,8 +173,13 @@ grpc::ServerUnaryReactor* UnaryOnPool(SkillServiceImpl* service, WorkerPool& poo
       status = ToStatus(e);
     }
     log->Done(status);
-    reactor->Finish(status);
+    finish(status);
   });
+  if (!queued) {
+    const grpc::Status status = QueueFull(pool);
+    log->Done(status);
+    finish(status);
+  }
   return reactor;
 }
 
@@ -148,6 +203,7 @@ class QueueWriter final : public grpc::ServerWriteReactor<T> {
   }
 
   void set_role(v1::Role role) { log_.set_role(role); }
+  Caller* caller() { return log_.caller(); }
 
   void Push(T message) {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -241,6 +297,7 @@ class PresetStream final : public grpc::ServerWriteReactor<T> {
       : log_(service->log(), method, ctx) {}
 
   void set_role(v1::Role role) { log_.set_role(role); }
+  Caller* caller() { return log_.caller(); }
 
   /// Writes `messages` and ends the call with OK. Call once.
   void Start(std::vector<T> messages) {
@@ -294,13 +351,12 @@ grpc::ServerWriteReactor<T>* Stream(SkillServiceImpl* service, WorkerPool& pool,
   const std::shared_ptr<QueueWriter<T>> writer = QueueWriter<T>::Create(service, ctx, method);
   Caller caller;
   try {
-    caller = service->Authorize(ctx, method);
-    writer->set_role(caller.role);
+    caller = service->Authorize(ctx, method, writer->caller());
   } catch (const std::exception& e) {
     writer->Close(ToStatus(e));
     return writer.get();
   }
-  pool.Post([writer, caller, ctx, produce = std::move(produce)]() mutable {
+  const bool queued = pool.TryPost([writer, caller, ctx, produce = std::move(produce)]() mutable {
     grpc::Status status;
     try {
       if (ctx->IsCancelled()) Fail(StatusCode::CANCELLED, "cancelled before the work started");
@@ -310,6 +366,7 @@ grpc::ServerWriteReactor<T>* Stream(SkillServiceImpl* service, WorkerPool& pool,
     }
     writer->Close(status);
   });
+  if (!queued) writer->Close(QueueFull(pool));
   return writer.get();
 }
 
@@ -342,6 +399,25 @@ Eigen::Vector3d FromVector3(const v1::Vector3& v, const std::string& field) {
                     ") is not finite");
   }
   return p;
+}
+
+// A point a client gives: finite, and within max_coordinate_m of the base on every axis.
+Eigen::Vector3d BoundedPoint(const v1::Vector3& v, const std::string& field, const Limits& limits) {
+  const Eigen::Vector3d p = FromVector3(v, field);
+  if (p.cwiseAbs().maxCoeff() > limits.max_coordinate_m) {
+    InvalidArgument(field + ": (" + std::to_string(v.x()) + ", " + std::to_string(v.y()) + ", " + std::to_string(v.z()) +
+                    ") m is beyond max_coordinate_m = " + std::to_string(limits.max_coordinate_m) + " m");
+  }
+  return p;
+}
+
+// Refuses a request whose answer would have more than max_points_per_request points, before any is made.
+void CheckPoints(double points, const std::string& what, const Limits& limits) {
+  if (!(points <= static_cast<double>(limits.max_points_per_request))) {
+    Fail(StatusCode::RESOURCE_EXHAUSTED, what + ": about " + std::to_string(static_cast<long long>(points)) +
+                                             " points, over max_points_per_request = " +
+                                             std::to_string(limits.max_points_per_request));
+  }
 }
 
 learning::Phase PhaseFromProto(v1::Phase p) {
@@ -483,6 +559,62 @@ void AddSegments(const std::vector<learning::TaskSegment>& segments, const std::
   }
 }
 
+// LearnSkill's parameters against the work limits, before any demonstration is read (the learner's own checks
+// follow when they are decoded).
+void CheckLearningParameters(const v1::LearningParameters& p, const Limits& limits) {
+  const auto over = [](const std::string& field, std::uint64_t value, const char* limit, std::int64_t max) {
+    Fail(StatusCode::RESOURCE_EXHAUSTED, "parameters." + field + ": " + std::to_string(value) + ", over " + limit +
+                                             " = " + std::to_string(max));
+  };
+  if (p.steps() > static_cast<std::uint32_t>(limits.max_learning_steps)) over("steps", p.steps(), "max_learning_steps", limits.max_learning_steps);
+  for (const auto& [field, value] : {std::pair<const char*, std::uint32_t>{"preprocess_window", p.preprocess_window()},
+                                     {"first_window", p.first_window()},
+                                     {"second_window", p.second_window()},
+                                     {"min_motion_steps", p.min_motion_steps()}}) {
+    if (value > static_cast<std::uint32_t>(limits.max_learning_steps)) over(field, value, "max_learning_steps", limits.max_learning_steps);
+  }
+  if (p.k_min() > static_cast<std::uint32_t>(limits.max_learning_k)) over("k_min", p.k_min(), "max_learning_k", limits.max_learning_k);
+  if (p.k_max() > static_cast<std::uint32_t>(limits.max_learning_k)) over("k_max", p.k_max(), "max_learning_k", limits.max_learning_k);
+  if (p.em_max_iterations() > static_cast<std::uint32_t>(limits.max_em_iterations)) {
+    over("em_max_iterations", p.em_max_iterations(), "max_em_iterations", limits.max_em_iterations);
+  }
+  if (p.fixed_basis_count() > static_cast<std::uint32_t>(learning::kMaxDmpBasisCount)) {
+    over("fixed_basis_count", p.fixed_basis_count(), "the DMP basis limit", learning::kMaxDmpBasisCount);
+  }
+  if (p.dmp().max_basis_count() > static_cast<std::uint32_t>(learning::kMaxDmpBasisCount)) {
+    over("dmp.max_basis_count", p.dmp().max_basis_count(), "the DMP basis limit", learning::kMaxDmpBasisCount);
+  }
+  if (p.dmp().basis_count() > static_cast<std::uint32_t>(learning::kMaxDmpBasisCount)) {
+    over("dmp.basis_count", p.dmp().basis_count(), "the DMP basis limit", learning::kMaxDmpBasisCount);
+  }
+}
+
+// An imported skill's DMPs against the work their rollouts cost, before the skill is decoded: the phase's
+// duration (points = tau / dt) and the integration knots, knots_per_width / min(width / (alpha_x centre))
+// (learning/dmp.cc: a tiny width costs CPU as 1 / width).
+void CheckImportedDmps(const v1::Skill& skill, const Limits& limits) {
+  for (int i = 0; i < skill.primitives_size(); ++i) {
+    const v1::Dmp& d = skill.primitives(i).dmp();
+    const std::string f = "json.primitives[" + std::to_string(i) + "].dmp";
+    if (d.tau() > limits.max_dmp_tau_s) {
+      Fail(StatusCode::RESOURCE_EXHAUSTED, f + ".tau: " + std::to_string(d.tau()) + " s, over max_dmp_tau_s = " +
+                                               std::to_string(limits.max_dmp_tau_s) + " s");
+    }
+    const double alpha_x = d.parameters().alpha_x();
+    double finest = std::numeric_limits<double>::infinity();
+    for (int k = 0; k < d.widths_size() && k < d.centers_size(); ++k) {
+      if (d.widths(k) > 0.0 && d.centers(k) > 0.0 && alpha_x > 0.0) finest = std::min(finest, d.widths(k) / (alpha_x * d.centers(k)));
+    }
+    const double knots = d.parameters().knots_per_width() / finest;
+    if (knots > static_cast<double>(limits.max_dmp_knots)) {
+      Fail(StatusCode::RESOURCE_EXHAUSTED, f + ".widths: the narrowest basis (" + std::to_string(finest) +
+                                               " of the phase) needs about " + std::to_string(static_cast<long long>(knots)) +
+                                               " integration knots, over max_dmp_knots = " +
+                                               std::to_string(limits.max_dmp_knots));
+    }
+  }
+}
+
 // ---- UploadDemonstration: header, then sample chunks ---------------------------------------------------------
 
 class UploadReactor final : public grpc::ServerReadReactor<v1::UploadDemonstrationRequest> {
@@ -490,7 +622,7 @@ class UploadReactor final : public grpc::ServerReadReactor<v1::UploadDemonstrati
   UploadReactor(SkillServiceImpl* service, grpc::CallbackServerContext* ctx, v1::DemonstrationInfo* response)
       : service_(service), response_(response), log_(service->log(), "UploadDemonstration", ctx) {
     try {
-      log_.set_role(service->Authorize(ctx, "UploadDemonstration").role);
+      service->Authorize(ctx, "UploadDemonstration", log_.caller());
     } catch (const std::exception& e) {
       Finish(ToStatus(e));
       return;
@@ -617,7 +749,7 @@ class LearnTaskReactor final : public grpc::ServerReadReactor<v1::LearnTaskReque
   LearnTaskReactor(SkillServiceImpl* service, grpc::CallbackServerContext* ctx, v1::Task* response)
       : service_(service), ctx_(ctx), response_(response), log_(service->log(), "LearnTask", ctx) {
     try {
-      log_.set_role(service->Authorize(ctx, "LearnTask").role);
+      service->Authorize(ctx, "LearnTask", log_.caller());
     } catch (const std::exception& e) {
       Finish(ToStatus(e));
       return;
@@ -628,7 +760,7 @@ class LearnTaskReactor final : public grpc::ServerReadReactor<v1::LearnTaskReque
   void OnReadDone(bool ok) override {
     if (!ok) {
       // Decoding and learning take a second: off the RPC thread.
-      service_->learning_pool().Post([this] { Complete(); });
+      if (!service_->learning_pool().TryPost([this] { Complete(); })) Finish(QueueFull(service_->learning_pool()));
       return;
     }
     try {
@@ -716,6 +848,12 @@ class LearnTaskReactor final : public grpc::ServerReadReactor<v1::LearnTaskReque
           const std::string name = "keyframe " + std::to_string(i);
           const std::vector<std::uint8_t> bytes(files_[i].begin(), files_[i].end());
           RefuseOversizedImage(bytes, limits, name);
+          int w = 0, h = 0;
+          if (learning::PeekImageSize(bytes, &w, &h) && (w != calibration.width || h != calibration.height)) {
+            InvalidArgument(name + ": " + std::to_string(w) + "x" + std::to_string(h) +
+                            " (from its header), the calibration's size is " + std::to_string(calibration.width) + "x" +
+                            std::to_string(calibration.height));
+          }
           cv::Mat image = learning::DecodeImage(bytes, name, image_limits);
           if (image.cols != calibration.width || image.rows != calibration.height) {
             InvalidArgument(name + ": " + std::to_string(image.cols) + "x" + std::to_string(image.rows) +
@@ -727,6 +865,7 @@ class LearnTaskReactor final : public grpc::ServerReadReactor<v1::LearnTaskReque
         }
         task.set_source("keyframes");
       } else {
+        CheckVideoContainer(files_[0]);
         // OpenCV reads videos from files only: a private temporary file in the data directory.
         const std::filesystem::path path = std::filesystem::path(service_->config().data_dir) /
                                            ("upload-" + std::to_string(std::random_device{}()) + ".video");
@@ -737,7 +876,7 @@ class LearnTaskReactor final : public grpc::ServerReadReactor<v1::LearnTaskReque
         }
         files_[0].clear();
         const RemoveOnExit remove{path};
-        cv::VideoCapture capture(path.string());
+        cv::VideoCapture capture(path.string(), cv::CAP_FFMPEG);
         if (!capture.isOpened()) InvalidArgument("video: cannot be opened as a video (unknown format, truncated or corrupt)");
         learning::KeyframeParams kp;
         kp.change = params;
@@ -748,6 +887,10 @@ class LearnTaskReactor final : public grpc::ServerReadReactor<v1::LearnTaskReque
             InvalidArgument("video: frame " + std::to_string(extractor.frames()) + " is " + std::to_string(frame.cols) +
                             "x" + std::to_string(frame.rows) + ", the calibration's size is " +
                             std::to_string(calibration.width) + "x" + std::to_string(calibration.height));
+          }
+          if (extractor.frames() >= limits.max_video_frames) {
+            Fail(StatusCode::RESOURCE_EXHAUSTED, "video: more than max_video_frames = " +
+                                                     std::to_string(limits.max_video_frames) + " frames");
           }
           extractor.Add(frame);
           if (extractor.frames() % 32 == 0 && ctx_->IsCancelled()) Fail(StatusCode::CANCELLED, "cancelled");
@@ -797,7 +940,96 @@ learning::Trajectory ToTrajectory(const v1::Samples& s) {
   return tr;
 }
 
+// A unary method served as a bidirectional stream: gRPC reads the request message of a unary (or server-streaming)
+// method before the application sees the call, so a 60 MiB call without a token was received and parsed before it
+// was refused. Here the token is checked from the metadata first; only then is the message read (StartRead),
+// parsed and handed to the unary handler, which ends the call through End (t_unary_end). The client sees a unary
+// call: one request, one response or a status.
+template <typename Request, typename Response>
+class AuthorizedFirst final : public grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>, public UnaryEnd {
+ public:
+  using Handler = grpc::ServerUnaryReactor* (SkillServiceImpl::*)(grpc::CallbackServerContext*, const Request*,
+                                                                  Response*);
+  AuthorizedFirst(SkillServiceImpl* service, grpc::CallbackServerContext* ctx, const char* method, Handler handler)
+      : service_(service), ctx_(ctx), method_(method), handler_(handler) {
+    try {
+      service->Authorize(ctx, method, &caller_);
+    } catch (const std::exception& e) {
+      Refuse(ToStatus(e));  // nothing of the message was read
+      return;
+    }
+    StartRead(&wire_);
+  }
+
+  void OnReadDone(bool ok) override {
+    if (!ok) {
+      Refuse(grpc::Status(StatusCode::INVALID_ARGUMENT, "request: no message before the end of the stream"));
+      return;
+    }
+    if (!grpc::SerializationTraits<Request>::Deserialize(&wire_, &request_).ok()) {
+      Refuse(grpc::Status(StatusCode::INVALID_ARGUMENT, std::string("request: not a ") + Request::descriptor()->full_name()));
+      return;
+    }
+    t_unary_end = this;
+    try {
+      (service_->*handler_)(ctx_, &request_, &response_);
+    } catch (...) {
+      t_unary_end = nullptr;
+      throw;
+    }
+    t_unary_end = nullptr;
+  }
+
+  void End(const grpc::Status& status) override {
+    if (!status.ok()) {
+      Finish(status);
+      return;
+    }
+    bool own = false;
+    if (!grpc::SerializationTraits<Response>::Serialize(response_, &out_, &own).ok()) {
+      Finish(grpc::Status(StatusCode::INTERNAL, "cannot serialize the response"));
+      return;
+    }
+    StartWriteAndFinish(&out_, grpc::WriteOptions(), grpc::Status::OK);
+  }
+
+  void OnDone() override { delete this; }
+  void OnCancel() override {}
+
+ private:
+  void Refuse(const grpc::Status& status) {
+    CallLog log(service_->log(), method_, ctx_);
+    *log.caller() = caller_;
+    log.Done(status);
+    Finish(status);
+  }
+
+  SkillServiceImpl* service_;
+  Caller caller_;
+  grpc::CallbackServerContext* ctx_;
+  const char* method_;
+  Handler handler_;
+  grpc::ByteBuffer wire_;
+  Request request_;
+  Response response_;
+  grpc::ByteBuffer out_;
+};
+
 }  // namespace
+
+template <typename Request, typename Response>
+void SkillServiceImpl::ReadAfterAuthorizing(
+    int index, const char* method,
+    grpc::ServerUnaryReactor* (SkillServiceImpl::*handler)(grpc::CallbackServerContext*, const Request*, Response*)) {
+  const auto make = [this, method, handler](grpc::CallbackServerContext* ctx) {
+    return new AuthorizedFirst<Request, Response>(this, ctx, method, handler);
+  };
+  using Bidi = grpc::internal::CallbackBidiHandler<grpc::ByteBuffer, grpc::ByteBuffer>;
+  // Raw callback (ByteBuffer messages), then streamed: the method's type becomes BIDI_STREAMING, for which gRPC
+  // reads no message before the handler asks for it.
+  MarkMethodRawCallback(index, new Bidi(make));
+  MarkMethodStreamed(index, new Bidi(make));
+}
 
 std::string NewTokenSecret() {
   static const char kAlphabet[] = "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789";
@@ -812,12 +1044,39 @@ SkillServiceImpl::SkillServiceImpl(storage::SkillLibrary& library, const ServerC
     : library_(library),
       config_(config),
       log_(std::move(log)),
-      learning_pool_(config.learning_threads),
-      compute_pool_(2) {}
+      learning_pool_(config.learning_threads, static_cast<std::size_t>(config.limits.max_queued_jobs)),
+      compute_pool_(2, static_cast<std::size_t>(config.limits.max_queued_jobs)) {
+  // Every unary method: the token before the message (AuthorizedFirst). The indices are the methods' order in
+  // proto/skill/v1/service.proto.
+  ReadAfterAuthorizing(1, "ListDemonstrations", &SkillServiceImpl::ListDemonstrations);
+  ReadAfterAuthorizing(2, "GetDemonstration", &SkillServiceImpl::GetDemonstration);
+  ReadAfterAuthorizing(3, "DeleteDemonstration", &SkillServiceImpl::DeleteDemonstration);
+  ReadAfterAuthorizing(5, "GetSkill", &SkillServiceImpl::GetSkill);
+  ReadAfterAuthorizing(6, "ListSkills", &SkillServiceImpl::ListSkills);
+  ReadAfterAuthorizing(7, "ExportSkill", &SkillServiceImpl::ExportSkill);
+  ReadAfterAuthorizing(8, "ImportSkill", &SkillServiceImpl::ImportSkill);
+  ReadAfterAuthorizing(9, "DeleteSkill", &SkillServiceImpl::DeleteSkill);
+  ReadAfterAuthorizing(10, "PinSkill", &SkillServiceImpl::PinSkill);
+  ReadAfterAuthorizing(12, "GetTask", &SkillServiceImpl::GetTask);
+  ReadAfterAuthorizing(13, "ListTasks", &SkillServiceImpl::ListTasks);
+  ReadAfterAuthorizing(14, "ExportTask", &SkillServiceImpl::ExportTask);
+  ReadAfterAuthorizing(15, "ImportTask", &SkillServiceImpl::ImportTask);
+  ReadAfterAuthorizing(16, "DeleteTask", &SkillServiceImpl::DeleteTask);
+  ReadAfterAuthorizing(17, "PinTask", &SkillServiceImpl::PinTask);
+  ReadAfterAuthorizing(18, "PutCalibration", &SkillServiceImpl::PutCalibration);
+  ReadAfterAuthorizing(19, "GetCalibration", &SkillServiceImpl::GetCalibration);
+  ReadAfterAuthorizing(20, "GeneralizeGoals", &SkillServiceImpl::GeneralizeGoals);
+  ReadAfterAuthorizing(23, "ReportExecution", &SkillServiceImpl::ReportExecution);
+  ReadAfterAuthorizing(24, "ListExecutions", &SkillServiceImpl::ListExecutions);
+  ReadAfterAuthorizing(25, "CreateToken", &SkillServiceImpl::CreateToken);
+  ReadAfterAuthorizing(26, "ListTokens", &SkillServiceImpl::ListTokens);
+  ReadAfterAuthorizing(27, "RevokeToken", &SkillServiceImpl::RevokeToken);
+}
 
 SkillServiceImpl::~SkillServiceImpl() = default;
 
-Caller SkillServiceImpl::Authorize(const grpc::CallbackServerContext* ctx, const char* method) const {
+Caller SkillServiceImpl::Authorize(const grpc::CallbackServerContext* ctx, const char* method,
+                                   Caller* identified) const {
   const auto& metadata = ctx->client_metadata();
   const auto it = metadata.find("authorization");
   if (it == metadata.end()) {
@@ -840,6 +1099,7 @@ Caller SkillServiceImpl::Authorize(const grpc::CallbackServerContext* ctx, const
     known_tokens_.Put(key, generation, *token);
   }
   if (token->revoked) Fail(StatusCode::UNAUTHENTICATED, "unknown or revoked token");
+  if (identified != nullptr) *identified = token->caller;
   const std::string full = std::string("/skill.v1.SkillService/") + method;
   if (!RoleAllows(token->caller.role, full)) {
     Fail(StatusCode::PERMISSION_DENIED, std::string("role ") + RoleName(token->caller.role) + " may not call " + method);
@@ -976,6 +1236,7 @@ grpc::ServerWriteReactor<v1::LearnSkillEvent>* SkillServiceImpl::LearnSkill(grpc
   return Stream<v1::LearnSkillEvent>(
       this, learning_pool_, ctx, "LearnSkill", [this, request, ctx](const Caller&, QueueWriter<v1::LearnSkillEvent>* out) {
         CheckName(request.skill(), "skill", config_.limits.max_name_length);
+        if (request.has_parameters()) CheckLearningParameters(request.parameters(), config_.limits);
         const auto progress = [out](const char* stage, double fraction) {
           v1::LearnSkillEvent e;
           e.mutable_progress()->set_stage(stage);
@@ -1070,6 +1331,7 @@ grpc::ServerUnaryReactor* SkillServiceImpl::ImportSkill(grpc::CallbackServerCont
     codec::ParseJson(req->json(), &skill, "json");
     if (!req->rename().empty()) skill.set_name(req->rename());
     CheckName(skill.name(), "name", config_.limits.max_name_length);
+    CheckImportedDmps(skill, config_.limits);
     codec::DecodeSkill(skill);  // validates every field before it is stored
     skill.clear_created_at();  // stored now (storage stamps it), not when it was exported
     *resp = library_.skills().Add(std::move(skill));
@@ -1167,6 +1429,26 @@ grpc::ServerUnaryReactor* SkillServiceImpl::ImportTask(grpc::CallbackServerConte
     codec::ParseJson(req->json(), &task, "json");
     if (!req->rename().empty()) task.set_name(req->rename());
     CheckName(task.name(), "name", config_.limits.max_name_length);
+    const Limits& limits = config_.limits;
+    if (task.operations_size() > limits.max_plan_operations) {
+      Fail(StatusCode::RESOURCE_EXHAUSTED, "json.operations: " + std::to_string(task.operations_size()) +
+                                               ", over max_plan_operations = " + std::to_string(limits.max_plan_operations));
+    }
+    // Every observation PNG's declared size, before any is decoded (a small PNG can declare a huge image).
+    for (int i = 0; i < task.operations_size(); ++i) {
+      for (const auto& [name, o] : {std::pair<const char*, const v1::Observation*>{"pre_pick", &task.operations(i).pre_pick()},
+                                    {"peg_in_hole", &task.operations(i).peg_in_hole()}}) {
+        const std::vector<std::uint8_t> png(o->png().begin(), o->png().end());
+        int w = 0, h = 0;
+        const std::string f = "json.operations[" + std::to_string(i) + "]." + name + ".png";
+        if (!learning::PeekImageSize(png, &w, &h)) InvalidArgument(f + ": not a PNG or JPEG image");
+        if (w > limits.max_observation_px || h > limits.max_observation_px) {
+          Fail(StatusCode::RESOURCE_EXHAUSTED, f + ": declared size " + std::to_string(w) + "x" + std::to_string(h) +
+                                                   " over max_observation_px = " + std::to_string(limits.max_observation_px) +
+                                                   " (refused before decoding)");
+        }
+      }
+    }
     codec::DecodeTask(task);
     task.clear_created_at();
     *resp = library_.tasks().Add(std::move(task));
@@ -1218,6 +1500,11 @@ cv::Mat DecodeRequestImage(const std::string& bytes, const Limits& limits, const
   }
   const std::vector<std::uint8_t> data(bytes.begin(), bytes.end());
   RefuseOversizedImage(data, limits, "image");
+  int w = 0, h = 0;  // the calibration's size from the header, before decoding
+  if (learning::PeekImageSize(data, &w, &h) && (w != c.width || h != c.height)) {
+    InvalidArgument("image: " + std::to_string(w) + "x" + std::to_string(h) + " (from its header), the calibration's size is " +
+                    std::to_string(c.width) + "x" + std::to_string(c.height));
+  }
   cv::Mat image = learning::DecodeImage(data, "image", {limits.max_image_width, limits.max_image_height, limits.max_image_bytes});
   if (image.cols != c.width || image.rows != c.height) {
     InvalidArgument("image: " + std::to_string(image.cols) + "x" + std::to_string(image.rows) +
@@ -1253,8 +1540,8 @@ grpc::ServerWriteReactor<v1::TrajectoryChunk>* SkillServiceImpl::GenerateTraject
         const learning::Phase phase = PhaseFromProto(request.phase());
         if (!request.has_start()) InvalidArgument("start: missing");
         if (!request.has_goal()) InvalidArgument("goal: missing");
-        const Eigen::Vector3d start = FromVector3(request.start(), "start");
-        const Eigen::Vector3d goal = FromVector3(request.goal(), "goal");
+        const Eigen::Vector3d start = BoundedPoint(request.start(), "start", config_.limits);
+        const Eigen::Vector3d goal = BoundedPoint(request.goal(), "goal", config_.limits);
         if ((goal - start).norm() < 1e-6) {
           InvalidArgument("goal: equals start (" + std::to_string(goal.x()) + ", " + std::to_string(goal.y()) + ", " +
                           std::to_string(goal.z()) + "): a movement needs distinct start and goal");
@@ -1265,6 +1552,7 @@ grpc::ServerWriteReactor<v1::TrajectoryChunk>* SkillServiceImpl::GenerateTraject
         const auto skill = Skill(request.skill(), request.skill_version(), nullptr);
         const double dt = request.dt() > 0.0 ? request.dt()
                                              : skill->primitive(phase).duration_s / 99.0;
+        CheckPoints(skill->primitive(phase).dmp.tau / dt + 1.0, "trajectory", config_.limits);
         const learning::Trajectory tr = learning::GeneratePhase(*skill, phase, start, goal, dt);
         std::vector<v1::TrajectoryChunk> chunks;
         StreamPoints(tr, Eigen::VectorXd(), kPointsPerChunk,
@@ -1300,15 +1588,21 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
   std::vector<learning::OperationYaw> yaws;
   std::vector<std::uint32_t> operation_numbers;  // the task's number of each planned operation
   v1::GeneralizedGoals found_goals;              // from the image
+  const Limits& limits = service.config().limits;
   if (request.has_explicit_goals()) {
     const auto& ops = request.explicit_goals().operations();
     if (ops.empty()) InvalidArgument("explicit_goals.operations: empty");
+    if (ops.size() > limits.max_plan_operations) {
+      Fail(StatusCode::RESOURCE_EXHAUSTED, "explicit_goals.operations: " + std::to_string(ops.size()) +
+                                               ", over max_plan_operations = " +
+                                               std::to_string(limits.max_plan_operations));
+    }
     for (int i = 0; i < ops.size(); ++i) {
       const std::string f = "explicit_goals.operations[" + std::to_string(i) + "]";
       if (!ops[i].has_pick()) InvalidArgument(f + ".pick: missing");
       if (!ops[i].has_place()) InvalidArgument(f + ".place: missing");
-      const Eigen::Vector3d pick = FromVector3(ops[i].pick(), f + ".pick");
-      const Eigen::Vector3d place = FromVector3(ops[i].place(), f + ".place");
+      const Eigen::Vector3d pick = BoundedPoint(ops[i].pick(), f + ".pick", limits);
+      const Eigen::Vector3d place = BoundedPoint(ops[i].place(), f + ".place", limits);
       points.operations.emplace_back(pick, place);
       const double pick_yaw = ops[i].pick_yaw_rad(), turn = ops[i].gripper_rotation_rad();
       if (!std::isfinite(pick_yaw)) InvalidArgument(f + ".pick_yaw_rad: " + std::to_string(pick_yaw) + " is not finite");
@@ -1348,6 +1642,14 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
       InvalidArgument("operation " + std::to_string(i + 1) + ": pick == place");
     }
   }
+  // The plan's size before it is made: per operation each phase lasts its DMP's tau, plus four vertical moves with
+  // an approach clearance.
+  double seconds_per_operation = 0.0;
+  for (learning::Phase phase : {learning::Phase::kApproachPick, learning::Phase::kArrivePlace, learning::Phase::kWithdraw}) {
+    seconds_per_operation += skill->primitive(phase).dmp.tau + request.dt();
+  }
+  if (points.approach_clearance_m > 0.0) seconds_per_operation += 4.0 * (points.vertical_move_s + request.dt());
+  CheckPoints(static_cast<double>(points.operations.size()) * seconds_per_operation / request.dt(), "plan", limits);
   const learning::TaskTrajectory plan = learning::GenerateTask(*skill, points, *service.Rollouts(skill, request.dt()));
   const Eigen::VectorXd yaw = learning::ToolYawProfile(plan, yaws);
   const Eigen::Index n = plan.trajectory.size();
@@ -1421,6 +1723,16 @@ grpc::ServerWriteReactor<grpc::ByteBuffer>* SkillServiceImpl::PlanTask(grpc::Cal
     google::protobuf::Arena& arena;
     ~ResetOnExit() { arena.Reset(); }  // also after a large request (an image): its blocks are freed at once
   } reset{arena};
+  // The token before the message is parsed (it was parsed first: up to max_message_mb of work for anyone).
+  Caller caller;
+  try {
+    Authorize(ctx, "PlanTask", &caller);
+  } catch (const std::exception& e) {
+    auto* stream = new PresetStream<grpc::ByteBuffer>(this, ctx, "PlanTask");
+    *stream->caller() = caller;
+    stream->Fail(ToStatus(e));
+    return stream;
+  }
   v1::PlanTaskRequest& request = *google::protobuf::Arena::CreateMessage<v1::PlanTaskRequest>(&arena);
   grpc::ByteBuffer wire(*req);  // Deserialize consumes its buffer; this copy shares the slices
   const bool parsed = grpc::SerializationTraits<v1::PlanTaskRequest>::Deserialize(&wire, &request).ok();
@@ -1428,8 +1740,8 @@ grpc::ServerWriteReactor<grpc::ByteBuffer>* SkillServiceImpl::PlanTask(grpc::Cal
   // thread switches of the pool's hand-off (bench_server_load: a higher plan rate on 2 cores).
   if (!parsed || (request.has_explicit_goals() && !request.store() && request.dt() >= kInlinePlanMinDt)) {
     auto* stream = new PresetStream<grpc::ByteBuffer>(this, ctx, "PlanTask");
+    *stream->caller() = caller;
     try {
-      stream->set_role(Authorize(ctx, "PlanTask").role);
       if (!parsed) InvalidArgument("request: not a skill.v1.PlanTaskRequest (" + std::to_string(req->Length()) + " bytes)");
       stream->Start(MakePlan(*this, request, &arena));
     } catch (const std::exception& e) {
@@ -1478,9 +1790,15 @@ grpc::ServerUnaryReactor* SkillServiceImpl::CreateToken(grpc::CallbackServerCont
     if (req->role() != v1::ROLE_DEMONSTRATOR && req->role() != v1::ROLE_CELL && req->role() != v1::ROLE_OPERATOR) {
       InvalidArgument("role: " + std::to_string(static_cast<int>(req->role())) + " is not demonstrator, cell or operator");
     }
+    if (req->label().size() > 256) InvalidArgument("label: " + std::to_string(req->label().size()) + " bytes, the limit is 256");
+    for (unsigned char c : req->label()) {
+      // Control characters (terminal escapes) would reach every operator's terminal that lists tokens.
+      if (c < 0x20 || c == 0x7f) InvalidArgument("label: '" + EscapeForLog(req->label()) + "' has a control character");
+    }
     const std::string secret = NewTokenSecret();
     v1::TokenInfo info;
-    info.set_id(std::string(RoleName(req->role())) + "-" + secret.substr(0, 8));
+    // The public id is drawn on its own: no part of it is a part of the secret.
+    info.set_id(std::string(RoleName(req->role())) + "-" + NewTokenSecret().substr(0, 8));
     info.set_role(req->role());
     info.set_label(req->label());
     *resp->mutable_info() = library_.tokens().Add(secret, info);
@@ -1497,7 +1815,17 @@ grpc::ServerUnaryReactor* SkillServiceImpl::ListTokens(grpc::CallbackServerConte
 
 grpc::ServerUnaryReactor* SkillServiceImpl::RevokeToken(grpc::CallbackServerContext* ctx,
                                                         const v1::RevokeTokenRequest* req, v1::TokenInfo* resp) {
-  return Unary(this, ctx, "RevokeToken", [&](const Caller&) {
+  return Unary(this, ctx, "RevokeToken", [&](const Caller& caller) {
+    const v1::TokenInfo target = library_.tokens().Get(req->id());
+    if (target.role() == v1::ROLE_OPERATOR && !target.revoked()) {
+      int operators = 0;
+      for (const v1::TokenInfo& t : library_.tokens().List()) operators += t.role() == v1::ROLE_OPERATOR && !t.revoked();
+      if (operators <= 1) {
+        Fail(StatusCode::FAILED_PRECONDITION, "id: '" + req->id() + "' is the last operator token" +
+                                                  (caller.token_id == req->id() ? " (the caller's own)" : "") +
+                                                  "; create another operator token first");
+      }
+    }
     library_.tokens().Revoke(req->id());
     *resp = library_.tokens().Get(req->id());
   });

@@ -10,6 +10,7 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <string_view>
 
 #include <spdlog/logger.h>
 
@@ -117,7 +118,9 @@ class SkillServiceImpl final : public SkillServiceBase {
   /// Authenticates the call's bearer token and checks the role may call `method` (the short name, e.g.
   /// "PlanTask"). Known tokens are cached (GenerationCache): a token created or revoked counts from the next
   /// call on. Throws ServiceError UNAUTHENTICATED or PERMISSION_DENIED, or what the token store throws.
-  Caller Authorize(const grpc::CallbackServerContext* ctx, const char* method) const;
+  /// `identified` (optional) gets the caller as soon as the token is known, before the role is checked (the log
+  /// line of a PERMISSION_DENIED call names the token and its role).
+  Caller Authorize(const grpc::CallbackServerContext* ctx, const char* method, Caller* identified = nullptr) const;
 
   // Shared by the reactors (service.cc).
   storage::SkillLibrary& library() { return library_; }
@@ -142,6 +145,13 @@ class SkillServiceImpl final : public SkillServiceBase {
                                                         ServedVersion* served);
 
  private:
+  /// Serves the unary method at `index` (its order in service.proto) as a stream whose message is read only once
+  /// the call's token was checked, then handed to `handler`.
+  template <typename Request, typename Response>
+  void ReadAfterAuthorizing(int index, const char* method,
+                            grpc::ServerUnaryReactor* (SkillServiceImpl::*handler)(grpc::CallbackServerContext*,
+                                                                                   const Request*, Response*));
+
   storage::SkillLibrary& library_;
   ServerConfig config_;
   std::shared_ptr<spdlog::logger> log_;

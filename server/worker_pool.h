@@ -13,7 +13,8 @@ namespace skill::server {
 
 class WorkerPool {
  public:
-  explicit WorkerPool(int threads) {
+  /// `max_queued`: jobs that may wait (TryPost refuses more); 0 is unbounded.
+  explicit WorkerPool(int threads, std::size_t max_queued = 0) : max_queued_(max_queued) {
     for (int i = 0; i < threads; ++i) threads_.emplace_back([this] { Run(); });
   }
   ~WorkerPool() {
@@ -27,7 +28,20 @@ class WorkerPool {
   WorkerPool(const WorkerPool&) = delete;
   WorkerPool& operator=(const WorkerPool&) = delete;
 
-  /// Queues `job`; jobs still queued at destruction run before the threads stop.
+  /// Queues `job` unless max_queued jobs already wait (then false: the caller refuses the call); jobs still queued at
+  /// destruction run before the threads stop.
+  bool TryPost(std::function<void()> job) {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (max_queued_ != 0 && jobs_.size() >= max_queued_) return false;
+      jobs_.push_back(std::move(job));
+    }
+    wake_.notify_one();
+    return true;
+  }
+  std::size_t max_queued() const { return max_queued_; }
+
+  /// Queues `job` whatever the queue's depth.
   void Post(std::function<void()> job) {
     {
       std::lock_guard<std::mutex> lock(mutex_);
@@ -51,6 +65,7 @@ class WorkerPool {
     }
   }
 
+  const std::size_t max_queued_;
   std::mutex mutex_;
   std::condition_variable wake_;
   std::deque<std::function<void()>> jobs_;

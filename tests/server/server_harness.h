@@ -78,6 +78,25 @@ class ServerProcess {
   /// SIGKILL and wait: a crash.
   void Kill() { Signal(SIGKILL); }
 
+  /// Waits up to `timeout` for the process to exit by itself; its exit status (128 + signal if killed), or -1 if it
+  /// still runs.
+  int WaitExit(std::chrono::milliseconds timeout) {
+    if (pid_ <= 0) return exit_status_;
+    const auto deadline = std::chrono::steady_clock::now() + timeout;
+    int status = 0;
+    while (std::chrono::steady_clock::now() < deadline) {
+      if (waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        channel_.reset();
+        exit_status_ = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+        return exit_status_;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return -1;
+  }
+  pid_t pid() const { return pid_; }
+
   bool Healthy() const {
     auto stub = grpc::health::v1::Health::NewStub(channel_);
     grpc::ClientContext ctx;
@@ -117,6 +136,7 @@ class ServerProcess {
   std::string extra_args_;
   std::shared_ptr<grpc::ChannelCredentials> credentials_;
   pid_t pid_ = -1;
+  int exit_status_ = -1;
   std::string address_;
   std::string operator_token_;
   std::shared_ptr<grpc::Channel> channel_;

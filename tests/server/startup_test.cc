@@ -43,8 +43,7 @@ class StartupTest : public ::testing::Test {
 
 TEST_F(StartupTest, CreatesTheFirstOperatorTokenReadableByItsOwnerOnly) {
   // Verifies that an empty data directory gets DIR/operator.token with mode 0600, that the token works, that a
-  // restart keeps it (and writes no second one), and that the log says where it is (and that gRPC's executor
-  // runs inline).
+  // restart keeps it (and writes no second one), and that the log says where it is.
   {
     ServerProcess server(dir_ / "data");
     struct stat st {};
@@ -58,8 +57,6 @@ TEST_F(StartupTest, CreatesTheFirstOperatorTokenReadableByItsOwnerOnly) {
   std::ifstream log(dir_ / "data" / "server.log");
   const std::string text((std::istreambuf_iterator<char>(log)), {});
   EXPECT_NE(text.find("operator.token"), std::string::npos) << text;
-  // gRPC's default executor runs inline (server/main.cc): Debian's gRPC has the function that makes it so.
-  EXPECT_NE(text.find("grpc_executor=inline"), std::string::npos) << text;
   const std::string token = [&] {
     std::ifstream f(dir_ / "data" / "operator.token");
     std::string t;

@@ -1,0 +1,234 @@
+// Files, logs and tokens of the real skill-server process as a factory's security review sees them: modes of the
+// data directory and its files, leftovers of a crash removed, a zero-length library refused, the operator token
+// never overwritten; log lines that a client's strings cannot forge, that name the token; token ids independent of
+// the secret, labels without control characters, the last operator token kept.
+#include <sys/stat.h>
+
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "tests/server/requests.h"
+#include "tests/server/server_harness.h"
+
+namespace skill {
+namespace {
+
+using grpc::StatusCode;
+using testing::Authorized;
+using testing::ServerProcess;
+
+unsigned Mode(const std::filesystem::path& p) {
+  struct stat st {};
+  if (::stat(p.c_str(), &st) != 0) return 0;
+  return st.st_mode & 0777;
+}
+
+std::string ReadFile(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+// The server's log once its buffered lines are flushed (it flushes every second; a stop flushes all).
+std::string LogAfterStop(ServerProcess& server) {
+  server.Stop();
+  return ReadFile(server.data_dir() / "server.log");
+}
+
+// Verifies the modes: data directory 0750 (was 0755), the library and its WAL 0600 (were 0644), operator.token 0600;
+// and that a backup copy and an uploaded video left by a crash are removed at start.
+TEST(HardeningTest, DataDirectoryAndFilesAreTheServersAlone) {
+  const std::filesystem::path dir = testing::TempDir("hardening_files");
+  const std::filesystem::path data = dir / "data";
+  std::filesystem::create_directories(data);
+  std::filesystem::permissions(data, std::filesystem::perms(0755), std::filesystem::perm_options::replace);
+  std::ofstream(data / "backup-12345.sqlite3") << "a backup copy a crash left behind";
+  std::ofstream(data / "upload-678.video") << "an upload a crash left behind";
+  {
+    ServerProcess server(data);
+    // A write, so that the WAL exists.
+    ASSERT_FALSE(testing::CreateToken(*server.Stub(), server.operator_token(), v1::ROLE_CELL).empty());
+    EXPECT_EQ(Mode(data), 0750u);
+    EXPECT_EQ(Mode(data / "skill_library.sqlite3"), 0600u);
+    EXPECT_EQ(Mode(data / "skill_library.sqlite3-wal"), 0600u);
+    EXPECT_EQ(Mode(data / "operator.token"), 0600u);
+    EXPECT_FALSE(std::filesystem::exists(data / "backup-12345.sqlite3"));
+    EXPECT_FALSE(std::filesystem::exists(data / "upload-678.video"));
+    const std::string log = LogAfterStop(server);
+    EXPECT_NE(log.find("removed backup-12345.sqlite3 left by an earlier run"), std::string::npos) << log;
+  }
+  std::filesystem::remove_all(dir);
+}
+
+// Verifies a zero-length library file is refused (it was silently re-initialised and the operator token
+// replaced), and that an existing operator.token is never overwritten.
+TEST(HardeningTest, ZeroLengthLibraryIsRefusedAndTheTokenFileKept) {
+  const std::filesystem::path dir = testing::TempDir("hardening_empty");
+  const std::filesystem::path data = dir / "data";
+  std::filesystem::create_directories(data);
+  std::ofstream(data / "skill_library.sqlite3").close();
+  std::ofstream(data / "operator.token") << "the operator's old secret\n";
+  EXPECT_THROW(ServerProcess server(data), std::runtime_error);
+  EXPECT_EQ(std::filesystem::file_size(data / "skill_library.sqlite3"), 0u);
+  EXPECT_EQ(ReadFile(data / "operator.token"), "the operator's old secret\n");
+  EXPECT_NE(ReadFile(data / "server.log").find("the library file is empty (0 bytes)"), std::string::npos)
+      << ReadFile(data / "server.log");
+  // A new library over a token file that exists: refused too (O_EXCL), the old file unchanged.
+  std::filesystem::remove(data / "skill_library.sqlite3");
+  EXPECT_THROW(ServerProcess server(data), std::runtime_error);
+  EXPECT_EQ(ReadFile(data / "operator.token"), "the operator's old secret\n");
+  std::filesystem::remove_all(dir);
+}
+
+// Verifies a client's strings cannot forge a log line (units with a newline and a fake CreateToken line were
+// written raw), that every call's line names the token, and that PERMISSION_DENIED names the role.
+TEST(HardeningTest, LogLinesCannotBeForgedAndNameTheToken) {
+  const std::filesystem::path dir = testing::TempDir("hardening_log");
+  ServerProcess server(dir / "data");
+  auto stub = server.Stub();
+  std::string cell_id;
+  const std::string cell = testing::CreateToken(*stub, server.operator_token(), v1::ROLE_CELL, &cell_id);
+  ASSERT_FALSE(cell.empty());
+  const std::string forged =
+      "m\"\n[2026-12-18 04:00:00.000] [skill-server] [info] call method=CreateToken peer=ipv4:127.0.0.1:1 "
+      "role=operator status=OK latency_ms=0.1\x1b[2K";
+  std::vector<v1::UploadDemonstrationRequest> messages{testing::UploadHeader("forge", 0)};
+  messages[0].mutable_header()->set_units(forged);
+  EXPECT_EQ(testing::Upload(*stub, server.operator_token(), messages).error_code(), StatusCode::INVALID_ARGUMENT);
+  {
+    v1::DeleteSkillRequest req;
+    req.set_skill("peg");
+    v1::DeleteResponse resp;
+    auto ctx = Authorized(cell);
+    EXPECT_EQ(stub->DeleteSkill(ctx.get(), req, &resp).error_code(), StatusCode::PERMISSION_DENIED);
+  }
+  const std::string log = LogAfterStop(server);
+  std::istringstream lines(log);
+  int create_token_lines = 0;
+  bool denied_named = false;
+  for (std::string line; std::getline(lines, line);) {
+    EXPECT_EQ(line.find('\x1b'), std::string::npos) << "a raw escape in: " << line;
+    // A line of the logger's own: its time stamp, name and level, then the call.
+    static const std::regex kCallLine(R"(^\[[0-9: .-]+\] \[skill-server\] \[[a-z]+\] call method=CreateToken )");
+    if (std::regex_search(line, kCallLine)) ++create_token_lines;
+    if (line.find("method=DeleteSkill") != std::string::npos) {
+      denied_named = line.find("role=cell token=" + cell_id + " status=PERMISSION_DENIED") != std::string::npos;
+    }
+    if (line.find("call method=") != std::string::npos) {
+      EXPECT_NE(line.find(" token="), std::string::npos) << line;
+      EXPECT_EQ(line.rfind("[20", 0), 0u) << "every line starts with the logger's own time stamp: " << line;
+    }
+  }
+  EXPECT_EQ(create_token_lines, 1) << "only the real CreateToken call is logged as one:\n" << log;
+  EXPECT_TRUE(denied_named) << log;
+  EXPECT_NE(log.find("method=UploadDemonstration"), std::string::npos);
+  EXPECT_NE(log.find("\\x0a[2026-12-18"), std::string::npos) << "the newline is escaped, the text kept:\n" << log;
+  std::filesystem::remove_all(dir);
+}
+
+// Verifies tokens: the public id is not a part of the secret (it was its first 8 characters), a label with a
+// terminal escape is refused, and the last operator token cannot be revoked (by itself or another).
+TEST(HardeningTest, TokenIdsLabelsAndTheLastOperator) {
+  const std::filesystem::path dir = testing::TempDir("hardening_tokens");
+  ServerProcess server(dir / "data");
+  auto stub = server.Stub();
+  const std::string op = server.operator_token();
+  for (int i = 0; i < 5; ++i) {
+    std::string id;
+    const std::string secret = testing::CreateToken(*stub, op, v1::ROLE_DEMONSTRATOR, &id);
+    ASSERT_FALSE(secret.empty());
+    const std::string public_part = id.substr(id.find('-') + 1);
+    EXPECT_EQ(secret.find(public_part), std::string::npos) << id << " is a part of its secret";
+  }
+  {
+    v1::CreateTokenRequest req;
+    req.set_role(v1::ROLE_CELL);
+    req.set_label("bench\x1b]0;owned\x07");
+    v1::CreateTokenResponse resp;
+    auto ctx = Authorized(op);
+    const grpc::Status s = stub->CreateToken(ctx.get(), req, &resp);
+    EXPECT_EQ(s.error_code(), StatusCode::INVALID_ARGUMENT);
+    EXPECT_NE(s.error_message().find("label: 'bench\\x1b]0;owned\\x07' has a control character"), std::string::npos)
+        << s.error_message();
+  }
+  const auto revoke = [&](const std::string& token, const std::string& id) {
+    v1::RevokeTokenRequest req;
+    req.set_id(id);
+    v1::TokenInfo resp;
+    auto ctx = Authorized(token);
+    return stub->RevokeToken(ctx.get(), req, &resp);
+  };
+  const grpc::Status self = revoke(op, "operator-bootstrap");
+  EXPECT_EQ(self.error_code(), StatusCode::FAILED_PRECONDITION);
+  EXPECT_NE(self.error_message().find("is the last operator token (the caller's own)"), std::string::npos)
+      << self.error_message();
+  std::string second_id;
+  const std::string second = testing::CreateToken(*stub, op, v1::ROLE_OPERATOR, &second_id);
+  ASSERT_FALSE(second.empty());
+  EXPECT_TRUE(revoke(second, "operator-bootstrap").ok()) << "with two operators one may go";
+  EXPECT_EQ(revoke(second, second_id).error_code(), StatusCode::FAILED_PRECONDITION);
+  std::filesystem::remove_all(dir);
+}
+
+// The server's peak resident memory, KiB (VmHWM).
+long PeakRssKiB(pid_t pid) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/status");
+  for (std::string line; std::getline(in, line);) {
+    if (line.rfind("VmHWM:", 0) == 0) return std::stol(line.substr(6));
+  }
+  return -1;
+}
+
+// Verifies the token is checked before the message is read: six unauthenticated 60 MiB calls (ImportSkill,
+// PutCalibration, GeneralizeGoals, with no token or a wrong one) are refused UNAUTHENTICATED and the server's peak
+// memory grows by far less than the six messages (it grew by 203-281 MiB when gRPC received and parsed them first).
+TEST(HardeningTest, UnauthenticatedLargeCallsAreRefusedBeforeTheirMessageIsRead) {
+  const std::filesystem::path dir = testing::TempDir("hardening_auth");
+  ServerProcess server(dir / "data");
+  auto stub = server.Stub();
+  const long before = PeakRssKiB(server.pid());
+  const std::string big(60u << 20, 'x');
+  double slowest = 0.0;
+  for (int i = 0; i < 6; ++i) {
+    grpc::ClientContext ctx;
+    if (i % 2 == 1) ctx.AddMetadata("authorization", "Bearer not-a-token");
+    ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+    const auto start = std::chrono::steady_clock::now();
+    grpc::Status s;
+    if (i / 2 == 0) {
+      v1::ImportSkillRequest req;
+      req.set_json(big);
+      v1::Skill resp;
+      s = stub->ImportSkill(&ctx, req, &resp);
+    } else if (i / 2 == 1) {
+      v1::PutCalibrationRequest req;
+      req.mutable_calibration()->set_name(big);
+      v1::Calibration resp;
+      s = stub->PutCalibration(&ctx, req, &resp);
+    } else {
+      v1::GeneralizeGoalsRequest req;
+      req.set_image(big);
+      v1::GeneralizedGoals resp;
+      s = stub->GeneralizeGoals(&ctx, req, &resp);
+    }
+    slowest = std::max(slowest, std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+    EXPECT_EQ(s.error_code(), StatusCode::UNAUTHENTICATED) << i << ": " << s.error_message();
+  }
+  const long after = PeakRssKiB(server.pid());
+  std::printf("six unauthenticated 60 MiB calls: peak RSS %ld -> %ld KiB (+%ld KiB), slowest refusal %.3f s\n", before,
+              after, after - before, slowest);
+  // Before: +203 MiB (six messages received and parsed). Now 14-63 MiB over runs: the transport buffers what the
+  // client had in flight when the refusal came, never all six.
+  EXPECT_LT(after - before, 96 * 1024) << "the 60 MiB messages were received or parsed";
+  EXPECT_TRUE(server.Healthy());
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace skill

@@ -1,0 +1,372 @@
+// The limits table (README, "Limits") against the real skill-server process: every limit of a request is enforced
+// before the work it bounds and answered RESOURCE_EXHAUSTED or INVALID_ARGUMENT naming the limit and its value; every
+// limit's range is checked at start. One server with low limits from a --config file for the request limits.
+#include <sys/wait.h>
+
+#include <atomic>
+#include <cmath>
+#include <cstdint>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
+
+#include "proto/codec/skill_codec.h"
+#include "proto/codec/task_codec.h"
+#include "sim/cell.h"
+#include "sim/demonstrator.h"
+#include "sim/top_camera.h"
+#include "tests/server/requests.h"
+#include "tests/server/server_harness.h"
+
+namespace skill {
+namespace {
+
+using grpc::StatusCode;
+using testing::Authorized;
+using testing::ServerProcess;
+
+// The limits of the server under test (well below the defaults, so that a test reaches them cheaply).
+constexpr int kMaxOperations = 4;
+constexpr int kMaxPoints = 10000;
+constexpr int kMaxCoordinate = 2;
+constexpr int kMaxSteps = 200;
+constexpr int kMaxK = 12;
+constexpr int kMaxEm = 500;
+constexpr int kMaxTau = 30;
+constexpr int kMaxKnots = 5000;
+constexpr int kMaxObservation = 512;
+constexpr int kMaxVideoFrames = 10;
+
+v1::Vector3 Vec(double x, double y, double z) {
+  v1::Vector3 v;
+  v.set_x(x);
+  v.set_y(y);
+  v.set_z(z);
+  return v;
+}
+
+std::uint32_t Crc32(const std::string& bytes) {
+  std::uint32_t crc = 0xffffffffu;
+  for (unsigned char c : bytes) {
+    crc ^= c;
+    for (int k = 0; k < 8; ++k) crc = (crc >> 1) ^ (0xedb88320u & (0u - (crc & 1u)));
+  }
+  return ~crc;
+}
+
+void BigEndian(std::uint32_t v, std::string* out) {
+  for (int shift = 24; shift >= 0; shift -= 8) out->push_back(static_cast<char>((v >> shift) & 0xff));
+}
+
+// A small PNG that declares `w` x `h` (an IHDR, one tiny IDAT, IEND): decoding it would allocate the declared size.
+std::string PngDeclaring(std::uint32_t w, std::uint32_t h) {
+  std::string png("\x89PNG\r\n\x1a\n", 8);
+  const auto chunk = [&png](const std::string& type, const std::string& data) {
+    BigEndian(static_cast<std::uint32_t>(data.size()), &png);
+    png += type + data;
+    BigEndian(Crc32(type + data), &png);
+  };
+  std::string ihdr;
+  BigEndian(w, &ihdr);
+  BigEndian(h, &ihdr);
+  ihdr += std::string("\x08\x02\x00\x00\x00", 5);
+  chunk("IHDR", ihdr);
+  chunk("IDAT", std::string("\x78\x9c\x03\x00\x00\x00\x00\x01", 8));
+  chunk("IEND", "");
+  return png;
+}
+
+// Runs skill-server with `config_text` as its --config and returns its exit status and stderr (it must refuse to
+// start, so it does not wait for a signal).
+std::pair<int, std::string> StartWithConfig(const std::filesystem::path& dir, const std::string& config_text) {
+  const std::filesystem::path config = dir / "config.yaml";
+  std::ofstream(config) << config_text;
+  const std::filesystem::path err = dir / "stderr.txt";
+  const std::string cmd = "timeout 20 " + std::string(SKILL_BINARY_DIR) + "/server/skill-server --config " +
+                          config.string() + " --data-dir " + (dir / "data").string() +
+                          " --listen 127.0.0.1:0 >/dev/null 2>" + err.string();
+  const int rc = std::system(cmd.c_str());
+  std::ifstream in(err);
+  return {WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, std::string(std::istreambuf_iterator<char>(in), {})};
+}
+
+// Verifies that a configuration value out of its range is refused at start, naming the key and the range: the
+// issue's max_message_mb 2048 (became gRPC's 4 MiB default) and 4096 (refused every call), a negative
+// max_image_mb, and one value past each end of every other limit's range.
+TEST(LimitsConfigTest, EveryLimitsRangeIsCheckedAtStart) {
+  const std::filesystem::path dir = testing::TempDir("limits_config");
+  for (const char* const bad_text : {"max_message_mb: 2048", "max_message_mb: 4096", "max_image_mb: -1",
+                                 "max_plan_operations: 0", "max_points_per_request: 1e300", "max_coordinate_m: 0.5",
+                                 "max_learning_steps: 4000000000"}) {
+    const std::string bad = bad_text;
+    const auto [rc, err] = StartWithConfig(dir, "limits:\n  " + bad + "\n");
+    const std::string key = bad.substr(0, bad.find(':'));
+    EXPECT_EQ(rc, 2) << bad << ": " << err;
+    EXPECT_NE(err.find("limits." + key), std::string::npos) << bad << ": " << err;
+    EXPECT_NE(err.find("is not an integer in ["), std::string::npos) << bad << ": " << err;
+    EXPECT_FALSE(std::filesystem::exists(dir / "data" / "skill_library.sqlite3")) << bad;
+  }
+  std::filesystem::remove_all(dir);
+}
+
+class LimitsTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new std::filesystem::path(testing::TempDir("limits"));
+    const std::filesystem::path config = *dir_ / "limits.yaml";
+    std::ofstream(config) << "limits:\n"
+                          << "  max_plan_operations: " << kMaxOperations << "\n"
+                          << "  max_points_per_request: " << kMaxPoints << "\n"
+                          << "  max_coordinate_m: " << kMaxCoordinate << "\n"
+                          << "  max_learning_steps: " << kMaxSteps << "\n"
+                          << "  max_learning_k: " << kMaxK << "\n"
+                          << "  max_em_iterations: " << kMaxEm << "\n"
+                          << "  max_dmp_tau_s: " << kMaxTau << "\n"
+                          << "  max_dmp_knots: " << kMaxKnots << "\n"
+                          << "  max_observation_px: " << kMaxObservation << "\n"
+                          << "  max_video_frames: " << kMaxVideoFrames << "\n"
+                          << "  max_concurrent_streams: 7\n";
+    server_ = new ServerProcess(*dir_ / "data", "--config " + config.string());
+    stub_ = server_->Stub().release();
+    op_ = new std::string(server_->operator_token());
+    cell_ = new std::string(testing::CreateToken(*stub_, *op_, v1::ROLE_CELL));
+
+    for (const auto& d : sim::SimulateDemonstrations(6, 5)) {
+      ASSERT_TRUE(testing::Upload(*stub_, *op_, testing::UploadMessages("peg", testing::ToSamples(d.trajectory))).ok());
+    }
+    skill_ = new v1::Skill;
+    ASSERT_TRUE(testing::LearnSkill(*stub_, *op_, "peg", skill_).ok());
+    const learning::CameraCalibration calibration = testing::TestCalibration();
+    {
+      v1::PutCalibrationRequest req;
+      *req.mutable_calibration() = codec::EncodeCalibration(calibration, "default");
+      v1::Calibration resp;
+      auto ctx = Authorized(*op_);
+      ASSERT_TRUE(stub_->PutCalibration(ctx.get(), req, &resp).ok());
+    }
+    sim::TopCamera camera(calibration);
+    const sim::Demonstration demonstration(camera, sim::DemonstrationScene(1));
+    std::vector<std::string> keyframes;
+    for (int k = 0; k < demonstration.keyframe_count(); ++k) keyframes.push_back(testing::Png(demonstration.Keyframe(k)));
+    std::vector<v1::LearnTaskRequest> messages{testing::TaskHeader(
+        "pegs", v1::LearnTaskHeader::SOURCE_KEYFRAMES, static_cast<std::uint32_t>(keyframes.size()))};
+    testing::AppendFiles(keyframes, &messages);
+    task_ = new v1::Task;
+    ASSERT_TRUE(testing::LearnTask(*stub_, *op_, messages, task_).ok());
+
+    const std::filesystem::path path = *dir_ / "demo.avi";
+    {
+      cv::VideoWriter writer(path.string(), cv::CAP_OPENCV_MJPEG, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 10.0,
+                             cv::Size(calibration.width, calibration.height));
+      ASSERT_TRUE(writer.isOpened());
+      for (int k = 0; k < demonstration.keyframe_count(); ++k) {
+        for (int repeat = 0; repeat < 3; ++repeat) writer.write(demonstration.Keyframe(k));
+      }
+    }
+    std::ifstream in(path, std::ios::binary);
+    video_ = new std::string(std::istreambuf_iterator<char>(in), {});
+  }
+  static void TearDownTestSuite() {
+    delete stub_;
+    delete server_;
+    std::filesystem::remove_all(*dir_);
+    delete dir_;
+  }
+  void TearDown() override { EXPECT_TRUE(server_->Healthy()) << "the server must stay up after every refusal"; }
+
+  static grpc::Status Plan(const v1::PlanTaskRequest& req, int* points = nullptr) {
+    auto ctx = Authorized(*cell_);
+    auto reader = stub_->PlanTask(ctx.get(), req);
+    v1::PlanChunk chunk;
+    int n = 0;
+    while (reader->Read(&chunk)) n += chunk.points().t_size();
+    if (points) *points = n;
+    return reader->Finish();
+  }
+  // A plan of `operations` explicit operations at dt.
+  static v1::PlanTaskRequest Planning(int operations, double dt = 0.02) {
+    v1::PlanTaskRequest req;
+    req.set_task("pegs");
+    req.set_skill("peg");
+    req.set_dt(dt);
+    for (int i = 0; i < operations; ++i) {
+      auto* g = req.mutable_explicit_goals()->add_operations();
+      *g->mutable_pick() = Vec(0.30, -0.14 + 0.01 * i, 0.03);
+      *g->mutable_place() = Vec(0.28, 0.15 - 0.01 * i, 0.05);
+    }
+    return req;
+  }
+  static grpc::Status Generate(const v1::GenerateTrajectoryRequest& req) {
+    auto ctx = Authorized(*cell_);
+    auto reader = stub_->GenerateTrajectory(ctx.get(), req);
+    return testing::ReadAll<v1::TrajectoryChunk>(reader);
+  }
+  static v1::GenerateTrajectoryRequest Trajectory(double dt) {
+    v1::GenerateTrajectoryRequest req;
+    req.set_skill("peg");
+    req.set_phase(v1::PHASE_APPROACH_PICK);
+    *req.mutable_start() = Vec(0.15, -0.30, 0.15);
+    *req.mutable_goal() = Vec(0.30, -0.14, 0.03);
+    req.set_dt(dt);
+    return req;
+  }
+  static grpc::Status Learn(const v1::LearningParameters& p) {
+    v1::LearnSkillRequest req;
+    req.set_skill("peg");
+    *req.mutable_parameters() = p;
+    auto ctx = Authorized(*op_);
+    auto reader = stub_->LearnSkill(ctx.get(), req);
+    return testing::ReadAll<v1::LearnSkillEvent>(reader);
+  }
+  static grpc::Status ImportSkill(const v1::Skill& skill) {
+    v1::ImportSkillRequest req;
+    req.set_json(codec::ToJson(skill));
+    req.set_rename("imported");
+    v1::Skill resp;
+    auto ctx = Authorized(*op_);
+    return stub_->ImportSkill(ctx.get(), req, &resp);
+  }
+  static grpc::Status ImportTask(const v1::Task& task) {
+    v1::ImportTaskRequest req;
+    req.set_json(codec::ToJson(task));
+    req.set_rename("imported");
+    v1::Task resp;
+    auto ctx = Authorized(*op_);
+    return stub_->ImportTask(ctx.get(), req, &resp);
+  }
+  static grpc::Status LearnFromVideo(const std::string& video) {
+    std::vector<v1::LearnTaskRequest> messages{testing::TaskHeader("from-video", v1::LearnTaskHeader::SOURCE_VIDEO, 0)};
+    testing::AppendFiles({video}, &messages);
+    return testing::LearnTask(*stub_, *op_, messages);
+  }
+
+  static std::filesystem::path* dir_;
+  static ServerProcess* server_;
+  static v1::SkillService::Stub* stub_;
+  static std::string* op_;
+  static std::string* cell_;
+  static v1::Skill* skill_;
+  static v1::Task* task_;
+  static std::string* video_;
+};
+std::filesystem::path* LimitsTest::dir_ = nullptr;
+ServerProcess* LimitsTest::server_ = nullptr;
+v1::SkillService::Stub* LimitsTest::stub_ = nullptr;
+std::string* LimitsTest::op_ = nullptr;
+std::string* LimitsTest::cell_ = nullptr;
+v1::Skill* LimitsTest::skill_ = nullptr;
+v1::Task* LimitsTest::task_ = nullptr;
+std::string* LimitsTest::video_ = nullptr;
+
+#define EXPECT_REFUSED(status, code, needle)                                                            \
+  do {                                                                                                  \
+    const grpc::Status s_ = (status);                                                                   \
+    EXPECT_EQ(s_.error_code(), code) << testing::StatusName(s_.error_code()) << ": " << s_.error_message(); \
+    EXPECT_NE(s_.error_message().find(needle), std::string::npos) << s_.error_message();              \
+  } while (0)
+
+// Verifies max_plan_operations: 3000 operations (the 10.7 M points) and one over the limit are refused
+// naming the cap; the limit itself is served.
+TEST_F(LimitsTest, OperationsPerPlan) {
+  EXPECT_TRUE(Plan(Planning(kMaxOperations)).ok());
+  EXPECT_REFUSED(Plan(Planning(kMaxOperations + 1)), StatusCode::RESOURCE_EXHAUSTED,
+                 "explicit_goals.operations: 5, over max_plan_operations = 4");
+  EXPECT_REFUSED(Plan(Planning(3000, 1e-4)), StatusCode::RESOURCE_EXHAUSTED, "over max_plan_operations = 4");
+}
+
+// Verifies max_points_per_request for plans and trajectories: estimated from the skill's durations and dt before
+// any point is made; a plan under it is served with about the estimated number of points.
+TEST_F(LimitsTest, PointsPerRequest) {
+  int points = 0;
+  ASSERT_TRUE(Plan(Planning(1, 0.002), &points).ok());
+  EXPECT_LE(points, kMaxPoints);
+  EXPECT_REFUSED(Plan(Planning(1, 1e-4)), StatusCode::RESOURCE_EXHAUSTED, "over max_points_per_request = 10000");
+  EXPECT_TRUE(Generate(Trajectory(0.01)).ok());
+  EXPECT_REFUSED(Generate(Trajectory(1e-4)), StatusCode::RESOURCE_EXHAUSTED, "over max_points_per_request = 10000");
+}
+
+// Verifies max_coordinate_m: a goal 1e300 m away (accepted before) and one just past the bound are refused.
+TEST_F(LimitsTest, GoalCoordinatesFiniteAndBounded) {
+  v1::PlanTaskRequest far = Planning(1);
+  *far.mutable_explicit_goals()->mutable_operations(0)->mutable_pick() = Vec(1e300, 0.0, 0.0);
+  EXPECT_REFUSED(Plan(far), StatusCode::INVALID_ARGUMENT, "operations[0].pick: (1000000");
+  EXPECT_REFUSED(Plan(far), StatusCode::INVALID_ARGUMENT, "beyond max_coordinate_m = 2 m");
+  *far.mutable_explicit_goals()->mutable_operations(0)->mutable_pick() = Vec(0.3, -2.5, 0.0);
+  EXPECT_REFUSED(Plan(far), StatusCode::INVALID_ARGUMENT, "beyond max_coordinate_m = 2 m");
+  v1::GenerateTrajectoryRequest t = Trajectory(0.01);
+  *t.mutable_goal() = Vec(0.0, 0.0, -1e300);
+  EXPECT_REFUSED(Generate(t), StatusCode::INVALID_ARGUMENT, "goal:");
+  EXPECT_REFUSED(Generate(t), StatusCode::INVALID_ARGUMENT, "max_coordinate_m");
+}
+
+// Verifies the LearnSkill parameter limits: steps = 4e9 (std::bad_alloc before), k_max, EM iterations, windows.
+TEST_F(LimitsTest, LearningParameters) {
+  const v1::LearningParameters defaults = skill_->parameters();
+  v1::LearningParameters p = defaults;
+  p.set_steps(4000000000u);
+  EXPECT_REFUSED(Learn(p), StatusCode::RESOURCE_EXHAUSTED, "parameters.steps: 4000000000, over max_learning_steps = 200");
+  p = defaults;
+  p.set_k_max(50);
+  EXPECT_REFUSED(Learn(p), StatusCode::RESOURCE_EXHAUSTED, "parameters.k_max: 50, over max_learning_k = 12");
+  p = defaults;
+  p.set_em_max_iterations(1000000);
+  EXPECT_REFUSED(Learn(p), StatusCode::RESOURCE_EXHAUSTED, "over max_em_iterations = 500");
+  p = defaults;
+  p.set_first_window(100000);
+  EXPECT_REFUSED(Learn(p), StatusCode::RESOURCE_EXHAUSTED, "parameters.first_window: 100000");
+  p = defaults;
+  p.mutable_dmp()->set_max_basis_count(1u << 30);
+  EXPECT_REFUSED(Learn(p), StatusCode::RESOURCE_EXHAUSTED, "parameters.dmp.max_basis_count");
+  EXPECT_TRUE(Learn(defaults).ok()) << "the skill's own parameters stay within the limits";
+}
+
+// Verifies the imported DMP limits: a tau of 19000 s (9.5 M points a rollout before) and a tiny width (CPU as
+// 1 / width, 6 s a call before) are refused before the skill is decoded, quickly.
+TEST_F(LimitsTest, ImportedDmpWidthsAndTaus) {
+  ASSERT_TRUE(ImportSkill(*skill_).ok());
+  v1::Skill s = *skill_;
+  s.mutable_primitives(1)->mutable_dmp()->set_tau(19000.0);
+  EXPECT_REFUSED(ImportSkill(s), StatusCode::RESOURCE_EXHAUSTED, "json.primitives[1].dmp.tau: 19000");
+  EXPECT_REFUSED(ImportSkill(s), StatusCode::RESOURCE_EXHAUSTED, "over max_dmp_tau_s = 30 s");
+  s = *skill_;
+  s.mutable_primitives(2)->mutable_dmp()->set_widths(0, 1e-7);
+  const auto start = std::chrono::steady_clock::now();
+  EXPECT_REFUSED(ImportSkill(s), StatusCode::RESOURCE_EXHAUSTED, "over max_dmp_knots = 5000");
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), 1.0);
+}
+
+// Verifies image pixels are checked from the header before decoding: an imported task's observation PNG of a
+// few hundred bytes declaring 30000 x 30000 (+1.3 GiB when decoded before), and a plan's image declaring another
+// size than the calibration's (an 8192 x 8192 PNG was decoded in full before its size was compared).
+TEST_F(LimitsTest, ImagePixelsBeforeDecoding) {
+  v1::Task t = *task_;
+  t.mutable_operations(0)->mutable_pre_pick()->set_png(PngDeclaring(30000, 30000));
+  EXPECT_REFUSED(ImportTask(t), StatusCode::RESOURCE_EXHAUSTED,
+                 "json.operations[0].pre_pick.png: declared size 30000x30000 over max_observation_px = 512");
+  v1::PlanTaskRequest req = Planning(1);
+  req.clear_explicit_goals();
+  req.set_image(PngDeclaring(8192, 8192));
+  EXPECT_REFUSED(Plan(req), StatusCode::INVALID_ARGUMENT, "image: 8192x8192 (from its header)");
+}
+
+// Verifies the video limits: the container is checked before FFmpeg sees the file (an HLS playlist naming a
+// local file is refused without opening it), and the frames decoded are capped.
+TEST_F(LimitsTest, VideoFormatsAndFrames) {
+  const std::string playlist = "#EXTM3U\n#EXT-X-TARGETDURATION:10\n#EXTINF:10,\nfile://" + (*dir_ / "demo.avi").string() +
+                               "\n#EXT-X-ENDLIST\n";
+  EXPECT_REFUSED(LearnFromVideo(playlist), StatusCode::INVALID_ARGUMENT, "video: not an AVI, MP4/QuickTime or Matroska");
+  EXPECT_REFUSED(LearnFromVideo("ffconcat version 1.0\nfile '/etc/hostname'\n"), StatusCode::INVALID_ARGUMENT,
+                 "first bytes 6666636f6e636174");
+  EXPECT_REFUSED(LearnFromVideo(*video_), StatusCode::RESOURCE_EXHAUSTED, "video: more than max_video_frames = 10");
+}
+
+}  // namespace
+}  // namespace skill
