@@ -56,6 +56,8 @@ learning::CameraCalibration ReadCalibration(const std::string& path) {
   } catch (const cv::Exception& e) {
     Fail(path, "not a calibration file (OpenCV FileStorage YAML): " + e.msg);
   }
+  // A document whose top level is not a mapping makes every lookup throw (fuzz/fuzz_calibration_yaml found it).
+  if (!fs.root().isMap()) Fail(path, "not a calibration file: the top level of the document is not a mapping of keys");
   learning::CameraCalibration c;
   c.camera_matrix = ReadMatrix<3, 3>(fs, path, "camera_matrix");
   c.distortion = ReadMatrix<5, 1>(fs, path, "distortion_coefficients");

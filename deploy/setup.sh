@@ -15,6 +15,7 @@ packages=(
   libcli11-dev nlohmann-json3-dev libyaml-cpp-dev
   python3-grpcio python3-protobuf
   libmujoco-dev libqhull-dev
+  clang-14 libclang-rt-14-dev   # fuzz/run.sh: libFuzzer, ASan, UBSan
 )
 
 missing=()
