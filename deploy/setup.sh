@@ -17,6 +17,7 @@ packages=(
   python3-grpcio python3-protobuf
   python3-matplotlib chromium fonts-dejavu-core  # skill-paper's figures; the report's headless-browser test
   libmujoco-dev libqhull-dev
+  clang-14 libclang-rt-14-dev   # fuzz/run.sh: libFuzzer, ASan, UBSan
 )
 
 missing=()
