@@ -30,3 +30,16 @@ if(SKILL_BUILD_TESTS)
   add_test(NAME bench_server_load_smoke COMMAND bench_server_load --clients 2 --seconds 1 --warmup 0.2 --rpc both)
   set_tests_properties(bench_server_load_smoke PROPERTIES TIMEOUT 60)
 endif()
+
+# The soak: 64 clients mixing every call for N minutes, RSS, open files, p50/p99 per window, a SIGKILL round.
+add_executable(skill-soak soak.cc)
+target_link_libraries(skill-soak PRIVATE skill::service_proto skill::learning skill::sim skill::proto_codec
+                      skill::task_codec CLI11::CLI11 skill::options)
+target_include_directories(skill-soak PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(skill-soak PRIVATE SKILL_BINARY_DIR="${PROJECT_BINARY_DIR}")
+add_dependencies(skill-soak skill-server)
+if(SKILL_BUILD_TESTS)
+  # 15 s of CI: 32 clients, a SIGKILL and restart in the middle; nothing acknowledged may be lost.
+  add_test(NAME skill_soak_smoke COMMAND skill-soak --clients 32 --seconds 12 --window 3 --kill-at 6)
+  set_tests_properties(skill_soak_smoke PROPERTIES TIMEOUT 120)
+endif()

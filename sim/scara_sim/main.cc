@@ -100,7 +100,11 @@ int main(int argc, char** argv) {
   double rate = 500.0, speed = 1.0, clearance = 0.002;
   int experiment = 0;
   std::uint64_t seed = 1, random_seed = 0;
-  app.add_option("--listen", listen, "HOST:PORT to listen on (port 0 picks a free one)");
+  bool allow_remote = false;
+  app.add_option("--listen", listen, "HOST:PORT to listen on (port 0 picks a free one; loopback unless --allow-remote)");
+  app.add_flag("--allow-remote", allow_remote,
+               "accept a non-loopback --listen: the controller API is plaintext and unauthenticated (an isolated cell "
+               "network only)");
   app.add_option("--mode", mode, "kinematic or physics")->check(CLI::IsMember({"kinematic", "physics"}));
   app.add_option("--rate", rate, "control rate, Hz")->check(CLI::Range(10.0, 10000.0));
   app.add_option("--speed", speed, "controller clock / wall clock; 0 = as fast as possible")->check(CLI::Range(0.0, 1000.0));
@@ -149,6 +153,17 @@ int main(int argc, char** argv) {
   grpc::EnableDefaultHealthCheckService(true);
   grpc::ServerBuilder builder;
   int port = 0;
+  {
+    // The controller API moves an arm and has no authentication: loopback only, unless asked for.
+    std::string host = listen.substr(0, listen.rfind(':'));
+    if (host.size() > 1 && host.front() == '[') host = host.substr(1, host.size() - 2);
+    const bool loopback = host == "localhost" || host == "::1" || host.rfind("127.", 0) == 0;
+    if (!loopback && !allow_remote) {
+      std::fprintf(stderr, "scara-sim: error: --listen %s is not a loopback address; the controller API is plaintext "
+                           "and unauthenticated: pass --allow-remote to serve it on a network\n", listen.c_str());
+      return 2;
+    }
+  }
   builder.AddListeningPort(listen, grpc::InsecureServerCredentials(), &port);
   builder.SetMaxSendMessageSize(64 << 20);  // camera PNGs are a few MB
   builder.RegisterService(&controller_service);
