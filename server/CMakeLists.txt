@@ -6,4 +6,4 @@ target_link_libraries(skill_server_core PUBLIC skill::service_proto skill::stora
                       skill::plan_codec skill::task_codec spdlog::spdlog yaml-cpp opencv_videoio PRIVATE skill::options)
 
 add_executable(skill-server main.cc)
-target_link_libraries(skill-server PRIVATE skill::server_core skill::cli skill::cli_logging gRPC::grpc++_reflection CLI11::CLI11 skill::options ${CMAKE_DL_LIBS})
+target_link_libraries(skill-server PRIVATE skill::server_core skill::media skill::cli skill::cli_logging gRPC::grpc++_reflection CLI11::CLI11 skill::options ${CMAKE_DL_LIBS})

@@ -29,6 +29,7 @@
 #include "cli/conventions.h"
 #include "cli/logging.h"
 #include "learning/allocator_tuning.h"
+#include "media/media.h"
 #include "server/config.h"
 #include "server/sd_notify.h"
 #include "server/service.h"
@@ -226,6 +227,15 @@ int main(int argc, char** argv) {
   skill::cli::ApplyLogOptions(*log, log_options, config.log_level);
   log->flush_on(spdlog::level::warn);
   spdlog::flush_every(std::chrono::seconds(1));
+
+  // The image and video module (media/media.h) is opened now, not by the first call that decodes an image: a
+  // long-running server pays its ~0.3 s once at start, and a missing module stops it here with the reason.
+  try {
+    log->info("media module {}", skill::media::ModulePath());
+  } catch (const skill::media::MediaError& e) {
+    log->error("{}", e.what());
+    return 1;
+  }
 
   try {
     std::filesystem::create_directories(config.data_dir);
