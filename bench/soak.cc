@@ -162,7 +162,13 @@ class Soak {
   }
 
   // The figures and the verdict.
-  int Report(double rss_tolerance) {
+  int Report(double rss_tolerance, double idle_s) {
+    if (idle_s > 0) {  // the server's RSS once it has been idle (malloc_trim after a burst)
+      const long busy = ProcStatusKiB(server_.pid(), "VmRSS:");
+      std::this_thread::sleep_for(std::chrono::duration<double>(idle_s));
+      std::printf("RSS at the end of the load %.1f MiB, after %.0f s idle %.1f MiB\n", busy / 1024.0, idle_s,
+                  ProcStatusKiB(server_.pid(), "VmRSS:") / 1024.0);
+    }
     long unexpected = 0;
     for (const auto& w : windows_) unexpected += static_cast<long>(w.unexpected);
     std::printf("totals:");
@@ -340,13 +346,14 @@ class Soak {
 int main(int argc, char** argv) {
   CLI::App app{"skill-soak: N clients mixing every call against a skill-server it starts"};
   int clients = 64;
-  double seconds = 600, window = 10, kill_at = 0, rss_tolerance = 0.10;
+  double seconds = 600, window = 10, kill_at = 0, rss_tolerance = 0.10, idle_s = 0;
   std::uint64_t seed = 1;
   app.add_option("--clients", clients, "concurrent clients")->capture_default_str()->check(CLI::Range(1, 1024));
   app.add_option("--seconds", seconds, "length of the soak")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--window", window, "seconds per reported window")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--kill-at", kill_at, "SIGKILL and restart the server this many seconds in (0: never)");
   app.add_option("--rss-tolerance", rss_tolerance, "RSS growth allowed after warm-up")->capture_default_str();
+  app.add_option("--idle", idle_s, "after the load, report the server's RSS once idle this long (0: not)");
   app.add_option("--seed", seed, "seed of the clients' draws")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   rlimit r{};
@@ -360,7 +367,7 @@ int main(int argc, char** argv) {
     Soak soak(server, clients, seed);
     soak.SetUp();
     soak.Run(seconds, window, kill_at);
-    status = soak.Report(rss_tolerance);
+    status = soak.Report(rss_tolerance, idle_s);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "skill-soak: error: %s\n", e.what());
   }

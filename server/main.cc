@@ -2,6 +2,7 @@
 //   skill-server --data-dir DIR --listen HOST:PORT [--config FILE]
 // On first start with an empty data directory it creates an operator token in DIR/operator.token (mode 0600).
 #include <fcntl.h>
+#include <malloc.h>
 #include <netinet/in.h>
 #include <poll.h>
 #include <sys/resource.h>
@@ -326,10 +327,25 @@ int main(int argc, char** argv) {
     std::atomic<bool> listener_dead{false};
     std::thread watchdog([&] {
       int failures = 0;
+      std::uint64_t calls_at_trim = 0, calls_last = 0;
+      int idle_periods = 0;
       std::unique_lock<std::mutex> lock(stop_mutex);
       while (!stop_cv.wait_for(lock, std::chrono::seconds(limits.watchdog_s), [&] { return stopping; })) {
         lock.unlock();
         const bool answers = ListenerAnswers(host, port, 3000);
+        // Memory back to the kernel after a burst: once no call has ended for two watchdog periods after some did.
+        // (Between images, TuneAllocatorForVision keeps SIFT's pyramids on the heap; an idle server need not.)
+        const std::uint64_t calls = skill::server::CallsDone();
+        if (calls != calls_at_trim && calls == calls_last) {
+          if (++idle_periods >= 2) {
+            malloc_trim(0);
+            calls_at_trim = calls;
+            idle_periods = 0;
+          }
+        } else {
+          idle_periods = 0;
+        }
+        calls_last = calls;
         lock.lock();
         if (stopping) break;
         failures = answers ? 0 : failures + 1;

@@ -68,6 +68,7 @@ class CallLog {
   /// Where Authorize writes who called, as soon as the token is known.
   Caller* caller() { return &caller_; }
   void Done(const grpc::Status& given) const {
+    calls_done_.fetch_add(1, std::memory_order_relaxed);
     // A stream the client abandoned (cancelled, or its deadline passed) before it ended is not OK.
     const grpc::Status status = given.ok() && ctx_->IsCancelled()
                                     ? grpc::Status(StatusCode::CANCELLED, "the client cancelled or its deadline passed")
@@ -90,7 +91,10 @@ class CallLog {
   std::string peer_;
   Clock::time_point start_;
   Caller caller_;
+  static std::atomic<std::uint64_t> calls_done_;
+  friend std::uint64_t skill::server::CallsDone();
 };
+std::atomic<std::uint64_t> CallLog::calls_done_{0};
 
 // The answer to a call whose work would wait behind max_queued_jobs others.
 grpc::Status QueueFull(const WorkerPool& pool) {
@@ -1030,6 +1034,8 @@ void SkillServiceImpl::ReadAfterAuthorizing(
   MarkMethodRawCallback(index, new Bidi(make));
   MarkMethodStreamed(index, new Bidi(make));
 }
+
+std::uint64_t CallsDone() { return CallLog::calls_done_.load(std::memory_order_relaxed); }
 
 std::string NewTokenSecret() {
   static const char kAlphabet[] = "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789";

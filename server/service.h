@@ -36,6 +36,9 @@ struct Caller {
   std::string token_id;
 };
 
+/// Calls ended so far (every call's log line counts one): the server's idle detector for malloc_trim.
+std::uint64_t CallsDone();
+
 /// A new access token's secret: 40 characters from [A-Za-z0-9] drawn from std::random_device (~238 bits).
 std::string NewTokenSecret();
 
