@@ -30,3 +30,11 @@ if(SKILL_BUILD_TESTS)
   add_test(NAME bench_server_load_smoke COMMAND bench_server_load --clients 2 --seconds 1 --warmup 0.2 --rpc both)
   set_tests_properties(bench_server_load_smoke PROPERTIES TIMEOUT 60)
 endif()
+
+# Multi-operation recordings split and segmented against the simulator's truth (issue 15, acceptance 3).
+add_executable(recording-report recording_report.cc)
+target_link_libraries(recording-report PRIVATE skill::learning skill::sim CLI11::CLI11 skill::options)
+if(SKILL_BUILD_TESTS)
+  add_test(NAME recording_report_smoke COMMAND recording-report --count 10)
+  set_tests_properties(recording_report_smoke PROPERTIES TIMEOUT 60)
+endif()

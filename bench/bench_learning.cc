@@ -3,9 +3,11 @@
 //   learning a skill from 10 demonstrations                                <= 50 ms
 //   one 100-step DMP rollout                                               <= 10 us
 //   one whole 4-operation task trajectory                                  <= 1 ms
+//   splitting and segmenting a 30 s, 30 Hz multi-operation recording       <= 1 ms   (issue 15)
 // Run: build/release/bench/bench_learning --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
 #include <benchmark/benchmark.h>
 
+#include "learning/operations.h"
 #include "learning/preprocess.h"
 #include "learning/segment.h"
 #include "learning/skill_learner.h"
@@ -101,5 +103,25 @@ void BM_TaskTrajectory4Prepared(benchmark::State& state) {
 BENCHMARK(BM_TaskTrajectory4Prepared)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
+
+// A 30 Hz recording of 5 operations cut to its first 30 s (900 samples): split into operations, each operation
+// segmented by Algorithm 1 (FindOperations, what segment, learn and the server do with a recording).
+void BM_SplitAndSegment30s30Hz(benchmark::State& state) {
+  sim::DemonstratorParams params;
+  params.rate_hz = 30.0;
+  const sim::SimulatedRecording rec = sim::SimulateRecording(5, 11, params);
+  Eigen::Index n = 0;
+  while (n < rec.trajectory.size() && rec.trajectory.t(n) <= 30.0) ++n;
+  const learning::Trajectory recording{rec.trajectory.t.head(n), rec.trajectory.x.topRows(n)};
+  learning::OperationSplitParams split;
+  split.segmentation.rate_hz = 30.0;
+  for (auto _ : state) {
+    learning::RecordingOperations ops = learning::FindOperations(recording, split);
+    benchmark::DoNotOptimize(ops);
+  }
+  state.counters["samples"] = static_cast<double>(n);
+  state.counters["operations"] = static_cast<double>(learning::FindOperations(recording, split).operations.size());
+}
+BENCHMARK(BM_SplitAndSegment30s30Hz)->Unit(benchmark::kMicrosecond);
 
 BENCHMARK_MAIN();

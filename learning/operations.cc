@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include <sstream>
+
 #include "learning/error.h"
 #include "learning/preprocess.h"
 
@@ -90,24 +92,107 @@ OperationSplit SplitOperations(const Trajectory& recording, const OperationSplit
     op.pick_pause_s[1] = timeline(pick.second);
     op.place_pause_s[0] = timeline(place.first);
     op.place_pause_s[1] = timeline(place.second);
-    // Algorithm 1 on the operation, with the locally normalised speed: normalised to the operation's own
-    // maximum instead, a short transport next to a long withdraw would never reach the threshold.
+    // Algorithm 1 on the operation's samples as they stand, exactly what segmenting them on their own gives
+    // (a locally normalised speed here segmented operations that then failed standalone: split and segment
+    // disagreed about the same samples).
     const Trajectory piece = Slice(recording, op.first_sample, op.last_sample);
     if (piece.size() >= 4) {
-      const Eigen::Index len = op.last_sample - op.first_sample + 1;
-      const CubicSpline spline(timeline.segment(op.first_sample, len), v.segment(op.first_sample, len));
-      Eigen::VectorXd speed =
-          spline.Evaluate(UniformTimeline(timeline(op.first_sample), timeline(op.last_sample), params.segmentation.steps))
-              .col(0)
-              .cwiseMax(0.0);
-      speed /= std::max(speed.maxCoeff(), 1e-300);
-      op.segmentation = SegmentSpeed(speed, piece.duration(), params.segmentation);
+      op.segmentation = Segment(piece, params.segmentation);
     } else {
       op.segmentation.problem = "operation has fewer than 4 samples";
     }
     out.operations.push_back(std::move(op));
   }
   return out;
+}
+
+Trajectory OperationSamples(const Trajectory& recording, const Operation& operation) {
+  SKILL_THROW_UNLESS(operation.first_sample >= 0 && operation.first_sample < operation.last_sample &&
+                         operation.last_sample < recording.size(),
+                     "operation: samples " << operation.first_sample << ".." << operation.last_sample
+                                           << " do not fit a recording of " << recording.size());
+  return Slice(recording, operation.first_sample, operation.last_sample);
+}
+
+RecordingOperations FindOperations(const Trajectory& recording, const OperationSplitParams& params) {
+  RecordingOperations out;
+  out.details = SplitOperations(recording, params);
+  if (out.details.operations.size() >= 2) {
+    out.split = true;
+    out.operations = out.details.operations;
+    return out;
+  }
+  Operation whole{};
+  whole.first_sample = 0;
+  whole.last_sample = recording.size() - 1;
+  whole.start_s = 0.0;
+  whole.end_s = recording.duration();
+  if (out.details.operations.size() == 1) {
+    const Operation& found = out.details.operations.front();
+    std::copy(std::begin(found.pick_pause_s), std::end(found.pick_pause_s), std::begin(whole.pick_pause_s));
+    std::copy(std::begin(found.place_pause_s), std::end(found.place_pause_s), std::begin(whole.place_pause_s));
+  }
+  whole.segmentation = Segment(recording, params.segmentation);
+  out.operations.push_back(std::move(whole));
+  return out;
+}
+
+GravityEstimate EstimateUp(const Trajectory& recording, const OperationSplitParams& params) {
+  OperationSplitParams every = params;
+  every.up = Eigen::Vector3d::Zero();  // every pause, whatever its height
+  const OperationSplit split = SplitOperations(recording, every);
+  // The positions as the segmentation sees them: single-frame glitches out, lightly smoothed.
+  const Positions x = MovingAverage(StitchJumps(recording.t, RemoveGlitches(recording.x), 3.0), 4);
+  GravityEstimate g;
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  for (std::size_t k = 0; k + 1 < split.pauses.size(); ++k) {
+    const auto [a0, a1] = split.pauses[k];
+    const auto [b0, b1] = split.pauses[k + 1];
+    if (b0 - a1 < 3) continue;
+    const Eigen::Vector3d from = x.middleRows(a0, a1 - a0 + 1).colwise().mean().transpose();
+    const Eigen::Vector3d to = x.middleRows(b0, b1 - b0 + 1).colwise().mean().transpose();
+    const double t0 = recording.t(a1), t1 = recording.t(b0);
+    // The movement's largest deviation from the straight line between its two pauses (uniform in time).
+    Eigen::Vector3d widest = Eigen::Vector3d::Zero();
+    for (Eigen::Index i = a1; i <= b0; ++i) {
+      const double f = (recording.t(i) - t0) / (t1 - t0);
+      const Eigen::Vector3d d = x.row(i).transpose() - (from + f * (to - from));
+      if (d.norm() > widest.norm()) widest = d;
+    }
+    sum += widest;
+    ++g.movements;
+  }
+  if (g.movements < 2 || sum.norm() == 0.0) return g;
+  g.up = sum.normalized();
+  g.bulge_m = sum.norm() / g.movements;
+  return g;
+}
+
+namespace {
+
+std::string AxisName(const Eigen::Vector3d& v) {
+  Eigen::Index axis = 0;
+  v.cwiseAbs().maxCoeff(&axis);
+  return std::string(v(axis) < 0 ? "-" : "+") + "xyz"[axis];
+}
+
+}  // namespace
+
+std::string CheckUp(const Trajectory& recording, const Eigen::Vector3d& given, const OperationSplitParams& params,
+                    double max_angle_deg) {
+  if (!(given.norm() > 0.0)) return "";
+  const GravityEstimate g = EstimateUp(recording, params);
+  if (g.movements < 2 || g.bulge_m < 0.01) return "";  // too few movements, or too flat to tell
+  const double angle = std::acos(std::clamp(g.up.dot(given.normalized()), -1.0, 1.0)) * 180.0 / 3.14159265358979323846;
+  if (angle <= max_angle_deg) return "";
+  std::ostringstream w;
+  w.precision(3);
+  w << "the up direction given (" << given.x() << "," << given.y() << "," << given.z() << ") disagrees with the data's "
+    << "gravity axis by " << static_cast<int>(std::lround(angle)) << " deg: its " << g.movements
+    << " movements between pauses bulge (lift) towards (" << g.up.x() << "," << g.up.y() << "," << g.up.z()
+    << "), about " << AxisName(g.up) << "; is the recording in the camera frame (give its up axis, or the "
+    << "camera-to-base calibration)?";
+  return w.str();
 }
 
 }  // namespace skill::learning

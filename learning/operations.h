@@ -2,6 +2,7 @@
 // parts) split into single operations, each of which Algorithm 1 then segments into its three phases.
 #pragma once
 
+#include <string>
 #include <vector>
 
 #include "learning/segment.h"
@@ -37,7 +38,11 @@ struct Operation {
   double end_s;
   double pick_pause_s[2];     ///< the pause at the pick point: start, end (seconds from the recording start)
   double place_pause_s[2];
-  Segmentation segmentation;  ///< Algorithm 1 on this operation's samples (check `ok`)
+  /// Algorithm 1 on this operation's samples exactly as `Segment` gives it for the operation on its own (the
+  /// samples first_sample..last_sample, e.g. a file `split --out` wrote): split and segment agree by
+  /// construction. Its spans' seconds count from the operation's first sample (add start_s for the
+  /// recording's clock). Check `ok`.
+  Segmentation segmentation;
 };
 
 struct OperationSplit {
@@ -51,5 +56,36 @@ struct OperationSplit {
 /// operations halfway along the movement from one operation's place point to the next one's pick point.
 /// A recording with fewer than two pauses yields no operation. Throws LearningError on invalid input.
 OperationSplit SplitOperations(const Trajectory& recording, const OperationSplitParams& params = {});
+
+/// The samples first_sample..last_sample of `recording`, timestamps unchanged.
+Trajectory OperationSamples(const Trajectory& recording, const Operation& operation);
+
+/// "A recording is a recording": the operations of a recording of any number of them. When the splitter finds
+/// two or more, those; otherwise the whole recording is one operation, segmented by Algorithm 1 as it stands
+/// (so a single demonstration gives what `Segment` gives). Never throws on a recording that cannot be
+/// segmented (see each operation's segmentation.ok); throws LearningError on invalid input.
+struct RecordingOperations {
+  std::vector<Operation> operations;  ///< at least one
+  bool split = false;                 ///< true when the splitter found two or more operations
+  OperationSplit details;             ///< the splitter's pauses and rests
+};
+RecordingOperations FindOperations(const Trajectory& recording, const OperationSplitParams& params = {});
+
+/// The data's own gravity axis, estimated from the shape of its movements (beyond the paper): a hand lifts an
+/// object off the table and sets it down, so between two pauses it bulges upwards, never down; along a
+/// horizontal axis a reach runs from one pause to the other without a systematic bulge. `up` is the unit
+/// mean bulge direction over the movements between pauses; `confidence` is the mean bulge length (m) over
+/// its spread; `movements` how many were measured. With fewer than 2 movements `up` is zero.
+struct GravityEstimate {
+  Eigen::Vector3d up = Eigen::Vector3d::Zero();
+  double bulge_m = 0.0;  ///< mean bulge along `up`, m
+  int movements = 0;
+};
+GravityEstimate EstimateUp(const Trajectory& recording, const OperationSplitParams& params = {});
+
+/// A warning (empty when none) when the up direction `given` (non-zero) and the data's estimated one
+/// disagree by more than `max_angle_deg`, naming both and the axis the data suggests.
+std::string CheckUp(const Trajectory& recording, const Eigen::Vector3d& given, const OperationSplitParams& params = {},
+                    double max_angle_deg = 45.0);
 
 }  // namespace skill::learning

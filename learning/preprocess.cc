@@ -166,6 +166,19 @@ Positions RemoveGlitches(const Eigen::Ref<const Positions>& x, double threshold_
   return out;
 }
 
+Positions StitchJumps(const Eigen::Ref<const Eigen::VectorXd>& t, const Eigen::Ref<const Positions>& x,
+                      double max_speed_mps) {
+  SKILL_THROW_UNLESS(max_speed_mps > 0.0, "jump stitching: speed " << max_speed_mps << " m/s, must be > 0");
+  Positions out = x;
+  Eigen::RowVector3d shift = Eigen::RowVector3d::Zero();
+  for (Eigen::Index i = 1; i < x.rows(); ++i) {
+    const Eigen::RowVector3d step = x.row(i) - x.row(i - 1);
+    if (step.norm() > max_speed_mps * (t(i) - t(i - 1))) shift += step;
+    out.row(i) = x.row(i) - shift;
+  }
+  return out;
+}
+
 Trajectory Resample(const Trajectory& trajectory, Eigen::Index steps) {
   ValidateTrajectory(trajectory, 2, "resample");
   const Eigen::VectorXd timeline = UniformTimeline(trajectory.t(0), trajectory.t(trajectory.size() - 1), steps);

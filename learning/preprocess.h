@@ -52,6 +52,13 @@ Eigen::MatrixXd MovingAverage(const Eigen::Ref<const Eigen::MatrixXd>& values, i
 /// frame, which a moving average would smear into a false movement.
 Positions RemoveGlitches(const Eigen::Ref<const Positions>& x, double threshold_m = 0.025);
 
+/// Beyond the paper: a step between consecutive samples faster than `max_speed_mps` is a tracking jump (the
+/// tracker lost the hand and found it again somewhere else, or recordings were joined), not a movement: every
+/// later sample is shifted back by the step, so that a speed computed from the result sees no spike. Returns
+/// the positions unchanged when there is no such step.
+Positions StitchJumps(const Eigen::Ref<const Eigen::VectorXd>& t, const Eigen::Ref<const Positions>& x,
+                      double max_speed_mps);
+
 struct PreprocessParams {
   int moving_average_window = 4;  ///< paper 2.1: n = 4
   Eigen::Index steps = 100;       ///< paper 2.1: M = 100 normalised time steps

@@ -111,14 +111,16 @@ Phase ParsePhase(const std::string& name) {
   return Phase::kApproachPick;
 }
 
-Eigen::VectorXd NormalisedSquaredSpeed(const Trajectory& demonstration, const SegmentationParams& params) {
+Eigen::VectorXd NormalisedSquaredSpeed(const Trajectory& demonstration, const SegmentationParams& params,
+                                       double* peak_squared_speed) {
   ValidateTrajectory(demonstration, 4, "segmentation");
   SKILL_THROW_UNLESS(params.steps >= 10, "segmentation: steps " << params.steps << ", must be >= 10");
   SKILL_THROW_UNLESS(params.threshold > 0.0 && params.threshold < 1.0,
                      "segmentation: threshold " << params.threshold << ", must be in (0, 1)");
   const Eigen::Index n = demonstration.size();
   const Eigen::VectorXd& t = demonstration.t;
-  const Positions x = params.remove_glitches ? RemoveGlitches(demonstration.x) : demonstration.x;
+  Positions x = params.remove_glitches ? RemoveGlitches(demonstration.x) : demonstration.x;
+  if (params.max_speed_mps > 0.0) x = StitchJumps(t, x, params.max_speed_mps);
   // Line 3: velocities by differences. Central differences belong to the sample instant itself (a forward
   // difference belongs to the midpoint between two samples and would shift every boundary by half a
   // sample); one-sided at the two ends.
@@ -138,11 +140,38 @@ Eigen::VectorXd NormalisedSquaredSpeed(const Trajectory& demonstration, const Se
   Eigen::VectorXd v = resampled.rowwise().squaredNorm();
   const double peak = v.maxCoeff();
   if (peak > 0.0) v /= peak;
+  if (peak_squared_speed != nullptr) *peak_squared_speed = peak;
   return v;
 }
 
 Segmentation Segment(const Trajectory& demonstration, const SegmentationParams& params) {
-  return SegmentSpeed(NormalisedSquaredSpeed(demonstration, params), demonstration.duration(), params);
+  double peak = 0.0;
+  const Eigen::VectorXd v = NormalisedSquaredSpeed(demonstration, params, &peak);
+  Segmentation s = SegmentSpeed(v, demonstration.duration(), params);
+  if (s.ok && std::sqrt(peak) < params.min_motion_speed_mps) {
+    // Normalised to [0, 1], tracker noise looks like movement; a hand that never goes faster is at rest.
+    std::ostringstream why;
+    why << "the hand never moves faster than " << std::sqrt(peak) << " m/s (a movement reaches "
+        << params.min_motion_speed_mps << " m/s): a recording at rest";
+    s.ok = false;
+    s.problem = why.str();
+    return s;
+  }
+  if (s.ok || !(params.local_window_s > 0.0) || !(demonstration.duration() > 0.0) || !(peak > 0.0)) return s;
+  const double floor = std::max(params.local_floor, params.min_motion_speed_mps * params.min_motion_speed_mps / peak);
+  // Normalised to the local peak (see SegmentationParams::local_window_s).
+  const Eigen::Index m = v.size();
+  const double step_s = demonstration.duration() / static_cast<double>(m - 1);
+  const auto w = static_cast<Eigen::Index>(std::ceil(params.local_window_s / step_s));
+  Eigen::VectorXd local(m);
+  for (Eigen::Index i = 0; i < m; ++i) {
+    const Eigen::Index lo = std::max<Eigen::Index>(0, i - w), hi = std::min<Eigen::Index>(m - 1, i + w);
+    local(i) = v(i) / std::max(v.segment(lo, hi - lo + 1).maxCoeff(), floor);
+  }
+  Segmentation retry = SegmentSpeed(local, demonstration.duration(), params);
+  if (!retry.ok) return s;
+  retry.locally_normalised = true;
+  return retry;
 }
 
 Segmentation SegmentSpeed(const Eigen::VectorXd& speed, double duration_s, const SegmentationParams& params) {

@@ -44,6 +44,19 @@ struct SegmentationParams {
   /// off, the withdraw ends where it comes to rest). Off reproduces the paper's Algorithm 1 exactly.
   bool refine_boundaries = true;
   double rest_fraction = 0.006;
+  /// Beyond the paper: when Algorithm 1 finds fewer than three phases because one movement is much faster
+  /// than another (normalised to the fastest, a slow transport never reaches theta: an operation cut from a
+  /// long recording holds half of the fast reach to the next part), Segment tries once more with the squared
+  /// speed normalised to its local peak, the largest within `local_window_s` either side, but never by less
+  /// than `local_floor` (of the global peak), so that noise during a rest is not a movement. 0 turns it off.
+  double local_window_s = 1.0;
+  double local_floor = 0.03;
+  /// ... and never by less than this speed squared (m/s). A recording whose hand never moves faster than this
+  /// is at rest: Segment does not cut its noise into phases.
+  double min_motion_speed_mps = 0.05;
+  /// Beyond the paper: steps faster than this are tracking jumps, stitched out before differencing (see
+  /// StitchJumps; a hand moves at up to ~1.5 m/s). 0 turns it off.
+  double max_speed_mps = 3.0;
 };
 
 /// A phase as an inclusive range of normalised steps and of seconds from the recording's first sample.
@@ -69,6 +82,7 @@ struct Segmentation {
   std::array<PhaseSpan, 3> phases{};       ///< lines 15-25
   bool ok = false;                         ///< false when the recording does not hold three phases
   std::string problem;                     ///< why not, when !ok
+  bool locally_normalised = false;         ///< the speed was normalised to its local peak (local_window_s)
 };
 
 /// Algorithm 1 on one demonstration. Never throws on a recording that cannot be segmented: `ok` is false
@@ -100,7 +114,8 @@ ZcvSegmentation SegmentZcv(const Trajectory& demonstration, const SegmentationPa
 
 /// Lines 1-6 of Algorithm 1: velocities by differences, moving averages, spline to `steps`, squared-speed
 /// sum normalised to [0, 1]. Exposed for the baseline, the operation splitter and tests.
-Eigen::VectorXd NormalisedSquaredSpeed(const Trajectory& demonstration, const SegmentationParams& params);
+Eigen::VectorXd NormalisedSquaredSpeed(const Trajectory& demonstration, const SegmentationParams& params,
+                                       double* peak_squared_speed = nullptr);
 
 /// Rows `span.start_index`..`span.end_index` of a recording preprocessed to the same normalised timeline
 /// (paper 2.2: the segmentation points index the whole trajectory). Throws if the span does not fit.

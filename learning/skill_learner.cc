@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <memory>
+#include <sstream>
 
 #include "learning/error.h"
 
@@ -52,8 +53,57 @@ void SkillModel::CheckInvariants() const {
   }
 }
 
+std::string CheckDemonstration(const Trajectory& demo, const SkillLearningParams& params, Segmentation* segmentation) {
+  const QualityParams& q = params.quality;
+  std::ostringstream why;
+  why.precision(3);
+  if (demo.duration() < q.min_duration_s) {
+    why << "too short: " << demo.duration() << " s, at least " << q.min_duration_s << " s needed";
+    return why.str();
+  }
+  // The tracker frozen: the same position repeated exactly.
+  Eigen::Index run_start = 0;
+  for (Eigen::Index i = 1; i <= demo.size(); ++i) {
+    if (i < demo.size() && demo.x.row(i) == demo.x.row(i - 1)) continue;
+    const double frozen = demo.t(i - 1) - demo.t(run_start);
+    if (frozen > q.max_frozen_s) {
+      why << "tracking frozen: samples " << run_start << ".." << i - 1 << " repeat one position for " << frozen
+          << " s (limit " << q.max_frozen_s << " s)";
+      return why.str();
+    }
+    run_start = i;
+  }
+  // Tracking jumps the glitch filter does not repair (it repairs one or two samples off and back).
+  const Positions x = params.segmentation.remove_glitches ? RemoveGlitches(demo.x) : demo.x;
+  for (Eigen::Index i = 1; i < demo.size(); ++i) {
+    const double jump = (x.row(i) - x.row(i - 1)).norm();
+    if (jump > q.max_jump_m) {
+      why << "tracking jump of " << jump << " m between samples " << i - 1 << " and " << i << " (limit "
+          << q.max_jump_m << " m)";
+      return why.str();
+    }
+  }
+  *segmentation = Segment(demo, params.segmentation);
+  if (!segmentation->ok) return "cannot segment into approach-pick, arrive-place and withdraw: " + segmentation->problem;
+  for (const PhaseSpan& span : segmentation->phases) {
+    const double d = span.end_s - span.start_s;
+    if (d < q.min_phase_s) {
+      why << "phase " << PhaseName(span.phase) << " too short: " << d << " s (at least " << q.min_phase_s << " s)";
+      return why.str();
+    }
+    if (d > q.max_phase_s) {
+      why << "phase " << PhaseName(span.phase) << " too slow: " << d << " s (at most " << q.max_phase_s << " s)";
+      return why.str();
+    }
+  }
+  return "";
+}
+
 SkillModel LearnSkill(const std::vector<Trajectory>& demonstrations, const SkillLearningParams& params,
                       const std::vector<std::string>& names) {
+  const QualityParams& quality = params.quality;
+  SKILL_THROW_UNLESS(quality.min_demonstrations >= 2,
+                     "quality: min_demonstrations " << quality.min_demonstrations << ", must be >= 2");
   SKILL_THROW_UNLESS(demonstrations.size() >= 2,
                      "learning needs at least 2 demonstrations, got " << demonstrations.size());
   SKILL_THROW_UNLESS(params.preprocess.steps == params.segmentation.steps,
@@ -63,38 +113,119 @@ SkillModel LearnSkill(const std::vector<Trajectory>& demonstrations, const Skill
   skill.params = params;
   Stopwatch watch;
 
-  // Paper 2.1-2.2: segment each recording, preprocess it, cut it into its three phases.
-  std::array<std::vector<Positions>, 3> phase_data;
-  std::array<double, 3> duration_sum{0.0, 0.0, 0.0};
+  // Paper 2.1-2.2: segment each recording (the gates first), preprocess it, cut it into its three phases.
+  std::vector<Segmentation> segmentation(demonstrations.size());
   for (std::size_t i = 0; i < demonstrations.size(); ++i) {
     const std::string name = NameOf(names, i);
-    const Trajectory& demo = demonstrations[i];
-    ValidateTrajectory(demo, 4, name.c_str());
-    skill.segmentations.push_back(SegmentOrThrow(demo, params.segmentation, name.c_str()));
-    skill.durations_s.push_back(demo.duration());
-    skill.samples.push_back(demo.size());
+    ValidateTrajectory(demonstrations[i], 4, name.c_str());
+    DemonstrationVerdict verdict;
+    verdict.name = name;
+    verdict.reason = CheckDemonstration(demonstrations[i], params, &segmentation[i]);
+    verdict.used = verdict.reason.empty();
+    skill.verdicts.push_back(std::move(verdict));
   }
   skill.timings.push_back({"segment", watch.Lap()});
+  std::vector<Trajectory> pre(demonstrations.size());
   for (std::size_t i = 0; i < demonstrations.size(); ++i) {
-    const Trajectory pre = Preprocess(demonstrations[i], params.preprocess);
-    for (const PhaseSpan& span : skill.segmentations[i].phases) {
+    if (skill.verdicts[i].used) pre[i] = Preprocess(demonstrations[i], params.preprocess);
+  }
+  const auto accepted = [&] {
+    std::vector<std::size_t> out;
+    for (std::size_t i = 0; i < skill.verdicts.size(); ++i) {
+      if (skill.verdicts[i].used) out.push_back(i);
+    }
+    return out;
+  };
+  // An outlier against the others after DTW (paper 2.3's alignment): its mean distance per step to the
+  // reference, in its worst phase, against the median demonstration's.
+  if (accepted().size() >= 4) {
+    const std::vector<std::size_t> ids = accepted();
+    std::vector<double> worst_ratio(ids.size(), 0.0), worst_m(ids.size(), 0.0);
+    std::vector<Phase> worst_phase(ids.size(), Phase::kApproachPick);
+    for (Phase phase : kPhases) {
+      std::vector<Positions> data;
+      for (std::size_t i : ids) data.push_back(ExtractPhase(pre[i], segmentation[i].phases[static_cast<int>(phase)]).x);
+      const DtwAlignment a = AlignDtw(data, params.dtw);
+      std::vector<double> per_step(ids.size());
+      for (std::size_t k = 0; k < ids.size(); ++k) {
+        per_step[k] = a.costs[k] / static_cast<double>(std::max<Eigen::Index>(1, a.length()));
+      }
+      std::vector<double> sorted = per_step;
+      std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(sorted.size() / 2), sorted.end());
+      const double median = std::max(sorted[sorted.size() / 2], 1e-6);
+      for (std::size_t k = 0; k < ids.size(); ++k) {
+        if (per_step[k] / median > worst_ratio[k]) {
+          worst_ratio[k] = per_step[k] / median;
+          worst_m[k] = per_step[k];
+          worst_phase[k] = phase;
+        }
+      }
+    }
+    for (std::size_t k = 0; k < ids.size(); ++k) {
+      if (worst_ratio[k] > quality.outlier_ratio && worst_m[k] > quality.outlier_min_m) {
+        std::ostringstream why;
+        why.precision(3);
+        why << "outlier after DTW: in phase " << PhaseName(worst_phase[k]) << " it lies " << worst_m[k]
+            << " m per step from the reference, " << worst_ratio[k] << " times the median demonstration's (limit "
+            << quality.outlier_ratio << " times and " << quality.outlier_min_m << " m)";
+        skill.verdicts[ids[k]].used = false;
+        skill.verdicts[ids[k]].reason = why.str();
+      }
+    }
+  }
+  skill.used = accepted();
+  if (skill.used.size() < static_cast<std::size_t>(quality.min_demonstrations)) {
+    std::ostringstream why;
+    why << skill.used.size() << " of " << demonstrations.size() << " demonstrations pass the quality gates, "
+        << quality.min_demonstrations << " needed";
+    for (const DemonstrationVerdict& v : skill.verdicts) {
+      if (!v.used) why << "; " << v.name << ": " << v.reason;
+    }
+    SKILL_THROW_UNLESS(false, why.str());
+  }
+  std::array<std::vector<Positions>, 3> phase_data;
+  std::array<double, 3> duration_sum{0.0, 0.0, 0.0};
+  std::array<double, 3> phase_samples{0.0, 0.0, 0.0};
+  for (std::size_t i : skill.used) {
+    const Trajectory& demo = demonstrations[i];
+    skill.segmentations.push_back(segmentation[i]);
+    skill.durations_s.push_back(demo.duration());
+    skill.samples.push_back(demo.size());
+    for (const PhaseSpan& span : segmentation[i].phases) {
       const int p = static_cast<int>(span.phase);
-      phase_data[p].push_back(ExtractPhase(pre, span).x);
+      phase_data[p].push_back(ExtractPhase(pre[i], span).x);
       duration_sum[p] += span.end_s - span.start_s;
+      phase_samples[p] += static_cast<double>(span.end_index - span.start_index) /
+                          static_cast<double>(params.segmentation.steps - 1) * static_cast<double>(demo.size() - 1);
     }
   }
   skill.timings.push_back({"preprocess", watch.Lap()});
+  const double used_count = static_cast<double>(skill.used.size());
 
   double align_s = 0.0, gmm_s = 0.0, gmr_s = 0.0, dmp_s = 0.0;
+  std::array<double, 3> chord{0.0, 0.0, 0.0}, off_chord{0.0, 0.0, 0.0};
   for (Phase phase : kPhases) {
     const int p = static_cast<int>(phase);
     Primitive& prim = skill.primitives[p];
     prim.phase = phase;
-    prim.duration_s = duration_sum[p] / static_cast<double>(demonstrations.size());
+    prim.duration_s = duration_sum[p] / used_count;
 
     // Paper 2.3: DTW to one length, then a GMM over (t, x, y, z) with K by BIC, and GMR.
     const DtwAlignment alignment = AlignDtw(phase_data[p], params.dtw);
     const Eigen::Index steps = alignment.length();
+    {
+      // How far the demonstrated path (the mean of the aligned demonstrations) leaves its chord, for the
+      // K = 1 warning: a single Gaussian regresses a straight line.
+      Positions mean = Positions::Zero(steps, 3);
+      for (const Positions& a : alignment.aligned) mean += a;
+      mean /= static_cast<double>(alignment.aligned.size());
+      const Eigen::RowVector3d a = mean.row(0), b = mean.row(steps - 1);
+      chord[p] = (b - a).norm();
+      for (Eigen::Index i = 0; i < steps; ++i) {
+        const double f = chord[p] > 0.0 ? std::clamp((mean.row(i) - a).dot(b - a) / (chord[p] * chord[p]), 0.0, 1.0) : 0.0;
+        off_chord[p] = std::max(off_chord[p], (mean.row(i) - (a + f * (b - a))).norm());
+      }
+    }
     prim.aligned_steps = steps;
     const Eigen::VectorXd t = UniformTimeline(0.0, prim.duration_s, steps);
     Eigen::MatrixXd data(steps * static_cast<Eigen::Index>(alignment.aligned.size()), 4);
@@ -124,6 +255,32 @@ SkillModel LearnSkill(const std::vector<Trajectory>& demonstrations, const Skill
   skill.timings.push_back({"gmm", gmm_s});
   skill.timings.push_back({"gmr", gmr_s});
   skill.timings.push_back({"dmp", dmp_s});
+  // Degenerate phases: the operator sees these beside the skill.
+  for (Phase phase : kPhases) {
+    const int p = static_cast<int>(phase);
+    const Primitive& prim = skill.primitives[p];
+    std::ostringstream w;
+    w.precision(3);
+    const double samples = phase_samples[p] / used_count;
+    if (samples < quality.min_phase_samples) {
+      w << "phase " << PhaseName(phase) << ": demonstrated by " << samples << " samples on average ("
+        << prim.duration_s << " s), fewer than " << quality.min_phase_samples << ": too few to learn its shape";
+      skill.warnings.push_back(w.str());
+      w.str("");
+    }
+    if (prim.selection.k == 1 && off_chord[p] > quality.curved_fraction * chord[p] && off_chord[p] > 0.01) {
+      w << "phase " << PhaseName(phase) << ": K = 1 (one Gaussian) on a curved path (the demonstrations leave the "
+        << "straight line between their ends by " << off_chord[p] << " m over " << chord[p]
+        << " m): the GMM regresses a straight line";
+      skill.warnings.push_back(w.str());
+      w.str("");
+    }
+    if (prim.reproduction.fraction_of_range < quality.zero_error_fraction) {
+      w << "phase " << PhaseName(phase) << ": reproduction error " << 100.0 * prim.reproduction.fraction_of_range
+        << "% of the range is suspiciously zero (a reference too short or too simple to test the DMP)";
+      skill.warnings.push_back(w.str());
+    }
+  }
   skill.CheckInvariants();
   return skill;
 }

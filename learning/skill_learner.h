@@ -18,7 +18,43 @@
 
 namespace skill::learning {
 
+/// Beyond the paper: the gates each demonstration passes before it is learned from, and the checks that flag a
+/// degenerate phase of the learned skill. A refused demonstration is left out with its reason; learning goes on
+/// with the rest when at least `min_demonstrations` remain.
+struct QualityParams {
+  int min_demonstrations = 2;   ///< learning needs at least this many accepted demonstrations (>= 2)
+  double min_duration_s = 1.0;  ///< a demonstration shorter than this is too short
+  double min_phase_s = 0.2;     ///< a phase shorter than this is too short (a glitch, not a movement)
+  double max_phase_s = 20.0;    ///< a phase longer than this is too slow (the hand wandered off)
+  /// A step between consecutive samples longer than this, left after single-frame glitch removal, is a
+  /// tracking jump (a hand moves < 1.5 m/s: 5 cm a frame at 30 Hz, 10 cm at 15 Hz).
+  double max_jump_m = 0.15;
+  /// The tracker repeating exactly the same position for longer than this has frozen (a resting hand still
+  /// quivers by tenths of a millimetre).
+  double max_frozen_s = 0.5;
+  /// After DTW (paper 2.3), a demonstration whose mean distance per step to the reference, in some phase,
+  /// exceeds `outlier_ratio` times the median demonstration's and `outlier_min_m` is an outlier (tested
+  /// with 4 or more demonstrations).
+  double outlier_ratio = 3.0;
+  double outlier_min_m = 0.03;
+  /// Warnings: a phase demonstrated by fewer raw samples than this (mean over demonstrations) ...
+  double min_phase_samples = 6.0;
+  /// ... K = 1 although the reference departs from the straight line between its ends by more than this
+  /// fraction of that line's length (and 1 cm) ...
+  double curved_fraction = 0.1;
+  /// ... a reproduction error below this fraction of the motion range (suspiciously zero).
+  double zero_error_fraction = 1e-6;
+};
+
+/// Why one demonstration was or was not learned from.
+struct DemonstrationVerdict {
+  std::string name;
+  bool used = false;
+  std::string reason;  ///< empty when used
+};
+
 struct SkillLearningParams {
+  QualityParams quality;
   PreprocessParams preprocess;
   SegmentationParams segmentation;
   DtwParams dtw;
@@ -55,9 +91,12 @@ struct StageTiming {
 struct SkillModel {
   std::array<Primitive, 3> primitives;  ///< indexed by Phase
   SkillLearningParams params;
-  std::vector<Segmentation> segmentations;  ///< one per demonstration, in input order
-  std::vector<double> durations_s;          ///< recording durations
-  std::vector<Eigen::Index> samples;
+  std::vector<Segmentation> segmentations;  ///< one per used demonstration, in input order
+  std::vector<double> durations_s;          ///< recording durations (used demonstrations)
+  std::vector<Eigen::Index> samples;        ///< sample counts (used demonstrations)
+  std::vector<std::size_t> used;            ///< input index of each used demonstration
+  std::vector<DemonstrationVerdict> verdicts;  ///< one per input demonstration, in input order
+  std::vector<std::string> warnings;        ///< degenerate phases and other doubts about the learned skill
   std::vector<StageTiming> timings;
 
   const Primitive& primitive(Phase phase) const { return primitives[static_cast<int>(phase)]; }
@@ -66,9 +105,16 @@ struct SkillModel {
 };
 
 /// Learns the three-phase skill. `names` (optional, same size) name the demonstrations in messages.
-/// Throws LearningError if fewer than 2 demonstrations are given or one cannot be segmented.
+/// Each demonstration passes the quality gates (params.quality) or is left out with its reason (see
+/// SkillModel::verdicts); throws LearningError, listing every refusal with its reason, if fewer than
+/// params.quality.min_demonstrations (at least 2) remain, and on invalid input.
 SkillModel LearnSkill(const std::vector<Trajectory>& demonstrations, const SkillLearningParams& params = {},
                       const std::vector<std::string>& names = {});
+
+/// The reason (empty if none) a demonstration fails the gates that need no other demonstration: too short,
+/// tracking frozen, tracking jumps, cannot be segmented, a phase too short or too slow. Fills *segmentation.
+std::string CheckDemonstration(const Trajectory& demonstration, const SkillLearningParams& params,
+                               Segmentation* segmentation);
 
 /// Rollout of one phase from `start` to `goal` sampled every dt seconds (temporal scaling: duration <= 0
 /// keeps the demonstrated duration).

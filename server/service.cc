@@ -16,6 +16,7 @@
 #include "learning/error.h"
 #include "learning/image_codec.h"
 #include "learning/keyframes.h"
+#include "learning/operations.h"
 #include "learning/segment.h"
 #include "learning/vsl.h"
 #include "proto/codec/skill_codec.h"
@@ -485,6 +486,14 @@ void AddSegments(const std::vector<learning::TaskSegment>& segments, const std::
 
 // ---- UploadDemonstration: header, then sample chunks ---------------------------------------------------------
 
+learning::Trajectory ToTrajectory(const v1::Samples& s);
+
+// The up direction a demonstration's positions were uploaded with, or +z when unset.
+Eigen::Vector3d UpOf(const v1::DemonstrationInfo& info) {
+  const Eigen::Vector3d up(info.up().x(), info.up().y(), info.up().z());
+  return up.norm() > 0.0 ? up : Eigen::Vector3d::UnitZ();
+}
+
 class UploadReactor final : public grpc::ServerReadReactor<v1::UploadDemonstrationRequest> {
  public:
   UploadReactor(SkillServiceImpl* service, grpc::CallbackServerContext* ctx, v1::DemonstrationInfo* response)
@@ -539,6 +548,14 @@ class UploadReactor final : public grpc::ServerReadReactor<v1::UploadDemonstrati
       }
       if (!h.units().empty() && h.units() != "m") InvalidArgument("header.units: '" + h.units() + "', only \"m\" is accepted");
       if (!std::isfinite(h.rate_hz()) || h.rate_hz() < 0) InvalidArgument("header.rate_hz: " + std::to_string(h.rate_hz()) + " must be finite and >= 0");
+      if (h.has_up()) {
+        const v1::Vector3& up = h.up();
+        if (!std::isfinite(up.x()) || !std::isfinite(up.y()) || !std::isfinite(up.z()) ||
+            std::hypot(up.x(), up.y(), up.z()) == 0.0) {
+          InvalidArgument("header.up: (" + std::to_string(up.x()) + ", " + std::to_string(up.y()) + ", " +
+                          std::to_string(up.z()) + ") is not a finite non-zero direction");
+        }
+      }
       if (h.expected_samples() > limits.max_samples) {
         Fail(StatusCode::RESOURCE_EXHAUSTED, "header.expected_samples: " + std::to_string(h.expected_samples()) +
                                                  " over the limit of " + std::to_string(limits.max_samples));
@@ -592,7 +609,37 @@ class UploadReactor final : public grpc::ServerReadReactor<v1::UploadDemonstrati
       info.set_units("m");
       info.set_rate_hz(header_.rate_hz());
       info.set_source(header_.source());
-      *response_ = service_->library().demonstrations().Add(info, samples_);
+      if (header_.has_up()) *info.mutable_up() = header_.up();
+      // Duplicates (issue 15): the same content uploaded again is answered with the stored demonstration and
+      // `duplicate` set, not stored twice: a retried upload is idempotent.
+      *response_ = service_->library().demonstrations().AddUnlessDuplicate(info, samples_);
+      // What the recording holds, in its own frame with its own up: the operations the splitter finds and
+      // whether the data's gravity axis agrees with the up given.
+      if (samples_.t_size() >= 4) {
+        try {
+          const learning::Trajectory tr = ToTrajectory(samples_);
+          learning::OperationSplitParams split;
+          if (header_.rate_hz() > 0.0) split.segmentation.rate_hz = header_.rate_hz();
+          split.up = UpOf(info);
+          const learning::RecordingOperations ops = learning::FindOperations(tr, split);
+          response_->set_operations(static_cast<std::uint32_t>(ops.operations.size()));
+          std::size_t segmented = 0;
+          for (const learning::Operation& op : ops.operations) segmented += op.segmentation.ok ? 1 : 0;
+          if (segmented < ops.operations.size()) {
+            response_->add_warnings(std::to_string(ops.operations.size() - segmented) + " of " +
+                                    std::to_string(ops.operations.size()) +
+                                    " operations do not segment into three phases (first: " +
+                                    std::find_if(ops.operations.begin(), ops.operations.end(),
+                                                 [](const learning::Operation& op) { return !op.segmentation.ok; })
+                                        ->segmentation.problem +
+                                    ")");
+          }
+          const std::string gravity = learning::CheckUp(tr, split.up, split);
+          if (!gravity.empty()) response_->add_warnings(gravity);
+        } catch (const learning::LearningError& e) {
+          response_->add_warnings(std::string("not analysed: ") + e.what());
+        }
+      }
       Finish(grpc::Status::OK);
     } catch (const std::exception& e) {
       Finish(ToStatus(e));
@@ -993,17 +1040,27 @@ grpc::ServerWriteReactor<v1::LearnSkillEvent>* SkillServiceImpl::LearnSkill(grpc
           }
           demos = std::move(chosen);
         }
-        if (demos.size() < 2) {
-          Fail(StatusCode::FAILED_PRECONDITION, "skill '" + request.skill() + "' has " + std::to_string(demos.size()) +
-                                                    " demonstration(s); learning needs at least 2");
+        if (demos.empty()) {
+          Fail(StatusCode::FAILED_PRECONDITION, "skill '" + request.skill() + "' has 0 demonstrations; learning needs at "
+                                                    "least 2 (operations of one or more recordings)");
         }
         std::vector<learning::Trajectory> trajectories;
         std::vector<std::string> names;
+        // Where each demonstration learned from comes from: the stored recording and its operation's samples.
+        struct Origin {
+          std::uint64_t id;
+          std::uint32_t operation, first, last;
+        };
+        std::vector<Origin> origins;
+        std::vector<std::string> frame_warnings;
+        learning::SkillLearningParams params;
+        if (request.has_parameters()) params = codec::DecodeLearningParameters(request.parameters());
         // Paper 2.1: tracked hand positions in the camera frame are mapped into the robot base frame with the
         // hand-eye calibration (base_T_camera of the stored "default" calibration).
         std::optional<Eigen::Isometry3d> base_T_camera;
         for (const v1::Demonstration& d : demos) {
           learning::Trajectory tr = ToTrajectory(d.samples());
+          Eigen::Vector3d up = UpOf(d.info());
           if (d.info().frame() == v1::FRAME_CAMERA) {
             if (!base_T_camera) {
               try {
@@ -1018,18 +1075,56 @@ grpc::ServerWriteReactor<v1::LearnSkillEvent>* SkillServiceImpl::LearnSkill(grpc
             for (Eigen::Index i = 0; i < tr.size(); ++i) {
               tr.x.row(i) = (*base_T_camera * Eigen::Vector3d(tr.x.row(i).transpose())).transpose();
             }
+            // The camera's up as uploaded, in the base frame; unset: the base's own +z.
+            up = d.info().has_up() ? Eigen::Vector3d(base_T_camera->linear() * up) : Eigen::Vector3d::UnitZ();
           }
-          trajectories.push_back(std::move(tr));
-          names.push_back("demonstration " + std::to_string(d.info().id()));
+          const std::string name = "demonstration " + std::to_string(d.info().id());
+          // A recording is a recording: each operation of a multi-operation recording is a demonstration.
+          learning::OperationSplitParams split;
+          split.segmentation = params.segmentation;
+          split.up = up;
+          if (tr.size() < 4) {  // too short to split; the learner names it
+            trajectories.push_back(std::move(tr));
+            names.push_back(name);
+            origins.push_back({d.info().id(), 1, 0, static_cast<std::uint32_t>(d.samples().t_size()) - 1});
+            continue;
+          }
+          const std::string gravity = learning::CheckUp(tr, up, split);
+          if (!gravity.empty()) frame_warnings.push_back(name + ": " + gravity);
+          const learning::RecordingOperations ops = learning::FindOperations(tr, split);
+          for (std::size_t k = 0; k < ops.operations.size(); ++k) {
+            const learning::Operation& op = ops.operations[k];
+            const auto first = static_cast<std::uint32_t>(op.first_sample), last = static_cast<std::uint32_t>(op.last_sample);
+            if (ops.split) {
+              trajectories.push_back(learning::OperationSamples(tr, op));
+              names.push_back(name + " operation " + std::to_string(k + 1) + " (samples " + std::to_string(first) + ".." +
+                              std::to_string(last) + ")");
+            } else {
+              trajectories.push_back(tr);
+              names.push_back(name);
+            }
+            origins.push_back({d.info().id(), static_cast<std::uint32_t>(k + 1), first, last});
+          }
         }
-        learning::SkillLearningParams params;
-        if (request.has_parameters()) params = codec::DecodeLearningParameters(request.parameters());
+        if (trajectories.size() < 2) {
+          Fail(StatusCode::FAILED_PRECONDITION, "skill '" + request.skill() + "' has " + std::to_string(demos.size()) +
+                                                    " demonstration(s) holding " + std::to_string(trajectories.size()) +
+                                                    " operation(s); learning needs at least 2");
+        }
         if (ctx->IsCancelled()) Fail(StatusCode::CANCELLED, "cancelled");
         progress("segmenting, aligning, fitting GMM-GMR and DMPs", 0.1);
-        const learning::SkillModel model = learning::LearnSkill(trajectories, params, names);
+        learning::SkillModel model = learning::LearnSkill(trajectories, params, names);
+        model.warnings.insert(model.warnings.end(), frame_warnings.begin(), frame_warnings.end());
         if (ctx->IsCancelled()) Fail(StatusCode::CANCELLED, "cancelled");
         progress("storing", 0.95);
         v1::Skill skill = codec::EncodeSkill(model, request.skill(), names);
+        for (int i = 0; i < skill.report().verdicts_size() && i < static_cast<int>(origins.size()); ++i) {
+          v1::DemonstrationVerdict* v = skill.mutable_report()->mutable_verdicts(i);
+          v->set_demonstration(origins[static_cast<std::size_t>(i)].id);
+          v->set_operation(origins[static_cast<std::size_t>(i)].operation);
+          v->set_first_sample(origins[static_cast<std::size_t>(i)].first);
+          v->set_last_sample(origins[static_cast<std::size_t>(i)].last);
+        }
         v1::LearnSkillEvent done;
         *done.mutable_skill() = library_.skills().Add(std::move(skill));
         out->Push(std::move(done));

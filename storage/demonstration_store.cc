@@ -8,6 +8,7 @@
 #include "storage/blob.h"
 #include "storage/database.h"
 #include "storage/error.h"
+#include "storage/sha256.h"
 #include "storage/sqlite.h"
 #include "storage/validation.h"
 
@@ -17,7 +18,9 @@ namespace {
 using internal::Connection;
 using internal::Query;
 
-constexpr const char* kInfoColumns = "id, skill, frame, units, rate_hz, source, sample_count, created_at";
+constexpr const char* kInfoColumns =
+    "id, skill, frame, units, rate_hz, source, sample_count, created_at, content_sha256, up_x, up_y, up_z";
+constexpr int kSamplesColumn = 12;
 
 std::string Named(std::uint64_t id) { return "demonstration " + std::to_string(id); }
 
@@ -31,6 +34,12 @@ v1::DemonstrationInfo InfoOfRow(const Query& row) {
   info.set_source(row.Text(5));
   info.set_samples(static_cast<std::uint32_t>(row.Int(6)));
   info.set_created_at(row.Text(7));
+  info.set_content_sha256(row.Text(8));
+  if (row.Real(9) != 0.0 || row.Real(10) != 0.0 || row.Real(11) != 0.0) {
+    info.mutable_up()->set_x(row.Real(9));
+    info.mutable_up()->set_y(row.Real(10));
+    info.mutable_up()->set_z(row.Real(11));
+  }
   return info;
 }
 
@@ -52,7 +61,23 @@ bool Representable(std::uint64_t id) {
 
 }  // namespace
 
+std::string DemonstrationStore::ContentHash(v1::Frame frame, const std::string& samples_blob) {
+  std::string content = "frame " + std::to_string(static_cast<int>(frame)) + "\n";
+  content += samples_blob;
+  return ToHex(Sha256(content));
+}
+
 v1::DemonstrationInfo DemonstrationStore::Add(const v1::DemonstrationInfo& info, const v1::Samples& samples) {
+  return Insert(info, samples, false);
+}
+
+v1::DemonstrationInfo DemonstrationStore::AddUnlessDuplicate(const v1::DemonstrationInfo& info,
+                                                             const v1::Samples& samples) {
+  return Insert(info, samples, true);
+}
+
+v1::DemonstrationInfo DemonstrationStore::Insert(const v1::DemonstrationInfo& info, const v1::Samples& samples,
+                                                 bool unless_duplicate) {
   CheckName("demonstration skill name", info.skill());
   const std::string what = "demonstration of skill " + Quoted(info.skill());
   const int n = samples.t_size();
@@ -72,17 +97,35 @@ v1::DemonstrationInfo DemonstrationStore::Add(const v1::DemonstrationInfo& info,
     message << what << ": rate_hz must be finite and >= 0, got " << info.rate_hz();
     throw StorageError(ErrorCode::kInvalidArgument, message.str());
   }
+  const v1::Vector3& up = info.up();
+  if (!std::isfinite(up.x()) || !std::isfinite(up.y()) || !std::isfinite(up.z())) {
+    throw StorageError(ErrorCode::kInvalidArgument, what + ": up is not finite");
+  }
   CheckTimestamp(what, info.created_at());
   const std::string blob = internal::SerializeRecord(samples, what);
   internal::SerializeRecord(info, what);  // only to check that its strings would parse back
 
   v1::DemonstrationInfo stored = info;
   stored.set_samples(static_cast<std::uint32_t>(n));
+  stored.set_content_sha256(ContentHash(info.frame(), blob));
+  stored.clear_duplicate();
+  stored.clear_operations();
+  stored.clear_warnings();
   if (stored.created_at().empty()) stored.set_created_at(NowRfc3339());
   database_.Write([&](Connection& c) {
+    if (unless_duplicate) {
+      Query select(c, std::string("SELECT ") + kInfoColumns +
+                          " FROM demonstrations WHERE skill = ?1 AND content_sha256 = ?2 ORDER BY id LIMIT 1");
+      select.BindText(1, stored.skill()).BindText(2, stored.content_sha256());
+      if (select.Step()) {
+        stored = InfoOfRow(select);
+        stored.set_duplicate(true);
+        return;
+      }
+    }
     Query insert(c,
-                 "INSERT INTO demonstrations (skill, frame, units, rate_hz, source, sample_count, created_at, samples) "
-                 "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)");
+                 "INSERT INTO demonstrations (skill, frame, units, rate_hz, source, sample_count, created_at, samples, "
+                 "content_sha256, up_x, up_y, up_z) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)");
     insert.BindText(1, stored.skill())
         .BindInt(2, stored.frame())
         .BindText(3, stored.units())
@@ -90,7 +133,11 @@ v1::DemonstrationInfo DemonstrationStore::Add(const v1::DemonstrationInfo& info,
         .BindText(5, stored.source())
         .BindInt(6, n)
         .BindText(7, stored.created_at())
-        .BindBlob(8, blob);
+        .BindBlob(8, blob)
+        .BindText(9, stored.content_sha256())
+        .BindReal(10, up.x())
+        .BindReal(11, up.y())
+        .BindReal(12, up.z());
     insert.Run();
     stored.set_id(static_cast<std::uint64_t>(sqlite3_last_insert_rowid(c.get())));
   });
@@ -107,7 +154,7 @@ v1::Demonstration DemonstrationStore::Get(std::uint64_t id) const {
       if (!select.Step()) return;
       found = true;
       *demonstration.mutable_info() = InfoOfRow(select);
-      ReadSamples(select, 8, demonstration);
+      ReadSamples(select, kSamplesColumn, demonstration);
     });
   }
   if (!found) throw StorageError(ErrorCode::kNotFound, Named(id) + " not found");
@@ -138,7 +185,7 @@ std::vector<v1::Demonstration> DemonstrationStore::GetAll(const std::string& ski
     while (select.Step()) {
       v1::Demonstration& demonstration = demonstrations.emplace_back();
       *demonstration.mutable_info() = InfoOfRow(select);
-      ReadSamples(select, 8, demonstration);
+      ReadSamples(select, kSamplesColumn, demonstration);
     }
   });
   return demonstrations;

@@ -23,6 +23,14 @@ class DemonstrationStore {
   /// kMaxRecordBytes. The samples blob is stored byte for byte as `samples` serializes.
   v1::DemonstrationInfo Add(const v1::DemonstrationInfo& info, const v1::Samples& samples);
 
+  /// Add, unless `skill` already holds a demonstration with the same content (ContentHash): then that one's
+  /// info, with `duplicate` set, and nothing is stored. Check and insert are one write transaction, so two
+  /// identical uploads at once store one demonstration. The stored info carries `content_sha256`.
+  v1::DemonstrationInfo AddUnlessDuplicate(const v1::DemonstrationInfo& info, const v1::Samples& samples);
+
+  /// The SHA-256 (hex) identifying a demonstration's content: its frame and its samples as stored.
+  static std::string ContentHash(v1::Frame frame, const std::string& samples_blob);
+
   /// The demonstration with its samples; kNotFound if there is none with `id`.
   v1::Demonstration Get(std::uint64_t id) const;
 
@@ -37,6 +45,8 @@ class DemonstrationStore {
   void Delete(const std::vector<std::uint64_t>& ids);
 
  private:
+  v1::DemonstrationInfo Insert(const v1::DemonstrationInfo& info, const v1::Samples& samples, bool unless_duplicate);
+
   Database& database_;
 };
 

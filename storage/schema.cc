@@ -108,11 +108,23 @@ std::int64_t PragmaInt(internal::Connection& connection, const char* pragma) {
   return query.Int(0);
 }
 
+// Version 2 (issue 15): a demonstration's content hash, so that the same recording uploaded twice is
+// recognised, and the up direction of its frame as uploaded (0, 0, 0: unset, +z). Rows stored before keep an
+// empty hash (never matched) and an unset up.
+constexpr const char* kSchemaV2 = R"sql(
+ALTER TABLE demonstrations ADD COLUMN content_sha256 TEXT NOT NULL DEFAULT '';
+ALTER TABLE demonstrations ADD COLUMN up_x REAL NOT NULL DEFAULT 0;
+ALTER TABLE demonstrations ADD COLUMN up_y REAL NOT NULL DEFAULT 0;
+ALTER TABLE demonstrations ADD COLUMN up_z REAL NOT NULL DEFAULT 0;
+CREATE INDEX demonstrations_by_content ON demonstrations (skill, content_sha256);
+)sql";
+
 }  // namespace
 
 const std::vector<Migration>& Migrations() {
   static const std::vector<Migration> migrations = {
       {1, "demonstrations, versioned skills and tasks, calibrations, plans, execution reports, tokens", kSchemaV1},
+      {2, "demonstration content hash and up direction", kSchemaV2},
   };
   return migrations;
 }

@@ -131,7 +131,7 @@ class SkillClient:
 
     def upload_demonstration(self, skill: str, t: Sequence[float], x: Sequence[float], y: Sequence[float],
                              z: Sequence[float], rate_hz: float = 15.0, *, frame: int = skill_pb2.FRAME_BASE,
-                             source: str = "") -> skill_pb2.DemonstrationInfo:
+                             source: str = "", up: Optional[Sequence[float]] = None) -> skill_pb2.DemonstrationInfo:
         """Uploads one recorded hand trajectory of ``skill`` (created on its first upload).
 
         Args:
@@ -140,8 +140,14 @@ class SkillClient:
             rate_hz: the nominal sampling rate (the paper's tracker: 15 Hz; 0 = unknown).
             frame: skill_pb2.FRAME_BASE (robot base frame) or skill_pb2.FRAME_CAMERA.
             source: where it came from (a file name, a tracker id), kept with it.
+            up: the up direction (x, y, z) of the positions' frame; None: +z. For camera-frame data give the
+                camera's own up axis (the human-assembly recordings: (0, -1, 0)).
 
-        Returns the stored demonstration's info (its id, sample count) once the server has made it durable.
+        Returns the stored demonstration's info (its id, sample count) once the server has made it durable,
+        with ``operations`` (the pick-and-place operations the server found in the recording; each becomes a
+        demonstration when learning) and ``warnings`` (e.g. the data's gravity axis disagrees with ``up``).
+        The same content uploaded again is not stored twice: the answer is the stored demonstration's info with
+        ``duplicate`` set (so a retried upload is idempotent).
         The server checks every sample (finite, time increasing) and names the first bad one.
         """
         n = len(t)
@@ -149,8 +155,11 @@ class SkillClient:
             raise ValueError(f"t, x, y, z: {n}, {len(x)}, {len(y)}, {len(z)} values; they must be as many")
 
         def requests() -> Iterator[service_pb2.UploadDemonstrationRequest]:
-            yield service_pb2.UploadDemonstrationRequest(header=service_pb2.DemonstrationHeader(
-                skill=skill, frame=frame, units="m", rate_hz=rate_hz, source=source, expected_samples=n))
+            header = service_pb2.DemonstrationHeader(
+                skill=skill, frame=frame, units="m", rate_hz=rate_hz, source=source, expected_samples=n)
+            if up is not None:
+                header.up.CopyFrom(_vector(up))
+            yield service_pb2.UploadDemonstrationRequest(header=header)
             for start in range(0, n, _SAMPLES_PER_CHUNK):
                 end = min(n, start + _SAMPLES_PER_CHUNK)
                 yield service_pb2.UploadDemonstrationRequest(samples=skill_pb2.Samples(
@@ -175,8 +184,11 @@ class SkillClient:
             demonstrations: ids to learn from; empty for every stored demonstration of the skill.
             on_progress: called with (stage, fraction in [0, 1]) for each progress event the server streams.
 
-        Returns the learned skill with its report (segmentation, K and BIC per phase, reproduction errors).
-        Needs at least 2 demonstrations (else FAILED_PRECONDITION).
+        Returns the learned skill with its report (segmentation, K and BIC per phase, reproduction errors; in
+        ``report.verdicts`` every demonstration offered, used or refused with its reason, traced to its recording
+        and sample range; in ``report.warnings`` degenerate phases). Multi-operation recordings are split into
+        their operations. Needs at least 2 operations passing the quality gates (else FAILED_PRECONDITION, or
+        INVALID_ARGUMENT naming each refusal).
         """
         request = service_pb2.LearnSkillRequest(skill=skill, demonstrations=list(demonstrations))
         if parameters is not None:

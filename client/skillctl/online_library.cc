@@ -72,6 +72,7 @@ struct DemoUploadOptions {
   std::string column = "right-wrist";
   double rate_hz = 0.0;
   std::string frame = "base";
+  std::string up;  // X,Y,Z of the positions' frame; empty: unset (+z)
   bool json = false;
 };
 
@@ -125,6 +126,12 @@ int RunDemoUpload(Client& c, const DemoUploadOptions& o) {
       h->set_rate_hz(o.rate_hz);
       h->set_source(o.files[k]);
       h->set_expected_samples(static_cast<std::uint32_t>(tr.size()));
+      if (!o.up.empty()) {
+        const Eigen::Vector3d up = client::ParseVector3(o.up, "--up");
+        h->mutable_up()->set_x(up.x());
+        h->mutable_up()->set_y(up.y());
+        h->mutable_up()->set_z(up.z());
+      }
       // A failed Write means the server already ended the call: Finish says why.
       bool open = writer->Write(header);
       for (Eigen::Index start = 0; open && start < tr.size(); start += kSamplesPerChunk) {
@@ -144,8 +151,11 @@ int RunDemoUpload(Client& c, const DemoUploadOptions& o) {
       *stored.add_demonstrations() = info;
       if (!o.json) {
         EndProgress();
-        std::printf("demonstration %" PRIu64 ": %s, %u samples, skill %s\n", info.id(), o.files[k].c_str(),
-                    info.samples(), info.skill().c_str());
+        std::printf("demonstration %" PRIu64 ": %s, %u samples, %u operation%s, skill %s%s\n", info.id(),
+                    o.files[k].c_str(), info.samples(), info.operations(), info.operations() == 1 ? "" : "s",
+                    info.skill().c_str(),
+                    info.duplicate() ? " (already stored: the same content, not stored again)" : "");
+        for (const std::string& w : info.warnings()) std::printf("  warning: %s\n", w.c_str());
       }
     }
   } catch (const client::RpcError&) {
@@ -203,6 +213,16 @@ void PrintSkillSummary(const v1::Skill& s) {
                 PhaseName(p.phase()), r.duration_s(), r.chosen_k(), r.basis_count(),
                 100.0 * r.reproduction().fraction_of_range(), 1000.0 * r.reproduction().max_abs_m());
   }
+  int refused = 0;
+  for (const v1::DemonstrationVerdict& v : s.report().verdicts()) refused += v.used() ? 0 : 1;
+  if (s.report().verdicts_size() > 0) {
+    std::printf("  %d of %d demonstrations used, %d refused%s\n", s.report().verdicts_size() - refused,
+                s.report().verdicts_size(), refused, refused > 0 ? ":" : "");
+    for (const v1::DemonstrationVerdict& v : s.report().verdicts()) {
+      if (!v.used()) std::printf("    %s: %s\n", v.source().c_str(), v.reason().c_str());
+    }
+  }
+  for (const std::string& w : s.report().warnings()) std::printf("  WARNING: %s\n", w.c_str());
   if (s.report().timings_size() > 0) {
     double total = 0.0;
     std::printf("  timings:");
@@ -227,6 +247,11 @@ nlohmann::json SkillSummaryJson(const v1::Skill& s) {
   }
   j["timings"] = nlohmann::json::array();
   for (const v1::Timing& t : s.report().timings()) j["timings"].push_back({{"stage", t.stage()}, {"seconds", t.seconds()}});
+  j["verdicts"] = nlohmann::json::array();
+  for (const v1::DemonstrationVerdict& v : s.report().verdicts()) {
+    j["verdicts"].push_back(nlohmann::json::parse(codec::ToJson(v)));
+  }
+  j["warnings"] = std::vector<std::string>(s.report().warnings().begin(), s.report().warnings().end());
   return j;
 }
 
@@ -762,7 +787,11 @@ void AddLibraryCommands(CLI::App& app, const Options& g) {
     up->add_option("--rate", o->rate_hz, "nominal sampling rate in Hz sent with each (0 = unknown; "
                                          "human-assembly: the timestamps' rate, 15 when 0)")
         ->capture_default_str();
-    up->add_option("--frame", o->frame, "frame of the positions: base or camera")->capture_default_str();
+    up->add_option("--frame", o->frame, "frame of the positions: base or camera (the server maps camera-frame "
+                                        "positions with its calibration 'default')")
+        ->capture_default_str();
+    up->add_option("--up", o->up, "the up direction X,Y,Z of the positions' frame (default 0,0,1; for "
+                                  "human-assembly's camera frame 0,-1,0, see the README)");
     up->add_flag("--json", o->json, "print {\"demonstrations\": [...]} (the stored infos)");
     up->callback(Online(g, [o](Client& c) { return RunDemoUpload(c, *o); }));
 

@@ -184,6 +184,15 @@ v1::LearningParameters ToParameters(const learning::SkillLearningParams& p) {
   out.set_dtw_band_fraction(p.dtw.band_fraction);
   out.set_fixed_basis_count(static_cast<std::uint32_t>(p.fixed_basis_count));
   *out.mutable_dmp() = ToDmpParameters(p.dmp);
+  v1::QualityGates* q = out.mutable_quality();
+  q->set_min_demonstrations(static_cast<std::uint32_t>(p.quality.min_demonstrations));
+  q->set_min_duration_s(p.quality.min_duration_s);
+  q->set_min_phase_s(p.quality.min_phase_s);
+  q->set_max_phase_s(p.quality.max_phase_s);
+  q->set_max_jump_m(p.quality.max_jump_m);
+  q->set_max_frozen_s(p.quality.max_frozen_s);
+  q->set_outlier_ratio(p.quality.outlier_ratio);
+  q->set_outlier_min_m(p.quality.outlier_min_m);
   return out;
 }
 
@@ -210,6 +219,29 @@ learning::SkillLearningParams FromParameters(const v1::LearningParameters& p) {
   out.dtw.band_fraction = p.dtw_band_fraction();
   out.fixed_basis_count = static_cast<int>(p.fixed_basis_count());
   out.dmp = FromDmpParameters(p.dmp(), "parameters.dmp");
+  // Quality gates: a field left at 0 (or a skill stored before they existed) keeps the default.
+  const v1::QualityGates& q = p.quality();
+  const auto set = [](double given, double* field) {
+    if (given != 0.0) *field = given;
+  };
+  if (q.min_demonstrations() != 0) out.quality.min_demonstrations = static_cast<int>(q.min_demonstrations());
+  SKILL_THROW_UNLESS(out.quality.min_demonstrations >= 2, "parameters.quality.min_demonstrations: "
+                                                              << q.min_demonstrations() << ", must be >= 2");
+  set(q.min_duration_s(), &out.quality.min_duration_s);
+  set(q.min_phase_s(), &out.quality.min_phase_s);
+  set(q.max_phase_s(), &out.quality.max_phase_s);
+  set(q.max_jump_m(), &out.quality.max_jump_m);
+  set(q.max_frozen_s(), &out.quality.max_frozen_s);
+  set(q.outlier_ratio(), &out.quality.outlier_ratio);
+  set(q.outlier_min_m(), &out.quality.outlier_min_m);
+  for (const auto& [value, name] : {std::pair{out.quality.min_duration_s, "min_duration_s"},
+                                    {out.quality.min_phase_s, "min_phase_s"}, {out.quality.max_phase_s, "max_phase_s"},
+                                    {out.quality.max_jump_m, "max_jump_m"}, {out.quality.max_frozen_s, "max_frozen_s"},
+                                    {out.quality.outlier_ratio, "outlier_ratio"},
+                                    {out.quality.outlier_min_m, "outlier_min_m"}}) {
+    SKILL_THROW_UNLESS(std::isfinite(value) && value > 0.0,
+                       "parameters.quality." << name << ": " << value << ", must be finite and > 0");
+  }
   return out;
 }
 
@@ -275,13 +307,23 @@ v1::Skill EncodeSkill(const learning::SkillModel& model, const std::string& name
   }
   v1::LearningReport* report = out.mutable_report();
   report->set_demonstrations(static_cast<std::uint32_t>(model.segmentations.size()));
+  // `sources` name either every demonstration offered (one per verdict) or the used ones.
+  const bool per_offered = !model.verdicts.empty() && sources.size() == model.verdicts.size();
   for (std::size_t i = 0; i < model.segmentations.size(); ++i) {
     v1::DemonstrationSegmentation* d = report->add_segmentations();
-    d->set_source(i < sources.size() ? sources[i] : "demonstration " + std::to_string(i + 1));
+    const std::size_t k = per_offered && i < model.used.size() ? model.used[i] : i;
+    d->set_source(k < sources.size() ? sources[k] : "demonstration " + std::to_string(i + 1));
     for (const learning::PhaseSpan& s : model.segmentations[i].phases) *d->add_phases() = ToSpan(s);
     if (i < model.samples.size()) d->set_samples(static_cast<std::uint32_t>(model.samples[i]));
     if (i < model.durations_s.size()) d->set_duration_s(model.durations_s[i]);
   }
+  for (std::size_t i = 0; i < model.verdicts.size(); ++i) {
+    v1::DemonstrationVerdict* v = report->add_verdicts();
+    v->set_source(per_offered ? sources[i] : model.verdicts[i].name);
+    v->set_used(model.verdicts[i].used);
+    v->set_reason(model.verdicts[i].reason);
+  }
+  for (const std::string& w : model.warnings) report->add_warnings(w);
   for (const learning::StageTiming& t : model.timings) {
     v1::Timing* timing = report->add_timings();
     timing->set_stage(t.stage);
@@ -380,6 +422,13 @@ learning::SkillModel DecodeSkill(const v1::Skill& message) {
     model.durations_s.push_back(d.duration_s());
   }
   for (const v1::Timing& t : message.report().timings()) model.timings.push_back({t.stage(), t.seconds()});
+  for (const v1::DemonstrationVerdict& v : message.report().verdicts()) {
+    model.verdicts.push_back({v.source(), v.used(), v.reason()});
+  }
+  for (std::size_t i = 0, used = 0; i < model.verdicts.size(); ++i) {
+    if (model.verdicts[i].used && used++ < model.segmentations.size()) model.used.push_back(i);
+  }
+  for (const std::string& w : message.report().warnings()) model.warnings.push_back(w);
   model.CheckInvariants();
   return model;
 }

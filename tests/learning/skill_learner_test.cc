@@ -230,8 +230,8 @@ TEST(SkillLearnerTest, CodecRoundTrip) {
   EXPECT_THROW(codec::ParseJson("{\"name\": 3, \"bogus\": 1}", &junk, "x.json"), LearningError);
 }
 
-// Verifies the refusals: fewer than two demonstrations, and a demonstration that cannot be segmented,
-// which is named.
+// Verifies the refusals: fewer than two demonstrations is an error; a demonstration that cannot be used is
+// left out, named with its reason, and learning goes on with the others.
 TEST(SkillLearnerTest, RefusesBadInput) {
   EXPECT_THROW(LearnSkill(Demos(1, 3)), LearningError);
   std::vector<Trajectory> demos = Demos(3, 3);
@@ -239,12 +239,12 @@ TEST(SkillLearnerTest, RefusesBadInput) {
   still.t = Eigen::VectorXd::LinSpaced(50, 0.0, 49.0 / 15.0);
   still.x = Positions::Constant(50, 3, 0.2);
   demos.push_back(still);
-  try {
-    LearnSkill(demos, {}, {"a.csv", "b.csv", "c.csv", "still.csv"});
-    FAIL() << "no throw";
-  } catch (const LearningError& e) {
-    EXPECT_NE(std::string(e.what()).find("still.csv"), std::string::npos) << e.what();
-  }
+  const SkillModel skill = LearnSkill(demos, {}, {"a.csv", "b.csv", "c.csv", "still.csv"});
+  ASSERT_EQ(skill.verdicts.size(), 4u);
+  EXPECT_EQ(skill.verdicts[3].name, "still.csv");
+  EXPECT_FALSE(skill.verdicts[3].used);
+  EXPECT_FALSE(skill.verdicts[3].reason.empty());
+  EXPECT_EQ(skill.used, (std::vector<std::size_t>{0, 1, 2}));
 }
 
 }  // namespace

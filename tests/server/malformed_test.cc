@@ -380,8 +380,8 @@ std::vector<Case> MalformedRequestsTest::Table() {
   // too), but the learning library reports parameter and data faults alike; the message names the demonstration.
   add("LearnSkill: stored demonstrations that cannot be segmented", StatusCode::INVALID_ARGUMENT, "cannot segment",
       [this] {
-        for (int i = 0; i < 2; ++i) {
-          const grpc::Status s = testing::Upload(*stub_, op_, testing::UploadMessages("straight-line", Line(30)));
+        for (int i = 0; i < 2; ++i) {  // two different lines: the same content twice is one demonstration
+          const grpc::Status s = testing::Upload(*stub_, op_, testing::UploadMessages("straight-line", Line(30 + i)));
           if (!s.ok()) return s;
         }
         return testing::LearnSkill(*stub_, op_, "straight-line");
