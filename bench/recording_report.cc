@@ -28,11 +28,13 @@ struct CameraRecording {
 };
 
 // A recording of `operations` in the camera frame of a camera looking at the table from the front.
+double g_rate_hz = 30.0, g_frozen = 0.02;
+
 CameraRecording Simulate(int operations, std::uint64_t seed) {
   std::mt19937_64 rng(seed * 7919 + 17);
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   sim::DemonstratorParams params;
-  params.rate_hz = 30.0;
+  params.rate_hz = g_rate_hz;
   params.timestamp_jitter_s = 0.002;
   params.glitch_probability = 0.01;
   params.glitch_magnitude_m = {0.03, 0.12};
@@ -41,7 +43,7 @@ CameraRecording Simulate(int operations, std::uint64_t seed) {
   // Frozen samples: the tracker repeats its previous output for 1-3 frames, at about 2% of the samples.
   learning::Trajectory& tr = rec.trajectory;
   for (Eigen::Index i = 1; i < tr.size(); ++i) {
-    if (unit(rng) < 0.02) {
+    if (unit(rng) < g_frozen) {
       const int repeat = 1 + static_cast<int>(3.0 * unit(rng));
       for (int k = 0; k < repeat && i < tr.size(); ++k, ++i) tr.x.row(i) = tr.x.row(i - 1);
     }
@@ -77,6 +79,8 @@ int main(int argc, char** argv) {
   app.add_option("--min-fraction", min_fraction, "exit 1 if fewer operations than this fraction are correct")
       ->capture_default_str();
   app.add_flag("--verbose", verbose, "print every recording");
+  app.add_option("--rate", g_rate_hz, "tracker rate, Hz")->capture_default_str();
+  app.add_option("--frozen", g_frozen, "chance per sample of a frozen (repeated) stretch")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
 
   int operations = 0, found = 0, segmented = 0, correct = 0, recordings_exact = 0, up_warnings = 0;
@@ -85,7 +89,7 @@ int main(int argc, char** argv) {
     const int ops = 4 + r % 5;  // 4..8
     const CameraRecording rec = Simulate(ops, seed + static_cast<std::uint64_t>(r));
     learning::OperationSplitParams params;
-    params.segmentation.rate_hz = 30.0;
+    params.segmentation.rate_hz = g_rate_hz;
     params.up = rec.up;
     const learning::RecordingOperations split = learning::FindOperations(rec.trajectory, params);
     if (!learning::CheckUp(rec.trajectory, rec.up, params).empty()) ++up_warnings;
