@@ -50,3 +50,11 @@ if(SKILL_BUILD_TESTS)
   add_test(NAME skill_soak_smoke COMMAND skill-soak --clients 32 --seconds 12 --window 3 --kill-at 6)
   set_tests_properties(skill_soak_smoke PROPERTIES TIMEOUT 120)
 endif()
+
+# Multi-operation recordings split and segmented against the simulator's truth (issue 15, acceptance 3).
+add_executable(recording-report recording_report.cc)
+target_link_libraries(recording-report PRIVATE skill::learning skill::sim CLI11::CLI11 skill::options)
+if(SKILL_BUILD_TESTS)
+  add_test(NAME recording_report_smoke COMMAND recording-report --count 10)
+  set_tests_properties(recording_report_smoke PROPERTIES TIMEOUT 60)
+endif()
