@@ -30,3 +30,11 @@ if(SKILL_BUILD_TESTS)
   add_test(NAME bench_server_load_smoke COMMAND bench_server_load --clients 2 --seconds 1 --warmup 0.2 --rpc both)
   set_tests_properties(bench_server_load_smoke PROPERTIES TIMEOUT 60)
 endif()
+
+# Issue 14: the agent's pre-motion checks of learned skills' plans over random scenes (kinematic, fast).
+add_executable(arm-report arm_report.cc)
+target_link_libraries(arm-report PRIVATE skill::robot_agent_core skill::learning skill::sim CLI11::CLI11 skill::options)
+if(SKILL_BUILD_TESTS)
+  add_test(NAME arm_report_smoke COMMAND arm-report --seeds 77 --scenes 3)
+  set_tests_properties(arm_report_smoke PROPERTIES TIMEOUT 60)
+endif()

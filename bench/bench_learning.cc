@@ -6,6 +6,7 @@
 // Run: build/release/bench/bench_learning --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
 #include <benchmark/benchmark.h>
 
+#include "learning/arm_check.h"
 #include "learning/preprocess.h"
 #include "learning/segment.h"
 #include "learning/skill_learner.h"
@@ -99,6 +100,22 @@ void BM_TaskTrajectory4Prepared(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(learning::GenerateTask(Skill(), pts, rollouts));
 }
 BENCHMARK(BM_TaskTrajectory4Prepared)->Unit(benchmark::kMicrosecond);
+
+// Issue 14: the same plan at the server's dt (0.02 s) with the feasibility step: every operation checked on the
+// Z-Arm 2140 in joint space (and shaped where it fails), as skill-server does before returning a plan.
+//   a 4-operation plan with the feasibility step                                <= 5 ms
+void BM_TaskTrajectory4ArmChecked(benchmark::State& state) {
+  const learning::TaskPoints pts = FourOperations();
+  const learning::TaskRollouts rollouts = learning::PrepareTaskRollouts(Skill(), 0.02);
+  const learning::RobotProfile profile = learning::RobotProfileForModel("zarm-2140");
+  std::vector<learning::OperationYaw> yaws(pts.operations.size(), learning::OperationYaw{0.1, 0.2});
+  for (auto _ : state) {
+    learning::TaskTrajectory task = learning::GenerateTask(Skill(), pts, rollouts);
+    const Eigen::VectorXd yaw = learning::ToolYawProfile(task, yaws);
+    benchmark::DoNotOptimize(learning::PlanTaskOnArm(&task, yaw, profile));
+  }
+}
+BENCHMARK(BM_TaskTrajectory4ArmChecked)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 

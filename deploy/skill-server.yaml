@@ -32,6 +32,13 @@ limits:
 learning:
   threads: 1                # workers for LearnSkill, LearnTask and Backup (off the RPC threads)
 
+# The cell's robot (issue 14): every plan is checked against it in joint space before it is returned, each
+# operation on its own elbow branch; a pick or place out of its reach is refused with the reason.
+robot:
+  model: zarm-2140          # the HITBOT Z-Arm 2140 (the only model known so far)
+  limit_fraction: 1.0       # joint speeds and accelerations within this fraction of the limits
+  max_slowdown: 5.0         # an operation needing more re-timing than this is reported infeasible
+
 log:
   level: info               # trace, debug, info, warn, error; one line per call at info
   file: ""                  # empty: stderr

@@ -270,6 +270,10 @@ void CheckJoints(const JointTrajectory& joints, Elbow elbow, const ScaraLimits& 
   // Values and times: the derivative checks below mean nothing where these fail.
   bool sound = true;
   for (Eigen::Index i = 0; i < n; ++i) {
+    // Names are built only for a point that has a non-finite value (this runs for every point of every plan).
+    if (std::isfinite(joints.t(i)) && joints.q.row(i).allFinite() && (!has_qd || joints.qd.row(i).allFinite())) {
+      continue;
+    }
     std::string bad;
     auto note = [&bad](const std::string& name, double v) {
       if (std::isfinite(v)) return;
@@ -337,10 +341,12 @@ void CheckJoints(const JointTrajectory& joints, Elbow elbow, const ScaraLimits& 
 
   // Continuity: between two points the arm moves in joint space, so its tool point at the joint-space
   // midpoint must stay near the midpoint of the planned chord.
+  ToolPose pb = ForwardKinematics(joints.at(0), limits);
   for (Eigen::Index i = 1; i < n; ++i) {
     const JointState a = joints.at(i - 1), b = joints.at(i);
     const JointState mid{0.5 * (a.j1 + b.j1), 0.5 * (a.j2 + b.j2), 0.5 * (a.z + b.z), 0.5 * (a.r + b.r)};
-    const ToolPose pa = ForwardKinematics(a, limits), pb = ForwardKinematics(b, limits);
+    const ToolPose pa = pb;  // the previous interval's end
+    pb = ForwardKinematics(b, limits);
     const ToolPose pm = ForwardKinematics(mid, limits);
     const double deviation = std::hypot(pm.x - 0.5 * (pa.x + pb.x), pm.y - 0.5 * (pa.y + pb.y));
     if (deviation > tolerances.path_deviation_m) {
@@ -726,6 +732,86 @@ TimeScaling ScaleTimeToLimits(const JointTrajectory& joints, const ScaraLimits& 
   result.trajectory.t = (joints.t.array() - t0) * scale + t0;
   if (joints.qd.rows() > 0) result.trajectory.qd = joints.qd / scale;
   return result;
+}
+
+LocalTimeScaling RetimeLocally(const JointTrajectory& joints, const ScaraLimits& limits, double fraction,
+                               bool rest_at_ends, double window_s, int iterations) {
+  SKILL_THROW_UNLESS(std::isfinite(window_s) && window_s > 0.0, "local re-timing window " << window_s << " s is not > 0");
+  LocalTimeScaling out;
+  const TimeScaling uniform = ScaleTimeToLimits(joints, limits, fraction, rest_at_ends);  // validates too
+  out.uniform_scale = uniform.scale;
+  out.trajectory = joints;
+  const Eigen::Index n = joints.t.size();
+  if (n < 3 || uniform.scale <= 1.0) {
+    out.trajectory = uniform.trajectory;
+    return out;
+  }
+  const Eigen::MatrixXd q = joints.q;
+  Eigen::VectorXd t = joints.t;
+  const double duration = t(n - 1) - t(0);
+  Eigen::VectorXd need(n), widened(n), smooth(n);
+  for (int it = 0; it < iterations; ++it) {
+    const Eigen::MatrixXd qd = KnotVelocities(t, q, rest_at_ends);
+    const Eigen::MatrixXd v = IntervalVelocities(t, q);
+    const Eigen::MatrixXd a = PointAccelerations(t, v, rest_at_ends);
+    // The factor each knot needs: its acceleration's square root, and the speeds of the intervals beside it
+    // (the finite differences and the interpolant's peak inside each).
+    need.setOnes();
+    for (Eigen::Index i = 0; i < n; ++i) {
+      for (Joint j : kJoints) {
+        const int c = static_cast<int>(j);
+        const double vmax = fraction * limits.max_velocity[j], amax = fraction * limits.max_acceleration[j];
+        double r = std::sqrt(std::abs(a(i, c)) / amax);
+        r = std::max(r, std::abs(qd(i, c)) / vmax);
+        if (i + 1 < n) r = std::max(r, std::abs(v(i, c)) / vmax);
+        if (i > 0) r = std::max(r, std::abs(v(i - 1, c)) / vmax);
+        need(i) = std::max(need(i), r);
+      }
+    }
+    if (need.maxCoeff() <= 1.0) break;
+    // Slightly more than asked, so that the iteration converges from above rather than creeping up to it.
+    need = (need.array() > 1.0).select(need.array() * 1.02, need.array());
+    // Widen over the window (a running maximum), then smooth (a running mean): the pace changes gradually,
+    // so that the warp itself adds little acceleration.
+    Eigen::Index lo = 0, hi = 0;
+    for (Eigen::Index i = 0; i < n; ++i) {
+      while (t(i) - t(lo) > window_s) ++lo;
+      while (hi + 1 < n && t(hi + 1) - t(i) <= window_s) ++hi;
+      widened(i) = need.segment(lo, hi - lo + 1).maxCoeff();
+    }
+    lo = hi = 0;
+    double sum = widened(0);
+    for (Eigen::Index i = 0; i < n; ++i) {
+      while (hi + 1 < n && t(hi + 1) - t(i) <= window_s) sum += widened(++hi);
+      while (t(i) - t(lo) > window_s) sum -= widened(lo++);
+      smooth(i) = std::max(1.0, sum / static_cast<double>(hi - lo + 1));
+    }
+    Eigen::VectorXd stretched(n);
+    stretched(0) = t(0);
+    for (Eigen::Index k = 0; k + 1 < n; ++k) {
+      const double f = 0.5 * (smooth(k) + smooth(k + 1));
+      stretched(k + 1) = stretched(k) + (t(k + 1) - t(k)) * f;
+    }
+    t = stretched;
+  }
+  JointTrajectory retimed;
+  retimed.t = t;
+  retimed.q = joints.q;
+  retimed.qd = KnotVelocities(t, q, rest_at_ends);
+  const TimeScaling rest = ScaleTimeToLimits(retimed, limits, fraction, rest_at_ends);
+  out.trajectory = rest.trajectory;
+  const Eigen::VectorXd& final_t = out.trajectory.t;
+  out.duration_ratio = (final_t(n - 1) - final_t(0)) / duration;
+  double peak = 1.0;
+  for (Eigen::Index k = 0; k + 1 < n; ++k) {
+    peak = std::max(peak, (final_t(k + 1) - final_t(k)) / (joints.t(k + 1) - joints.t(k)));
+  }
+  out.peak_factor = peak;
+  if (out.duration_ratio >= uniform.scale) {  // the warp did no better than one factor: take that
+    out.trajectory = uniform.trajectory;
+    out.duration_ratio = out.peak_factor = uniform.scale;
+  }
+  return out;
 }
 
 JointTrajectory ResampleToRate(const JointTrajectory& joints, double rate_hz) {

@@ -245,6 +245,25 @@ struct TimeScaling {
 TimeScaling ScaleTimeToLimits(const JointTrajectory& joints, const ScaraLimits& limits, double fraction = 1.0,
                               bool rest_at_ends = true);
 
+/// A local time scaling (issue 14): the trajectory's path unchanged, its intervals stretched only where a
+/// joint's speed or acceleration would exceed `fraction` of its limit, by a factor that rises and falls
+/// gradually over `window_s` around each slow spot, instead of one factor for the whole trajectory.
+struct LocalTimeScaling {
+  JointTrajectory trajectory;  ///< the re-timed trajectory, knot velocities recomputed (KnotVelocities)
+  double duration_ratio = 1.0; ///< new duration over the old (what the whole stretch was slowed by)
+  double peak_factor = 1.0;    ///< the largest stretch of one interval
+  double uniform_scale = 1.0;  ///< what ScaleTimeToLimits alone would have needed
+};
+
+/// Re-times `joints` locally (LocalTimeScaling): iterates up to `iterations` times measuring, at every knot,
+/// the slow-down its speeds (interval finite differences and the Hermite interpolant's peaks) and
+/// accelerations need, widening it by a running maximum over +-window_s and smoothing it by a running mean
+/// over the same window, and stretching each interval by it; any remainder is taken by a final uniform
+/// ScaleTimeToLimits, so that the result always passes CheckJointTrajectory's timing checks. Never speeds up.
+/// Throws as ScaleTimeToLimits, or unless window_s > 0.
+LocalTimeScaling RetimeLocally(const JointTrajectory& joints, const ScaraLimits& limits, double fraction = 1.0,
+                               bool rest_at_ends = true, double window_s = 0.15, int iterations = 12);
+
 /// Resamples at `rate_hz` from the first time by cubic Hermite interpolation of positions with the knot
 /// velocities qd (the C2 cubic spline when qd comes from KnotVelocities, as ConvertToJoints's does), so
 /// positions and velocities at the original times are reproduced where they fall on the grid. The grid is

@@ -51,6 +51,12 @@ void ServerConfig::Check() const {
   if (limits.max_image_width < 16 || limits.max_image_height < 16) throw ConfigError("limits.max_image_*: must be >= 16");
   if (limits.max_keyframes < 3) throw ConfigError("limits.max_keyframes: must be >= 3");
   if (learning_threads < 1 || learning_threads > 64) throw ConfigError("learning.threads: must be in [1, 64]");
+  if (!(robot.limit_fraction > 0.0 && robot.limit_fraction <= 1.0)) {
+    throw ConfigError("robot.limit_fraction: " + std::to_string(robot.limit_fraction) + ", expected in (0, 1]");
+  }
+  if (!(robot.max_slowdown >= 1.0 && robot.max_slowdown <= 100.0)) {
+    throw ConfigError("robot.max_slowdown: " + std::to_string(robot.max_slowdown) + ", expected in [1, 100]");
+  }
   static const std::set<std::string> levels{"trace", "debug", "info", "warn", "error"};
   if (!levels.count(log_level)) throw ConfigError("log.level: '" + log_level + "' is not one of trace debug info warn error");
 }
@@ -67,7 +73,8 @@ ServerConfig LoadConfig(const std::string& path) {
   ServerConfig c;
   if (root.IsNull()) return c;
   const std::string w = path + ": ";
-  RefuseUnknown(root, {"listen", "data_dir", "allow_insecure_remote", "tls", "limits", "learning", "log"}, path);
+  RefuseUnknown(root, {"listen", "data_dir", "allow_insecure_remote", "tls", "limits", "learning", "log", "robot"},
+                path);
   Read(root, "listen", w, &c.listen);
   Read(root, "data_dir", w, &c.data_dir);
   Read(root, "allow_insecure_remote", w, &c.allow_insecure_remote);
@@ -98,6 +105,18 @@ ServerConfig LoadConfig(const std::string& path) {
   if (const YAML::Node l = root["learning"]) {
     RefuseUnknown(l, {"threads"}, w + "learning");
     Read(l, "threads", w + "learning.", &c.learning_threads);
+  }
+  if (const YAML::Node l = root["robot"]) {
+    RefuseUnknown(l, {"model", "limit_fraction", "max_slowdown"}, w + "robot");
+    std::string model = c.robot.model;
+    Read(l, "model", w + "robot.", &model);
+    try {
+      c.robot = learning::RobotProfileForModel(model);
+    } catch (const std::exception& e) {
+      throw ConfigError(w + "robot.model: " + e.what());
+    }
+    Read(l, "limit_fraction", w + "robot.", &c.robot.limit_fraction);
+    Read(l, "max_slowdown", w + "robot.", &c.robot.max_slowdown);
   }
   if (const YAML::Node l = root["log"]) {
     RefuseUnknown(l, {"level", "file"}, w + "log");

@@ -6,6 +6,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "learning/arm_check.h"
+
 namespace skill::server {
 
 /// A configuration that cannot be used; the message names the file, the key and the value.
@@ -42,6 +44,9 @@ struct ServerConfig {
   int learning_threads = 1;     ///< workers that run LearnSkill and LearnTask, off the RPC threads
   std::string log_level = "info";  ///< trace, debug, info, warn, error
   std::string log_file;            ///< empty: stderr
+  /// Issue 14: the cell's robot, against which every plan is checked in joint space before it is returned (a
+  /// server serves one cell's arm; `robot:` in the YAML: model, limit_fraction, max_slowdown).
+  learning::RobotProfile robot;
 
   /// Throws ConfigError unless every value is in range and the listen address is allowed (loopback, TLS, or
   /// allow_insecure_remote).

@@ -13,6 +13,7 @@
 #include <opencv2/videoio.hpp>
 #include <spdlog/spdlog.h>
 
+#include "learning/arm_check.h"
 #include "learning/error.h"
 #include "learning/image_codec.h"
 #include "learning/keyframes.h"
@@ -1348,9 +1349,69 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
       InvalidArgument("operation " + std::to_string(i + 1) + ": pick == place");
     }
   }
-  const learning::TaskTrajectory plan = learning::GenerateTask(*skill, points, *service.Rollouts(skill, request.dt()));
+  // Issue 14: the arm is part of the plan. An operation whose pick or place the cell's robot cannot reach is
+  // refused before planning, with its reason; every other one is checked in joint space, shaped if need be.
+  const learning::RobotProfile& robot = service.config().robot;
+  std::vector<v1::OperationArmCheck> arm_checks;
+  {
+    learning::TaskPoints reachable = points;
+    reachable.operations.clear();
+    std::vector<learning::OperationYaw> reachable_yaws;
+    std::vector<std::uint32_t> reachable_numbers;
+    const Eigen::Vector3d up(0.0, 0.0, points.approach_clearance_m);
+    std::string first_reason;
+    for (std::size_t i = 0; i < points.operations.size(); ++i) {
+      const auto& [pick, place] = points.operations[i];
+      std::string why;
+      for (const auto& [what, point] : {std::pair<const char*, Eigen::Vector3d>{"pick", pick}, {"place", place},
+                                        {"above the pick", pick + up}, {"above the place", place + up}}) {
+        const std::string r = learning::PointOutOfReach(point, robot);
+        if (!r.empty() && why.empty()) why = std::string(what) + " " + r;
+      }
+      if (why.empty()) {
+        reachable.operations.push_back(points.operations[i]);
+        reachable_yaws.push_back(yaws[i]);
+        reachable_numbers.push_back(operation_numbers[i]);
+        continue;
+      }
+      v1::OperationArmCheck c;
+      c.set_operation(operation_numbers[i]);
+      c.add_violations(why);
+      arm_checks.push_back(c);
+      if (first_reason.empty()) first_reason = "operation " + std::to_string(operation_numbers[i]) + ": " + why;
+    }
+    if (reachable.operations.empty()) {
+      Fail(StatusCode::FAILED_PRECONDITION, "no operation is within the reach of the robot (" + robot.model + "): " +
+                                                first_reason);
+    }
+    points = std::move(reachable);
+    yaws = std::move(reachable_yaws);
+    operation_numbers = std::move(reachable_numbers);
+  }
+  learning::TaskTrajectory plan = learning::GenerateTask(*skill, points, *service.Rollouts(skill, request.dt()));
   const Eigen::VectorXd yaw = learning::ToolYawProfile(plan, yaws);
   const Eigen::Index n = plan.trajectory.size();
+  for (const learning::OperationArmCheck& check : learning::PlanTaskOnArm(&plan, yaw, robot)) {
+    v1::OperationArmCheck c;
+    c.set_operation(operation_numbers[static_cast<std::size_t>(check.operation - 1)]);
+    c.set_planned(true);
+    c.set_feasible(check.feasible);
+    if (check.feasible) {
+      c.set_elbow(learning::ElbowName(check.elbow));
+      c.set_quarter_turns(check.quarter_turns);
+      c.set_slowdown(check.slowdown);
+    }
+    c.set_shaped(check.shaped);
+    if (check.shaped) {
+      for (double s : check.similarity) c.add_similarity(s);
+      c.set_max_shift_m(check.max_shift_m);
+    }
+    for (const std::string& v : check.violations) c.add_violations(v);
+    arm_checks.push_back(std::move(c));
+  }
+  std::sort(arm_checks.begin(), arm_checks.end(), [](const v1::OperationArmCheck& a, const v1::OperationArmCheck& b) {
+    return a.operation() < b.operation();
+  });
 
   v1::PlanHeader* h = google::protobuf::Arena::CreateMessage<v1::PlanHeader>(arena);
   h->set_task(task_served.name);
@@ -1380,6 +1441,8 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
     g->set_operation(operation_numbers[static_cast<std::size_t>(e.operation - 1)]);
   }
   AddSegments(plan.segments, operation_numbers, h->mutable_segments());
+  h->set_robot_model(robot.model);
+  for (v1::OperationArmCheck& c : arm_checks) *h->add_arm_checks() = std::move(c);
   if (request.store()) {
     v1::Plan stored;
     stored.set_id(std::to_string(std::chrono::system_clock::now().time_since_epoch().count()) + "-" +
@@ -1394,6 +1457,8 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
       codec::AppendPoints(c, h->segments(), stored.mutable_points());
     });
     *stored.mutable_gripper_events() = h->gripper_events();
+    stored.set_robot_model(h->robot_model());
+    *stored.mutable_arm_checks() = h->arm_checks();
     h->set_plan_id(service.library().plans().Add(std::move(stored)).id());
   }
   std::vector<grpc::ByteBuffer> messages;

@@ -106,32 +106,6 @@ void CheckReach(const Eigen::Vector2d& centre, const std::string& what, const Wo
   }
 }
 
-// Appends a violation for the first leg of the default task (initial home -> peg 0 -> hole 0 -> final home ->
-// peg 1 -> ...) along which the left branch's J1 comes closer than leg_j1_margin_rad to its +-90 deg limit.
-void CheckLegs(const CellScene& scene, const Workspace& w, std::vector<std::string>* out) {
-  std::vector<std::pair<Eigen::Vector2d, std::string>> way = {{w.initial_home, "the initial home"}};
-  for (const Operation& op : DefaultTask()) {
-    way.emplace_back(PegTopCentre(scene, op.peg).head<2>(), PegLabel(op.peg));
-    way.emplace_back(HoleCentre(scene, op.hole).head<2>(), "hole " + std::to_string(op.hole));
-    way.emplace_back(w.final_home, "the final home");
-  }
-  constexpr int kSamples = 50;
-  for (std::size_t k = 1; k < way.size(); ++k) {
-    const Eigen::Vector2d& a = way[k - 1].first;
-    const Eigen::Vector2d& b = way[k].first;
-    for (int j = 0; j <= kSamples; ++j) {
-      const double j1 = LeftElbowJ1(a + (b - a) * (static_cast<double>(j) / kSamples));
-      if (!(std::abs(j1) <= 0.5 * kPi - w.leg_j1_margin_rad)) {
-        std::ostringstream s;
-        s << "the leg from " << way[k - 1].second << " to " << way[k].second << " needs J1 " << j1 * 180.0 / kPi
-          << " deg on the left elbow branch, beyond +-" << 90.0 - w.leg_j1_margin_rad * 180.0 / kPi << " deg";
-        out->push_back(s.str());
-        return;
-      }
-    }
-  }
-}
-
 // The reachable table as a box to draw from (the radius and x rules are applied by rejection).
 PlanarPose DrawTablePose(std::mt19937_64& rng, const Workspace& w) {
   return PlanarPose{Uniform(rng, w.min_x_m, w.max_radius_m), Uniform(rng, -w.max_radius_m, w.max_radius_m),
@@ -374,9 +348,6 @@ std::vector<std::string> LayoutViolations(const CellScene& scene, const Workspac
       }
     }
   }
-  const bool all_on_table = std::all_of(scene.pegs.begin(), scene.pegs.end(),
-                                        [](const PegState& p) { return p.placement == PegPlacement::kOnTable; });
-  if (all_on_table && out.empty()) CheckLegs(scene, workspace, &out);  // (legs to unreachable ends: said above)
   return out;
 }
 

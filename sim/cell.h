@@ -129,18 +129,13 @@ struct Workspace {
   double min_gap_m = 0.02;     ///< between the footprints of pegs on the table and of the base
   /// ... and reachable with the arm's J1 at least this far inside its +-90 deg range on the left elbow branch
   /// (J2 <= 0, links 0.2 + 0.2 m), rad. A Z-Arm 2140 keeps one branch through a task, and with J1 limited to
-  /// +-90 deg no branch reaches both far sides of the table: the cell's layouts stay on the left branch's side,
-  /// with room for the skill's curved paths between the points.
+  /// +-90 deg no branch reaches both far sides of the table: the cell's layouts stay on the left branch's side.
+  /// Whether the skill's paths between the points fit the arm is
+  /// the planner's business (issue 14), never a rule of the layout.
   double j1_margin_rad = 10.0 * 3.14159265358979323846 / 180.0;
   /// The task's homes (the goal learner's P_initial and P_final, GoalLearningParams), table xy, m.
   Eigen::Vector2d initial_home{0.25, -0.25};
   Eigen::Vector2d final_home{0.25, 0.25};
-  /// ... and every straight leg of the default task (initial home -> peg 0 -> hole 0 -> final home -> peg 1 ->
-  /// ...) reachable on the left branch with J1 at least this far inside its range, rad. A leg between points far
-  /// apart around the base passes closer to the arm than its ends, where the left branch needs more J1; the
-  /// skill's paths stay within a degree of their legs' J1 (measured on 2000 random scenes, see
-  /// tests/client/random_scene_reach_test.cc).
-  double leg_j1_margin_rad = 2.0 * 3.14159265358979323846 / 180.0;
 };
 
 /// J1 (rad) that puts a 0.2 + 0.2 m SCARA's tool over table point `centre` on the left elbow branch (J2 <= 0);
@@ -149,7 +144,7 @@ double LeftElbowJ1(const Eigen::Vector2d& centre);
 
 /// Every broken rule of `workspace` in `scene`, one readable line each ("peg 1 (orange) centre at radius 0.381 m,
 /// outside [0.15, 0.37]"); empty if the layout is valid. Pegs in holes, held or removed are not checked for
-/// reach or gaps (the hole is); the legs of the default task are checked when every peg is on the table and no other rule is broken. Precondition: scene.CheckInvariants() holds (checked).
+/// reach or gaps (the hole is). Valid means reachable and not overlapping, nothing about any skill's paths. Precondition: scene.CheckInvariants() holds (checked).
 std::vector<std::string> LayoutViolations(const CellScene& scene, const Workspace& workspace = {});
 
 /// The corners of a footprint, counter-clockwise seen from above.

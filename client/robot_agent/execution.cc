@@ -351,21 +351,31 @@ PreparedExecution PrepareExecution(const TaskPlan& plan, const JointState& measu
     JointConversion c = learning::ConvertToJoints(dense, options.elbow, limits, segment_start, tol);
     if (!c.ok() && !c.TimingOnly()) Refuse(context, c.violations);
     JointTrajectory joints = std::move(c.joints);
+    // Re-timing maps the dense stretch's times (dense.t) to new ones; `scale` is the duration ratio.
     double scale = 1.0;
-    if (c.TimingOnly()) {
-      const learning::TimeScaling scaled =
-          learning::ScaleTimeToLimits(joints, limits, options.limit_fraction, /*rest_at_ends=*/true);
-      scale = scaled.scale;
-      std::string what = "the limits";
-      double needed = 0.0;
+    const bool timing = c.TimingOnly();
+    if (timing || options.limit_fraction < 1.0) {
+      learning::TimeScaling uniform;
+      learning::LocalTimeScaling local;
+      if (options.local_retiming) {
+        local = learning::RetimeLocally(joints, limits, options.limit_fraction, /*rest_at_ends=*/true);
+        scale = local.duration_ratio;
+      } else {
+        uniform = learning::ScaleTimeToLimits(joints, limits, options.limit_fraction, /*rest_at_ends=*/true);
+        scale = uniform.scale;
+      }
+      std::string what = timing ? "the limits" : Num(100.0 * options.limit_fraction, 3) + "% of the limits";
       const Violation* worst = nullptr;
-      for (const Violation& v : c.violations) {
-        std::string w;
-        const double k = NeededScale(v, &w);
-        if (k > needed) {
-          needed = k;
-          what = w;
-          worst = &v;
+      if (timing) {
+        double needed = 0.0;
+        for (const Violation& v : c.violations) {
+          std::string w;
+          const double k = NeededScale(v, &w);
+          if (k > needed) {
+            needed = k;
+            what = w;
+            worst = &v;
+          }
         }
       }
       if (scale > options.max_slowdown) {
@@ -377,21 +387,13 @@ PreparedExecution PrepareExecution(const TaskPlan& plan, const JointState& measu
       if (scale > out.slowdown) {
         out.slowdown = scale;
         worst_what = what;
+        if (options.local_retiming && local.peak_factor > scale * 1.001) {
+          worst_what += " (locally up to " + Num(local.peak_factor, 3) + "x)";
+        }
       }
-      joints = scaled.trajectory;
-    } else if (options.limit_fraction < 1.0) {
-      // Within the limits, but asked to stay within a fraction of them (a gentler carry).
-      const learning::TimeScaling scaled =
-          learning::ScaleTimeToLimits(joints, limits, options.limit_fraction, /*rest_at_ends=*/true);
-      scale = scaled.scale;
-      if (scale > out.slowdown) {
-        out.slowdown = scale;
-        worst_what = Num(100.0 * options.limit_fraction, 3) + "% of the limits";
-      }
-      joints = scaled.trajectory;
+      joints = options.local_retiming ? std::move(local.trajectory) : std::move(uniform.trajectory);
     }
     const JointTrajectory streamed = learning::ResampleToRate(joints, options.rate_hz);
-    const double t0 = plan.tool.t(a);
     if (task.empty()) {  // the plan's first point, then any event there
       StreamPoint p;
       p.q = Row(streamed.q, 0);
@@ -403,7 +405,7 @@ PreparedExecution PrepareExecution(const TaskPlan& plan, const JointState& measu
       StreamPoint p;
       p.q = Row(streamed.q, k);
       p.qd = Row(streamed.qd, k);
-      const double plan_time = Interpolate(stretch.t, plan_t, t0 + (streamed.t(k) - t0) / scale);
+      const double plan_time = Interpolate(stretch.t, plan_t, Interpolate(joints.t, dense.t, streamed.t(k)));
       p.operation = OperationAt(plan, std::min(plan_time, plan.tool.t(b)));
       task.points.push_back(p);
     }
@@ -444,6 +446,94 @@ PreparedExecution PrepareExecution(const TaskPlan& plan, const JointState& measu
       }
     }
     out.operations.push_back(span);
+  }
+  return out;
+}
+
+std::vector<OperationExecution> PrepareOperations(const TaskPlan& plan, const JointState& measured,
+                                                  const ExecutionOptions& options,
+                                                  const std::vector<learning::Elbow>& elbows) {
+  options.CheckInvariants();
+  SKILL_THROW_UNLESS(!elbows.empty(), "PrepareOperations: no elbow branch allowed");
+  constexpr double kQuarter = 0.5 * 3.14159265358979323846;
+  const double branch_slack = options.tolerances.start.j2;
+  std::vector<OperationExecution> out;
+  JointState at = measured;  // where the arm will be when the next operation's turn comes
+  for (int op : plan.operations) {
+    OperationExecution result;
+    result.operation = op;
+    const TaskPlan sub = OperationPlan(plan, op);
+    // The branch the arm is on first (no switch), then the others in the caller's order.
+    std::vector<learning::Elbow> order;
+    const bool stretched = std::abs(at.j2) <= branch_slack;
+    const learning::Elbow current = at.j2 < 0.0 ? learning::Elbow::kLeft : learning::Elbow::kRight;
+    if (!stretched && std::find(elbows.begin(), elbows.end(), current) != elbows.end()) order.push_back(current);
+    for (learning::Elbow e : elbows) {
+      if (std::find(order.begin(), order.end(), e) == order.end()) order.push_back(e);
+    }
+    for (learning::Elbow elbow : order) {
+      ExecutionOptions eo = options;
+      eo.elbow = elbow;
+      const bool switching = !stretched && elbow != current;
+      for (int quarter : kQuarterTurns) {
+        TaskPlan turned = sub;
+        turned.tool.pose.col(3).array() += quarter * kQuarter;
+        try {
+          std::vector<PreparatoryMove> moves;
+          PreparedExecution ex;
+          if (!switching) {
+            ex = PrepareExecution(turned, at, eo);
+            if (!ex.move_to_start.empty()) moves.push_back({"start", elbow, std::move(ex.move_to_start)});
+          } else {
+            const learning::IkSolution first = learning::InverseKinematics(
+                {turned.tool.pose(0, 0), turned.tool.pose(0, 1), turned.tool.pose(0, 2), turned.tool.pose(0, 3)},
+                elbow, options.limits, at.r);
+            if (!first.ok()) {
+              throw PlanError("plan " + sub.id + ": its first point on the " + learning::ElbowName(elbow) +
+                              " elbow: " + first.reason);
+            }
+            ex = PrepareExecution(turned, first.joints, eo);
+            // At rest through the stretched arm: J1 and R halfway, Z the higher of the two (clear of the cell).
+            const JointState mid{0.5 * (at.j1 + first.joints.j1), 0.0, std::max(at.z, first.joints.z),
+                                 0.5 * (at.r + first.joints.r)};
+            ExecutionOptions from_eo = options;
+            from_eo.elbow = current;
+            PreparatoryMove m1{"elbow-1", current, MinimumJerkMove(at, mid, from_eo)};
+            PreparatoryMove m2{"elbow-2", elbow, MinimumJerkMove(mid, first.joints, eo)};
+            const std::vector<Violation> v1 = learning::CheckJointTrajectory(m1.stream.ToJointTrajectory(), current,
+                                                                             options.limits, at, options.tolerances);
+            if (!v1.empty()) Refuse("plan " + sub.id + ", the elbow switch's first half: ", v1);
+            const std::vector<Violation> v2 = learning::CheckJointTrajectory(m2.stream.ToJointTrajectory(), elbow,
+                                                                             options.limits, mid, options.tolerances);
+            if (!v2.empty()) Refuse("plan " + sub.id + ", the elbow switch's second half: ", v2);
+            moves.push_back(std::move(m1));
+            moves.push_back(std::move(m2));
+          }
+          result.feasible = true;
+          result.elbow = elbow;
+          result.quarter = quarter;
+          result.moves = std::move(moves);
+          result.ex = std::move(ex);
+          break;
+        } catch (const PlanError& e) {
+          if (quarter == 0) {
+            result.refusal += std::string(result.refusal.empty() ? "" : "; ") + learning::ElbowName(elbow) +
+                              " elbow: " + e.what();
+            for (const std::string& line : e.details().empty() ? std::vector<std::string>{e.what()} : e.details()) {
+              result.details.push_back(std::string(learning::ElbowName(elbow)) + " elbow: " + line);
+            }
+          }
+          if (quarter == 0 && std::string(e.what()).find(": R = ") == std::string::npos) break;  // not about R
+        }
+      }
+      if (result.feasible) break;
+    }
+    if (result.feasible) {
+      result.refusal.clear();
+      result.details.clear();
+      at = result.ex.task.points.back().q;
+    }
+    out.push_back(std::move(result));
   }
   return out;
 }

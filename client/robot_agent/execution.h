@@ -34,8 +34,12 @@ struct ExecutionOptions {
   /// gripper acts at rest. The first and last ease_s of plan time get a pace ramping 0 -> 1 -> 0 by a
   /// smoothstep (continuous acceleration); each ramp adds ease_s to the stretch. 0 turns it off.
   double ease_s = 0.3;
-  /// A plan needing more slow-down than this is refused rather than slowed (it is not the learned motion).
+  /// A plan needing more slow-down than this is refused rather than slowed (it is not the learned motion):
+  /// the ratio of a stretch's re-timed duration to its planned one.
   double max_slowdown = 5.0;
+  /// Issue 14: a stretch too fast for the arm is slowed locally around its slow spots (learning::RetimeLocally)
+  /// rather than as a whole; false: one uniform factor per stretch (learning::ScaleTimeToLimits), as before.
+  bool local_retiming = true;
   /// ScaleTimeToLimits brings speeds and accelerations within this fraction of the limits.
   double limit_fraction = 1.0;
   /// The move-to-start motion's speeds and accelerations stay within this fraction of the limits.
@@ -108,6 +112,37 @@ struct PreparedExecution {
 /// be executed; learning::LearningError if `options` are invalid.
 PreparedExecution PrepareExecution(const TaskPlan& plan, const learning::JointState& measured,
                                    const ExecutionOptions& options);
+
+/// A joint motion streamed before an operation's own stream, on its elbow branch.
+struct PreparatoryMove {
+  std::string name;  ///< "start" (to the operation's first point) or "elbow-1", "elbow-2" (a branch switch)
+  learning::Elbow elbow = learning::Elbow::kRight;
+  JointStream stream;
+};
+
+/// One operation of a plan prepared to run on its own (issue 14): on its own elbow branch and quarter turn,
+/// from where the arm will be when its turn comes.
+struct OperationExecution {
+  int operation = 0;
+  bool feasible = false;
+  learning::Elbow elbow = learning::Elbow::kRight;
+  int quarter = 0;                     ///< the tool yaw turned by this many quarter turns (kQuarterTurns)
+  std::vector<PreparatoryMove> moves;  ///< streamed first, in order (ex.move_to_start is among them)
+  PreparedExecution ex;                ///< the operation's own stream (its move_to_start is in `moves`)
+  std::string refusal;                 ///< !feasible: why, on every branch tried
+  std::vector<std::string> details;    ///< !feasible: one line per violation
+};
+
+/// Prepares every operation of `plan` alone (OperationPlan), in order, each from the state the previous
+/// feasible one ends in (the first from `measured`): on the first branch of `elbows` (the allowed ones, in
+/// order of preference) on which its checks pass, the branch the arm is on tried first, the tool yaw turned
+/// by quarter turns when R would leave its range. A branch switch happens only at rest, between operations:
+/// two minimum-jerk joint moves, to the stretched arm (J2 = 0, on both branches) and on to the operation's
+/// first point, each on its own branch. An operation that passes on no branch is refused with every reason;
+/// the others are prepared as if it were not there. Throws learning::LearningError if `options` are invalid.
+std::vector<OperationExecution> PrepareOperations(const TaskPlan& plan, const learning::JointState& measured,
+                                                  const ExecutionOptions& options,
+                                                  const std::vector<learning::Elbow>& elbows);
 
 /// A minimum-jerk joint motion (the quintic 10u^3 - 15u^4 + 6u^5 per joint) from `from` to `to` at
 /// options.rate_hz, rest to rest, taking the least time in which every joint stays within

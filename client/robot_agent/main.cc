@@ -647,6 +647,17 @@ RoundResult RunRound(const AgentOptions& o, Env& env, const std::vector<int>& on
                (g.pick().found() ? g.place().rejection() : g.pick().rejection());
     skipped.push_back(r);
   }
+  // Issue 14: operations the planner refused (a pick or place out of the arm's reach) are not in the points.
+  for (const v1::OperationArmCheck& c : proto.arm_checks()) {
+    if (c.planned()) continue;
+    OperationResult r;
+    r.operation = static_cast<int>(c.operation());
+    r.outcome = Outcome::kFailed;
+    r.reason = "refused before motion by the planner (" + proto.robot_model() + "): " +
+               (c.violations().empty() ? std::string("infeasible") : c.violations(0));
+    std::fprintf(stderr, "robot-agent: operation %d %s\n", r.operation, r.reason.c_str());
+    skipped.push_back(r);
+  }
   if (proto.points_size() == 0) {
     std::fprintf(stderr, "robot-agent: nothing to execute: every operation's goals were rejected\n");
     return finish({}, kExitFailed);
@@ -661,84 +672,69 @@ RoundResult RunRound(const AgentOptions& o, Env& env, const std::vector<int>& on
   eo.ease_s = o.ease_s;
   eo.max_slowdown = o.max_slowdown;
   eo.limit_fraction = o.limit_fraction;
-  // The elbow: as given; else the arm's branch; with the arm stretched (J2 = 0 belongs to both) the first
-  // branch, right then left, on which the whole plan passes.
+  // The elbows allowed: as given, else both (issue 14: each operation on the branch its checks pass on, the
+  // arm's own first; a switch only at rest between operations).
   std::vector<learning::Elbow> elbows;
   if (o.elbow == "left") {
     elbows = {learning::Elbow::kLeft};
   } else if (o.elbow == "right") {
     elbows = {learning::Elbow::kRight};
-  } else if (std::abs(measured.j2) <= eo.tolerances.start.j2) {
-    elbows = {learning::Elbow::kRight, learning::Elbow::kLeft};
   } else {
-    elbows = {measured.j2 < 0.0 ? learning::Elbow::kLeft : learning::Elbow::kRight};
+    elbows = {learning::Elbow::kRight, learning::Elbow::kLeft};
   }
   const TaskPlan plan = TaskPlanFromProto(proto);
-  PreparedExecution ex;
-  std::vector<std::pair<learning::Elbow, PlanError>> refusals;
-  // The task's yaws are those of square objects and holes, folded modulo a quarter turn (the server's goal
-  // generalisation): the whole plan turned by a quarter turn grasps and seats the same. When the plan as given
-  // would take R out of its range, the turned ones are tried too, on each branch.
-  constexpr double kQuarter = 0.5 * 3.14159265358979323846;
-  bool prepared = false;
-  for (learning::Elbow elbow : elbows) {
-    eo.elbow = elbow;
-    for (int quarter : kQuarterTurns) {
-      TaskPlan turned = plan;
-      turned.tool.pose.col(3).array() += quarter * kQuarter;
-      try {
-        ex = PrepareExecution(turned, measured, eo);
-        if (quarter != 0) {
-          std::fprintf(stderr, "robot-agent: the gripper works turned by %d deg (the same square grasp) to keep R "
-                               "within its range\n", quarter * 90);
-        }
-        prepared = true;
-        break;
-      } catch (const PlanError& e) {
-        if (quarter == 0) refusals.emplace_back(elbow, e);
-        if (quarter == 0 && std::string(e.what()).find(": R = ") == std::string::npos) break;  // not about R
+  // Every operation prepared alone: one that cannot be done is refused with its reasons, the others run.
+  std::vector<OperationExecution> prepared = PrepareOperations(plan, measured, eo, elbows);
+  std::vector<OperationResult> refused;
+  bool any = false;
+  for (const OperationExecution& p : prepared) {
+    if (p.feasible) {
+      any = true;
+      round.elbow = p.elbow;
+      round.summary.slowdown = std::max(round.summary.slowdown, p.ex.slowdown);
+      if (!p.ex.slowdown_note.empty()) {
+        std::fprintf(stderr, "robot-agent: operation %d: %s\n", p.operation, p.ex.slowdown_note.c_str());
       }
+      if (p.quarter != 0) {
+        std::fprintf(stderr, "robot-agent: operation %d: the gripper works turned by %d deg (the same square grasp) "
+                             "to keep R within its range\n", p.operation, p.quarter * 90);
+      }
+      continue;
     }
-    if (prepared) {
-      refusals.clear();
-      break;
-    }
+    std::fprintf(stderr, "robot-agent: refused operation %d of plan %s before any motion:\n", p.operation,
+                 plan.id.c_str());
+    for (const std::string& line : p.details) std::fprintf(stderr, "  %s\n", line.c_str());
+    refused.push_back(OperationResult{p.operation, Outcome::kFailed, "refused before motion: " + p.refusal, 0.0});
   }
-  round.elbow = eo.elbow;
-  if (!refusals.empty()) {
-    std::string reason;
-    for (const auto& [elbow, e] : refusals) {
-      std::fprintf(stderr, "robot-agent: refused plan %s before any motion on the %s elbow:\n", plan.id.c_str(),
-                   learning::ElbowName(elbow));
-      for (const std::string& line : e.details().empty() ? std::vector<std::string>{e.what()} : e.details()) {
-        std::fprintf(stderr, "  %s\n", line.c_str());
-      }
-      reason += std::string(reason.empty() ? "" : "; ") + learning::ElbowName(elbow) + " elbow: " + e.what();
-    }
-    std::vector<OperationResult> refused;
-    for (int op : plan.operations) {
-      refused.push_back(OperationResult{op, Outcome::kFailed, "plan refused before motion: " + reason, 0.0});
-    }
+  if (!any) {
     finish(refused, kExitInput);
     return round;
   }
-  round.summary.slowdown = ex.slowdown;
-  if (!ex.slowdown_note.empty()) std::fprintf(stderr, "robot-agent: %s\n", ex.slowdown_note.c_str());
 
   if (o.dry_run) {
     round.dry_run = true;
     nlohmann::json j;
     j["plan_id"] = plan.id;
     j["rate_hz"] = rate;
-    j["elbow"] = learning::ElbowName(eo.elbow);
-    j["move_to_start"] = {{"setpoints", ex.move_to_start.size()}, {"seconds", ex.move_to_start.duration()}};
-    j["task"] = {{"setpoints", ex.task.size()}, {"seconds", ex.task.duration()}};
-    j["slowdown"] = ex.slowdown;
+    j["slowdown"] = round.summary.slowdown;
     j["operations"] = nlohmann::json::array();
-    for (const OperationSpan& s : ex.operations) {
-      j["operations"].push_back({{"operation", s.operation}, {"first_seq", s.first_seq}, {"last_seq", s.last_seq},
-                                 {"close_seq", s.close_seq}, {"open_seq", s.open_seq},
-                                 {"seconds", static_cast<double>(s.last_seq - s.first_seq + 1) / rate}});
+    for (const OperationExecution& p : prepared) {
+      nlohmann::json op{{"operation", p.operation}, {"feasible", p.feasible}};
+      if (p.feasible) {
+        op["elbow"] = learning::ElbowName(p.elbow);
+        op["quarter_turns"] = p.quarter;
+        op["slowdown"] = p.ex.slowdown;
+        op["setpoints"] = p.ex.task.size();
+        op["seconds"] = p.ex.task.duration();
+        nlohmann::json moves = nlohmann::json::array();
+        for (const PreparatoryMove& m : p.moves) {
+          moves.push_back({{"move", m.name}, {"elbow", learning::ElbowName(m.elbow)}, {"seconds", m.stream.duration()}});
+        }
+        op["moves"] = moves;
+      } else {
+        op["refusal"] = p.refusal;
+      }
+      j["operations"].push_back(op);
     }
     for (const OperationResult& r : skipped) {
       j["skipped"].push_back({{"operation", r.operation}, {"reason", r.reason}});
@@ -746,19 +742,20 @@ RoundResult RunRound(const AgentOptions& o, Env& env, const std::vector<int>& on
     if (o.json) {
       std::printf("%s\n", j.dump(2).c_str());
     } else {
-      std::printf("dry run: plan %s checked on the %s elbow at %.0f Hz%s\n", plan.id.c_str(),
-                  learning::ElbowName(eo.elbow), rate, ex.slowdown_note.empty() ? "" : (", " + ex.slowdown_note).c_str());
-      if (!ex.move_to_start.empty()) {
-        std::printf("  move to start: %llu setpoints, %.3f s\n",
-                    static_cast<unsigned long long>(ex.move_to_start.size()), ex.move_to_start.duration());
-      }
-      std::printf("  task: %llu setpoints, %.3f s, in batches of %lld\n", static_cast<unsigned long long>(ex.task.size()),
-                  ex.task.duration(), static_cast<long long>(std::llround(0.02 * rate)));
-      for (const OperationSpan& s : ex.operations) {
-        std::printf("  operation %d: seq %llu..%llu (%.3f s), close at seq %llu, open at seq %llu\n", s.operation,
-                    static_cast<unsigned long long>(s.first_seq), static_cast<unsigned long long>(s.last_seq),
-                    static_cast<double>(s.last_seq - s.first_seq + 1) / rate,
-                    static_cast<unsigned long long>(s.close_seq), static_cast<unsigned long long>(s.open_seq));
+      std::printf("dry run: plan %s checked at %.0f Hz, operation by operation\n", plan.id.c_str(), rate);
+      for (const OperationExecution& p : prepared) {
+        if (!p.feasible) {
+          std::printf("  operation %d: REFUSED %s\n", p.operation, p.refusal.c_str());
+          continue;
+        }
+        for (const PreparatoryMove& m : p.moves) {
+          std::printf("  operation %d: move %s on the %s elbow: %llu setpoints, %.3f s\n", p.operation, m.name.c_str(),
+                      learning::ElbowName(m.elbow), static_cast<unsigned long long>(m.stream.size()),
+                      m.stream.duration());
+        }
+        std::printf("  operation %d: on the %s elbow, %llu setpoints, %.3f s%s\n", p.operation,
+                    learning::ElbowName(p.elbow), static_cast<unsigned long long>(p.ex.task.size()),
+                    p.ex.task.duration(), p.ex.slowdown_note.empty() ? "" : (", " + p.ex.slowdown_note).c_str());
       }
       for (const OperationResult& r : skipped) std::printf("  operation %d: SKIPPED %s\n", r.operation, r.reason.c_str());
     }
@@ -766,52 +763,87 @@ RoundResult RunRound(const AgentOptions& o, Env& env, const std::vector<int>& on
     return round;
   }
 
-  // 4. Stream: the move to the start, then the task.
-  auto not_run = [&](Outcome outcome, const std::string& reason) {
-    std::vector<OperationResult> ops;
-    for (const OperationSpan& s : ex.operations) ops.push_back(OperationResult{s.operation, outcome, reason, 0.0});
-    return ops;
-  };
-  if (!ex.move_to_start.empty()) {
-    const MotionOutcome m = RunMotion(*env.ctl, plan.id + "/start", eo.elbow, ex.move_to_start, o, state, nullptr);
-    if (m.end != MotionEnd::kCompleted) {
-      std::fprintf(stderr, "robot-agent: the move to the start did not complete: %s\n", m.message.c_str());
-      const Outcome outcome = m.end == MotionEnd::kAborted ? Outcome::kAborted : Outcome::kFailed;
-      return finish(not_run(outcome, "the move to the start: " + m.message),
-                    m.end == MotionEnd::kAborted ? kExitInterrupted : kExitRpc);
+  // 4. Stream, operation by operation: its moves (to its start, or a branch switch), then its own stream.
+  std::vector<OperationResult> results = refused;
+  MotionEnd end = MotionEnd::kCompleted;
+  std::string end_message;
+  std::size_t k = 0;
+  for (; k < prepared.size(); ++k) {
+    const OperationExecution& p = prepared[k];
+    if (!p.feasible) continue;
+    const std::string id = plan.id + "/op" + std::to_string(p.operation);
+    bool moved = true;
+    for (const PreparatoryMove& mv : p.moves) {
+      const MotionOutcome m = RunMotion(*env.ctl, id + "/" + mv.name, mv.elbow, mv.stream, o, state, nullptr);
+      state = m.last;
+      if (m.end != MotionEnd::kCompleted) {
+        std::fprintf(stderr, "robot-agent: operation %d: the move %s did not complete: %s\n", p.operation,
+                     mv.name.c_str(), m.message.c_str());
+        end = m.end;
+        end_message = "the move " + mv.name + " before operation " + std::to_string(p.operation) + ": " + m.message;
+        moved = false;
+        break;
+      }
+      // The arm must have settled where the next motion starts (the controller checks it against its first setpoint).
+      const learning::JointState target = mv.stream.points.back().q;
+      const auto since = Clock::now();
+      for (;;) {
+        state = GetState(*env.ctl);
+        const learning::JointState at = FromJoints(state.measured_position());
+        bool there = state.mode() == sv1::MODE_IDLE;
+        for (learning::Joint j : {learning::Joint::kJ1, learning::Joint::kJ2, learning::Joint::kZ, learning::Joint::kR}) {
+          there = there && std::abs(at[j] - target[j]) <= 0.5 * eo.tolerances.start[j];
+        }
+        if (there) break;
+        if (Seconds(since) > 2.0 || g_interrupted) {
+          std::fprintf(stderr, "robot-agent: the arm did not settle after the move %s within 2 s: %s\n", mv.name.c_str(),
+                       ModeText(state).c_str());
+          end = g_interrupted ? MotionEnd::kAborted : MotionEnd::kFault;
+          end_message = g_interrupted ? "interrupted by " + SignalName() : "did not settle after the move " + mv.name;
+          moved = false;
+          break;
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      }
+      if (!moved) break;
     }
-    // The arm must have settled where the task starts (the controller checks it against the first setpoint).
-    const auto since = Clock::now();
-    for (;;) {
-      state = GetState(*env.ctl);
-      const learning::JointState at = FromJoints(state.measured_position());
-      bool there = state.mode() == sv1::MODE_IDLE;
-      for (learning::Joint j : {learning::Joint::kJ1, learning::Joint::kJ2, learning::Joint::kZ, learning::Joint::kR}) {
-        there = there && std::abs(at[j] - ex.start[j]) <= 0.5 * eo.tolerances.start[j];
+    if (!moved) break;
+    OperationTracker tracker(p.ex.operations, rate);
+    const MotionOutcome m = RunMotion(*env.ctl, id, p.elbow, p.ex.task, o, state, &tracker);
+    state = m.last;
+    round.summary.lateness_p99_ms = std::max(round.summary.lateness_p99_ms, m.last.lateness().p99_ms());
+    round.summary.rewinds += m.rewinds;
+    round.summary.resumes += m.resumes;
+    for (const OperationResult& r : tracker.Finish(m.end, m.message)) results.push_back(r);
+    if (m.end != MotionEnd::kCompleted) {
+      std::fprintf(stderr, "robot-agent: the motion ended: %s\n", m.message.c_str());
+      end = m.end;
+      if (m.end == MotionEnd::kFault) round.fault = m.last.fault();
+      ++k;
+      break;
+    }
+    // The next operation starts from where this one ended.
+    if (k + 1 < prepared.size()) state = GetState(*env.ctl);
+  }
+  // Operations not reached (a motion ended early): skipped, and left for a recovery.
+  if (end != MotionEnd::kCompleted) {
+    for (; k < prepared.size(); ++k) {
+      if (!prepared[k].feasible) continue;
+      const int op = prepared[k].operation;
+      if (std::any_of(results.begin(), results.end(), [op](const OperationResult& r) { return r.operation == op; })) {
+        continue;
       }
-      if (there) break;
-      if (Seconds(since) > 2.0) {
-        std::fprintf(stderr, "robot-agent: the arm did not settle at the plan's first point within 2 s: %s\n",
-                     ModeText(state).c_str());
-        return finish(not_run(Outcome::kFailed, "did not settle at the plan's first point"), kExitRpc);
-      }
-      if (g_interrupted) return finish(not_run(Outcome::kAborted, "interrupted by " + SignalName()), kExitInterrupted);
-      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      results.push_back(OperationResult{prepared[k].operation,
+                                        end == MotionEnd::kAborted ? Outcome::kAborted : Outcome::kSkipped,
+                                        end_message.empty() ? "not attempted: an earlier operation's motion ended"
+                                                            : "not attempted: " + end_message, 0.0});
     }
   }
-  OperationTracker tracker(ex.operations, rate);
-  const MotionOutcome m = RunMotion(*env.ctl, plan.id, eo.elbow, ex.task, o, state, &tracker);
-  round.summary.lateness_p99_ms = m.last.lateness().p99_ms();
-  round.summary.rewinds = m.rewinds;
-  round.summary.resumes = m.resumes;
-  round.end = m.end;
-  if (m.end == MotionEnd::kFault) round.fault = m.last.fault();
-  if (m.end != MotionEnd::kCompleted) std::fprintf(stderr, "robot-agent: the motion ended: %s\n", m.message.c_str());
-  const std::vector<OperationResult> results = tracker.Finish(m.end, m.message);
+  round.end = end;
   // 5. Report.
-  finish(results, m.end == MotionEnd::kAborted ? kExitInterrupted : kExitOk);
-  if (round.code == kExitOk && (m.end == MotionEnd::kFault || m.end == MotionEnd::kLost)) round.code = kExitFailed;
-  if (m.end == MotionEnd::kFault) {
+  finish(results, end == MotionEnd::kAborted ? kExitInterrupted : kExitOk);
+  if (round.code == kExitOk && (end == MotionEnd::kFault || end == MotionEnd::kLost)) round.code = kExitFailed;
+  if (end == MotionEnd::kFault) {
     for (const OperationResult& r : results) {
       if (r.outcome == Outcome::kSkipped) round.not_attempted.push_back(to_task(r.operation));
     }

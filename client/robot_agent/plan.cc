@@ -95,4 +95,67 @@ TaskPlan TaskPlanFromProto(const v1::Plan& plan) {
   return out;
 }
 
+TaskPlan TaskPlanFromTask(const learning::TaskTrajectory& task, const Eigen::VectorXd& yaw, const std::string& id) {
+  const Eigen::Index n = task.trajectory.size();
+  if (n == 0 || yaw.size() != n) {
+    throw PlanError("plan " + id + ": " + std::to_string(n) + " points but " + std::to_string(yaw.size()) + " yaws");
+  }
+  TaskPlan out;
+  out.id = id;
+  out.tool.t = task.trajectory.t;
+  out.tool.pose.resize(n, 4);
+  out.tool.pose.leftCols<3>() = task.trajectory.x;
+  out.tool.pose.col(3) = yaw;
+  out.operation.assign(static_cast<std::size_t>(n), 0);
+  // Each segment's first row repeats the previous segment's last: the later segment's operation owns it only
+  // when it is the segment's own first sample (the task's very first row).
+  for (const learning::TaskSegment& s : task.segments) {
+    for (Eigen::Index i = s.first_row; i <= s.last_row; ++i) {
+      if (out.operation[static_cast<std::size_t>(i)] == 0) out.operation[static_cast<std::size_t>(i)] = s.operation;
+    }
+    if (out.operations.empty() || out.operations.back() != s.operation) out.operations.push_back(s.operation);
+  }
+  for (const learning::GripperEvent& e : task.gripper) {
+    Eigen::Index best = 0;
+    for (Eigen::Index i = 1; i < n; ++i) {
+      if (std::abs(out.tool.t(i) - e.t) < std::abs(out.tool.t(best) - e.t)) best = i;
+    }
+    if (!(std::abs(out.tool.t(best) - e.t) <= 1e-6)) {
+      throw PlanError("plan " + id + ": gripper event at t = " + Num(e.t) + " s falls on no point");
+    }
+    PlanEvent event;
+    event.t = e.t;
+    event.command = e.action == learning::GripperAction::kClose ? GripperCommand::kClose : GripperCommand::kOpen;
+    event.operation = e.operation;
+    event.point = best;
+    out.events.push_back(event);
+  }
+  return out;
+}
+
+TaskPlan OperationPlan(const TaskPlan& plan, int operation) {
+  Eigen::Index first = -1, last = -1;
+  for (std::size_t i = 0; i < plan.operation.size(); ++i) {
+    if (plan.operation[i] != operation) continue;
+    if (first < 0) first = static_cast<Eigen::Index>(i);
+    last = static_cast<Eigen::Index>(i);
+  }
+  if (first < 0) throw PlanError("plan " + plan.id + ": no operation " + std::to_string(operation));
+  if (first > 0) --first;  // the operation starts where the previous one ended
+  TaskPlan out;
+  out.id = plan.id + "/op" + std::to_string(operation);
+  const Eigen::Index n = last - first + 1;
+  out.tool.t = plan.tool.t.segment(first, n);
+  out.tool.pose = plan.tool.pose.middleRows(first, n);
+  out.operation.assign(static_cast<std::size_t>(n), operation);
+  out.operations = {operation};
+  for (const PlanEvent& e : plan.events) {
+    if (e.operation != operation) continue;
+    PlanEvent moved = e;
+    moved.point = e.point - first;
+    out.events.push_back(moved);
+  }
+  return out;
+}
+
 }  // namespace skill::robot_agent

@@ -11,6 +11,7 @@
 
 #include "client/skill_client.h"
 #include "learning/scara.h"
+#include "learning/skill_learner.h"
 #include "skill/v1/service.pb.h"
 
 namespace skill::robot_agent {
@@ -58,5 +59,15 @@ struct TaskPlan {
 /// are not contiguous runs, or a gripper event has no action or its time is not a plan point's (within
 /// max(1 us, dt / 1000)).
 TaskPlan TaskPlanFromProto(const v1::Plan& plan);
+
+/// The plan of a task planned in-process (learning::GenerateTask and its tool yaw, one per row): the same
+/// TaskPlan the agent reads from the server's stream of that plan. For offline checks and reports. Throws
+/// PlanError if `yaw` has another size than the trajectory or a gripper event falls on no row.
+TaskPlan TaskPlanFromTask(const learning::TaskTrajectory& task, const Eigen::VectorXd& yaw, const std::string& id);
+
+/// The part of `plan` that executes operation `operation` alone: its rows (from the point where it starts,
+/// the previous operation's last, to its last), its events re-indexed, times unchanged. Throws PlanError if
+/// the plan has no such operation.
+TaskPlan OperationPlan(const TaskPlan& plan, int operation);
 
 }  // namespace skill::robot_agent

@@ -10,6 +10,7 @@
 #include "client/skillctl/commands.h"
 #include "client/skillctl/text_files.h"
 #include "client/trajectory_io.h"
+#include "learning/arm_check.h"
 #include "learning/error.h"
 #include "learning/operations.h"
 #include "learning/segment.h"
@@ -284,6 +285,8 @@ struct TaskOptions {
   double dt = 1.0 / 15.0;
   bool csv = false;
   bool json = false;
+  std::string robot;            // issue 14: check (and shape) the plan against this robot model
+  double limit_fraction = 1.0;  // ... within this fraction of its limits
 };
 
 void RunTask(const TaskOptions& o) {
@@ -299,9 +302,46 @@ void RunTask(const TaskOptions& o) {
   for (std::size_t i = 0; i < o.picks.size(); ++i) {
     pts.operations.emplace_back(client::ParseVector3(o.picks[i], "--pick"), client::ParseVector3(o.places[i], "--place"));
   }
-  const learning::TaskTrajectory task = learning::GenerateTask(m, pts, o.dt);
+  learning::TaskTrajectory task = learning::GenerateTask(m, pts, o.dt);
+  nlohmann::json arm = nlohmann::json::array();
+  if (!o.robot.empty()) {
+    learning::RobotProfile profile;
+    try {
+      profile = learning::RobotProfileForModel(o.robot);
+      profile.limit_fraction = o.limit_fraction;
+      profile.CheckInvariants();
+    } catch (const learning::LearningError& e) {
+      throw client::InputError(std::string("--robot/--limit-fraction: ") + e.what());
+    }
+    std::vector<learning::OperationYaw> yaws(pts.operations.size());
+    const Eigen::VectorXd yaw = learning::ToolYawProfile(task, yaws);
+    for (const learning::OperationArmCheck& c : learning::PlanTaskOnArm(&task, yaw, profile)) {
+      nlohmann::json one{{"operation", c.operation}, {"feasible", c.feasible}, {"shaped", c.shaped}};
+      if (c.feasible) {
+        one["elbow"] = learning::ElbowName(c.elbow);
+        one["quarter_turns"] = c.quarter_turns;
+        one["slowdown"] = c.slowdown;
+      }
+      if (c.shaped) {
+        one["similarity"] = c.similarity;
+        one["max_shift_m"] = c.max_shift_m;
+      }
+      if (!c.feasible) one["violations"] = c.violations;
+      arm.push_back(one);
+      if (!o.json) {
+        std::fprintf(stderr, "skillctl: operation %d on the %s: %s\n", c.operation, o.robot.c_str(),
+                     c.feasible ? (std::string("feasible on the ") + learning::ElbowName(c.elbow) + " elbow" +
+                                   (c.shaped ? ", shaped" : "")).c_str()
+                                : ("NOT feasible: " + c.reason()).c_str());
+      }
+    }
+  }
   if (o.json) {
     nlohmann::json j;
+    if (!o.robot.empty()) {
+      j["robot"] = o.robot;
+      j["arm_checks"] = arm;
+    }
     j["points"] = nlohmann::json::array();
     for (Eigen::Index i = 0; i < task.trajectory.size(); ++i) {
       j["points"].push_back({{"t", task.trajectory.t(i)},
@@ -375,6 +415,10 @@ void AddTrajectoryCommands(CLI::App& app) {
   t->add_option("--dt", task->dt, "sample period in seconds")->capture_default_str();
   t->add_flag("--csv", task->csv, "print CSV t,x,y,z");
   t->add_flag("--json", task->json, "print points, segments and gripper events as JSON");
+  t->add_option("--robot", task->robot, "check each operation against this robot (zarm-2140) in joint space, "
+                                        "shaping legs that leave its feasible region (\"arm_checks\" in --json)");
+  t->add_option("--limit-fraction", task->limit_fraction, "with --robot: the fraction of its joint limits")
+      ->capture_default_str();
   t->callback([task] { RunTask(*task); });
 }
 

@@ -98,6 +98,8 @@ v1::Plan PlanAssembler::Finish() {
   *plan_.mutable_goals() = header_.goals();
   plan_.set_dt(header_.dt());
   *plan_.mutable_gripper_events() = header_.gripper_events();
+  plan_.set_robot_model(header_.robot_model());
+  *plan_.mutable_arm_checks() = header_.arm_checks();
   return std::move(plan_);
 }
 

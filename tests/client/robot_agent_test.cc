@@ -1,5 +1,6 @@
 // The robot agent's pure core: a plan checked and turned into the joint stream (client/robot_agent/
 // execution.h), the PlanTask stream read into a plan (plan.h), flow control and outcomes (flow.h).
+#include <array>
 #include <cmath>
 #include <limits>
 #include <string>
@@ -471,6 +472,102 @@ TEST(RobotAgentFlow, OperationOutcomesFromTheControllerStates) {
     EXPECT_EQ(aborted[0].outcome, Outcome::kAborted);
     EXPECT_EQ(aborted[1].outcome, Outcome::kAborted);
   }
+}
+
+// ---- issue 14: operation by operation, each on its own branch -------------------------------------------------
+
+// A task of operations (from, pick, place, to) as learning::GenerateTask lays it out: three minimum-jerk phases
+// of `phase_s` per operation at kDt, each segment's first row the previous one's last, close at each pick and
+// open at each place; the tool yaw 0.
+learning::TaskTrajectory QuinticTask(const std::vector<std::array<Eigen::Vector3d, 4>>& ops, double phase_s = 1.0) {
+  const auto steps = static_cast<Eigen::Index>(std::llround(phase_s / kDt)) + 1;
+  const auto rows = static_cast<Eigen::Index>(ops.size()) * 3 * (steps - 1) + 1;
+  learning::TaskTrajectory task;
+  task.trajectory.t.resize(rows);
+  task.trajectory.x.resize(rows, 3);
+  Eigen::Index row = 0;
+  for (std::size_t i = 0; i < ops.size(); ++i) {
+    for (int ph = 0; ph < 3; ++ph) {
+      const learning::Positions x = learning::QuinticRestToRest(ops[i][ph], ops[i][ph + 1], steps);
+      const Eigen::Index first = row == 0 ? 0 : row - 1;
+      for (Eigen::Index k = row == 0 ? 0 : 1; k < steps; ++k, ++row) {
+        task.trajectory.t(row) = static_cast<double>(row) * kDt;
+        task.trajectory.x.row(row) = x.row(k);
+      }
+      task.segments.push_back({static_cast<int>(i) + 1, static_cast<learning::Phase>(ph), first, row - 1});
+      if (ph < 2) {
+        task.gripper.push_back({task.trajectory.t(row - 1),
+                                ph == 0 ? learning::GripperAction::kClose : learning::GripperAction::kOpen,
+                                static_cast<int>(i) + 1});
+      }
+    }
+  }
+  return task;
+}
+
+TEST(PrepareOperationsTest, VerifiesThatAnOperationThatCannotBeDoneIsRefusedAndTheOthersArePrepared) {
+  const Eigen::Vector3d home(0.25, 0.0, 0.15);
+  const learning::TaskTrajectory task = QuinticTask({{home, {0.28, 0.08, 0.05}, {0.25, -0.08, 0.055}, home},
+                                                     {home, {0.30, 0.05, 0.05}, {0.45, 0.0, 0.055}, home},
+                                                     {home, {0.28, -0.02, 0.05}, {0.22, 0.1, 0.055}, home}});
+  const TaskPlan plan = TaskPlanFromTask(task, Eigen::VectorXd::Zero(task.trajectory.size()), "p");
+  ASSERT_EQ(plan.operations, (std::vector<int>{1, 2, 3}));
+  ExecutionOptions eo;
+  const std::vector<OperationExecution> ops =
+      PrepareOperations(plan, StartOf(plan), eo, {Elbow::kRight, Elbow::kLeft});
+  ASSERT_EQ(ops.size(), 3u);
+  EXPECT_TRUE(ops[0].feasible) << ops[0].refusal;
+  EXPECT_FALSE(ops[1].feasible);
+  EXPECT_NE(ops[1].refusal.find("unreachable"), std::string::npos) << ops[1].refusal;
+  EXPECT_NE(ops[1].refusal.find("beyond the reach"), std::string::npos) << ops[1].refusal;
+  EXPECT_TRUE(ops[2].feasible) << ops[2].refusal;
+  ASSERT_FALSE(ops[2].ex.task.empty());
+  // Operation 3 starts where operation 1 ended (the refused one is as if it were not there).
+  const JointState end1 = ops[0].ex.task.points.back().q;
+  const JointState start3 = ops[2].moves.empty() ? ops[2].ex.task.points.front().q : ops[2].moves.front().stream.points.front().q;
+  EXPECT_NEAR(end1.j1, start3.j1, 1e-9);
+  EXPECT_NEAR(end1.j2, start3.j2, 1e-9);
+}
+
+TEST(PrepareOperationsTest, VerifiesThatEachOperationTakesTheBranchItFitsAndSwitchesOnlyAtRestBetweenThem) {
+  // Operation 1 lies where only the right elbow keeps J1 within +-90 deg (far on +y), operation 2 where only
+  // the left one does (far on -y); both start and end at a point either branch reaches.
+  const Eigen::Vector3d home(0.30, 0.0, 0.15);
+  const learning::TaskTrajectory task = QuinticTask({{home, {0.10, 0.30, 0.05}, {0.02, 0.32, 0.055}, home},
+                                                     {home, {0.10, -0.30, 0.05}, {0.02, -0.32, 0.055}, home}});
+  const TaskPlan plan = TaskPlanFromTask(task, Eigen::VectorXd::Zero(task.trajectory.size()), "p");
+  ExecutionOptions eo;
+  // One branch for the whole plan fails either way, as robot-agent's check did before.
+  ExpectRefused(plan, StartOf(plan, Elbow::kRight), [&] { ExecutionOptions o = eo; o.elbow = Elbow::kRight; return o; }(),
+                {"J1 = "});
+  const std::vector<OperationExecution> ops =
+      PrepareOperations(plan, StartOf(plan, Elbow::kRight), eo, {Elbow::kRight, Elbow::kLeft});
+  ASSERT_EQ(ops.size(), 2u);
+  ASSERT_TRUE(ops[0].feasible) << ops[0].refusal;
+  ASSERT_TRUE(ops[1].feasible) << ops[1].refusal;
+  EXPECT_EQ(ops[0].elbow, Elbow::kRight);
+  EXPECT_EQ(ops[1].elbow, Elbow::kLeft);
+  ASSERT_EQ(ops[1].moves.size(), 2u);
+  const PreparatoryMove& m1 = ops[1].moves[0];
+  const PreparatoryMove& m2 = ops[1].moves[1];
+  EXPECT_EQ(m1.elbow, Elbow::kRight);
+  EXPECT_EQ(m2.elbow, Elbow::kLeft);
+  // From rest where operation 1 ended, through the stretched arm (at rest), to operation 2's first point.
+  EXPECT_NEAR(m1.stream.points.front().q.j2, ops[0].ex.task.points.back().q.j2, 1e-9);
+  EXPECT_EQ(m1.stream.points.back().q.j2, 0.0);
+  EXPECT_EQ(m2.stream.points.front().q.j2, 0.0);
+  EXPECT_NEAR(m2.stream.points.back().q.j1, ops[1].ex.task.points.front().q.j1, 1e-9);
+  EXPECT_NEAR(m2.stream.points.back().q.j2, ops[1].ex.task.points.front().q.j2, 1e-9);
+  for (const PreparatoryMove* m : {&m1, &m2}) {
+    EXPECT_TRUE(learning::CheckJointTrajectory(m->stream.ToJointTrajectory(), m->elbow, eo.limits,
+                                               m->stream.points.front().q)
+                    .empty());
+  }
+  // And operation 1 on the left branch only is refused with its reason.
+  const std::vector<OperationExecution> left = PrepareOperations(plan, StartOf(plan, Elbow::kLeft), eo, {Elbow::kLeft});
+  EXPECT_FALSE(left[0].feasible);
+  EXPECT_NE(left[0].refusal.find("J1 = "), std::string::npos) << left[0].refusal;
+  EXPECT_TRUE(left[1].feasible) << left[1].refusal;
 }
 
 }  // namespace

@@ -169,15 +169,12 @@ TEST(CellSceneTest, LayoutViolationsNameTheRuleBroken) {
   ASSERT_EQ(v.size(), 1u) << ::testing::PrintToString(v);
   EXPECT_NE(v[0].find("on the left elbow branch"), std::string::npos) << v[0];
   EXPECT_NEAR(LeftElbowJ1(Eigen::Vector2d(0.4, 0.0)), 0.0, 1e-12);
-  // The legs between the task's points: with J1 kept within +-50 deg along every leg (and no margin at the
-  // centres), the nominal layout's leg from peg 0 to hole 0 (J1 50.2 deg on the way) is the one rule broken.
+  // Valid means reachable and not overlapping (issue 14): no rule about the paths between the task's points, so
+  // a nominal layout stays valid however narrow a J1 margin the legs would have needed.
   s = NominalScene();
-  Workspace narrow_legs;
-  narrow_legs.leg_j1_margin_rad = 40.0 * kPi / 180.0;
-  narrow_legs.j1_margin_rad = 0.0;
-  v = LayoutViolations(s, narrow_legs);
-  ASSERT_EQ(v.size(), 1u) << ::testing::PrintToString(v);
-  EXPECT_NE(v[0].find("the leg from peg 0 (blue) to hole 0 needs J1 50."), std::string::npos) << v[0];
+  Workspace no_centre_margin;
+  no_centre_margin.j1_margin_rad = 0.0;
+  EXPECT_TRUE(LayoutViolations(s, no_centre_margin).empty());
   s = NominalScene();
   s.base = PlanarPose{0.10, 0.12, 0.0};  // holes at x = 0.10 but radius down to 0.10
   v = LayoutViolations(s);
