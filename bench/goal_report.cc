@@ -1,10 +1,15 @@
 // goal-report: the accuracy figures of the vision side (paper 2.5, Algorithm 2, Figure 9), measured on the
-// simulated top camera against its ground truth.
-//   demonstration: change centres of the rendered keyframes, this algorithm and the naive thresholded centroid
-//   experiments 1-6 and random scenes: pick/place pixel error, 3D point error, rotation error, inliers, rejections
+// simulated top camera against its ground truth, in either style (sim::SceneStyle).
+//   demonstration: change centres of the keyframes, this algorithm and the naive thresholded centroid
+//   experiments 1-6 and random scenes: found rate, pick/place pixel error (median, max), 3D point error,
+//   rotation error, goals reported far from the truth (> 2 px, > 5 px), rejections with their reasons;
+//   plain-coloured pegs' picks counted apart.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <map>
+#include <memory>
+#include <string>
 #include <vector>
 
 #include <CLI/CLI.hpp>
@@ -13,6 +18,7 @@
 #include "learning/goal_generalisation.h"
 #include "learning/vsl.h"
 #include "sim/cell.h"
+#include "sim/photo_scenes.h"
 #include "sim/top_camera.h"
 
 namespace {
@@ -21,17 +27,25 @@ using namespace skill;
 
 struct Errors {
   std::vector<double> px, mm, deg;
-  int goals = 0, rejected = 0, min_inliers = 1 << 30;
+  int goals = 0, rejected = 0, min_inliers = 1 << 30, over2 = 0, over5 = 0, scenes = 0, scenes_complete = 0;
   double seconds = 0.0;
+  std::vector<double> times;
+  std::map<std::string, int> reasons;
 
   void Add(const Errors& o) {
     px.insert(px.end(), o.px.begin(), o.px.end());
     mm.insert(mm.end(), o.mm.begin(), o.mm.end());
     deg.insert(deg.end(), o.deg.begin(), o.deg.end());
+    times.insert(times.end(), o.times.begin(), o.times.end());
     goals += o.goals;
     rejected += o.rejected;
+    over2 += o.over2;
+    over5 += o.over5;
+    scenes += o.scenes;
+    scenes_complete += o.scenes_complete;
     min_inliers = std::min(min_inliers, o.min_inliers);
     seconds += o.seconds;
+    for (const auto& [k, v] : o.reasons) reasons[k] += v;
   }
 };
 
@@ -41,15 +55,45 @@ double Mean(const std::vector<double>& v) {
   for (double x : v) s += x;
   return v.empty() ? 0.0 : s / v.size();
 }
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
 
-Errors Check(const learning::GoalGeneraliser& g, const sim::TopCamera& camera, const sim::CellScene& scene,
-             const sim::SceneTruth& demo, const learning::CameraCalibration& c) {
+// The reason without its figures ("too few inliers: 4 < 8" -> "too few inliers"), to count kinds.
+std::string Kind(const std::string& reason) { return reason.substr(0, reason.find(':')); }
+
+struct Setup {
+  bool photo = false;
+  unsigned plain_pegs = 0;
+  learning::CameraCalibration nominal;
+  std::unique_ptr<sim::TopCamera> camera;  // the nominal camera (demonstration, rendered style)
+};
+
+// One scene: textured goals into `e`, the plain pegs' picks into `plain`.
+void Check(const learning::GoalGeneraliser& g, const Setup& s, const sim::CellScene& layout, std::uint64_t shot_seed,
+           const sim::SceneTruth& demo, bool verbose, Errors* e, Errors* plain) {
+  sim::CellScene scene = layout;
+  learning::CameraCalibration c = s.nominal;
+  cv::Mat image;
+  if (s.photo) {
+    const sim::PhotoShot shot = sim::PhotoShotOf(layout, shot_seed, s.nominal);
+    const sim::TopCamera camera(shot.calibration, s.camera->look());
+    scene = shot.scene;
+    c = shot.calibration;
+    image = camera.Render(shot.scene, shot.faults);
+  } else {
+    image = s.camera->Render(scene);
+  }
   const sim::SceneTruth truth = sim::ComputeTruth(scene, c);
-  const cv::Mat image = camera.Render(scene);
   const auto start = std::chrono::steady_clock::now();
   const auto goals = g.Generalise(image, c);
-  Errors e;
-  e.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  e->seconds += seconds;
+  e->times.push_back(seconds);
+  ++e->scenes;
+  bool complete = true;
   const learning::GoalLearningParams& p = g.task().params;
   for (std::size_t i = 0; i < goals.size(); ++i) {
     const sim::OperationTruth& t = truth.operations[i];
@@ -58,26 +102,46 @@ Errors Check(const learning::GoalGeneraliser& g, const sim::TopCamera& camera, c
     const Eigen::Vector3d tm[2] = {t.pick_point + p.pick_offset, t.place_point + p.peg_offset};
     const double tyaw[2] = {t.pick_yaw - demo.operations[i].pick_yaw, t.place_yaw - demo.operations[i].place_yaw};
     for (int k = 0; k < 2; ++k) {
-      ++e.goals;
+      Errors* into = (k == 0 && ((s.plain_pegs >> t.operation.peg) & 1u)) ? plain : e;
+      ++into->goals;
       if (!r[k]->found) {
-        ++e.rejected;
-        std::printf("    rejected: operation %zu %s: %s\n", i + 1, k ? "place" : "pick", r[k]->rejection.c_str());
+        ++into->rejected;
+        ++into->reasons[Kind(r[k]->rejection)];
+        complete = false;
+        if (verbose) std::printf("    rejected: operation %zu %s: %s\n", i + 1, k ? "place" : "pick", r[k]->rejection.c_str());
         continue;
       }
-      e.px.push_back((Eigen::Vector2d(r[k]->pixel.x, r[k]->pixel.y) - tpx[k]).norm());
-      e.mm.push_back(1000.0 * (r[k]->point - tm[k]).norm());
-      e.deg.push_back(std::abs(sim::WrapAngle(r[k]->rotation_rad - tyaw[k])) * 180.0 / 3.14159265358979323846);
-      e.min_inliers = std::min(e.min_inliers, r[k]->inliers);
+      const double err = (Eigen::Vector2d(r[k]->pixel.x, r[k]->pixel.y) - tpx[k]).norm();
+      into->px.push_back(err);
+      into->over2 += err > 2.0;
+      into->over5 += err > 5.0;
+      if (err > 2.0) {
+        complete = false;
+        std::printf("    FAR: operation %zu %s %.2f px from the truth (%d inliers)\n", i + 1, k ? "place" : "pick", err,
+                    r[k]->inliers);
+      }
+      into->mm.push_back(1000.0 * (r[k]->point - tm[k]).norm());
+      // A plain square's turn is known modulo a quarter turn only (its colour and outline look the same).
+      const double turn_error = r[k]->method == "colour" ? learning::FoldQuarterTurn(r[k]->rotation_rad - tyaw[k])
+                                                         : sim::WrapAngle(r[k]->rotation_rad - tyaw[k]);
+      into->deg.push_back(std::abs(turn_error) * 180.0 / 3.14159265358979323846);
+      into->min_inliers = std::min(into->min_inliers, r[k]->inliers);
     }
   }
-  return e;
+  e->scenes_complete += complete;
 }
 
 void Print(const char* label, const Errors& e) {
-  std::printf("  %-14s goals %3d, rejected %d | px max %.3f mean %.3f | mm max %.3f mean %.3f | deg max %.3f | "
-              "min inliers %d | %.0f ms\n",
-              label, e.goals, e.rejected, Max(e.px), Mean(e.px), Max(e.mm), Mean(e.mm), Max(e.deg), e.min_inliers,
-              1000.0 * e.seconds);
+  const int found = e.goals - e.rejected;
+  std::printf("  %-16s goals %4d, found %4d (%.2f%%) | px median %.3f max %.3f | > 2 px %d, > 5 px %d | mm max %.3f "
+              "mean %.3f | deg max %.3f | min inliers %d",
+              label, e.goals, found, e.goals ? 100.0 * found / e.goals : 0.0, Median(e.px), Max(e.px), e.over2, e.over5,
+              Max(e.mm), Mean(e.mm), Max(e.deg), found ? e.min_inliers : 0);
+  if (e.scenes > 0) {
+    std::printf(" | scenes complete %d of %d | ms median %.0f", e.scenes_complete, e.scenes, 1000.0 * Median(e.times));
+  }
+  std::printf("\n");
+  for (const auto& [reason, count] : e.reasons) std::printf("      %4d x %s\n", count, reason.c_str());
 }
 
 }  // namespace
@@ -87,44 +151,94 @@ int main(int argc, char** argv) {
   CLI::App app{"goal-report: goal learning and generalisation accuracy on the simulated top camera"};
   std::uint64_t seed = 1;
   int random = 20;
+  std::string style = "rendered";
+  std::vector<int> plain_pegs{3};
+  bool verbose = false;
+  learning::GoalLearningParams learning_params;
   app.add_option("--seed", seed, "seed of the demonstration's lighting and of experiments 2-6")->capture_default_str();
   app.add_option("--random", random, "random scenes to generalise to")->capture_default_str();
+  app.add_option("--style", style, "rendered or photo (sim::SceneStyle, with the photographic faults)")
+      ->check(CLI::IsMember({"rendered", "photo"}))
+      ->capture_default_str();
+  app.add_option("--plain-pegs", plain_pegs, "photo style: pegs with a plain top (counted apart)")->capture_default_str();
+  app.add_flag("--verbose", verbose, "print every rejection");
+  app.add_option("--change-threshold", learning_params.change_threshold, "goal learning's change threshold")
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
+  // The photographic camera's threshold (GoalLearningParams::change_threshold), unless one was given.
+  if (style == "photo" && app.count("--change-threshold") == 0) learning_params.change_threshold = 22.0;
 
-  learning::CameraCalibration c = learning::TopDownKinectCalibration();
-  c.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
-  const sim::TopCamera camera(c);
-  const sim::Demonstration demonstration(camera, sim::DemonstrationScene(seed));
+  Setup s;
+  s.photo = style == "photo";
+  sim::CameraLook look;
+  if (s.photo) {
+    look.style = sim::SceneStyle::kPhoto;
+    for (int p : plain_pegs) {
+      if (p < 0 || p >= sim::kPegCount) {
+        std::fprintf(stderr, "--plain-pegs: %d is not a peg 0..3\n", p);
+        return 2;
+      }
+      look.plain_pegs |= 1u << p;
+    }
+    s.plain_pegs = look.plain_pegs;
+  }
+  s.nominal = learning::TopDownKinectCalibration();
+  s.nominal.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+  s.camera = std::make_unique<sim::TopCamera>(s.nominal, look);
+  const learning::CameraCalibration& c = s.nominal;
+  sim::DemonstrationOptions demo_options;
+  demo_options.seed = seed;
+  sim::CellScene initial = sim::DemonstrationScene(seed);
+  if (s.photo) {
+    const sim::PhotoShot shot = sim::PhotoDemonstrationShot(seed, c);
+    initial = shot.scene;
+    demo_options.faults = shot.faults;
+    demo_options.keyframe_gain_spread = 0.0;
+  }
+  const sim::Demonstration demonstration(*s.camera, initial, sim::DefaultTask(), demo_options);
   std::vector<cv::Mat> keyframes;
   for (int k = 0; k < demonstration.keyframe_count(); ++k) keyframes.push_back(demonstration.Keyframe(k));
   const sim::SceneTruth demo = demonstration.Truth();
-  const learning::TaskModel task = learning::LearnGoals(keyframes, {}, c);
+  const learning::TaskModel task = learning::LearnGoals(keyframes, {}, c, learning_params);
 
-  std::printf("Demonstration (seed %llu): change centres against the truth, px\n", static_cast<unsigned long long>(seed));
+  std::printf("Style %s; demonstration (seed %llu): change centres against the truth, px\n", style.c_str(),
+              static_cast<unsigned long long>(seed));
   for (std::size_t i = 0; i < task.operations.size(); ++i) {
     const auto& op = task.operations[i];
     const auto naive = learning::FindChanges(keyframes[2 * i], keyframes[2 * i + 1], task.params).front().naive_centroid;
-    std::printf("  operation %zu: pick %.3f (naive centroid %.3f), place %.3f\n", i + 1,
+    const auto region = learning::FindChanges(keyframes[2 * i + 1], keyframes[2 * i + 2], task.params).front().centre;
+    std::printf("  operation %zu: pick %.3f (naive centroid %.3f), place %.3f (change region's centre %.3f)\n", i + 1,
                 (Eigen::Vector2d(op.pick_px.x, op.pick_px.y) - demo.operations[i].pick_pixel).norm(),
                 (Eigen::Vector2d(naive.x, naive.y) - demo.operations[i].pick_pixel).norm(),
-                (Eigen::Vector2d(op.place_px.x, op.place_px.y) - demo.operations[i].place_pixel).norm());
+                (Eigen::Vector2d(op.place_px.x, op.place_px.y) - demo.operations[i].place_pixel).norm(),
+                (Eigen::Vector2d(region.x, region.y) - demo.operations[i].place_pixel).norm());
   }
 
   const learning::GoalGeneraliser generaliser(task);
-  std::printf("Generalisation (bars: 1 px, 1 mm):\n");
-  Errors all;
+  std::printf("Generalisation (bars: found >= 99.5%%, median <= 0.5 px, max <= 2 px, 3D <= 2 mm, none > 5 px):\n");
+  Errors all, all_plain;
   for (int e = 1; e <= 6; ++e) {
-    const Errors err = Check(generaliser, camera, sim::ExperimentScene(e, seed), demo, c);
+    Errors err, plain;
+    Check(generaliser, s, sim::ExperimentScene(e, seed), seed * 1000003ULL + 900000ULL + static_cast<std::uint64_t>(e),
+          demo, true, &err, &plain);
     char label[32];
     std::snprintf(label, sizeof label, "experiment %d", e);
     Print(label, err);
+    if (plain.goals > 0) Print("  plain picks", plain);
     all.Add(err);
+    all_plain.Add(plain);
   }
   Print("experiments", all);
-  Errors randoms;
-  for (int r = 0; r < random; ++r) randoms.Add(Check(generaliser, camera, sim::RandomScene(seed * 1000 + r), demo, c));
+  if (all_plain.goals > 0) Print("  plain picks", all_plain);
+  Errors randoms, randoms_plain;
+  for (int r = 0; r < random; ++r) {
+    const std::uint64_t scene_seed = seed * 1000 + r;
+    Check(generaliser, s, s.photo ? sim::PhotoRandomLayout(scene_seed) : sim::RandomScene(scene_seed), scene_seed, demo,
+          verbose, &randoms, &randoms_plain);
+  }
   char label[32];
   std::snprintf(label, sizeof label, "%d random", random);
   Print(label, randoms);
+  if (randoms_plain.goals > 0) Print("  plain picks", randoms_plain);
   return 0;
 }

@@ -5,4 +5,4 @@ add_library(skill_learning STATIC ${learning_sources})
 add_library(skill::learning ALIAS skill_learning)
 target_include_directories(skill_learning PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(skill_learning PUBLIC Eigen3::Eigen opencv_core opencv_calib3d opencv_imgproc opencv_imgcodecs opencv_features2d
-                      opencv_flann PRIVATE skill::options)
+                      opencv_flann opencv_video PRIVATE skill::options)

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -12,6 +13,7 @@
 #include <opencv2/core.hpp>
 
 #include "learning/camera.h"
+#include "learning/colour_matching.h"
 #include "learning/goal_matching.h"
 #include "learning/vsl.h"
 
@@ -31,6 +33,16 @@ struct GeneralisationParams {
   double workspace_radius_m = 0.42;
   double workspace_min_x_m = -0.10;
   int workspace_margin_px = 24;
+  /// The appearance check of a feature match (beyond the paper): the new image warped back into the
+  /// observation's frame by the homography must agree with the observation where its mask is set, by a zero-mean
+  /// normalised cross-correlation of at least this (1 = identical up to brightness and contrast). It catches a
+  /// homography fitted to a few coincidental matches on another object (a distractor). 0 disables it.
+  double min_pick_ncc = 0.5;
+  double min_place_ncc = 0.3;
+  /// Plain objects (beyond the paper): when an object's pre-pick observation has too little texture for its
+  /// feature match to succeed and its colour is plain (see ColourParams), it is found by colour and silhouette.
+  bool colour_fallback = true;
+  ColourParams colour;
 };
 
 /// One goal (a pick or a place) found, or not, in the new image.
@@ -41,9 +53,18 @@ struct GoalResult {
   Eigen::Vector3d point = Eigen::Vector3d::Zero();  ///< base frame, offset added, m
   int matches = 0;
   int inliers = 0;
+  /// How it was found: "features" (SIFT + MSAC homography), "features+ecc" (a weak feature match refined by
+  /// aligning the object's appearance) or "colour" (a plain object's colour and silhouette).
+  std::string method = "features";
+  /// The appearance check's correlation (GeneralisationParams::min_pick_ncc); NaN when not computed.
+  double appearance_ncc = std::numeric_limits<double>::quiet_NaN();
   double quality = 0.0;
   double inlier_rms_px = 0.0;
   double rotation_rad = 0.0;     ///< turn against the demonstration about base z (beyond the paper)
+  /// For pictures (DrawGeneralisation): the observation patch's outline mapped into the image and the inliers'
+  /// image positions, when a homography was estimated (also for some rejections).
+  std::vector<cv::Point2f> outline;
+  std::vector<cv::Point2f> inlier_points;
 };
 
 struct OperationGoals {
@@ -84,6 +105,8 @@ class GoalGeneraliser {
   GeneralisationParams params_;
   std::vector<ObservationFeatures> pick_features_;
   std::vector<ObservationFeatures> place_features_;
+  std::vector<std::optional<ColourModel>> colour_models_;  // per operation: its object's, if plain
+  std::vector<cv::Mat> pick_templates_;  // per operation: the object's inscribed square (CV_32F), if textured
 };
 
 }  // namespace skill::learning

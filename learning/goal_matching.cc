@@ -659,6 +659,7 @@ ObservationMatch MatchObservation(const ObservationFeatures& o, const SceneFeatu
     const double r = Residual(h, src[i], dst[i]);
     sum2 += r * r;
     inlier_src.push_back(src[i]);
+    m.inlier_points.push_back(dst[i]);
   }
   m.inlier_rms_px = m.inliers > 0 ? std::sqrt(sum2 / m.inliers) : 0.0;
   if (m.inliers < p.min_inliers) {

@@ -201,6 +201,7 @@ struct ObservationMatch {
   double anisotropy = 1;       ///< ratio of J's singular values at the centre
   cv::Matx33d homography = cv::Matx33d::eye();  ///< observation patch -> scene image (h22 = 1)
   std::vector<cv::Point2f> outline;  ///< the patch's corners mapped into the scene (tl, tr, br, bl), when estimated
+  std::vector<cv::Point2f> inlier_points;  ///< the inliers' scene positions, when a homography was estimated
 };
 
 /// Matches an observation into a scene: k = 2 FLANN search of the observation's descriptors in the scene's

@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include <opencv2/imgproc.hpp>
+#include <opencv2/video/tracking.hpp>
 
 #include "learning/error.h"
 #include "learning/goal_generalisation.h"
@@ -12,6 +13,72 @@
 
 namespace skill::learning {
 namespace {
+
+// The object's texture gives the place centre when its match into the frame after the place has this many
+// inliers and lands this close to the change region's centre (farther means the match, not the region, is off).
+constexpr int kMinPlaceInliers = 8;
+constexpr double kMaxPlaceShiftPx = 8.0;
+constexpr double kMinPlaceAreaRatio = 0.97;
+constexpr double kMinPlaceDisagreementPx = 1.0;
+
+// The object's appearance aligned onto the frame after the place, for objects whose features are too few: the
+// square of its top inscribed in the pick region (at any turn), centred exactly on the pick centre, aligned by
+// ECC (Evangelidis and Psarakis' enhanced correlation coefficient, a sub-pixel Euclidean fit of all its pixels)
+// started from the place region's centre at every quarter turn of the regions' orientations; the best
+// correlation wins. Returns the pick centre carried onto the place frame, or nothing when the top has too little
+// texture to align or no start correlates well.
+constexpr double kMinAlignTextureGrey = 12.0;
+constexpr double kMinAlignCorrelation = 0.85;
+
+bool AlignObject(const cv::Mat& before, const ChangeRegion& pick, const cv::Mat& after, const ChangeRegion& place,
+                 cv::Point2d* centre) {
+  const double side = std::sqrt(pick.area_px);
+  const double turn = std::isfinite(pick.orientation_rad) ? pick.orientation_rad : 0.0;
+  const int n = static_cast<int>(0.85 * side / (std::abs(std::cos(turn)) + std::abs(std::sin(turn))));
+  if (n < 16) return false;
+  cv::Mat grey_before = before, grey_after = after;
+  if (before.channels() == 3) cv::cvtColor(before, grey_before, cv::COLOR_BGR2GRAY);
+  if (after.channels() == 3) cv::cvtColor(after, grey_after, cv::COLOR_BGR2GRAY);
+  cv::Mat templ;
+  cv::getRectSubPix(grey_before, cv::Size(n, n), cv::Point2f(static_cast<float>(pick.centre.x), static_cast<float>(pick.centre.y)),
+                    templ, CV_32F);
+  cv::Scalar mean, sd;
+  cv::meanStdDev(templ, mean, sd);
+  if (sd[0] < kMinAlignTextureGrey) return false;
+  // The search window: the place region's box grown by the template.
+  const cv::Rect window = cv::Rect(place.bounds.x - n, place.bounds.y - n, place.bounds.width + 2 * n,
+                                   place.bounds.height + 2 * n) &
+                          cv::Rect(0, 0, after.cols, after.rows);
+  cv::Mat input;
+  grey_after(window).convertTo(input, CV_32F);
+  const double c = (n - 1) / 2.0;  // the template's centre, its own pixels
+  const double place_turn = std::isfinite(place.orientation_rad) ? place.orientation_rad : 0.0;
+  double best = -1.0;
+  cv::Point2d best_centre;
+  for (int k = 0; k < 4; ++k) {
+    // Image angles turn from +x towards +y (down the screen).
+    const double a = place_turn - turn + k * 3.14159265358979323846 / 2.0;
+    const double ca = std::cos(a), sa = std::sin(a);
+    const cv::Point2d target = place.centre - cv::Point2d(window.tl());
+    cv::Mat warp = (cv::Mat_<float>(2, 3) << ca, -sa, target.x - (ca * c - sa * c), sa, ca, target.y - (sa * c + ca * c));
+    double rho = -1.0;
+    try {
+      rho = cv::findTransformECC(templ, input, warp, cv::MOTION_EUCLIDEAN,
+                                 cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 60, 1e-5), cv::noArray(), 3);
+    } catch (const cv::Exception&) {
+      continue;  // did not converge from this start
+    }
+    if (rho > best) {
+      best = rho;
+      const cv::Point2d mapped(warp.at<float>(0, 0) * c + warp.at<float>(0, 1) * c + warp.at<float>(0, 2),
+                               warp.at<float>(1, 0) * c + warp.at<float>(1, 1) * c + warp.at<float>(1, 2));
+      best_centre = mapped + cv::Point2d(window.tl());
+    }
+  }
+  if (best < kMinAlignCorrelation) return false;
+  *centre = best_centre;
+  return true;
+}
 
 // A region whose convex hull fills at least this share of its minimum-area rectangle is treated as a
 // rectangle (a square peg's top, with or without a low-contrast corner the threshold lost).
@@ -399,24 +466,48 @@ TaskModel LearnGoals(const std::vector<cv::Mat>& keyframes, const std::vector<st
     LearnedOperation learned;
     learned.operation = static_cast<int>(op) + 1;
     learned.pick_px = pick.centre;
-    learned.place_px = place.centre;
     learned.pick_area_px = pick.area_px;
     learned.place_area_px = place.area_px;
     learned.pick_yaw_rad = RegionBaseYaw(calibration, pick, params.pick_surface_m);
     cv::Mat object_mask;
     cv::dilate(pick.mask, object_mask, margin);
     learned.pre_pick = CutPatch(frames[2 * op], static_cast<int>(2 * op), pick.centre, params.pick_frame_px, object_mask);
-    learned.peg_in_hole =
-        CutPatch(frames[2 * op + 2], static_cast<int>(2 * op + 2), place.centre, params.place_frame_px, static_mask);
 
     // How the demonstrator turned the object: its pre-pick observation matched into the frame after the place.
     const ObservationFeatures object =
         DetectObservationFeatures({learned.pre_pick.image, learned.pre_pick.mask, learned.pre_pick.centre}, feature_params);
     cv::Mat near_place = cv::Mat::zeros(frames[0].size(), CV_8U);
     cv::dilate(place.mask, near_place, margin);
-    const cv::Rect roi = cv::boundingRect(near_place);
+    // Grown so that the top's larger keypoints near its outline keep their support.
+    const cv::Rect near = cv::boundingRect(near_place);
+    const cv::Rect roi(near.x - 24, near.y - 24, near.width + 48, near.height + 48);
     const SceneFeatures scene = DetectSceneFeatures(frames[2 * op + 2], roi, feature_params);
     const ObservationMatch match = MatchObservation(object, scene, match_params);
+    // The place: the centre of the change region; but when the region is smaller than the object (parts of the
+    // top of the colour of what they cover, a dark print over a dark hole, pull it by pixels), where the object's
+    // own texture says its top's centre went (the pick centre carried through the homography between its two
+    // views, or through its appearance aligned by ECC: a few tenths of a pixel).
+    cv::Point2d place_centre = place.centre;
+    cv::Point2d aligned;
+    // A seated top is 5 mm higher than one on the table (1% more area from 1 m): a place region with less than
+    // that of the pick's area lost part of the top to what it covers.
+    const bool partial = place.area_px < kMinPlaceAreaRatio * pick.area_px;
+    // Either estimate replaces the region's centre only when it disagrees by more than a pixel (below that the
+    // region is the better of the two: its outline is sharp, the texture's own fit a few tenths off).
+    auto differs = [&](const cv::Point2d& p) {
+      const double d = cv::norm(p - place.centre);
+      return d > kMinPlaceDisagreementPx && d < kMaxPlaceShiftPx;
+    };
+    if (!partial) {
+      // The region is whole: its centre is the best estimate.
+    } else if (match.found && match.inliers >= kMinPlaceInliers) {
+      if (differs(match.centre)) place_centre = match.centre;
+    } else if (AlignObject(frames[2 * op], pick, frames[2 * op + 2], place, &aligned) && differs(aligned)) {
+      place_centre = aligned;
+    }
+    learned.place_px = place_centre;
+    learned.peg_in_hole =
+        CutPatch(frames[2 * op + 2], static_cast<int>(2 * op + 2), place_centre, params.place_frame_px, static_mask);
     if (match.found) {
       const cv::Point2d o(learned.pre_pick.origin);
       const cv::Matx33d to_patch(1, 0, -o.x, 0, 1, -o.y, 0, 0, 1);

@@ -40,7 +40,10 @@ struct GoalLearningParams {
   /// the paper; learning::TaskPoints::approach_clearance_m). 0.06 lets a carried 50 mm peg pass over the pegs
   /// standing and seated, and the 22 mm fingers over the neighbours of the peg they reach for.
   double approach_clearance_m = 0.06;
-  double change_threshold = 30.0;  ///< grey levels of |after - before| (after photometric matching) that change
+  /// Grey levels of |after - before| (after photometric matching) that change. Set for the camera: on the
+  /// photographic scenes 22 keeps the parts of a photographed top close to the table's colour (a pick centre
+  /// 1.1-2.4 px off at 30, 0.3-0.5 px at 22); the rendered scenes and the synthetic tests are measured at 30.
+  double change_threshold = 30.0;
   int min_change_area_px = 150;    ///< change regions smaller than this are noise
   int close_radius_px = 4;         ///< dilation then erosion that joins the parts of one object's change
   int mask_margin_px = 6;          ///< the feature masks' margin around change regions

@@ -7,9 +7,11 @@
 #include <random>
 #include <utility>
 
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "learning/error.h"
+#include "sim/photo_textures.h"
 
 namespace skill::sim {
 namespace {
@@ -33,6 +35,7 @@ constexpr int kIdBaseSide0 = 2;   // + face (0 -x, 1 +x, 2 -y, 3 +y, local)
 constexpr int kIdHoleFloor0 = 6;  // + hole
 constexpr int kIdHoleWall0 = 10;  // + 4 hole + face
 constexpr int kIdPeg0 = 30;       // + peg
+constexpr int kIdDistractor = 40;
 
 // Albedo (BGR, 0..1) of the parts without texture.
 const cv::Vec3f kHoleFloor(0.055f, 0.055f, 0.060f);  // in the shadow of the walls
@@ -286,6 +289,75 @@ cv::Mat BaseTexels(const CellGeometry& g) {
 }
 
 // ---------------------------------------------------------------------------------------------------------------
+// The photographic style
+
+cv::Mat ToAlbedo(const cv::Mat& bgr) {
+  cv::Mat f;
+  bgr.convertTo(f, CV_32FC3, 1.0 / 255.0);
+  return f;
+}
+
+// The desk photograph with its vignetting and uneven light divided out (its grain kept), so that a tile of it
+// repeated over the table shows no seams of brightness.
+cv::Mat FlatDeskTexture() {
+  const cv::Mat desk = ToAlbedo(PhotoTexture("table_desk"));
+  cv::Mat low;
+  cv::GaussianBlur(desk, low, cv::Size(0, 0), 24.0, 24.0, cv::BORDER_REFLECT);
+  const cv::Scalar mean = cv::mean(desk);
+  cv::Mat flat(desk.size(), CV_32FC3);
+  for (int v = 0; v < desk.rows; ++v) {
+    for (int u = 0; u < desk.cols; ++u) {
+      const cv::Vec3f d = desk.at<cv::Vec3f>(v, u), l = low.at<cv::Vec3f>(v, u);
+      for (int c = 0; c < 3; ++c) flat.at<cv::Vec3f>(v, u)[c] = static_cast<float>(mean[c] * d[c] / std::max(l[c], 1e-3f));
+    }
+  }
+  return flat;
+}
+
+// Metres per texel of the desk photograph on the table (its grain is a few camera pixels long).
+constexpr double kDeskMetresPerTexel = 0.0006;
+
+// The desk at table point (x, y): the tile mirrored at its edges (no seams), bilinear.
+cv::Vec3f DeskAlbedo(const cv::Mat& desk, double x, double y) {
+  auto mirror = [](double t, int n) {
+    const double period = 2.0 * (n - 1);
+    double m = std::fmod(t, period);
+    if (m < 0.0) m += period;
+    return m > n - 1 ? period - m : m;
+  };
+  const double fx = mirror(x / kDeskMetresPerTexel, desk.cols), fy = mirror(y / kDeskMetresPerTexel, desk.rows);
+  const int x0 = std::min(static_cast<int>(fx), desk.cols - 2), y0 = std::min(static_cast<int>(fy), desk.rows - 2);
+  const float ax = static_cast<float>(fx - x0), ay = static_cast<float>(fy - y0);
+  const cv::Vec3f* r0 = desk.ptr<cv::Vec3f>(y0) + x0;
+  const cv::Vec3f* r1 = desk.ptr<cv::Vec3f>(y0 + 1) + x0;
+  return (r0[0] * (1.0f - ax) + r0[1] * ax) * (1.0f - ay) + (r1[0] * (1.0f - ax) + r1[1] * ax) * ay;
+}
+
+// A plain peg top: the apple's smooth skin (its shading and faint pores), tinted to the peg's colour family.
+cv::Mat PlainPegTexels(int peg) {
+  static constexpr double kHue[kPegCount] = {215.0, 28.0, 125.0, 356.0};
+  const cv::Mat skin = ToAlbedo(PhotoTexture("plain_apple"));
+  cv::Mat grey;
+  cv::cvtColor(skin, grey, cv::COLOR_BGR2GRAY);
+  const double mean = cv::mean(grey)[0];
+  const cv::Scalar family = HsvToBgr(kHue[peg], 0.70, 0.66) / 255.0;
+  cv::Mat out(skin.size(), CV_32FC3);
+  for (int v = 0; v < skin.rows; ++v) {
+    for (int u = 0; u < skin.cols; ++u) {
+      const float k = static_cast<float>(grey.at<float>(v, u) / mean);
+      out.at<cv::Vec3f>(v, u) = cv::Vec3f(static_cast<float>(family[0]) * k, static_cast<float>(family[1]) * k,
+                                          static_cast<float>(family[2]) * k);
+    }
+  }
+  return out;
+}
+
+cv::Mat PhotoPegTexels(int peg) {
+  static const char* kNames[kPegCount] = {"peg0_baboon", "peg1_fruits", "peg2_aero", "peg3_butterfly"};
+  return ToAlbedo(PhotoTexture(kNames[peg]));
+}
+
+// ---------------------------------------------------------------------------------------------------------------
 // Sensor noise: a table of the inverse normal CDF indexed by a fast generator (16 bits a sample), which is
 // deterministic, exactly N(0, 1) up to a quantisation far below a grey level, and ~1 ns a sample.
 
@@ -445,8 +517,45 @@ cv::Vec3f SampleTexture(const cv::Mat& texels, double half_x, double half_y, dou
 
 }  // namespace
 
-TopCamera::TopCamera(const learning::CameraCalibration& calibration) : calibration_(calibration) {
+const char* SceneStyleName(SceneStyle style) {
+  switch (style) {
+    case SceneStyle::kRendered: return "rendered";
+    case SceneStyle::kPhoto: return "photo";
+  }
+  return "unknown";
+}
+
+Footprint DistractorFootprint(const Distractor& d) {
+  const double c = std::cos(d.pose.yaw), s = std::sin(d.pose.yaw), h = d.side_m / 2.0;
+  Footprint f;
+  const double corners[4][2] = {{-h, -h}, {h, -h}, {h, h}, {-h, h}};
+  for (int k = 0; k < 4; ++k) {
+    f[k] = Eigen::Vector2d(d.pose.x + c * corners[k][0] - s * corners[k][1],
+                           d.pose.y + s * corners[k][0] + c * corners[k][1]);
+  }
+  return f;
+}
+
+void CameraFaults::CheckInvariants() const {
+  SKILL_THROW_UNLESS(std::isfinite(blur_sigma_px) && blur_sigma_px >= 0.0 && blur_sigma_px <= 5.0,
+                     "blur_sigma_px must be in [0, 5], got " << blur_sigma_px);
+  SKILL_THROW_UNLESS(jpeg_quality >= 0 && jpeg_quality <= 100, "jpeg_quality must be 0..100, got " << jpeg_quality);
+  if (distractor) {
+    const Distractor& d = *distractor;
+    SKILL_THROW_UNLESS(std::isfinite(d.pose.x) && std::isfinite(d.pose.y) && std::isfinite(d.pose.yaw),
+                       "distractor pose must be finite");
+    SKILL_THROW_UNLESS(std::isfinite(d.side_m) && d.side_m > 0.0 && d.side_m < 0.3,
+                       "distractor side_m must be in (0, 0.3), got " << d.side_m);
+    SKILL_THROW_UNLESS(std::isfinite(d.height_m) && d.height_m > 0.0 && d.height_m < 0.3,
+                       "distractor height_m must be in (0, 0.3), got " << d.height_m);
+  }
+}
+
+TopCamera::TopCamera(const learning::CameraCalibration& calibration, const CameraLook& look)
+    : calibration_(calibration), look_(look) {
   calibration_.CheckInvariants();
+  SKILL_THROW_UNLESS(look.plain_pegs < (1u << kPegCount), "plain_pegs must be a mask of pegs 0..3, got "
+                                                               << look.plain_pegs);
   SKILL_THROW_UNLESS(calibration_.table_z == 0.0,
                      "calibration table_z must be 0 (the cell's table plane), got " << calibration_.table_z);
   centre_ = calibration_.base_T_camera.translation();
@@ -493,6 +602,8 @@ TopCamera::TopCamera(const learning::CameraCalibration& calibration) : calibrati
   }
   // The table's shading varies over tens of centimetres: evaluate it on a grid of every 8th pixel and
   // interpolate (to ~1e-5 of its value), directly where a grid cell has a corner whose ray misses the table.
+  const bool photo = look_.style == SceneStyle::kPhoto;
+  const cv::Mat desk = photo ? FlatDeskTexture() : cv::Mat();
   constexpr int kStep = 8;
   const int gw = (w - 1) / kStep + 2, gh = (h - 1) / kStep + 2;
   std::vector<cv::Vec3f> grid(static_cast<std::size_t>(gw) * gh);
@@ -515,6 +626,10 @@ TopCamera::TopCamera(const learning::CameraCalibration& calibration) : calibrati
         albedo[u] = cv::Vec3f(0.0f, 0.0f, 0.0f);
         continue;
       }
+      if (photo) {
+        albedo[u] = DeskAlbedo(desk, points[u][0], points[u][1]);
+        continue;
+      }
       const int gx = u / kStep;
       const std::size_t i = static_cast<std::size_t>(gy) * gw + gx;
       if (grid_ok[i] && grid_ok[i + 1] && grid_ok[i + gw] && grid_ok[i + gw + 1]) {
@@ -528,10 +643,15 @@ TopCamera::TopCamera(const learning::CameraCalibration& calibration) : calibrati
   }
   const CellGeometry geometry;
   for (int peg = 0; peg < kPegCount; ++peg) {
-    peg_textures_.push_back(Texture{PegTexels(peg, geometry.peg_side_m), geometry.peg_side_m / 2.0,
-                                    geometry.peg_side_m / 2.0});
+    const cv::Mat texels = !photo                              ? PegTexels(peg, geometry.peg_side_m)
+                           : ((look_.plain_pegs >> peg) & 1u) ? PlainPegTexels(peg)
+                                                              : PhotoPegTexels(peg);
+    peg_textures_.push_back(Texture{texels, geometry.peg_side_m / 2.0, geometry.peg_side_m / 2.0});
   }
-  base_texture_ = Texture{BaseTexels(geometry), geometry.base_width_m / 2.0, geometry.base_length_m / 2.0};
+  base_texture_ = Texture{photo ? ToAlbedo(PhotoTexture("base_board")) : BaseTexels(geometry),
+                          geometry.base_width_m / 2.0, geometry.base_length_m / 2.0};
+  // The distractor's texture spans [-0.5, 0.5] and is scaled to its side when drawn.
+  distractor_texture_ = Texture{ToAlbedo(PhotoTexture("distractor_leuven")), 0.5, 0.5};
 }
 
 Eigen::Vector2d TopCamera::TablePoint(int u, int v) const {
@@ -541,7 +661,8 @@ Eigen::Vector2d TopCamera::TablePoint(int u, int v) const {
   return Eigen::Vector2d(p[0], p[1]);
 }
 
-TopCamera::SceneModel TopCamera::Model(const CellScene& scene, bool table, bool base, int only_peg) const {
+TopCamera::SceneModel TopCamera::Model(const CellScene& scene, bool table, bool base, int only_peg,
+                                       const Distractor* distractor) const {
   scene.CheckInvariants();
   const CellGeometry& g = scene.geometry;
   SceneModel m;
@@ -579,6 +700,13 @@ TopCamera::SceneModel TopCamera::Model(const CellScene& scene, bool table, bool 
     m.pegs.push_back(SceneModel::Peg{top.x(), top.y(), std::cos(yaw), std::sin(yaw), g.peg_side_m / 2.0,
                                      factor(top.z()), &peg_textures_[i], kIdPeg0 + i, top.z()});
   }
+  if (distractor != nullptr) {
+    const Distractor& d = *distractor;
+    SKILL_THROW_UNLESS(d.height_m < cz - 0.05, "the distractor's top at z = " << d.height_m
+                                                 << " m is not well below the camera at z = " << cz);
+    m.pegs.push_back(SceneModel::Peg{d.pose.x, d.pose.y, std::cos(d.pose.yaw), std::sin(d.pose.yaw), d.side_m / 2.0,
+                                     factor(d.height_m), &distractor_texture_, kIdDistractor, d.height_m});
+  }
   std::stable_sort(m.pegs.begin(), m.pegs.end(),
                    [](const SceneModel::Peg& a, const SceneModel::Peg& b) { return a.top_z > b.top_z; });
   return m;
@@ -611,7 +739,20 @@ std::vector<cv::Rect> TopCamera::Regions(const CellScene& scene, const SceneMode
     if (!r.empty()) out.push_back(r);
   };
   if (model.base) region(BaseFootprint(scene), {0.0, scene.geometry.base_top_z()});
-  for (const SceneModel::Peg& peg : model.pegs) region(PegFootprint(scene, peg.id - kIdPeg0), {peg.top_z});
+  for (const SceneModel::Peg& peg : model.pegs) {
+    if (peg.id == kIdDistractor) {
+      const double h = peg.half;
+      Footprint f;
+      const double corners[4][2] = {{-h, -h}, {h, -h}, {h, h}, {-h, h}};
+      for (int k = 0; k < 4; ++k) {
+        f[k] = Eigen::Vector2d(peg.x + peg.c * corners[k][0] - peg.s * corners[k][1],
+                               peg.y + peg.s * corners[k][0] + peg.c * corners[k][1]);
+      }
+      region(f, {peg.top_z});
+    } else {
+      region(PegFootprint(scene, peg.id - kIdPeg0), {peg.top_z});
+    }
+  }
   return out;
 }
 
@@ -708,7 +849,9 @@ int TopCamera::Shade(const SceneModel& m, double tx, double ty, const cv::Vec3f&
     const double rx = m.cx + peg.f * dx - peg.x, ry = m.cy + peg.f * dy - peg.y;
     const double lx = peg.c * rx + peg.s * ry, ly = -peg.s * rx + peg.c * ry;
     if (std::abs(lx) <= peg.half && std::abs(ly) <= peg.half) {
-      *colour = SampleTexture(peg.texture->texels, peg.half, peg.half, lx, ly);
+      *colour = peg.id == kIdDistractor
+                    ? SampleTexture(peg.texture->texels, 0.5, 0.5, lx / (2.0 * peg.half), ly / (2.0 * peg.half))
+                    : SampleTexture(peg.texture->texels, peg.half, peg.half, lx, ly);
       return peg.id;
     }
   }
@@ -788,8 +931,8 @@ int TopCamera::Shade(const SceneModel& m, double tx, double ty, const cv::Vec3f&
   return kIdMiss;
 }
 
-cv::Mat TopCamera::RenderAlbedo(const CellScene& scene) const {
-  const SceneModel model = Model(scene, true, true, -1);
+cv::Mat TopCamera::RenderAlbedo(const CellScene& scene, const Distractor* distractor) const {
+  const SceneModel model = Model(scene, true, true, -1, distractor);
   cv::Mat albedo = table_albedo_.clone();
   for (const cv::Rect& roi : Regions(scene, model)) {
     RenderRegion(model, roi, &albedo, [](int) { return false; }, nullptr);
@@ -889,6 +1032,32 @@ cv::Mat TopCamera::Expose(const cv::Mat& albedo, const Lighting& lighting) const
 }
 
 cv::Mat TopCamera::Render(const CellScene& scene) const { return Expose(RenderAlbedo(scene), scene.lighting); }
+
+cv::Mat TopCamera::Render(const CellScene& scene, const CameraFaults& faults) const {
+  faults.CheckInvariants();
+  const Distractor* d = faults.distractor ? &*faults.distractor : nullptr;
+  return Expose(RenderAlbedo(scene, d), scene.lighting, faults);
+}
+
+cv::Mat TopCamera::Expose(const cv::Mat& albedo, const Lighting& lighting, const CameraFaults& faults) const {
+  faults.CheckInvariants();
+  cv::Mat image;
+  if (faults.blur_sigma_px > 0.0) {
+    // The lens blurs the light before the sensor adds its noise. The pixels whose ray misses the table stay black.
+    cv::Mat blurred;
+    cv::GaussianBlur(albedo, blurred, cv::Size(0, 0), faults.blur_sigma_px, faults.blur_sigma_px, cv::BORDER_REFLECT);
+    image = Expose(blurred, lighting);
+  } else {
+    image = Expose(albedo, lighting);
+  }
+  if (faults.jpeg_quality > 0) {
+    std::vector<unsigned char> bytes;
+    SKILL_THROW_UNLESS(cv::imencode(".jpg", image, bytes, {cv::IMWRITE_JPEG_QUALITY, faults.jpeg_quality}),
+                       "JPEG encoding failed");
+    image = cv::imdecode(bytes, cv::IMREAD_COLOR);
+  }
+  return image;
+}
 
 // ---------------------------------------------------------------------------------------------------------------
 // Demonstration
@@ -1044,7 +1213,7 @@ cv::Mat Demonstration::Keyframe(int k) const {
   const Lighting lighting = keyframe_lighting(k);  // checks k
   CellScene scene = states_[k];
   scene.lighting = lighting;
-  return camera_.Render(scene);
+  return camera_.Render(scene, options_.faults);
 }
 
 SceneTruth Demonstration::Truth() const { return ComputeTruth(states_[0], camera_.calibration(), task_); }
@@ -1052,7 +1221,8 @@ SceneTruth Demonstration::Truth() const { return ComputeTruth(states_[0], camera
 cv::Mat Demonstration::FrameAlbedo(int i) {
   const VideoFrameTruth& f = frames_[i];
   if (cached_state_ != f.background_state) {
-    cached_albedo_ = camera_.RenderAlbedo(states_[f.background_state]);
+    cached_albedo_ = camera_.RenderAlbedo(states_[f.background_state],
+                                          options_.faults.distractor ? &*options_.faults.distractor : nullptr);
     cached_state_ = f.background_state;
   }
   cv::Mat albedo = cached_albedo_.clone();
@@ -1093,7 +1263,7 @@ cv::Mat Demonstration::Frame(int i) {
                                                                                   << i);
   Lighting lighting = states_[0].lighting;
   lighting.noise_seed = Mix(options_.seed ^ 0x564944454FULL, static_cast<std::uint64_t>(i));  // "VIDEO"
-  return camera_.Expose(FrameAlbedo(i), lighting);
+  return camera_.Expose(FrameAlbedo(i), lighting, options_.faults);
 }
 
 }  // namespace skill::sim

@@ -18,6 +18,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include <Eigen/Core>
@@ -37,28 +38,70 @@ enum class Surface {
   kPegTop,        ///< index 0..3: that peg's top face
 };
 
+/// How the camera's view looks. kRendered: the drawn appearance above. kPhoto: every surface textured with
+/// pieces cut from real photographs (sim/photo/NOTICE.md: OpenCV's sample photographs, Apache-2.0): a wooden
+/// desk as the table, a circuit board as the base's top, and on the pegs a mandrill's face, an orange slice,
+/// an aerial view of a town and a butterfly's wing; a plain peg shows a photographed apple's smooth skin,
+/// tinted to its colour family (little texture, as real pegs often have).
+enum class SceneStyle { kRendered, kPhoto };
+const char* SceneStyleName(SceneStyle style);
+
+struct CameraLook {
+  SceneStyle style = SceneStyle::kRendered;
+  /// kPhoto only: bit i set = peg i has a plain top (see SceneStyle).
+  unsigned plain_pegs = 0;
+};
+
+/// An object on the table that belongs to no operation: a square block with a photographed top (a brick
+/// house's front), drawn like a peg.
+struct Distractor {
+  PlanarPose pose;
+  double side_m = 0.055;
+  double height_m = 0.045;
+};
+
+/// The corners of a distractor's footprint, counter-clockwise seen from above.
+Footprint DistractorFootprint(const Distractor& distractor);
+
+/// The faults of one exposure beyond Lighting's gain, gradient and noise: an optical blur (applied before the
+/// sensor noise), JPEG compression, and a distractor in the scene.
+struct CameraFaults {
+  double blur_sigma_px = 0.0;  ///< Gaussian, pixels (0 = sharp); symmetric, so no centre moves
+  int jpeg_quality = 0;        ///< 1..100: encoded and decoded at this quality; 0: no compression
+  std::optional<Distractor> distractor;
+
+  /// Throws LearningError naming the field unless every value is in range.
+  void CheckInvariants() const;
+};
+
 /// Renders the top camera's view of the cell. Immutable after construction: rendering is const and safe to call
 /// from several threads at once. Holds about 40 MB of per-pixel caches for 1920 x 1080.
 class TopCamera {
  public:
   /// Caches every pixel's ray and the table's shading. Throws LearningError unless `calibration` satisfies
   /// CheckInvariants(), its table_z is 0 (the cell's table plane) and the camera is above the table.
-  explicit TopCamera(const learning::CameraCalibration& calibration);
+  explicit TopCamera(const learning::CameraCalibration& calibration, const CameraLook& look = {});
 
   const learning::CameraCalibration& calibration() const { return calibration_; }
+  const CameraLook& look() const { return look_; }
   int width() const { return calibration_.width; }
   int height() const { return calibration_.height; }
 
   /// The camera image of `scene`: CV_8UC3 BGR, width() x height(), exposed with scene.lighting (its noise
   /// draw included). Deterministic: the same scene gives the same bytes. Throws as CellScene::CheckInvariants.
   cv::Mat Render(const CellScene& scene) const;
+  /// The same with `faults` (its distractor drawn, blurred, exposed, compressed). Deterministic as Render.
+  cv::Mat Render(const CellScene& scene, const CameraFaults& faults) const;
 
   /// The scene's albedo before exposure: CV_32FC3 BGR in [0, 1]. Held pegs are drawn, removed ones are not.
-  cv::Mat RenderAlbedo(const CellScene& scene) const;
+  cv::Mat RenderAlbedo(const CellScene& scene, const Distractor* distractor = nullptr) const;
 
   /// Exposes an albedo image (CV_32FC3, width() x height()) with `lighting` (see Lighting) into CV_8UC3.
   /// Pixels whose ray misses the table are black.
   cv::Mat Expose(const cv::Mat& albedo, const Lighting& lighting) const;
+  /// The same with `faults`' blur before the noise and its JPEG compression after (its distractor is ignored:
+  /// it belongs in the albedo).
+  cv::Mat Expose(const cv::Mat& albedo, const Lighting& lighting, const CameraFaults& faults) const;
 
   /// Draws only peg `peg`'s top face of `scene` (typically held) over `albedo` (CV_32FC3, width() x height()),
   /// blended by its anti-aliased coverage: the video's carried peg. A removed peg draws nothing.
@@ -81,7 +124,8 @@ class TopCamera {
   };
   struct SceneModel;
 
-  SceneModel Model(const CellScene& scene, bool table, bool base, int only_peg) const;
+  SceneModel Model(const CellScene& scene, bool table, bool base, int only_peg,
+                   const Distractor* distractor = nullptr) const;
   // The nearest surface the model draws along the ray through table point (tx, ty): its identifier, and its
   // albedo in `colour` (`table` is the table's albedo at that pixel).
   static int Shade(const SceneModel& m, double tx, double ty, const cv::Vec3f& table, cv::Vec3f* colour);
@@ -92,11 +136,13 @@ class TopCamera {
                     cv::Mat* coverage) const;
 
   learning::CameraCalibration calibration_;
+  CameraLook look_;
   Eigen::Vector3d centre_;   // the camera centre in the base frame
   cv::Mat table_points_;     // CV_32FC2: the table point of each pixel centre's ray (NaN if none)
   cv::Mat table_albedo_;     // CV_32FC3: the table's shading at those points
   std::vector<Texture> peg_textures_;
   Texture base_texture_;
+  Texture distractor_texture_;
 };
 
 /// The phase of the demonstration a video frame shows.
@@ -125,6 +171,8 @@ struct DemonstrationOptions {
   double keyframe_gain_spread = 0.015;            ///< each keyframe's own exposure draw (JitterLighting)
   double keyframe_gradient_spread_per_m = 0.02;
   std::uint64_t seed = 1;            ///< keyframe lighting draws and every frame's noise draw
+  /// Every keyframe's and frame's blur and compression (a distractor, if any, stands still throughout).
+  CameraFaults faults;
 };
 
 /// Ground truth of one video frame.

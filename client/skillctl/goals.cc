@@ -18,6 +18,7 @@
 #include "client/skillctl/text_files.h"
 #include "client/trajectory_io.h"
 #include "learning/error.h"
+#include "learning/goal_drawing.h"
 #include "learning/goal_generalisation.h"
 #include "learning/keyframes.h"
 #include "learning/vsl.h"
@@ -45,6 +46,7 @@ struct GeneralizeOptions {
   std::string image;
   std::string calibration;
   bool json = false;
+  std::string draw;
 };
 
 // Reads the video frame by frame into the keyframe extractor, with progress on a terminal.
@@ -191,6 +193,10 @@ void RunGeneralize(const GeneralizeOptions& o) {
   const learning::GoalGeneraliser generaliser(std::move(task));
   const std::vector<learning::OperationGoals> goals = generaliser.Generalise(image, calibration);
   const double seconds = Seconds(start);
+  if (!o.draw.empty()) {
+    // Written before the exit status says whether every goal was found: the picture shows why not.
+    client::WritePng(o.draw, learning::DrawGeneralisation(image, generaliser.task(), goals));
+  }
 
   bool all_found = true;
   nlohmann::json out;
@@ -263,6 +269,10 @@ void AddGoalsCommands(CLI::App& app) {
   g->add_option("--calibration", gen->calibration, "calibration YAML")->required();
   g->add_flag("--json", gen->json, "print JSON: {\"operations\": [{\"operation\", \"pick_px\", \"place_px\", "
                                    "\"pick_m\", \"place_m\", \"pick_inliers\", \"place_inliers\", ...}]}");
+  g->add_option("--draw", gen->draw,
+                "also write a PNG picture: the image with each observation's matches, its mapped outline, the found "
+                "centres (P1.. picks, H1.. places), the task order as arrows and each refusal's reason where it "
+                "happened");
   g->callback([gen] { RunGeneralize(*gen); });
 }
 

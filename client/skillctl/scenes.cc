@@ -21,6 +21,7 @@
 #include "client/trajectory_io.h"
 #include "learning/camera.h"
 #include "sim/cell.h"
+#include "sim/photo_scenes.h"
 #include "sim/top_camera.h"
 
 namespace skill::skillctl {
@@ -31,6 +32,8 @@ struct ScenesOptions {
   std::string out;
   int random = 0;
   int quality = 95;
+  std::string style = "rendered";
+  std::vector<int> plain_pegs{3};
 };
 
 // The calibration the scenes are rendered with: the simulated Kinect over the cell with a small, realistic
@@ -105,6 +108,16 @@ nlohmann::json Json(const sim::Lighting& l) {
   return {{"gain", l.gain}, {"gradient_per_m", Json(l.gradient_per_m)}, {"noise_sigma", l.noise_sigma}};
 }
 
+nlohmann::json Json(const sim::CameraFaults& f) {
+  nlohmann::json j = {{"blur_sigma_px", f.blur_sigma_px}, {"jpeg_quality", f.jpeg_quality}};
+  if (f.distractor) {
+    j["distractor"] = {{"pose", Json(f.distractor->pose)},
+                       {"side_m", f.distractor->side_m},
+                       {"height_m", f.distractor->height_m}};
+  }
+  return j;
+}
+
 std::string Join(const std::string& dir, const std::string& name) { return (std::filesystem::path(dir) / name).string(); }
 
 void RunSimulateScenes(const ScenesOptions& o) {
@@ -117,9 +130,22 @@ void RunSimulateScenes(const ScenesOptions& o) {
   if (ec) throw client::InputError(o.out + ": cannot create directory: " + ec.message());
   const auto started = std::chrono::steady_clock::now();
 
+  if (o.style != "rendered" && o.style != "photo") {
+    throw client::InputError("--style: '" + o.style + "', must be rendered or photo");
+  }
+  const bool photo = o.style == "photo";
+  sim::CameraLook look;
+  look.style = photo ? sim::SceneStyle::kPhoto : sim::SceneStyle::kRendered;
+  for (int p : o.plain_pegs) {
+    if (p < 0 || p >= sim::kPegCount) {
+      throw client::InputError("--plain-pegs: " + std::to_string(p) + ", must be a peg 0.." +
+                               std::to_string(sim::kPegCount - 1));
+    }
+    if (photo) look.plain_pegs |= 1u << p;
+  }
   const learning::CameraCalibration calibration = ScenesCalibration();
   client::WriteCalibration(Join(o.out, "calibration.yaml"), calibration);
-  const sim::TopCamera camera(calibration);
+  const sim::TopCamera camera(calibration, look);
 
   nlohmann::json truth;
   truth["seed"] = o.seed;
@@ -130,13 +156,33 @@ void RunSimulateScenes(const ScenesOptions& o) {
       "convention (pixel centres at integer coordinates), through the distorted calibration; pegs, holes and "
       "operations are 0-based (peg i belongs to hole i)";
   truth["geometry"] = Json(sim::CellGeometry());
+  truth["style"] = o.style;
+  if (photo) {
+    nlohmann::json plain = nlohmann::json::array();
+    for (int p = 0; p < sim::kPegCount; ++p) {
+      if ((look.plain_pegs >> p) & 1u) plain.push_back(p);
+    }
+    truth["plain_pegs"] = plain;
+    truth["photo"] =
+        "textures cut from OpenCV's sample photographs (sim/photo/NOTICE.md); each new scene has its own camera "
+        "height (its calibration file), flicker, gradient, noise, blur, JPEG quality and a distractor block";
+  }
 
   // The demonstration: keyframes k0..k(2n) and the video.
+  nlohmann::json d_faults;
   sim::DemonstrationOptions demo_options;
   demo_options.seed = o.seed;
-  const sim::CellScene initial = sim::DemonstrationScene(o.seed);
+  sim::CellScene initial = sim::DemonstrationScene(o.seed);
+  if (photo) {
+    const sim::PhotoShot shot = sim::PhotoDemonstrationShot(o.seed, calibration);
+    initial = shot.scene;
+    demo_options.faults = shot.faults;
+    demo_options.keyframe_gain_spread = 0.0;  // the flicker is fixed while one demonstration is filmed
+    d_faults = Json(shot.faults);
+  }
   sim::Demonstration demo(camera, initial, sim::DefaultTask(), demo_options);
   nlohmann::json d;
+  if (photo) d["faults"] = d_faults;
   d["lighting"] = Json(initial.lighting);
   d["keyframes"] = nlohmann::json::array();
   for (int k = 0; k < demo.keyframe_count(); ++k) {
@@ -191,14 +237,29 @@ void RunSimulateScenes(const ScenesOptions& o) {
   truth["demonstration"] = d;
 
   // The paper's six experiments, then the random scenes.
-  auto write_scene = [&](const sim::CellScene& scene, const std::string& name) {
-    client::WritePng(Join(o.out, name), camera.Render(scene));
-    return nlohmann::json{{"file", name}, {"lighting", Json(scene.lighting)},
-                          {"truth", Json(sim::ComputeTruth(scene, calibration))}};
+  // Photographic scenes: each with its own faults and camera height, so its own calibration file.
+  auto write_scene = [&](const sim::CellScene& layout, const std::string& name, std::uint64_t shot_seed) {
+    if (!photo) {
+      client::WritePng(Join(o.out, name), camera.Render(layout));
+      return nlohmann::json{{"file", name}, {"lighting", Json(layout.lighting)},
+                            {"truth", Json(sim::ComputeTruth(layout, calibration))}};
+    }
+    const sim::PhotoShot shot = sim::PhotoShotOf(layout, shot_seed, calibration);
+    const sim::TopCamera shot_camera(shot.calibration, look);
+    const std::string stem = std::filesystem::path(name).stem().string();
+    client::WriteCalibration(Join(o.out, stem + ".calibration.yaml"), shot.calibration);
+    client::WritePng(Join(o.out, name), shot_camera.Render(shot.scene, shot.faults));
+    return nlohmann::json{{"file", name},
+                          {"calibration", stem + ".calibration.yaml"},
+                          {"camera_height_factor", shot.camera_height_factor},
+                          {"lighting", Json(shot.scene.lighting)},
+                          {"faults", Json(shot.faults)},
+                          {"truth", Json(sim::ComputeTruth(shot.scene, shot.calibration))}};
   };
   truth["experiments"] = nlohmann::json::array();
   for (int e = 1; e <= 6; ++e) {
-    nlohmann::json j = write_scene(sim::ExperimentScene(e, o.seed), "exp" + std::to_string(e) + ".png");
+    nlohmann::json j = write_scene(sim::ExperimentScene(e, o.seed), "exp" + std::to_string(e) + ".png",
+                                   o.seed * 1000003ULL + 900000ULL + static_cast<std::uint64_t>(e));
     j["experiment"] = e;
     j["description"] = sim::ExperimentDescription(e);
     truth["experiments"].push_back(j);
@@ -208,7 +269,7 @@ void RunSimulateScenes(const ScenesOptions& o) {
     char name[32];
     std::snprintf(name, sizeof name, "random_%03d.png", r);
     const std::uint64_t seed = o.seed * 1000003ULL + static_cast<std::uint64_t>(r);
-    nlohmann::json j = write_scene(sim::RandomScene(seed), name);
+    nlohmann::json j = write_scene(photo ? sim::PhotoRandomLayout(seed) : sim::RandomScene(seed), name, seed);
     j["scene_seed"] = seed;
     truth["random"].push_back(j);
   }
@@ -240,6 +301,13 @@ void AddSimulateScenesCommand(CLI::App& simulate) {
   s->add_option("--random", options->random, "also write this many random scenes (random_NNN.png)")
       ->capture_default_str();
   s->add_option("--quality", options->quality, "JPEG quality of the video's frames, 1..100")->capture_default_str();
+  s->add_option("--style", options->style,
+                "rendered (the drawn cell) or photo (textures from real photographs, and a real camera's faults: "
+                "noise, blur, JPEG, lighting gradient and flicker, a distractor, the camera's height +-10% with "
+                "a calibration file per scene, the base turned up to +-30 deg in random scenes)")
+      ->capture_default_str();
+  s->add_option("--plain-pegs", options->plain_pegs, "photo style: pegs (0..3) with a plain, low-texture top")
+      ->capture_default_str();
   s->callback([options] { RunSimulateScenes(*options); });
 }
 
