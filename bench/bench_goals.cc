@@ -11,6 +11,7 @@
 #include "learning/goal_generalisation.h"
 #include "learning/vsl.h"
 #include "sim/cell.h"
+#include "sim/photo_scenes.h"
 #include "sim/top_camera.h"
 
 namespace {
@@ -39,6 +40,52 @@ Fixture& Shared() {
   static Fixture f;
   return f;
 }
+
+// The photographic style: the task learned from its demonstration (change threshold 22, as goal-report), the
+// image of experiment 6 with every fault (its own camera height, flicker, blur, JPEG, a distractor).
+struct PhotoFixture {
+  learning::CameraCalibration nominal, calibration;
+  std::unique_ptr<learning::GoalGeneraliser> generaliser;
+  cv::Mat image;
+
+  PhotoFixture() {
+    nominal = learning::TopDownKinectCalibration();
+    nominal.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+    const sim::CameraLook look{sim::SceneStyle::kPhoto, 1u << 3};
+    const sim::TopCamera camera(nominal, look);
+    const sim::PhotoShot demo = sim::PhotoDemonstrationShot(1, nominal);
+    sim::DemonstrationOptions o;
+    o.faults = demo.faults;
+    o.keyframe_gain_spread = 0.0;
+    const sim::Demonstration demonstration(camera, demo.scene, sim::DefaultTask(), o);
+    std::vector<cv::Mat> keyframes;
+    for (int k = 0; k < demonstration.keyframe_count(); ++k) keyframes.push_back(demonstration.Keyframe(k));
+    learning::GoalLearningParams params;
+    params.change_threshold = 22.0;
+    generaliser = std::make_unique<learning::GoalGeneraliser>(learning::LearnGoals(keyframes, {}, nominal, params));
+    const sim::PhotoShot shot = sim::PhotoShotOf(sim::ExperimentScene(6, 1), 1000003ULL + 900006ULL, nominal);
+    calibration = shot.calibration;
+    image = sim::TopCamera(shot.calibration, look).Render(shot.scene, shot.faults);
+  }
+};
+
+PhotoFixture& SharedPhoto() {
+  static PhotoFixture f;
+  return f;
+}
+
+void BM_GeneraliseFourOperations1080pPhoto(benchmark::State& state) {
+  PhotoFixture& f = SharedPhoto();
+  int found = 0;
+  for (auto _ : state) {
+    const auto goals = f.generaliser->Generalise(f.image, f.calibration);
+    found = 0;
+    for (const auto& g : goals) found += g.pick.found + g.place.found;
+    benchmark::DoNotOptimize(goals);
+  }
+  state.counters["goals_found"] = found;
+}
+BENCHMARK(BM_GeneraliseFourOperations1080pPhoto)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // The whole generalisation of a 4-operation task: scene SIFT in the workspace region (2 threads), 8 matches, MSAC,
 // refinement, back-projection.
