@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <deque>
 #include <filesystem>
@@ -14,6 +15,7 @@
 #include <string_view>
 
 #include <opencv2/videoio.hpp>
+#include <google/protobuf/descriptor.h>
 #include <spdlog/spdlog.h>
 
 #include "learning/arm_check.h"
@@ -1071,8 +1073,18 @@ class AuthorizedFirst final : public grpc::ServerBidiReactor<grpc::ByteBuffer, g
 
 template <typename Request, typename Response>
 void SkillServiceImpl::ReadAfterAuthorizing(
-    int index, const char* method,
+    const char* method,
     grpc::ServerUnaryReactor* (SkillServiceImpl::*handler)(grpc::CallbackServerContext*, const Request*, Response*)) {
+  // The method's index in the generated service is its order in proto/skill/v1/service.proto: looked up by name,
+  // so that a method added or moved there cannot leave another method's handler in its place.
+  const google::protobuf::ServiceDescriptor* service =
+      google::protobuf::DescriptorPool::generated_pool()->FindServiceByName("skill.v1.SkillService");
+  const google::protobuf::MethodDescriptor* found = service == nullptr ? nullptr : service->FindMethodByName(method);
+  if (found == nullptr || found->client_streaming() || found->server_streaming()) {
+    std::fprintf(stderr, "skill-server: internal error: skill.v1.SkillService has no unary method %s\n", method);
+    std::abort();  // a build whose handlers and service.proto disagree: no call could be served right
+  }
+  const int index = found->index();
   const auto make = [this, method, handler](grpc::CallbackServerContext* ctx) {
     return new AuthorizedFirst<Request, Response>(this, ctx, method, handler);
   };
@@ -1100,31 +1112,30 @@ SkillServiceImpl::SkillServiceImpl(storage::SkillLibrary& library, const ServerC
       log_(std::move(log)),
       learning_pool_(config.learning_threads, static_cast<std::size_t>(config.limits.max_queued_jobs)),
       compute_pool_(2, static_cast<std::size_t>(config.limits.max_queued_jobs)) {
-  // Every unary method: the token before the message (AuthorizedFirst). The indices are the methods' order in
-  // proto/skill/v1/service.proto.
-  ReadAfterAuthorizing(1, "ListDemonstrations", &SkillServiceImpl::ListDemonstrations);
-  ReadAfterAuthorizing(2, "GetDemonstration", &SkillServiceImpl::GetDemonstration);
-  ReadAfterAuthorizing(3, "DeleteDemonstration", &SkillServiceImpl::DeleteDemonstration);
-  ReadAfterAuthorizing(5, "GetSkill", &SkillServiceImpl::GetSkill);
-  ReadAfterAuthorizing(6, "ListSkills", &SkillServiceImpl::ListSkills);
-  ReadAfterAuthorizing(7, "ExportSkill", &SkillServiceImpl::ExportSkill);
-  ReadAfterAuthorizing(8, "ImportSkill", &SkillServiceImpl::ImportSkill);
-  ReadAfterAuthorizing(9, "DeleteSkill", &SkillServiceImpl::DeleteSkill);
-  ReadAfterAuthorizing(10, "PinSkill", &SkillServiceImpl::PinSkill);
-  ReadAfterAuthorizing(12, "GetTask", &SkillServiceImpl::GetTask);
-  ReadAfterAuthorizing(13, "ListTasks", &SkillServiceImpl::ListTasks);
-  ReadAfterAuthorizing(14, "ExportTask", &SkillServiceImpl::ExportTask);
-  ReadAfterAuthorizing(15, "ImportTask", &SkillServiceImpl::ImportTask);
-  ReadAfterAuthorizing(16, "DeleteTask", &SkillServiceImpl::DeleteTask);
-  ReadAfterAuthorizing(17, "PinTask", &SkillServiceImpl::PinTask);
-  ReadAfterAuthorizing(18, "PutCalibration", &SkillServiceImpl::PutCalibration);
-  ReadAfterAuthorizing(19, "GetCalibration", &SkillServiceImpl::GetCalibration);
-  ReadAfterAuthorizing(20, "GeneralizeGoals", &SkillServiceImpl::GeneralizeGoals);
-  ReadAfterAuthorizing(23, "ReportExecution", &SkillServiceImpl::ReportExecution);
-  ReadAfterAuthorizing(24, "ListExecutions", &SkillServiceImpl::ListExecutions);
-  ReadAfterAuthorizing(25, "CreateToken", &SkillServiceImpl::CreateToken);
-  ReadAfterAuthorizing(26, "ListTokens", &SkillServiceImpl::ListTokens);
-  ReadAfterAuthorizing(27, "RevokeToken", &SkillServiceImpl::RevokeToken);
+  // Every unary method: the token before the message (AuthorizedFirst).
+  ReadAfterAuthorizing("ListDemonstrations", &SkillServiceImpl::ListDemonstrations);
+  ReadAfterAuthorizing("GetDemonstration", &SkillServiceImpl::GetDemonstration);
+  ReadAfterAuthorizing("DeleteDemonstration", &SkillServiceImpl::DeleteDemonstration);
+  ReadAfterAuthorizing("GetSkill", &SkillServiceImpl::GetSkill);
+  ReadAfterAuthorizing("ListSkills", &SkillServiceImpl::ListSkills);
+  ReadAfterAuthorizing("ExportSkill", &SkillServiceImpl::ExportSkill);
+  ReadAfterAuthorizing("ImportSkill", &SkillServiceImpl::ImportSkill);
+  ReadAfterAuthorizing("DeleteSkill", &SkillServiceImpl::DeleteSkill);
+  ReadAfterAuthorizing("PinSkill", &SkillServiceImpl::PinSkill);
+  ReadAfterAuthorizing("GetTask", &SkillServiceImpl::GetTask);
+  ReadAfterAuthorizing("ListTasks", &SkillServiceImpl::ListTasks);
+  ReadAfterAuthorizing("ExportTask", &SkillServiceImpl::ExportTask);
+  ReadAfterAuthorizing("ImportTask", &SkillServiceImpl::ImportTask);
+  ReadAfterAuthorizing("DeleteTask", &SkillServiceImpl::DeleteTask);
+  ReadAfterAuthorizing("PinTask", &SkillServiceImpl::PinTask);
+  ReadAfterAuthorizing("PutCalibration", &SkillServiceImpl::PutCalibration);
+  ReadAfterAuthorizing("GetCalibration", &SkillServiceImpl::GetCalibration);
+  ReadAfterAuthorizing("GeneralizeGoals", &SkillServiceImpl::GeneralizeGoals);
+  ReadAfterAuthorizing("ReportExecution", &SkillServiceImpl::ReportExecution);
+  ReadAfterAuthorizing("ListExecutions", &SkillServiceImpl::ListExecutions);
+  ReadAfterAuthorizing("CreateToken", &SkillServiceImpl::CreateToken);
+  ReadAfterAuthorizing("ListTokens", &SkillServiceImpl::ListTokens);
+  ReadAfterAuthorizing("RevokeToken", &SkillServiceImpl::RevokeToken);
 }
 
 SkillServiceImpl::~SkillServiceImpl() = default;

@@ -148,10 +148,10 @@ class SkillServiceImpl final : public SkillServiceBase {
                                                         ServedVersion* served);
 
  private:
-  /// Serves the unary method at `index` (its order in service.proto) as a stream whose message is read only once
+  /// Serves the unary method named `method` (found in service.proto's descriptor) as a stream whose message is read only once
   /// the call's token was checked, then handed to `handler`.
   template <typename Request, typename Response>
-  void ReadAfterAuthorizing(int index, const char* method,
+  void ReadAfterAuthorizing(const char* method,
                             grpc::ServerUnaryReactor* (SkillServiceImpl::*handler)(grpc::CallbackServerContext*,
                                                                                    const Request*, Response*));
 
