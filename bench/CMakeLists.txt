@@ -40,7 +40,7 @@ add_dependencies(skill-paper skill-demo skill-server skillctl scara-sim robot-ag
 
 # The soak: 64 clients mixing every call for N minutes, RSS, open files, p50/p99 per window, a SIGKILL round.
 add_executable(skill-soak soak.cc)
-target_link_libraries(skill-soak PRIVATE skill::service_proto skill::learning skill::sim skill::proto_codec
+target_link_libraries(skill-soak PRIVATE skill::service_proto skill::learning skill::sim skill::proto_codec opencv_imgcodecs
                       skill::task_codec CLI11::CLI11 skill::options)
 target_include_directories(skill-soak PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(skill-soak PRIVATE SKILL_BINARY_DIR="${PROJECT_BINARY_DIR}")
