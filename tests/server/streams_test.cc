@@ -20,11 +20,12 @@ using testing::Authorized;
 using testing::ServerProcess;
 
 // `n` samples of a slow wave (strictly increasing times).
-v1::Samples Wave(int n) {
+// `phase` makes each wave's content its own: the same content uploaded twice is stored once (issue 15).
+v1::Samples Wave(int n, int phase) {
   v1::Samples s;
   for (int i = 0; i < n; ++i) {
     s.add_t(i / 15.0);
-    s.add_x(0.2 + 0.01 * std::sin(i * 0.01));
+    s.add_x(0.2 + 0.01 * std::sin(i * 0.01 + phase));
     s.add_y(-0.1 + 0.0001 * (i % 1000));
     s.add_z(0.1 + 0.00001 * i);
   }
@@ -37,9 +38,9 @@ class StreamsTest : public ::testing::Test {
     dir_ = new std::filesystem::path(testing::TempDir("streams"));
     server_ = new ServerProcess(*dir_ / "data");
     auto stub = server_->Stub();
-    // Four demonstrations of 200 000 samples (4 doubles each): a library of about 25 MiB.
+    // Four different demonstrations of 200 000 samples (4 doubles each): a library of about 25 MiB.
     for (int i = 0; i < 4; ++i) {
-      ASSERT_TRUE(testing::Upload(*stub, server_->operator_token(), testing::UploadMessages("big", Wave(200000))).ok());
+      ASSERT_TRUE(testing::Upload(*stub, server_->operator_token(), testing::UploadMessages("big", Wave(200000, i))).ok());
     }
     ASSERT_GE(std::filesystem::file_size(*dir_ / "data" / "skill_library.sqlite3") +
                   std::filesystem::file_size(*dir_ / "data" / "skill_library.sqlite3-wal"),

@@ -20,7 +20,17 @@ _GENERATED = _os.path.join(_os.path.dirname(_os.path.abspath(__file__)), "_gener
 if _os.path.isdir(_GENERATED) and _GENERATED not in _sys.path:
     _sys.path.append(_GENERATED)
 
-from .client import SkillClient, SkillServerError, connect, service_pb2, skill_pb2  # noqa: E402
+_CLIENT_NAMES = ("SkillClient", "SkillServerError", "connect", "service_pb2", "skill_pb2")
+
+
+def __getattr__(name):
+    # The client (gRPC and the generated stubs) is imported on first use, so that the modules that need neither
+    # (skill_server.figures: matplotlib only) import from the source tree, where no stubs were generated.
+    if name in _CLIENT_NAMES:
+        from . import client as _client
+        return getattr(_client, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 try:
     from ._version import __version__  # written by the build (client/python/CMakeLists.txt)
