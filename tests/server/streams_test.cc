@@ -96,13 +96,19 @@ TEST_F(StreamsTest, StreamAbandonedAtItsDeadlineIsNotLoggedOk) {
     std::this_thread::sleep_for(std::chrono::milliseconds(1500));
     EXPECT_FALSE(reader->Finish().ok());
   }
-  std::this_thread::sleep_for(std::chrono::milliseconds(1500));  // the info lines are flushed every second
-  std::ifstream in(*dir_ / "data" / "server.log");
-  std::string line, backup_line;
-  while (std::getline(in, line)) {
-    if (line.find("method=Backup") != std::string::npos) backup_line = line;
+  // The call's line is written when the server's side of the stream ends (the copy of the library first, longer
+  // on a busy machine) and info lines are flushed every second: wait for it, up to 30 s.
+  std::string backup_line;
+  const auto give_up = Clock::now() + std::chrono::seconds(30);
+  while (backup_line.empty() && Clock::now() < give_up) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(250));
+    std::ifstream in(*dir_ / "data" / "server.log");
+    std::string line;
+    while (std::getline(in, line)) {
+      if (line.find("method=Backup") != std::string::npos) backup_line = line;
+    }
   }
-  ASSERT_FALSE(backup_line.empty());
+  ASSERT_FALSE(backup_line.empty()) << "no method=Backup line in server.log within 30 s";
   EXPECT_EQ(backup_line.find("status=OK"), std::string::npos) << backup_line;
 }
 
