@@ -58,12 +58,6 @@ struct Options {
 
 double Seconds(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double>(b - a).count(); }
 
-fs::path DefaultBinDir() {  // this program lives in BIN/bench/
-  std::error_code ec;
-  const fs::path self = fs::read_symlink("/proc/self/exe", ec);
-  return ec ? fs::current_path() : self.parent_path().parent_path();
-}
-
 std::string ReadFile(const fs::path& path) {
   std::ifstream f(path);
   std::stringstream s;
@@ -332,7 +326,7 @@ int Run(const Options& o) {
   const fs::path figures = out / "figures";
   const fs::path data = figures / "data";
   fs::create_directories(data);
-  const fs::path bin = o.bin_dir.empty() ? DefaultBinDir() : fs::path(o.bin_dir);
+  const fs::path bin = o.bin_dir.empty() ? client::DefaultBinDir() : fs::path(o.bin_dir);
   json results = {{"seed", o.seed}, {"quick", o.quick}, {"mode", o.mode}};
 
   // Table 1 and the skill of the paper's 10 demonstrations.

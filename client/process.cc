@@ -135,4 +135,10 @@ int RunToEnd(std::vector<std::string> argv, const std::filesystem::path& stdout_
   return child.Wait(timeout);
 }
 
+std::filesystem::path DefaultBinDir() {
+  std::error_code ec;
+  const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", ec);
+  return ec ? std::filesystem::current_path() : self.parent_path().parent_path();
+}
+
 }  // namespace skill::client

@@ -56,4 +56,9 @@ class ChildProcess {
 int RunToEnd(std::vector<std::string> argv, const std::filesystem::path& stdout_file,
              const std::filesystem::path& stderr_file, std::chrono::seconds timeout);
 
+/// The build (or install) tree of the running program, which lives one folder below it (BIN/client/skill-demo,
+/// BIN/bench/skill-paper): where the other programs are found. The working directory if /proc/self/exe cannot
+/// be read.
+std::filesystem::path DefaultBinDir();
+
 }  // namespace skill::client

@@ -122,20 +122,9 @@ thread_local UnaryEnd* t_unary_end = nullptr;
 template <typename Body>
 grpc::ServerUnaryReactor* Unary(SkillServiceImpl* service, grpc::CallbackServerContext* ctx, const char* method,
                                 Body&& body) {
-  if (UnaryEnd* end = t_unary_end) {
-    CallLog log(service->log(), method, ctx);
-    grpc::Status status;
-    try {
-      const Caller caller = service->Authorize(ctx, method, log.caller());
-      body(caller);
-    } catch (const std::exception& e) {
-      status = ToStatus(e);
-    }
-    log.Done(status);
-    end->End(status);
-    return nullptr;
-  }
-  grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
+  // A method read after its token (AuthorizedFirst) ends through its UnaryEnd; any other through gRPC's reactor.
+  UnaryEnd* const end = t_unary_end;
+  grpc::ServerUnaryReactor* const reactor = end == nullptr ? ctx->DefaultReactor() : nullptr;
   CallLog log(service->log(), method, ctx);
   grpc::Status status;
   try {
@@ -145,7 +134,11 @@ grpc::ServerUnaryReactor* Unary(SkillServiceImpl* service, grpc::CallbackServerC
     status = ToStatus(e);
   }
   log.Done(status);
-  reactor->Finish(status);
+  if (end != nullptr) {
+    end->End(status);
+  } else {
+    reactor->Finish(status);
+  }
   return reactor;
 }
 

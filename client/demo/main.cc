@@ -76,13 +76,6 @@ struct Options {
   bool chain_operations = false;  // the task's chain_operations: operations 2-4 from P_final (beyond the paper)
 };
 
-// The directory the other programs are built in: this program lives in BIN/client/.
-fs::path DefaultBinDir() {
-  std::error_code ec;
-  const fs::path self = fs::read_symlink("/proc/self/exe", ec);
-  return ec ? fs::current_path() : self.parent_path().parent_path();
-}
-
 std::string ReadFile(const fs::path& path) {
   std::ifstream f(path);
   std::stringstream s;
@@ -105,7 +98,7 @@ std::string LastLines(const fs::path& path, int lines) {
 class Demo {
  public:
   explicit Demo(Options o) : o_(std::move(o)) {
-    bin_ = o_.bin_dir.empty() ? DefaultBinDir() : fs::path(o_.bin_dir);
+    bin_ = o_.bin_dir.empty() ? client::DefaultBinDir() : fs::path(o_.bin_dir);
     work_ = o_.out.empty() ? fs::temp_directory_path() / ("skill-demo-" + std::to_string(getpid()))
                            : fs::path(o_.out) / "run";
     fs::remove_all(work_);
