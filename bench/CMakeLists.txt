@@ -33,8 +33,8 @@ endif()
 
 # The paper's Tables 1-7 and Figures 5-11 in one command (runs skill-demo for the cell's six experiments).
 add_executable(skill-paper skill_paper.cc)
-target_link_libraries(skill-paper PRIVATE skill::learning skill::sim skill::paper_tables skill::client_process opencv_imgcodecs
-                      CLI11::CLI11 nlohmann_json::nlohmann_json skill::options)
+target_link_libraries(skill-paper PRIVATE skill::learning skill::sim skill::paper_tables skill::client_process
+                      skill::figure_data skill::media CLI11::CLI11 nlohmann_json::nlohmann_json skill::options)
 target_compile_definitions(skill-paper PRIVATE SKILL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(skill-paper skill-demo skill-server skillctl scara-sim robot-agent)
 

@@ -17,8 +17,8 @@
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
-#include <opencv2/imgcodecs.hpp>
 
+#include "client/figure_data.h"
 #include "client/paper_tables.h"
 #include "client/process.h"
 #include "learning/allocator_tuning.h"
@@ -27,6 +27,7 @@
 #include "learning/segment.h"
 #include "learning/skill_learner.h"
 #include "learning/vsl.h"
+#include "media/media.h"
 #include "sim/cell.h"
 #include "sim/demonstrator.h"
 #include "sim/evaluation.h"
@@ -50,7 +51,7 @@ struct Options {
   std::string mode = "physics";
   double speed = 6.0;
   std::string bin_dir;
-  std::string python = "/usr/bin/python3";  // Debian's, with python3-matplotlib
+  std::string python = client::kDefaultFiguresPython;
   std::string source_dir = SKILL_SOURCE_DIR;
   bool figures = true;
   bool chain_operations = false;
@@ -65,24 +66,7 @@ std::string ReadFile(const fs::path& path) {
   return s.str();
 }
 
-json Vec(const Eigen::VectorXd& v) { return std::vector<double>(v.data(), v.data() + v.size()); }
-json Rows(const Eigen::MatrixXd& m) {
-  json rows = json::array();
-  for (Eigen::Index r = 0; r < m.rows(); ++r) {
-    json row = json::array();
-    for (Eigen::Index c = 0; c < m.cols(); ++c) row.push_back(m(r, c));
-    rows.push_back(row);
-  }
-  return rows;
-}
 json Point(const Eigen::Vector3d& p) { return {p.x(), p.y(), p.z()}; }
-json Spans(const std::array<learning::PhaseSpan, 3>& phases) {
-  json out = json::array();
-  for (const auto& s : phases) {
-    out.push_back({{"name", learning::PhaseName(s.phase)}, {"start_index", s.start_index}, {"end_index", s.end_index}});
-  }
-  return out;
-}
 
 std::string Fixed(double v, int digits) {
   char b[64];
@@ -178,69 +162,16 @@ std::string Table1Markdown(const json& t) {
   return md.str();
 }
 
-// Figures 5, 6, 7 and 11: one demonstration raw and preprocessed, Algorithm 1's sets, ZCV's edges, and every
-// phase's demonstrations, GMM, GMR and DMP.
+// Figures 5, 6, 7 and 11 (client/figure_data.h, as `skillctl report --skill` makes them from a stored skill): the
+// first demonstration raw and preprocessed, Algorithm 1's sets and ZCV's edges against the simulator's truth, and
+// every phase's demonstrations, GMM, GMR and DMP.
 void WriteTrajectoryFigures(const std::vector<sim::SimulatedDemo>& demos, const learning::SkillModel& skill,
                             const fs::path& dir) {
-  const sim::SimulatedDemo& d = demos.front();
-  const learning::Trajectory pre = learning::Preprocess(d.trajectory);
-  const json fig5 = {{"title", "Figure 5: one demonstration, raw (as tracked) and preprocessed (MAF n = 4, spline to 100 steps)"},
-                     {"raw_t", Vec(d.trajectory.t)}, {"raw", Rows(d.trajectory.x)},
-                     {"preprocessed_t", Vec(pre.t)}, {"preprocessed", Rows(pre.x)}};
-  std::ofstream(dir / "fig5.json") << fig5.dump() << "\n";
-
-  const learning::Segmentation s = learning::Segment(d.trajectory);
-  learning::SegmentationParams rule;
-  rule.refine_boundaries = false;
-  const learning::Segmentation literal = learning::Segment(d.trajectory, rule);
-  const learning::ZcvSegmentation z = learning::SegmentZcv(d.trajectory);
-  json truth = json::array();
-  for (int b = 0; b < 4; ++b) truth.push_back(d.truth.NormalisedBoundary(b, 100));
-  const json fig6 = {{"title", "Figure 6: Algorithm 1 on the normalised squared speed of one demonstration"},
-                     {"threshold", skill.params.segmentation.threshold},
-                     {"speed", Vec(s.speed)}, {"timeline_s", Vec(s.timeline_s)},
-                     {"local_minima", s.local_minima}, {"eliminated_minima", s.eliminated_minima},
-                     {"minima", s.minima}, {"intersections", s.intersections},
-                     {"first_intersection_deleted", s.first_intersection_deleted}, {"chosen", s.chosen},
-                     {"phases", Spans(s.phases)}, {"paper_rule_phases", Spans(literal.phases)},
-                     {"refined_boundaries", s.refined}, {"truth_boundaries", truth},
-                     {"preprocessed", Rows(pre.x)}};
-  std::ofstream(dir / "fig6.json") << fig6.dump() << "\n";
-  const json fig11 = {{"title", "Figure 11: ZCV against Algorithm 1 on one demonstration"},
-                      {"threshold", skill.params.segmentation.threshold}, {"speed", Vec(z.speed)},
-                      {"rising_edges", z.rising_edges}, {"falling_edges", z.falling_edges},
-                      {"zcv_ok", z.ok}, {"zcv_phases", z.ok ? Spans(z.phases) : json::array()},
-                      {"ours_phases", Spans(s.phases)}, {"truth_boundaries", truth}, {"preprocessed", Rows(pre.x)}};
-  std::ofstream(dir / "fig11.json") << fig11.dump() << "\n";
-
-  json phases = json::array();
-  for (learning::Phase phase : learning::kPhases) {
-    const learning::Primitive& p = skill.primitive(phase);
-    json demos_json = json::array();  // each demonstration's phase, time scaled onto the reference's span
-    for (std::size_t i = 0; i < demos.size(); ++i) {
-      const learning::Trajectory prep = learning::Preprocess(demos[i].trajectory, skill.params.preprocess);
-      const learning::Trajectory ph = learning::ExtractPhase(prep, skill.segmentations[i].phases[static_cast<int>(phase)]);
-      const double span = std::max(1e-9, ph.t(ph.size() - 1) - ph.t(0));
-      Eigen::VectorXd t = (ph.t.array() - ph.t(0)) * (p.gmr.t(p.gmr.t.size() - 1) / span);
-      demos_json.push_back({{"t", Vec(t)}, {"x", Rows(ph.x)}});
-    }
-    json components = json::array();
-    for (const auto& c : p.gmm().components) {
-      components.push_back({{"prior", c.prior}, {"mean", Vec(c.mean)}, {"covariance", Rows(c.covariance)}});
-    }
-    json sd = json::array();
-    for (const Eigen::Matrix3d& c : p.gmr.covariance) sd.push_back({std::sqrt(c(0, 0)), std::sqrt(c(1, 1)), std::sqrt(c(2, 2))});
-    learning::Positions rollout;
-    learning::RolloutInto(p.dmp, p.gmr.mean.row(0).transpose(), p.gmr.mean.bottomRows(1).transpose(), p.gmr.mean.rows(),
-                          p.dmp.tau, &rollout);
-    phases.push_back({{"phase", learning::PhaseName(phase)}, {"demonstrations", demos_json}, {"gmm", components},
-                      {"k", p.gmm().size()}, {"gmr_t", Vec(p.gmr.t)}, {"gmr_mean", Rows(p.gmr.mean)}, {"gmr_sd", sd},
-                      {"dmp", Rows(rollout)}, {"basis_functions", p.dmp.basis_count()}});
-  }
-  const json fig7 = {{"title", "Figure 7: per phase and axis, the demonstrations, the GMM (1-sd ellipses), the GMR mean "
-                               "with a 2-sd band and the DMP reproduction"},
-                     {"phases", phases}};
-  std::ofstream(dir / "fig7.json") << fig7.dump() << "\n";
+  std::vector<learning::Trajectory> used;
+  for (std::size_t i : skill.used) used.push_back(demos[i].trajectory);
+  std::vector<double> truth;
+  for (int b = 0; b < 4; ++b) truth.push_back(demos[skill.used.front()].truth.NormalisedBoundary(b, 100));
+  client::WriteSkillFigures(used, skill, truth, /*with_zcv=*/true, dir);
 }
 
 // Figures 8 and 9: the observations learned from the rendered demonstration, and the matches on experiment 6.
@@ -252,29 +183,14 @@ json WriteVisionFigures(std::uint64_t seed, const fs::path& dir) {
   std::vector<cv::Mat> keyframes;
   for (int k = 0; k < demonstration.keyframe_count(); ++k) keyframes.push_back(demonstration.Keyframe(k));
   const learning::TaskModel task = learning::LearnGoals(keyframes, {}, c);
-  json ops = json::array();
-  for (const auto& op : task.operations) {
-    json o = {{"operation", op.operation}};
-    for (const auto& [name, patch] : {std::make_pair("pre_pick", &op.pre_pick), std::make_pair("peg_in_hole", &op.peg_in_hole)}) {
-      const std::string file = "obs_" + std::to_string(op.operation) + "_" + name + ".png";
-      const std::string mask = "obs_" + std::to_string(op.operation) + "_" + name + "_mask.png";
-      cv::imwrite((dir / file).string(), patch->image);
-      cv::imwrite((dir / mask).string(), patch->mask);
-      o[name] = {{"image", file}, {"mask", mask}, {"centre", {patch->centre.x, patch->centre.y}},
-                 {"origin", {patch->origin.x, patch->origin.y}}, {"keyframe", patch->keyframe}};
-    }
-    ops.push_back(o);
-  }
-  cv::imwrite((dir / "keyframe_0.png").string(), keyframes.front());
-  const json fig8 = {{"title", "Figure 8: the learned observations (pre-pick 120 x 120, peg-in-hole 300 x 300) with their "
-                               "feature masks"},
-                     {"keyframe", "keyframe_0.png"}, {"operations", ops}};
+  media::WriteImage((dir / "keyframe_0.png").string(), keyframes.front());
+  const json fig8 = client::Figure8Json(task, dir, "keyframe_0.png");
   std::ofstream(dir / "fig8.json") << fig8.dump(1) << "\n";
 
   const learning::GoalGeneraliser generaliser(task);
   const sim::CellScene scene = sim::ExperimentScene(6, seed);
   const cv::Mat image = camera.Render(scene);
-  cv::imwrite((dir / "experiment6.png").string(), image);
+  media::WriteImage((dir / "experiment6.png").string(), image);
   const sim::SceneTruth truth = sim::ComputeTruth(scene, c);
   const auto goals = generaliser.Generalise(image, c);
   json found = json::array();
@@ -375,12 +291,10 @@ int Run(const Options& o) {
   // The figures, drawn by matplotlib where it is installed.
   std::string figures_status = "not drawn (--no-figures)";
   if (o.figures) {
-    const fs::path log = figures / "figures.log";
-    const std::string cmd = "cd '" + o.source_dir + "/client/python' && '" + o.python + "' -m skill_server.figures --data '" +
-                            fs::absolute(data).string() + "' --out '" + fs::absolute(figures).string() + "' > '" +
-                            fs::absolute(log).string() + "' 2>&1";
-    const int rc = std::system(cmd.c_str());
-    figures_status = rc == 0 ? "drawn" : "not drawn: see " + log.string() + " (" + ReadFile(log).substr(0, 300) + ")";
+    const client::FigureDrawing drawing =
+        client::DrawFigures(o.python, fs::path(o.source_dir) / "client/python/skill_server/figures.py", data, figures,
+                            figures / "figures.log");
+    figures_status = drawing.message;
   }
   results["figures"] = figures_status;
   std::printf("  figures: %s\n", figures_status.c_str());

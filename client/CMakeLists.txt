@@ -11,11 +11,20 @@ target_include_directories(skill_client_rpc PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(skill_client_rpc PUBLIC skill::service_proto skill::client_io PRIVATE skill::plan_codec
                       skill::options)
 
+# The data of the paper's figures (JSON for client/python/skill_server/figures.py) and the way to draw them: one
+# place for skill-paper and `skillctl report`.
+add_library(skill_figure_data STATIC figure_data.cc)
+add_library(skill::figure_data ALIAS skill_figure_data)
+target_include_directories(skill_figure_data PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(skill_figure_data PUBLIC skill::learning nlohmann_json::nlohmann_json PRIVATE skill::media skill::client_process
+                      skill::options)
+target_compile_definitions(skill_figure_data PRIVATE SKILL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
 file(GLOB skillctl_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/skillctl/*.cc)
 add_executable(skillctl ${skillctl_sources})
 target_link_libraries(skillctl PRIVATE skill::client_io skill::learning skill::sim skill::proto_codec skill::plan_codec
                       skill::task_codec skill::client_rpc skill::service_proto skill::media
-                      skill::cli CLI11::CLI11 nlohmann_json::nlohmann_json skill::options)
+                      skill::cli CLI11::CLI11 nlohmann_json::nlohmann_json skill::figure_data skill::options)
 
 # The cell controller's client (issue 5).
 add_subdirectory(robot_agent)

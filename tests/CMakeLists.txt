@@ -41,6 +41,15 @@ if(TARGET python_stubs)
     "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR};PYTHONPATH=${PROJECT_BINARY_DIR}/python")
 endif()
 
+# skillctl report online (a stored skill, task and execution) against the real server, and the skill page in
+# headless Chromium where it is installed (issue 17); its pages and screenshot stay in online-report/.
+if(TARGET python_stubs)
+  add_test(NAME online_report_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/report/online_report_test.py
+           ${PROJECT_BINARY_DIR}/online-report)
+  set_tests_properties(online_report_test PROPERTIES TIMEOUT 120 ENVIRONMENT
+    "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR};PYTHONPATH=${PROJECT_BINARY_DIR}/python")
+endif()
+
 # The Debian package, built by cpack, unpacked into a scratch root and run from its unit's command line (label
 # `package`; ~15 s, most of it cpack and learning a skill).
 if(TARGET python_stubs)

@@ -19,9 +19,10 @@ namespace {
 
 constexpr const char* kFooter =
     "Online commands (demo, skill, task learn|list|show|export|import|pin|delete, calibration, goals generalize\n"
-    "without --calibration, plan, generate, token, backup) call skill-server at --server HOST:PORT (or\n"
-    "$SKILL_SERVER) with the bearer token of --token, --token-file (its first line) or $SKILL_TOKEN. These\n"
-    "options go before or after the command: skillctl skill list --server 127.0.0.1:50051 --token-file T.\n"
+    "without --calibration, plan, generate, token, backup, report --skill|--task|--plan) call skill-server at\n"
+    "--server HOST:PORT (or $SKILL_SERVER) with the bearer token of --token, --token-file (its first line) or\n"
+    "$SKILL_TOKEN. These options go before or after the command: skillctl skill list --server 127.0.0.1:50051\n"
+    "--token-file T.\n"
     "Every call has a deadline (60 s; 600 s for learning, uploads of images and backups; --deadline overrides);\n"
     "Ctrl-C cancels the call in flight.\n"
     "\n"
@@ -164,6 +165,7 @@ void AddOnlineCommands(CLI::App& app) {
   app.footer(online::kFooter);
   online::AddLibraryCommands(app, options);
   online::AddMotionCommands(app, options);
+  online::AddReportOnline(app, options);
 }
 
 }  // namespace skill::skillctl

@@ -64,6 +64,10 @@ void AddLibraryCommands(CLI::App& app, const std::shared_ptr<const GlobalOptions
 /// `goals generalize` (online form), `plan`, `generate`.
 void AddMotionCommands(CLI::App& app, const std::shared_ptr<const GlobalOptions>& options);
 
+/// `report --skill|--task|--plan`: the online form of the offline `report --results` (online_report.cc), joined to
+/// the `report` command that AddReportCommand made.
+void AddReportOnline(CLI::App& app, const std::shared_ptr<const GlobalOptions>& options);
+
 /// The subcommand `name` of `parent` if it exists, else nullptr.
 CLI::App* FindSubcommand(CLI::App& parent, const std::string& name);
 

@@ -1,5 +1,6 @@
 // `skillctl report`: one self-contained HTML page of skill-paper's results: RESULTS.md's tables and text, and
 // every figure drawn (figures/index.json) embedded as a data: URL, so the page opens anywhere without its folder.
+// The online form (a stored skill, task or execution) is online_report.cc; it joins this command.
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -11,17 +12,14 @@
 #include <nlohmann/json.hpp>
 
 #include "client/skillctl/commands.h"
+#include "client/skillctl/report_page.h"
 #include "client/trajectory_io.h"
 
 namespace skill::skillctl {
+namespace report {
 namespace {
 
 namespace fs = std::filesystem;
-
-struct ReportOptions {
-  std::string results;
-  std::string out;
-};
 
 std::string ReadBinary(const fs::path& path) {
   std::ifstream f(path, std::ios::binary);
@@ -56,7 +54,7 @@ std::string Base64(const std::string& bytes) {
   return out;
 }
 
-std::string Escape(const std::string& s) {
+std::string EscapeHtml(const std::string& s) {
   std::string out;
   for (char c : s) {
     switch (c) {
@@ -77,14 +75,14 @@ std::string Inline(const std::string& s) {
   std::string run;
   for (char c : s) {
     if (c == '`') {
-      out += code ? "<code>" + Escape(run) + "</code>" : Escape(run);
+      out += code ? "<code>" + EscapeHtml(run) + "</code>" : EscapeHtml(run);
       run.clear();
       code = !code;
     } else {
       run += c;
     }
   }
-  out += code ? "`" + Escape(run) : Escape(run);
+  out += code ? "`" + EscapeHtml(run) : EscapeHtml(run);
   return out;
 }
 
@@ -152,58 +150,91 @@ std::string MarkdownToHtml(const std::string& md) {
   return html.str();
 }
 
-void RunReport(const ReportOptions& o) {
-  const fs::path dir(o.results);
-  const fs::path results_md = dir / "RESULTS.md";
-  if (!fs::exists(results_md)) {
-    throw client::InputError("--results " + o.results + ": no RESULTS.md there (write it with skill-paper --out DIR)");
-  }
-  const std::string md = ReadBinary(results_md);
+}  // namespace
+
+std::string Escape(const std::string& s) { return EscapeHtml(s); }
+
+std::string PageStart(const std::string& title) {
   std::ostringstream html;
-  html << "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
-       << "<title>skill server: the paper's results reproduced</title>\n<style>\n"
+  html << "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>" << Escape(title)
+       << "</title>\n<style>\n"
        << "body{font-family:sans-serif;max-width:1300px;margin:1em auto;padding:0 1em;color:#222;line-height:1.4}\n"
        << "table{border-collapse:collapse;margin:0.6em 0;font-size:0.85em}\n"
        << "td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}\nth{background:#eee}\n"
        << "td:first-child,th:first-child{text-align:left}\ncode{background:#f3f3f3;padding:0 3px}\n"
+       << "td.text{text-align:left}\n.note{background:#fff6d5;border:1px solid #e6c200;padding:4px 8px}\n"
        << "figure{margin:1.5em 0}\nfigure img{max-width:100%;border:1px solid #ddd}\n"
        << "figcaption{font-size:0.9em;color:#444}\n</style>\n</head>\n<body>\n";
-  html << MarkdownToHtml(md);
-  const fs::path index = dir / "figures" / "index.json";
-  int figures = 0;
-  html << "<h2>Figures</h2>\n";
-  if (fs::exists(index)) {
-    const nlohmann::json j = nlohmann::json::parse(ReadBinary(index));
-    for (const auto& f : j.at("figures")) {
-      const fs::path png = dir / "figures" / f.at("png").get<std::string>();
-      html << "<figure id=\"" << Escape(f.at("name").get<std::string>()) << "\"><img alt=\""
-           << Escape(f.at("title").get<std::string>()) << "\" src=\"data:image/png;base64," << Base64(ReadBinary(png))
-           << "\"><figcaption>" << Escape(f.at("title").get<std::string>()) << " (<code>figures/"
-           << Escape(f.at("svg").get<std::string>()) << "</code> beside it)</figcaption></figure>\n";
-      ++figures;
-    }
-  }
-  if (figures == 0) {
-    html << "<p>No figures: they are drawn by <code>python3 -m skill_server.figures</code> with Debian's "
-            "python3-matplotlib, which skill-paper runs when it is installed.</p>\n";
-  }
-  html << "</body>\n</html>\n";
-  std::ofstream out(o.out, std::ios::binary);
-  if (!out) throw client::InputError("--out " + o.out + ": cannot write");
-  out << html.str();
-  out.close();
-  std::printf("Wrote %s (%d figures, %zu bytes)\n", o.out.c_str(), figures, html.str().size());
+  return html.str();
 }
 
-}  // namespace
+std::string PageEnd() { return "</body>\n</html>\n"; }
+
+std::string FiguresHtml(const fs::path& figures_dir, const std::string& svg_prefix, int* count) {
+  const fs::path index = figures_dir / "index.json";
+  if (!fs::exists(index)) return "";
+  std::ostringstream html;
+  const nlohmann::json j = nlohmann::json::parse(ReadBinary(index));
+  for (const auto& f : j.at("figures")) {
+    const fs::path png = figures_dir / f.at("png").get<std::string>();
+    html << "<figure id=\"" << Escape(f.at("name").get<std::string>()) << "\"><img alt=\""
+         << Escape(f.at("title").get<std::string>()) << "\" src=\"data:image/png;base64," << Base64(ReadBinary(png))
+         << "\"><figcaption>" << Escape(f.at("title").get<std::string>());
+    if (!svg_prefix.empty()) {
+      html << " (<code>" << Escape(svg_prefix + f.at("svg").get<std::string>()) << "</code> beside it)";
+    }
+    html << "</figcaption></figure>\n";
+    ++*count;
+  }
+  return html.str();
+}
+
+void WritePage(const std::string& out, const std::string& html, int figures) {
+  std::ofstream f(out, std::ios::binary);
+  if (!f) throw client::InputError("--out " + out + ": cannot write");
+  f << html;
+  f.close();
+  if (!f) throw client::InputError("--out " + out + ": cannot write");
+  std::printf("Wrote %s (%d figures, %zu bytes)\n", out.c_str(), figures, html.size());
+}
+
+void RunOffline(const std::string& results, const std::string& out) {
+  const fs::path dir(results);
+  const fs::path results_md = dir / "RESULTS.md";
+  if (!fs::exists(results_md)) {
+    throw client::InputError("--results " + results + ": no RESULTS.md there (write it with skill-paper --out DIR)");
+  }
+  std::string html = PageStart("skill server: the paper's results reproduced");
+  html += MarkdownToHtml(ReadBinary(results_md));
+  int figures = 0;
+  html += "<h2>Figures</h2>\n";
+  html += FiguresHtml(dir / "figures", "figures/", &figures);
+  if (figures == 0) {
+    html += "<p>No figures: they are drawn by <code>python3 -m skill_server.figures</code> with Debian's "
+            "python3-matplotlib, which skill-paper runs when it is installed.</p>\n";
+  }
+  html += PageEnd();
+  WritePage(out, html, figures);
+}
+
+}  // namespace report
 
 void AddReportCommand(CLI::App& app) {
-  auto o = std::make_shared<ReportOptions>();
-  CLI::App* r = app.add_subcommand("report", "Write one self-contained HTML page of skill-paper's results (offline: "
-                                             "RESULTS.md and the figures of its output directory)");
-  r->add_option("--results", o->results, "skill-paper's output directory (RESULTS.md, figures/)")->required();
+  struct Options {
+    std::string results;
+    std::string out;
+  };
+  auto o = std::make_shared<Options>();
+  CLI::App* r = app.add_subcommand("report", "Write one self-contained HTML page: of skill-paper's results (offline: "
+                                             "--results DIR), or of a skill, task or execution stored on the server "
+                                             "(online: --skill, --task, --plan)");
+  // Required unless an online form is given (online_report.cc checks which).
+  r->add_option("--results", o->results, "skill-paper's output directory (RESULTS.md, figures/)");
   r->add_option("--out", o->out, "the HTML file to write")->required();
-  r->callback([o] { RunReport(*o); });
+  r->callback([o] {
+    if (o->results.empty()) throw CLI::RequiredError("--results (offline) or --skill, --task or --plan (online)");
+    report::RunOffline(o->results, o->out);
+  });
 }
 
 }  // namespace skill::skillctl

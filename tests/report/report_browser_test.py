@@ -1,6 +1,7 @@
 """Verifies skillctl report's page as a person would see it: opens OUT/report.html (written by skill-paper) in
 headless Chromium, fails on any console error, script error or image that does not load, and saves a screenshot
 beside it (OUT/report.png). Exits 77 (skipped, with the reason) where Chromium or the figures are absent.
+online_report_test.py checks the online pages with check_page.
 
     report_browser_test.py OUT_DIR
 """
@@ -45,17 +46,12 @@ def chromium(args, profile):
     return subprocess.run(base + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=120)
 
 
-def main():
-    out = sys.argv[1]
-    if shutil.which("chromium") is None:
-        print("SKIPPED: chromium is not installed (Debian package chromium; deploy/setup.sh installs it)")
-        return 77
-    page = os.path.join(out, "report.html")
-    html = open(page).read()
+def check_page(page, shot):
+    """Opens `page` in headless Chromium: asserts that every image loads and that nothing is logged as an error, and
+    saves a screenshot to `shot`. Returns the number of images. Call only where chromium is installed."""
+    with open(page) as f:
+        html = f.read()
     figures = html.count("data:image/png;base64,")
-    if figures == 0:
-        print("SKIPPED: the report has no figures (python3-matplotlib missing when skill-paper ran)")
-        return 77
     with tempfile.TemporaryDirectory() as tmp:
         checked = os.path.join(tmp, "checked.html")
         with open(checked, "w") as f:
@@ -71,10 +67,25 @@ def main():
         assert images == figures, "the page shows %d images, the report embeds %d" % (images, figures)
         assert not failures, "failures in the page:\n" + "\n".join(failures)
         assert not console, "console errors:\n" + "\n".join(console)
-        shot = os.path.join(out, "report.png")
         run = chromium(["--window-size=1300,4000", "--hide-scrollbars", "--screenshot=" + shot, "file://" + page],
                        os.path.join(tmp, "profile2"))
         assert os.path.exists(shot) and os.path.getsize(shot) > 10000, "no screenshot:\n" + run.stderr[-2000:]
+    return images
+
+
+def main():
+    out = sys.argv[1]
+    if shutil.which("chromium") is None:
+        print("SKIPPED: chromium is not installed (Debian package chromium; deploy/setup.sh installs it)")
+        return 77
+    page = os.path.join(out, "report.html")
+    with open(page) as f:
+        embedded = f.read().count("data:image/png;base64,")
+    if embedded == 0:
+        print("SKIPPED: the report has no figures (python3-matplotlib missing when skill-paper ran)")
+        return 77
+    shot = os.path.join(out, "report.png")
+    images = check_page(page, shot)
     print("report.html: %d images loaded, no console error; screenshot %s" % (images, shot))
     return 0
 

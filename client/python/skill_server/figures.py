@@ -1,10 +1,11 @@
 """The paper's Figures 5-11 drawn with matplotlib from the JSON that the C++ programs export.
 
     python3 -m skill_server.figures --data DIR/figures/data --out DIR/figures
+    python3 client/python/skill_server/figures.py --data ... --out ...   (the same, as a script)
 
 reads figN.json (written by ``skill-paper``; ``skillctl segment --json`` gives Figure 6's data for any recording)
 and writes figN.png and figN.svg for every figure whose data is there, and index.json listing them with their
-titles (what ``skillctl report`` shows). Needs Debian's python3-matplotlib.
+titles (what ``skillctl report`` shows). Needs Debian's python3-matplotlib; without it, exits 3 saying so.
 """
 
 import argparse
@@ -13,11 +14,19 @@ import math
 import os
 import sys
 
-import matplotlib
+try:
+    import matplotlib
 
-matplotlib.use("Agg")  # files only, no display
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.patches import Ellipse, Polygon  # noqa: E402
+    matplotlib.use("Agg")  # files only, no display
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Ellipse, Polygon
+except ImportError as error:  # the C++ callers tell a person what to install from the exit status
+    _NO_MATPLOTLIB = error
+else:
+    _NO_MATPLOTLIB = None
+
+# Exit status when matplotlib cannot be imported (skill-paper and skillctl report say so and go on without figures).
+EXIT_NO_MATPLOTLIB = 3
 
 PHASE_COLOURS = {"approach-pick": "#e6b800", "arrive-place": "#ff8000", "withdraw": "#2ca02c"}
 PEG_COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:red"]
@@ -36,9 +45,13 @@ def _column(rows, k):
     return [r[k] for r in rows]
 
 
+FORMATS = ["png", "svg"]  # what _save writes; --formats png leaves the SVG out (skillctl report embeds PNG only)
+
+
 def _save(fig, out_dir, name):
     fig.savefig(os.path.join(out_dir, name + ".png"), dpi=110)
-    fig.savefig(os.path.join(out_dir, name + ".svg"))
+    if "svg" in FORMATS:
+        fig.savefig(os.path.join(out_dir, name + ".svg"))
     plt.close(fig)
 
 
@@ -278,7 +291,8 @@ def draw_all(data_dir, out_dir):
             with_images[name](d, data_dir, out_dir)
         elif not figure10(d, out_dir):
             continue
-        drawn.append({"name": name, "title": d["title"], "png": name + ".png", "svg": name + ".svg"})
+        drawn.append({"name": name, "title": d["title"], "png": name + ".png",
+                      "svg": name + ".svg" if "svg" in FORMATS else ""})
     with open(os.path.join(out_dir, "index.json"), "w") as f:
         json.dump({"figures": drawn}, f, indent=1)
     return drawn
@@ -288,7 +302,15 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True, help="the directory of figN.json")
     parser.add_argument("--out", required=True, help="where figN.png and figN.svg go")
+    parser.add_argument("--formats", default="png,svg", help="png,svg (default) or png")
     args = parser.parse_args(argv)
+    FORMATS[:] = [f for f in args.formats.split(",") if f]
+    if FORMATS[:1] != ["png"] or not set(FORMATS) <= {"png", "svg"}:
+        parser.error("--formats: %r, expected png,svg or png" % args.formats)
+    if _NO_MATPLOTLIB is not None:
+        print("%s: no matplotlib (%s); Debian: apt-get install python3-matplotlib" % (sys.executable, _NO_MATPLOTLIB),
+              file=sys.stderr)
+        return EXIT_NO_MATPLOTLIB
     drawn = draw_all(args.data, args.out)
     for f in drawn:
         print("%s: %s" % (f["png"], f["title"]))
