@@ -60,6 +60,20 @@ json Field(const json& experiment, int subtask, const char* name) {
   return s.contains(name) && s[name].is_number() ? s[name] : json(nullptr);
 }
 
+// The per-phase figures of a subtask (skill-demo's phase_similarity, ...): three numbers, or null.
+json PhaseField(const json& experiment, int subtask, const char* name) {
+  const json& subs = experiment.at("subtasks");
+  if (subtask >= static_cast<int>(subs.size())) return nullptr;
+  const json& s = subs[static_cast<std::size_t>(subtask)];
+  if (!s.contains(name) || !s[name].is_array() || s[name].size() != 3) return nullptr;
+  for (const json& v : s[name]) {
+    if (!v.is_number()) return nullptr;
+  }
+  return s[name];
+}
+
+constexpr const char* kPhaseNames[3] = {"approach-pick", "arrive-place", "withdraw"};
+
 }  // namespace
 
 json Tables2To6Json(const json& experiments) {
@@ -136,6 +150,11 @@ json Tables2To6Json(const json& experiments) {
   std::vector<double> displacements;
   std::string exceptions;
   double max_exception = 0.0;
+  // The phases of the exceptions where the quintic is the more similar, and whether each is a short new leg (under
+  // half the demonstrated one's length).
+  int losing_phases = 0, short_losing_phases = 0;
+  // Over every measured phase: how many have a short new leg, and in how many of each kind the quintic wins.
+  int short_phases = 0, short_quintic_wins = 0, long_phases = 0, long_quintic_wins = 0;
   for (const json& e : experiments) {
     for (int s = 0; s < 4; ++s) {
       const json a = Field(e, s, "similarity"), b = Field(e, s, "quintic_similarity");
@@ -144,11 +163,40 @@ json Tables2To6Json(const json& experiments) {
       ++measured;
       const json disp = Field(e, s, "displacement_m");
       if (disp.is_number()) displacements.push_back(disp.get<double>());
+      {
+        const json ps = PhaseField(e, s, "phase_similarity"), pq = PhaseField(e, s, "phase_quintic_similarity");
+        const json leg = PhaseField(e, s, "leg_m"), demo_leg = PhaseField(e, s, "demonstrated_leg_m");
+        for (int k = 0; k < 3 && !ps.is_null() && !pq.is_null() && !leg.is_null() && !demo_leg.is_null(); ++k) {
+          const bool quintic_wins = pq[k].get<double>() >= ps[k].get<double>();
+          if (leg[k].get<double>() < 0.5 * demo_leg[k].get<double>()) {
+            ++short_phases;
+            short_quintic_wins += quintic_wins ? 1 : 0;
+          } else {
+            ++long_phases;
+            long_quintic_wins += quintic_wins ? 1 : 0;
+          }
+        }
+      }
       if (a.get<double>() <= b.get<double>()) {
         exceptions += std::string(exceptions.empty() ? "" : "; ") + "experiment " +
                       std::to_string(e.at("experiment").get<int>()) + " subtask " + std::to_string(s + 1) + " (" +
                       Fixed(a.get<double>()) + " against " + Fixed(b.get<double>()) +
-                      (disp.is_number() ? ", its points up to " + Fixed(100.0 * disp.get<double>(), 1) + " cm from the demonstrated ones" : "") + ")";
+                      (disp.is_number() ? ", its points up to " + Fixed(100.0 * disp.get<double>(), 1) + " cm from the demonstrated ones" : "");
+        const json ps = PhaseField(e, s, "phase_similarity"), pq = PhaseField(e, s, "phase_quintic_similarity");
+        const json leg = PhaseField(e, s, "leg_m"), demo_leg = PhaseField(e, s, "demonstrated_leg_m");
+        if (!ps.is_null() && !pq.is_null() && !leg.is_null() && !demo_leg.is_null()) {
+          for (int k = 0; k < 3; ++k) {
+            const double dk = ps[k].get<double>(), qk = pq[k].get<double>();
+            const double l = leg[k].get<double>(), dl = demo_leg[k].get<double>();
+            exceptions += std::string("; ") + kPhaseNames[k] + " alone " + Fixed(dk) + " against " + Fixed(qk);
+            if (qk >= dk) {
+              exceptions += " (a " + Fixed(100.0 * l, 1) + " cm leg, the demonstrated one " + Fixed(100.0 * dl, 1) + " cm)";
+              ++losing_phases;
+              short_losing_phases += l < 0.5 * dl ? 1 : 0;
+            }
+          }
+        }
+        exceptions += ")";
         if (disp.is_number()) max_exception = std::max(max_exception, disp.get<double>());
       }
       dmp_more_similar += a.get<double>() > b.get<double>() ? 1 : 0;
@@ -192,10 +240,23 @@ json Tables2To6Json(const json& experiments) {
       finding += " Not where: " + exceptions + ". Eq. 13 compares step directions with the demonstrated path (the "
                  "GMR reference between the demonstrated points), not with a path to the new points. The DMP carries "
                  "the demonstrated shape (the lift, the swoop) over to the new points; the quintic is a straight "
-                 "rest-to-rest leg between them, and in these subtasks its legs happen to run along the "
-                 "demonstrated directions (its similarity there is well above its mean). Distance alone does not "
-                 "explain it: the new points of all subtasks lie " + Fixed(100.0 * d.mean, 1) +
-                 " cm from the demonstrated ones on average, more than in these.";
+                 "rest-to-rest leg between them.";
+      if (losing_phases > 0 && short_losing_phases == losing_phases) {
+        finding += " In every phase the quintic wins there, the new leg is less than half as long as the "
+                   "demonstrated one (e.g. a place close to P_final leaves the withdraw a few centimetres): the DMP "
+                   "then keeps the demonstrated lift and swing over a short distance, so its steps turn away from "
+                   "the reference's, while the quintic's straight steps still point the demonstrated way.";
+      } else {
+        finding += " In these subtasks the quintic's legs happen to run along the demonstrated directions.";
+      }
+      if (short_phases + long_phases > 0) {
+        finding += " Over all " + std::to_string(short_phases + long_phases) + " phases measured, the quintic is the "
+                   "more similar in " + std::to_string(short_quintic_wins) + " of the " + std::to_string(short_phases) +
+                   " whose new leg is under half the demonstrated one and in " + std::to_string(long_quintic_wins) +
+                   " of the " + std::to_string(long_phases) + " longer ones.";
+      }
+      finding += " Distance alone does not explain it: the new points of all subtasks lie " + Fixed(100.0 * d.mean, 1) +
+                 " cm from the demonstrated ones on average.";
     }
     notes.push_back(finding);
   }

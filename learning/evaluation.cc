@@ -57,6 +57,11 @@ SubtaskEvaluation EvaluateSubtask(const SkillModel& skill, const Eigen::Vector3d
     }
     RolloutInto(p.dmp, start, goal, steps, p.dmp.tau, &rollout);
     const Positions quintic = QuinticRestToRest(start, goal, steps);
+    const int k = static_cast<int>(phase);
+    e.phase_similarity[k] = Similarity(rollout, p.gmr.mean);
+    e.phase_quintic_similarity[k] = Similarity(quintic, p.gmr.mean);
+    e.leg_m[k] = (goal - start).norm();
+    e.demonstrated_leg_m[k] = (p.gmr.mean.bottomRows(1) - p.gmr.mean.topRows(1)).norm();
     const Eigen::Index skip = row == 0 ? 0 : 1;
     const Eigen::Index keep = steps - skip;
     e.dmp.middleRows(row, keep) = rollout.bottomRows(keep);

@@ -3,6 +3,8 @@
 // whole subtask (its three phases concatenated) as the paper's tables define it.
 #pragma once
 
+#include <array>
+
 #include <string>
 #include <vector>
 
@@ -51,6 +53,13 @@ struct SubtaskEvaluation {
   /// goal and its GMR reference's first or last point, m.
   double displacement_m = 0.0;
   Eigen::Index steps = 0;             ///< rows of the concatenated trajectories
+  /// Per phase (approach-pick, arrive-place, withdraw): eq. 13 raw of the DMP and of the quintic against that
+  /// phase's GMR reference alone, and the straight length of the new leg (start to goal) and of the
+  /// demonstrated one (the reference's first to last point), m. They say where a subtask's figure comes from.
+  std::array<double, 3> phase_similarity{};
+  std::array<double, 3> phase_quintic_similarity{};
+  std::array<double, 3> leg_m{};
+  std::array<double, 3> demonstrated_leg_m{};
   Positions dmp;                      ///< the concatenated DMP rollout (for figures)
   Positions quintic;                  ///< the concatenated quintic
   Positions reference;                ///< the concatenated GMR references

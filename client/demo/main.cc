@@ -329,6 +329,15 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
       sub["reference_phase_smoothness"] = e.reference_phase_smoothness;
       sub["displacement_m"] = e.displacement_m;
       sub["steps"] = e.steps;
+      nlohmann::json phase_similarity = nlohmann::json::array(), phase_quintic = nlohmann::json::array();
+      for (int k = 0; k < 3; ++k) {
+        phase_similarity.push_back(learning::NormalisedSimilarity(e.phase_similarity[k]));
+        phase_quintic.push_back(learning::NormalisedSimilarity(e.phase_quintic_similarity[k]));
+      }
+      sub["phase_similarity"] = phase_similarity;  // normalised, per phase against its own reference
+      sub["phase_quintic_similarity"] = phase_quintic;
+      sub["leg_m"] = e.leg_m;
+      sub["demonstrated_leg_m"] = e.demonstrated_leg_m;
       planned_points.operations.emplace_back(pick, place);
       if (o_.chain_operations) current = params.final_point;
     }
