@@ -32,7 +32,8 @@ window.__failures = [];
     }
     var p = document.createElement('pre');
     p.id = 'report-check';
-    p.textContent = 'images=' + images.length + '\\n' + window.__failures.join('\\n');
+    p.textContent = 'images=' + images.length + '\\nheight=' + document.documentElement.scrollHeight + '\\n' +
+                    window.__failures.join('\\n');
     document.body.appendChild(p);
   });
 })();
@@ -62,12 +63,15 @@ def check_page(page, shot):
         assert m, "no check result in the DOM (chromium exit %d):\n%s" % (dom.returncode, dom.stderr[-2000:])
         lines = [l for l in m.group(1).split("\n") if l]
         images = int(lines[0].split("=")[1])
-        failures = lines[1:]
+        height = int(lines[1].split("=")[1])
+        failures = lines[2:]
         console = [l for l in dom.stderr.splitlines() if "CONSOLE" in l and ("ERROR" in l or "error" in l)]
         assert images == figures, "the page shows %d images, the report embeds %d" % (images, figures)
         assert not failures, "failures in the page:\n" + "\n".join(failures)
         assert not console, "console errors:\n" + "\n".join(console)
-        run = chromium(["--window-size=1300,4000", "--hide-scrollbars", "--screenshot=" + shot, "file://" + page],
+        # The whole page (up to 16000 px), so that a person looking at the screenshot sees every figure.
+        window = "--window-size=1300,%d" % min(max(height + 40, 800), 16000)
+        run = chromium([window, "--hide-scrollbars", "--screenshot=" + shot, "file://" + page],
                        os.path.join(tmp, "profile2"))
         assert os.path.exists(shot) and os.path.getsize(shot) > 10000, "no screenshot:\n" + run.stderr[-2000:]
     return images

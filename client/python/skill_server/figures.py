@@ -13,6 +13,7 @@ import json
 import math
 import os
 import sys
+import textwrap
 
 try:
     import matplotlib
@@ -229,9 +230,11 @@ def figure10(d, out_dir):
         p = e["planned"]
         ax.plot(_column(p, 0), _column(p, 1), _column(p, 2), color="k", lw=1.0, label="planned")
         x = e["executed"]
-        if x:
+        if len(x) >= 10:
             ax.plot(_column(x, 0), _column(x, 1), _column(x, 2), color="tab:cyan", lw=2.2, alpha=0.6,
                     label="executed (measured)")
+        else:  # e.g. skill-paper --quick: the cell runs faster than skill-demo samples it
+            ax.plot([], [], [], " ", label="executed: only %d measured sample%s, not drawn" % (len(x), "" if len(x) == 1 else "s"))
         for i, (pick, place) in enumerate(zip(e["picks"], e["places"])):
             if pick is None or place is None:
                 continue
@@ -242,7 +245,7 @@ def figure10(d, out_dir):
         ax.set_zlabel("z (m)")
         ax.set_title("experiment %d" % e["experiment"], fontsize=9)
         ax.legend(fontsize=7)
-    fig.suptitle(d["title"], fontsize=9)
+    fig.suptitle("\n".join(textwrap.wrap(d["title"], 150)), fontsize=9)
     fig.tight_layout()
     _save(fig, out_dir, "fig10")
     return True
