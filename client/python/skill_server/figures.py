@@ -234,7 +234,8 @@ def figure10(d, out_dir):
             ax.plot(_column(x, 0), _column(x, 1), _column(x, 2), color="tab:cyan", lw=2.2, alpha=0.6,
                     label="executed (measured)")
         else:  # e.g. skill-paper --quick: the cell runs faster than skill-demo samples it
-            ax.plot([], [], [], " ", label="executed: only %d measured sample%s, not drawn" % (len(x), "" if len(x) == 1 else "s"))
+            ax.plot([], [], [], " ",
+                    label="executed: only %d measured sample%s, not drawn" % (len(x), "" if len(x) == 1 else "s"))
         for i, (pick, place) in enumerate(zip(e["picks"], e["places"])):
             if pick is None or place is None:
                 continue
