@@ -225,13 +225,23 @@ int RunSkillReport(Client& c, const ReportOnlineOptions& o, const std::string& o
   int figures = 0;
   std::string why;
   const std::optional<std::vector<learning::Trajectory>> used = UsedRecordings(c, s, model, &why);
-  if (!used || used->empty()) {
-    if (why.empty()) why = "no demonstration was used";
+  if (used && used->empty()) {
+    why = s.report().verdicts_size() == 0 ? "the skill's report names none of its demonstrations (learned offline, "
+                                            "or imported)"
+                                          : "no demonstration was used";
+  }
+  const ScratchDir scratch;
+  if (used && !used->empty()) {
+    try {
+      client::WriteSkillFigures(*used, model, {}, /*with_zcv=*/false, scratch.path() / "data");
+    } catch (const std::exception& e) {  // a figure the data cannot make must not cost the tables
+      why = std::string("their data cannot be made from the stored demonstrations: ") + e.what();
+    }
+  }
+  if (!why.empty()) {
     std::fprintf(stderr, "skillctl: Figures 5-7 not drawn: %s\n", why.c_str());
     html += "<p class=\"note\" id=\"figures-not-drawn\">Figures 5-7 are not drawn: " + Escape(why) + ".</p>\n";
   } else {
-    const ScratchDir scratch;
-    client::WriteSkillFigures(*used, model, {}, /*with_zcv=*/false, scratch.path() / "data");
     html += "<p>Figures 5 and 6 show the first demonstration used (" +
             Escape(s.report().verdicts(static_cast<int>(model.used.front())).source()) +
             "); no truth is known for a stored recording, so none is drawn.</p>\n";
@@ -285,9 +295,19 @@ int RunTaskReport(Client& c, const ReportOnlineOptions& o, const std::string& ou
   int figures = 0;
   {
     const ScratchDir scratch;
-    client::WriteFigureJson(client::Figure8Json(model, scratch.path() / "data", ""), scratch.path() / "data",
-                            "fig8.json");
-    html << DrawnFigures(scratch, o.python, "Figure 8", &figures);
+    std::string why;
+    try {
+      client::WriteFigureJson(client::Figure8Json(model, scratch.path() / "data", ""), scratch.path() / "data",
+                              "fig8.json");
+    } catch (const std::exception& e) {  // e.g. the media module cannot be loaded: the table stands
+      why = e.what();
+    }
+    if (why.empty()) {
+      html << DrawnFigures(scratch, o.python, "Figure 8", &figures);
+    } else {
+      std::fprintf(stderr, "skillctl: Figure 8 not drawn: %s\n", why.c_str());
+      html << "<p class=\"note\" id=\"figures-not-drawn\">Figure 8 is not drawn: " << Escape(why) << ".</p>\n";
+    }
   }
   html << report::PageEnd();
   report::WritePage(out, html.str(), figures);
