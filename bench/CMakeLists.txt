@@ -1,27 +1,27 @@
 # Google Benchmark programs (performance figures come from here, never from timed unit tests) and the
 # report that reproduces the paper's accuracy figures on the simulator.
 add_executable(bench_learning bench_learning.cc)
-target_link_libraries(bench_learning PRIVATE skill::learning skill::sim benchmark::benchmark skill::options)
+target_link_libraries(bench_learning PRIVATE skill::learning skill::arm_check skill::sim benchmark::benchmark skill::options)
 
 add_executable(skill-report skill_report.cc)
 target_link_libraries(skill-report PRIVATE skill::learning skill::sim CLI11::CLI11 skill::options)
 
 add_executable(bench_vision bench_vision.cc)
-target_link_libraries(bench_vision PRIVATE skill::learning benchmark::benchmark skill::options)
+target_link_libraries(bench_vision PRIVATE skill::learning skill::vision benchmark::benchmark skill::options)
 
 add_executable(bench_goals bench_goals.cc)
-target_link_libraries(bench_goals PRIVATE skill::learning skill::sim benchmark::benchmark skill::options)
+target_link_libraries(bench_goals PRIVATE skill::learning skill::vision skill::sim benchmark::benchmark skill::options)
 
 # The MuJoCo physics world's cost per 500 Hz control period.
 add_executable(bench_physics bench_physics.cc)
-target_link_libraries(bench_physics PRIVATE skill::learning skill::sim benchmark::benchmark skill::options)
+target_link_libraries(bench_physics PRIVATE skill::learning skill::sim skill::sim_physics benchmark::benchmark skill::options)
 
 add_executable(goal-report goal_report.cc)
-target_link_libraries(goal-report PRIVATE skill::learning skill::sim CLI11::CLI11 skill::options)
+target_link_libraries(goal-report PRIVATE skill::learning skill::vision skill::sim CLI11::CLI11 skill::options)
 
 # The service under load: whole-task planning against the empty RPC, N concurrent channels (starts its own server).
 add_executable(bench_server_load bench_server_load.cc)
-target_link_libraries(bench_server_load PRIVATE skill::service_proto skill::learning skill::sim skill::proto_codec skill::plan_codec
+target_link_libraries(bench_server_load PRIVATE skill::service_proto skill::learning skill::vision skill::sim skill::proto_codec skill::plan_codec
                       skill::task_codec CLI11::CLI11 skill::options)
 target_include_directories(bench_server_load PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(bench_server_load PRIVATE SKILL_SERVER_BINARY="$<TARGET_FILE:skill-server>")
@@ -33,14 +33,14 @@ endif()
 
 # The paper's Tables 1-7 and Figures 5-11 in one command (runs skill-demo for the cell's six experiments).
 add_executable(skill-paper skill_paper.cc)
-target_link_libraries(skill-paper PRIVATE skill::learning skill::sim skill::paper_tables skill::client_process opencv_imgcodecs
+target_link_libraries(skill-paper PRIVATE skill::learning skill::vision skill::sim skill::paper_tables skill::client_process opencv_imgcodecs
                       CLI11::CLI11 nlohmann_json::nlohmann_json skill::options)
 target_compile_definitions(skill-paper PRIVATE SKILL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(skill-paper skill-demo skill-server skillctl scara-sim robot-agent)
 
 # The soak: 64 clients mixing every call for N minutes, RSS, open files, p50/p99 per window, a SIGKILL round.
 add_executable(skill-soak soak.cc)
-target_link_libraries(skill-soak PRIVATE skill::service_proto skill::learning skill::sim skill::proto_codec opencv_imgcodecs
+target_link_libraries(skill-soak PRIVATE skill::service_proto skill::learning skill::vision skill::sim skill::proto_codec opencv_imgcodecs
                       skill::task_codec CLI11::CLI11 skill::options)
 target_include_directories(skill-soak PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(skill-soak PRIVATE SKILL_BINARY_DIR="${PROJECT_BINARY_DIR}")
@@ -61,7 +61,7 @@ endif()
 
 # Issue 14: the agent's pre-motion checks of learned skills' plans over random scenes (kinematic, fast).
 add_executable(arm-report arm_report.cc)
-target_link_libraries(arm-report PRIVATE skill::robot_agent_core skill::learning skill::sim CLI11::CLI11 skill::options)
+target_link_libraries(arm-report PRIVATE skill::robot_agent_core skill::arm_check skill::learning skill::vision skill::sim CLI11::CLI11 skill::options)
 if(SKILL_BUILD_TESTS)
   add_test(NAME arm_report_smoke COMMAND arm-report --seeds 77 --scenes 3)
   set_tests_properties(arm_report_smoke PROPERTIES TIMEOUT 60)

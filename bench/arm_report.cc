@@ -21,11 +21,11 @@
 
 #include "client/robot_agent/execution.h"
 #include "client/robot_agent/plan.h"
-#include "learning/arm_check.h"
-#include "learning/camera.h"
-#include "learning/scara.h"
+#include "robot/arm_check.h"
+#include "vision/camera.h"
+#include "robot/scara.h"
 #include "learning/skill_learner.h"
-#include "learning/vsl.h"
+#include "vision/vsl.h"
 #include "sim/cell.h"
 #include "sim/demonstrator.h"
 
@@ -118,7 +118,7 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
 
   const learning::GoalLearningParams homes;
-  const learning::CameraCalibration calibration = learning::TopDownKinectCalibration();
+  const learning::CameraCalibration calibration = sim::TopDownKinectCalibration();
   robot_agent::ExecutionOptions eo;
   eo.limit_fraction = limit_fraction;
   eo.max_slowdown = max_slowdown;

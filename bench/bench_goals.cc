@@ -6,10 +6,10 @@
 
 #include <benchmark/benchmark.h>
 
-#include "learning/allocator_tuning.h"
-#include "learning/camera.h"
-#include "learning/goal_generalisation.h"
-#include "learning/vsl.h"
+#include "core/allocator_tuning.h"
+#include "vision/camera.h"
+#include "vision/goal_generalisation.h"
+#include "vision/vsl.h"
 #include "sim/cell.h"
 #include "sim/photo_scenes.h"
 #include "sim/top_camera.h"
@@ -26,8 +26,7 @@ struct Fixture {
   cv::Mat image;
 
   Fixture() {
-    calibration = learning::TopDownKinectCalibration();
-    calibration.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+    calibration = sim::SimulatedCameraCalibration();
     camera = std::make_unique<sim::TopCamera>(calibration);
     const sim::Demonstration demonstration(*camera, sim::DemonstrationScene(1));
     for (int k = 0; k < demonstration.keyframe_count(); ++k) keyframes.push_back(demonstration.Keyframe(k));
@@ -49,8 +48,7 @@ struct PhotoFixture {
   cv::Mat image;
 
   PhotoFixture() {
-    nominal = learning::TopDownKinectCalibration();
-    nominal.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+    nominal = sim::SimulatedCameraCalibration();
     const sim::CameraLook look{sim::SceneStyle::kPhoto, 1u << 3};
     const sim::TopCamera camera(nominal, look);
     const sim::PhotoShot demo = sim::PhotoDemonstrationShot(1, nominal);

@@ -8,7 +8,7 @@
 #include <benchmark/benchmark.h>
 
 #include "learning/operations.h"
-#include "learning/arm_check.h"
+#include "robot/arm_check.h"
 #include "learning/preprocess.h"
 #include "learning/segment.h"
 #include "learning/skill_learner.h"

@@ -10,9 +10,10 @@
 
 #include <benchmark/benchmark.h>
 
-#include "learning/scara.h"
+#include "robot/scara.h"
+#include "core/angles.h"
 #include "sim/cell.h"
-#include "sim/physics_world.h"
+#include "sim/physics/physics_world.h"
 
 namespace {
 
@@ -20,7 +21,7 @@ using namespace skill;
 using learning::JointState;
 
 constexpr double kPeriod = 0.002;
-constexpr double kPi = 3.14159265358979323846;
+using skill::core::kPi;
 
 JointState Ik(double x, double y, double z, double yaw) {
   const learning::IkSolution ik =

@@ -41,12 +41,12 @@
 #include <grpcpp/grpcpp.h>
 
 #include "grpc/health/v1/health.grpc.pb.h"
-#include "learning/camera.h"
-#include "learning/vsl.h"
-#include "proto/codec/plan_codec.h"
-#include "proto/codec/skill_codec.h"
-#include "proto/codec/task_codec.h"
-#include "proto/codec/vector3.h"
+#include "vision/camera.h"
+#include "vision/vsl.h"
+#include "codec/plan_codec.h"
+#include "codec/skill_codec.h"
+#include "codec/task_codec.h"
+#include "codec/vector3.h"
 #include "sim/cell.h"
 #include "sim/demonstrator.h"
 #include "sim/top_camera.h"
@@ -216,7 +216,7 @@ v1::PlanTaskRequest SetUp(v1::SkillService::Stub& stub, const std::string& token
 
   // The task, learned here from the simulated top camera's keyframes (the same as LearnTask would store). The
   // explicit goals are its demonstration's change centres back-projected, with the offsets: a reproduction.
-  const learning::CameraCalibration calibration = learning::TopDownKinectCalibration();
+  const learning::CameraCalibration calibration = sim::TopDownKinectCalibration();
   const sim::TopCamera camera(calibration);
   const sim::Demonstration demonstration(camera, sim::DemonstrationScene(1));
   std::vector<cv::Mat> keyframes;

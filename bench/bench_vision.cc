@@ -34,11 +34,11 @@
 
 #include <benchmark/benchmark.h>
 
-#include "learning/allocator_tuning.h"
+#include "core/allocator_tuning.h"
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "learning/goal_matching.h"
+#include "vision/goal_matching.h"
 
 namespace {
 

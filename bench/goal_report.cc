@@ -14,9 +14,9 @@
 
 #include <CLI/CLI.hpp>
 
-#include "learning/allocator_tuning.h"
-#include "learning/goal_generalisation.h"
-#include "learning/vsl.h"
+#include "core/allocator_tuning.h"
+#include "vision/goal_generalisation.h"
+#include "vision/vsl.h"
 #include "sim/cell.h"
 #include "sim/photo_scenes.h"
 #include "sim/top_camera.h"
@@ -182,8 +182,7 @@ int main(int argc, char** argv) {
     }
     s.plain_pegs = look.plain_pegs;
   }
-  s.nominal = learning::TopDownKinectCalibration();
-  s.nominal.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+  s.nominal = sim::SimulatedCameraCalibration();
   s.camera = std::make_unique<sim::TopCamera>(s.nominal, look);
   const learning::CameraCalibration& c = s.nominal;
   sim::DemonstrationOptions demo_options;

@@ -21,12 +21,12 @@
 
 #include "client/paper_tables.h"
 #include "client/process.h"
-#include "learning/allocator_tuning.h"
-#include "learning/goal_generalisation.h"
+#include "core/allocator_tuning.h"
+#include "vision/goal_generalisation.h"
 #include "learning/preprocess.h"
 #include "learning/segment.h"
 #include "learning/skill_learner.h"
-#include "learning/vsl.h"
+#include "vision/vsl.h"
 #include "sim/cell.h"
 #include "sim/demonstrator.h"
 #include "sim/evaluation.h"
@@ -245,8 +245,7 @@ void WriteTrajectoryFigures(const std::vector<sim::SimulatedDemo>& demos, const 
 
 // Figures 8 and 9: the observations learned from the rendered demonstration, and the matches on experiment 6.
 json WriteVisionFigures(std::uint64_t seed, const fs::path& dir) {
-  learning::CameraCalibration c = learning::TopDownKinectCalibration();
-  c.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+  learning::CameraCalibration c = sim::SimulatedCameraCalibration();
   const sim::TopCamera camera(c);
   const sim::Demonstration demonstration(camera, sim::DemonstrationScene(seed));
   std::vector<cv::Mat> keyframes;

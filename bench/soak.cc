@@ -35,7 +35,7 @@
 #include <grpcpp/grpcpp.h>
 
 #include "grpc/health/v1/health.grpc.pb.h"
-#include "proto/codec/task_codec.h"
+#include "codec/task_codec.h"
 #include "sim/cell.h"
 #include "sim/demonstrator.h"
 #include "sim/top_camera.h"

@@ -1,8 +1,15 @@
-# Reading demonstration files (CSV, human-assembly): used by skillctl and, later, the upload client.
-add_library(skill_client_io STATIC trajectory_io.cc calibration_io.cc image_io.cc)
+# Reading demonstration files (CSV, human-assembly) and the client-wide InputError: on core only, so that
+# robot-agent (through client_rpc) links no vision.
+add_library(skill_client_io STATIC trajectory_io.cc)
 add_library(skill::client_io ALIAS skill_client_io)
 target_include_directories(skill_client_io PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(skill_client_io PUBLIC skill::learning PRIVATE skill::media skill::options)
+target_link_libraries(skill_client_io PUBLIC skill::core PRIVATE skill::options)
+
+# Calibration files (OpenCV FileStorage YAML) and images: skillctl's, on vision.
+add_library(skill_client_image_io STATIC calibration_io.cc image_io.cc)
+add_library(skill::client_image_io ALIAS skill_client_image_io)
+target_include_directories(skill_client_image_io PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(skill_client_image_io PUBLIC skill::client_io skill::vision PRIVATE skill::media skill::options)
 
 # The online client: channel, bearer token, deadlines, cancellation and status names (skillctl, the robot agent).
 add_library(skill_client_rpc STATIC skill_client.cc)
@@ -13,7 +20,9 @@ target_link_libraries(skill_client_rpc PUBLIC skill::service_proto skill::client
 
 file(GLOB skillctl_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/skillctl/*.cc)
 add_executable(skillctl ${skillctl_sources})
-target_link_libraries(skillctl PRIVATE skill::client_io skill::learning skill::sim skill::proto_codec skill::plan_codec
+# skill::sim is the simulator without physics (simulate demos|scenes); skillctl links no MuJoCo (tests/deps).
+target_link_libraries(skillctl PRIVATE skill::client_io skill::client_image_io skill::learning skill::vision
+                      skill::arm_check skill::sim skill::proto_codec skill::plan_codec
                       skill::task_codec skill::client_rpc skill::service_proto skill::media
                       skill::cli CLI11::CLI11 nlohmann_json::nlohmann_json skill::options)
 
@@ -33,7 +42,7 @@ target_include_directories(skill_paper_tables PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(skill_paper_tables PUBLIC skill::learning nlohmann_json::nlohmann_json PRIVATE skill::options)
 
 add_executable(skill-demo demo/main.cc)
-target_link_libraries(skill-demo PRIVATE skill::learning skill::proto_codec skill::service_proto skill::scara_proto
+target_link_libraries(skill-demo PRIVATE skill::learning skill::vision skill::proto_codec skill::service_proto skill::scara_proto
                       skill::client_process skill::cli skill::paper_tables CLI11::CLI11 nlohmann_json::nlohmann_json skill::options)
 
 # The Python client's generated stubs.

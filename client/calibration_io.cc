@@ -6,7 +6,7 @@
 #include <opencv2/core/eigen.hpp>
 
 #include "client/trajectory_io.h"
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::client {
 namespace {

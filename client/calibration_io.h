@@ -5,7 +5,7 @@
 
 #include <string>
 
-#include "learning/camera.h"
+#include "vision/camera.h"
 
 namespace skill::client {
 

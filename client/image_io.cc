@@ -4,8 +4,8 @@
 #include <iterator>
 
 #include "client/trajectory_io.h"
-#include "learning/error.h"
-#include "media/media.h"
+#include "core/error.h"
+#include "vision/media/media.h"
 
 namespace skill::client {
 

@@ -6,7 +6,7 @@
 
 #include <opencv2/core.hpp>
 
-#include "learning/image_codec.h"
+#include "vision/image_codec.h"
 
 namespace skill::client {
 

@@ -1,6 +1,6 @@
 #include "client/skill_client.h"
 
-#include "proto/codec/status_names.h"
+#include "codec/status_names.h"
 
 #include <fcntl.h>
 #include <signal.h>
@@ -15,8 +15,8 @@
 #include <thread>
 
 #include "client/trajectory_io.h"
-#include "learning/error.h"
-#include "proto/codec/plan_codec.h"
+#include "core/error.h"
+#include "codec/plan_codec.h"
 
 namespace skill::client {
 namespace {

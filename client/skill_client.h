@@ -76,7 +76,7 @@ class RpcError : public std::runtime_error {
 /// Throws RpcError unless `status` is OK.
 void CheckStatus(const grpc::Status& status);
 
-/// Reads a whole PlanTask stream into one plan: the header, then the points in order (proto/codec/plan_codec.h
+/// Reads a whole PlanTask stream into one plan: the header, then the points in order (codec/plan_codec.h
 /// knows the points' wire format; their r is the absolute tool yaw). Throws RpcError with the call's status if
 /// it failed, or DATA_LOSS if the stream is malformed (no header, points before it, columns of different
 /// lengths, another number of points than announced, points outside the header's segments).

@@ -16,7 +16,7 @@
 #include <system_error>
 #include <vector>
 
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::client {
 namespace {

@@ -1,6 +1,6 @@
 # Installing the product (cmake --install) and packaging it as a Debian package (cpack -G DEB):
 #   BINDIR: skill-server, skillctl, robot-agent, scara-sim
-#   LIBDIR/skill-server/libskill-media.so (media/CMakeLists.txt)
+#   LIBDIR/skill-server/libskill-media.so (vision/media/CMakeLists.txt)
 #   SKILL_PYTHON_INSTALL_DIR/skill_server (the Python client with its generated stubs, client/python)
 #   SYSCONFDIR/skill-server/skill-server.yaml, the systemd unit, the service's sysusers.d entry,
 #   bash completion, man pages (help2man, when installed).

@@ -19,16 +19,16 @@ endfunction()
 
 # Demonstration recordings: CSV (t,x,y,z) and the human-assembly reader.
 skill_fuzz_target(fuzz_trajectory_reader
-  SOURCES ${PROJECT_SOURCE_DIR}/client/trajectory_io.cc ${PROJECT_SOURCE_DIR}/learning/trajectory.cc
+  SOURCES ${PROJECT_SOURCE_DIR}/client/trajectory_io.cc ${PROJECT_SOURCE_DIR}/core/trajectory.cc
   LIBS Eigen3::Eigen)
 # Calibration YAML (OpenCV FileStorage).
 skill_fuzz_target(fuzz_calibration_yaml
   SOURCES ${PROJECT_SOURCE_DIR}/client/calibration_io.cc ${PROJECT_SOURCE_DIR}/client/trajectory_io.cc
-          ${PROJECT_SOURCE_DIR}/learning/trajectory.cc ${PROJECT_SOURCE_DIR}/learning/camera.cc
+          ${PROJECT_SOURCE_DIR}/core/trajectory.cc ${PROJECT_SOURCE_DIR}/vision/camera.cc
   LIBS Eigen3::Eigen opencv_core opencv_calib3d opencv_imgproc)
 # Images: the header peek (size before decoding) and the decoder with its limits.
 skill_fuzz_target(fuzz_image_decode
-  SOURCES ${PROJECT_SOURCE_DIR}/learning/image_codec.cc
+  SOURCES ${PROJECT_SOURCE_DIR}/vision/image_codec.cc
   LIBS Eigen3::Eigen opencv_core opencv_imgcodecs)
 # skill-server's configuration file (YAML, every key's range).
 skill_fuzz_target(fuzz_server_config

@@ -4,7 +4,7 @@
 #include "client/calibration_io.h"
 #include "client/trajectory_io.h"
 #include "fuzz/fuzz_util.h"
-#include "learning/error.h"
+#include "core/error.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   if (size > (256 << 10)) return 0;

@@ -3,8 +3,8 @@
 #include <cstdlib>
 #include <vector>
 
-#include "learning/error.h"
-#include "learning/image_codec.h"
+#include "core/error.h"
+#include "vision/image_codec.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::vector<std::uint8_t> bytes(data, data + size);

@@ -5,7 +5,7 @@
 
 #include "client/trajectory_io.h"
 #include "fuzz/fuzz_util.h"
-#include "learning/error.h"
+#include "core/error.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   if (size > (1 << 20)) return 0;

@@ -12,7 +12,7 @@
 
 #include <Eigen/Cholesky>
 
-#include "learning/error.h"
+#include "core/error.h"
 #include "learning/metrics.h"
 
 namespace skill::learning {

@@ -5,7 +5,7 @@
 #include <limits>
 #include <numeric>
 
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::learning {
 

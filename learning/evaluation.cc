@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "learning/error.h"
+#include "core/error.h"
 #include "learning/metrics.h"
 #include "learning/quintic.h"
 

@@ -11,7 +11,7 @@
 
 #include <Eigen/Cholesky>
 
-#include "learning/error.h"
+#include "core/error.h"
 #include "learning/kmeans.h"
 
 namespace skill::learning {

@@ -4,7 +4,7 @@
 #include <cmath>
 #include <limits>
 
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::learning {
 namespace {

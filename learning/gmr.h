@@ -6,7 +6,7 @@
 #include <Eigen/Core>
 
 #include "learning/gmm.h"
-#include "learning/trajectory.h"
+#include "core/trajectory.h"
 
 namespace skill::learning {
 

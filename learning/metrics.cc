@@ -2,7 +2,7 @@
 
 #include <cmath>
 
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::learning {
 namespace {

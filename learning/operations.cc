@@ -5,7 +5,7 @@
 
 #include <sstream>
 
-#include "learning/error.h"
+#include "core/error.h"
 #include "learning/preprocess.h"
 
 namespace skill::learning {

@@ -6,7 +6,7 @@
 #include <vector>
 
 #include "learning/segment.h"
-#include "learning/trajectory.h"
+#include "core/trajectory.h"
 
 namespace skill::learning {
 

@@ -4,7 +4,7 @@
 #include <array>
 #include <cmath>
 
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::learning {
 

@@ -1,6 +1,6 @@
 #include "learning/quintic.h"
 
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::learning {
 

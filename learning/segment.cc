@@ -4,7 +4,7 @@
 #include <cmath>
 #include <sstream>
 
-#include "learning/error.h"
+#include "core/error.h"
 #include "learning/preprocess.h"
 
 namespace skill::learning {

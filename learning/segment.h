@@ -7,7 +7,7 @@
 
 #include <Eigen/Core>
 
-#include "learning/trajectory.h"
+#include "core/trajectory.h"
 
 namespace skill::learning {
 

@@ -6,7 +6,7 @@
 #include <memory>
 #include <sstream>
 
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::learning {
 namespace {

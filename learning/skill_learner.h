@@ -14,7 +14,7 @@
 #include "learning/gmr.h"
 #include "learning/preprocess.h"
 #include "learning/segment.h"
-#include "learning/trajectory.h"
+#include "core/trajectory.h"
 
 namespace skill::learning {
 

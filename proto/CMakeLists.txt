@@ -1,4 +1,5 @@
-# The contract: one generated-code library for skill.v1, linked by server, clients and tests.
+# The contract only: one generated-code library per package, linked by server, clients and tests (the
+# conversions to and from the domain's values are in codec/).
 add_library(skill_proto STATIC skill/v1/skill.proto)
 add_library(skill::proto ALIAS skill_proto)
 target_link_libraries(skill_proto PUBLIC protobuf::libprotobuf)
@@ -7,17 +8,6 @@ protobuf_generate(TARGET skill_proto LANGUAGE cpp
                   IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
                   PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
 
-# Conversion between the learning library's values and the skill.v1 messages.
-add_library(skill_proto_codec STATIC codec/skill_codec.cc)
-add_library(skill::proto_codec ALIAS skill_proto_codec)
-target_include_directories(skill_proto_codec PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(skill_proto_codec PUBLIC skill::proto skill::learning PRIVATE skill::options)
-
-# Tasks (goal configurations): observation patches travel as PNG.
-add_library(skill_task_codec STATIC codec/task_codec.cc)
-add_library(skill::task_codec ALIAS skill_task_codec)
-target_include_directories(skill_task_codec PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(skill_task_codec PUBLIC skill::proto skill::learning PRIVATE skill::media skill::options)
 
 # The gRPC service (skill.v1.SkillService) and the vendored grpc.health.v1, with their stubs.
 add_library(skill_service_proto STATIC skill/v1/service.proto grpc/health/v1/health.proto)
@@ -33,11 +23,6 @@ protobuf_generate(TARGET skill_service_proto LANGUAGE grpc
                   IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
                   PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
 
-# The trajectory stream's column chunks and a plan's stored one-message-per-point form (the stream's readers).
-add_library(skill_plan_codec STATIC codec/plan_codec.cc)
-add_library(skill::plan_codec ALIAS skill_plan_codec)
-target_include_directories(skill_plan_codec PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(skill_plan_codec PUBLIC skill::service_proto skill::learning PRIVATE skill::options)
 
 # scara.v1: the SCARA controller's API (robot-agent -> scara-sim or a bridge to the real arm), with stubs.
 add_library(scara_proto STATIC scara/v1/controller.proto)

@@ -7,7 +7,7 @@
 #include <string>
 #include <vector>
 
-#include "learning/arm_check.h"
+#include "robot/arm_check.h"
 
 namespace skill::server {
 

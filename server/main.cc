@@ -37,8 +37,8 @@
 
 #include "cli/conventions.h"
 #include "cli/logging.h"
-#include "learning/allocator_tuning.h"
-#include "media/media.h"
+#include "core/allocator_tuning.h"
+#include "vision/media/media.h"
 #include "server/config.h"
 #include "server/sd_notify.h"
 #include "server/service.h"
@@ -318,7 +318,7 @@ int main(int argc, char** argv) {
   log->flush_on(spdlog::level::warn);
   spdlog::flush_every(std::chrono::seconds(1));
 
-  // The image and video module (media/media.h) is opened now, not by the first call that decodes an image: a
+  // The image and video module (vision/media/media.h) is opened now, not by the first call that decodes an image: a
   // long-running server pays its ~0.3 s once at start, and a missing module stops it here with the reason.
   try {
     log->info("media module {}", skill::media::ModulePath());

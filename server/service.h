@@ -14,7 +14,7 @@
 
 #include <spdlog/logger.h>
 
-#include "learning/goal_generalisation.h"
+#include "vision/goal_generalisation.h"
 #include "learning/skill_learner.h"
 #include "server/config.h"
 #include "server/generation_cache.h"

@@ -1,6 +1,6 @@
 #include "server/status.h"
 
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::server {
 

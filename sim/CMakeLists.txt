@@ -1,10 +1,15 @@
-# The simulated cell: the human demonstrator and the top camera over the cell.
+# The simulated cell without physics: the cell's geometry and scenes, the human demonstrator, the top camera's
+# renderer, the controller and its kinematic world. No MuJoCo here (that is sim/physics), so that skillctl and
+# the learning tests can use the simulator without shipping a physics engine.
 file(GLOB sim_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
 add_library(skill_sim STATIC ${sim_sources})
 add_library(skill::sim ALIAS skill_sim)
 target_include_directories(skill_sim PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(skill_sim PUBLIC skill::learning opencv_imgproc
-                        PRIVATE skill::media mujoco::mujoco skill::options)
+target_link_libraries(skill_sim PUBLIC skill::learning skill::vision skill::robot opencv_imgproc
+                        PRIVATE skill::media skill::options)
+
+# The MuJoCo physics world: the only target linked with MuJoCo (scara-sim, its tests, bench_physics).
+add_subdirectory(physics)
 
 # scara-sim, the controller process (its sources are not part of the library).
 add_subdirectory(scara_sim)

@@ -6,12 +6,12 @@
 #include <random>
 #include <sstream>
 
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::sim {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
+using core::kPi;
 constexpr double kDeg = kPi / 180.0;
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
@@ -168,12 +168,6 @@ const char* PegName(int peg) {
   static constexpr const char* kNames[kPegCount] = {"blue", "orange", "green", "red"};
   SKILL_THROW_UNLESS(peg >= 0 && peg < kPegCount, "peg index must be 0..3, got " << peg);
   return kNames[peg];
-}
-
-double WrapAngle(double radians) {
-  double a = std::remainder(radians, 2.0 * kPi);  // [-pi, pi]
-  if (a <= -kPi) a += 2.0 * kPi;
-  return a;
 }
 
 void CellGeometry::CheckInvariants() const {
@@ -598,6 +592,36 @@ CellScene RandomScene(std::uint64_t seed) {
   });
   scene.lighting = RandomLighting(rng());
   return scene;
+}
+
+learning::CameraCalibration TopDownKinectCalibration(double x0, double y0, double height_m, double table_z) {
+  SKILL_THROW_UNLESS(std::isfinite(x0) && std::isfinite(y0) && std::isfinite(table_z),
+                     "table centre and table_z must be finite, got (" << x0 << ", " << y0 << ", " << table_z << ")");
+  SKILL_THROW_UNLESS(std::isfinite(height_m) && height_m > 0.0, "height_m must be > 0, got " << height_m);
+  constexpr double kFocalPx = 1060.0;  // Kinect v2 colour camera, about 84 deg horizontal field of view
+  learning::CameraCalibration c;
+  c.width = 1920;
+  c.height = 1080;
+  c.camera_matrix << kFocalPx, 0.0, (c.width - 1) / 2.0,  //
+      0.0, kFocalPx, (c.height - 1) / 2.0,                //
+      0.0, 0.0, 1.0;
+  c.distortion.setZero();
+  // Columns are the camera axes in the base frame: x (image right) = -y, y (image down) = -x, z (optical) = -z.
+  Eigen::Matrix3d r;
+  r << 0.0, -1.0, 0.0,  //
+      -1.0, 0.0, 0.0,   //
+      0.0, 0.0, -1.0;
+  c.base_T_camera = Eigen::Isometry3d::Identity();
+  c.base_T_camera.linear() = r;
+  c.base_T_camera.translation() = Eigen::Vector3d(x0, y0, table_z + height_m);
+  c.table_z = table_z;
+  return c;
+}
+
+learning::CameraCalibration SimulatedCameraCalibration() {
+  learning::CameraCalibration c = TopDownKinectCalibration();
+  c.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+  return c;
 }
 
 }  // namespace skill::sim

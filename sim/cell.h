@@ -17,7 +17,8 @@
 
 #include <Eigen/Core>
 
-#include "learning/camera.h"
+#include "core/angles.h"
+#include "vision/camera.h"
 
 namespace skill::sim {
 
@@ -243,7 +244,21 @@ const char* ExperimentDescription(int experiment);
 /// anywhere reachable with any yaw, a RandomLighting; deterministic in `seed`.
 CellScene RandomScene(std::uint64_t seed);
 
-/// Wraps an angle to (-pi, pi].
-double WrapAngle(double radians);
+/// Wraps an angle to (-pi, pi] (core/angles.h).
+using core::WrapAngle;
+
+/// A default calibration of a Kinect v2 colour camera (1920 x 1080, fx = fy = 1060, principal point at the
+/// image centre ((width - 1) / 2, (height - 1) / 2) in OpenCV's pixel-centre convention, no distortion)
+/// looking straight down from `height_m` above the table point (x0, y0, table_z) of the base frame: the
+/// simulated camera's. The image right is base -y and the image top is base +x, so the robot at the base
+/// origin sits below the image's bottom edge. Precondition: height_m > 0 and finite inputs (throws otherwise).
+learning::CameraCalibration TopDownKinectCalibration(double x0 = 0.25, double y0 = 0.0, double height_m = 1.0,
+                                                     double table_z = 0.0);
+
+/// The simulated top camera's calibration: TopDownKinectCalibration() with the small lens distortion (k1 = 0.02,
+/// k2 = -0.01) that scara-sim and `skillctl simulate scenes` render with, so that a consumer that skips
+/// undistortion is off by a few pixels at the image edges and the calibration stored for the simulated cell
+/// matches the images it captures.
+learning::CameraCalibration SimulatedCameraCalibration();
 
 }  // namespace skill::sim

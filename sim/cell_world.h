@@ -1,6 +1,6 @@
 // The world a SCARA controller drives (issue 5): the arm, its gripper and the cell's objects, in one of two
 // modes behind one interface. The kinematic world moves the arm exactly as commanded and judges grasps and
-// placements geometrically; the physics world (sim/physics_world.h) is a MuJoCo model in which the arm is
+// placements geometrically; the physics world (sim/physics/physics_world.h) is a MuJoCo model in which the arm is
 // PD-controlled and pegs really have to go into holes. The controller (sim/controller.h) calls Step once per
 // control period; the camera renders Scene().
 #pragma once
@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-#include "learning/scara.h"
+#include "robot/scara.h"
 #include "sim/cell.h"
 
 namespace skill::sim {

@@ -5,7 +5,7 @@
 #include <cstdio>
 #include <sstream>
 
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::sim {
 namespace {

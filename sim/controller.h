@@ -62,7 +62,7 @@
 #include <string>
 #include <vector>
 
-#include "learning/scara.h"
+#include "robot/scara.h"
 #include "sim/cell.h"
 #include "sim/cell_world.h"
 

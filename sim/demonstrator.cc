@@ -5,7 +5,8 @@
 #include <limits>
 #include <utility>
 
-#include "learning/error.h"
+#include "core/angles.h"
+#include "core/error.h"
 
 namespace skill::sim {
 namespace {
@@ -13,7 +14,7 @@ namespace {
 using learning::Positions;
 using learning::Trajectory;
 
-constexpr double kPi = 3.14159265358979323846;
+using skill::core::kPi;
 constexpr int kQuiverComponents = 3;
 // Of a sample period: keeps jittered sample times strictly increasing.
 constexpr double kMaxJitterFraction = 0.25;

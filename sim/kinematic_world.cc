@@ -23,7 +23,7 @@
 #include <cstdio>
 #include <limits>
 
-#include "learning/error.h"
+#include "core/error.h"
 #include "sim/cell_world.h"
 
 namespace skill::sim {

@@ -3,12 +3,13 @@
 #include <cmath>
 #include <random>
 
-#include "learning/error.h"
+#include "core/angles.h"
+#include "core/error.h"
 
 namespace skill::sim {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
+using skill::core::kPi;
 
 std::uint64_t SplitMix64(std::uint64_t x) {
   x += 0x9E3779B97F4A7C15ULL;

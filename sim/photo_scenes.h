@@ -11,7 +11,7 @@
 
 #include <cstdint>
 
-#include "learning/camera.h"
+#include "vision/camera.h"
 #include "sim/cell.h"
 #include "sim/top_camera.h"
 

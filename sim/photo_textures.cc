@@ -7,8 +7,8 @@
 #include <vector>
 
 
-#include "learning/error.h"
-#include "media/media.h"
+#include "core/error.h"
+#include "vision/media/media.h"
 
 namespace skill::sim {
 namespace photo_data {

@@ -7,17 +7,18 @@
 #include <random>
 #include <utility>
 
-#include <opencv2/imgcodecs.hpp>  // cv::IMWRITE_JPEG_QUALITY only: the codec is media/media.h
+#include <opencv2/imgcodecs.hpp>  // cv::IMWRITE_JPEG_QUALITY only: the codec is vision/media/media.h
 #include <opencv2/imgproc.hpp>
 
-#include "learning/error.h"
-#include "media/media.h"
+#include "core/angles.h"
+#include "core/error.h"
+#include "vision/media/media.h"
 #include "sim/photo_textures.h"
 
 namespace skill::sim {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
+using skill::core::kPi;
 constexpr float kNaNf = std::numeric_limits<float>::quiet_NaN();
 
 // Sub-samples per axis at pixels where surfaces meet.

@@ -24,7 +24,7 @@
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
 
-#include "learning/camera.h"
+#include "vision/camera.h"
 #include "sim/cell.h"
 
 namespace skill::sim {

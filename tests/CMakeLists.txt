@@ -1,12 +1,16 @@
 include(GoogleTest)
 
-# One test program per part of the architecture; every *_test.cc in the folder belongs to it.
+# One test program per part of the architecture, mirroring the source tree; every *_test.cc in the folder belongs
+# to it. IMAGE_FILES: the tests read and write images and videos with OpenCV directly (the programs go through
+# skill::media); without it a program links only what it names.
 function(skill_add_test_program name folder)
+  cmake_parse_arguments(T "IMAGE_FILES" "" "" ${ARGN})
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*_test.cc)
   add_executable(${name} ${sources})
-  # Tests read and write images and videos with OpenCV directly (the programs go through skill::media).
-  target_link_libraries(${name} PRIVATE ${ARGN} opencv_imgcodecs opencv_videoio GTest::gtest GTest::gtest_main
-                        skill::options)
+  target_link_libraries(${name} PRIVATE ${T_UNPARSED_ARGUMENTS} GTest::gtest GTest::gtest_main skill::options)
+  if(T_IMAGE_FILES)
+    target_link_libraries(${name} PRIVATE opencv_imgcodecs opencv_videoio)
+  endif()
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR})
   target_compile_definitions(${name} PRIVATE
     SKILL_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
@@ -14,17 +18,23 @@ function(skill_add_test_program name folder)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
 endfunction()
 
+skill_add_test_program(core_tests core skill::core)
+# The learning tests draw demonstrations from the simulator without physics (no MuJoCo: tests/deps checks).
 skill_add_test_program(learning_tests learning skill::learning skill::sim skill::proto_codec)
+skill_add_test_program(vision_tests vision IMAGE_FILES skill::vision skill::sim)
+skill_add_test_program(robot_tests robot skill::robot skill::arm_check skill::vision skill::sim)
+skill_add_test_program(codec_tests codec skill::plan_codec skill::learning)
 # A streaming client for the test that SIGKILLs one mid-motion (a process of its own: gRPC does not survive fork).
 add_executable(scara-stream-probe tools/scara_stream_probe.cc)
 target_link_libraries(scara-stream-probe PRIVATE skill::scara_proto skill::options)
-skill_add_test_program(sim_tests sim skill::sim skill::scara_proto skill::client_process)
+skill_add_test_program(sim_tests sim IMAGE_FILES skill::sim skill::sim_physics skill::scara_proto skill::client_process)
 add_dependencies(sim_tests scara-sim scara-stream-probe)
 skill_add_test_program(storage_tests storage skill::storage)
-skill_add_test_program(client_tests client skill::client_io skill::learning skill::sim skill::robot_agent_core)
+skill_add_test_program(client_tests client IMAGE_FILES skill::client_io skill::client_image_io skill::learning
+                       skill::sim skill::robot_agent_core)
 add_dependencies(client_tests skillctl)
-skill_add_test_program(server_tests server skill::service_proto skill::learning skill::sim skill::proto_codec
-                       skill::plan_codec skill::task_codec)
+skill_add_test_program(server_tests server IMAGE_FILES skill::service_proto skill::learning skill::vision skill::sim
+                       skill::proto_codec skill::plan_codec skill::task_codec)
 add_dependencies(server_tests skill-server skillctl)
 # The crash test reads the library file itself (PRAGMA integrity_check after each SIGKILL).
 find_package(SQLite3 REQUIRED)
@@ -70,3 +80,4 @@ if(SKILL_BUILD_BENCHMARKS)  # skill-paper is a bench/ program
            ${PROJECT_BINARY_DIR}/paper-quick)
   set_tests_properties(report_browser_test PROPERTIES TIMEOUT 180 FIXTURES_REQUIRED paper_quick SKIP_RETURN_CODE 77)
 endif()
+

@@ -8,7 +8,7 @@
 #include <Eigen/Core>
 #include <gtest/gtest.h>
 
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::testing {
 

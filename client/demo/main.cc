@@ -35,8 +35,8 @@
 #include "learning/evaluation.h"
 #include "client/paper_tables.h"
 #include "learning/skill_learner.h"
-#include "learning/vsl.h"
-#include "proto/codec/skill_codec.h"
+#include "vision/vsl.h"
+#include "codec/skill_codec.h"
 #include "scara/v1/controller.grpc.pb.h"
 #include "skill/v1/service.grpc.pb.h"
 

@@ -1,12 +1,13 @@
 # robot-agent, the cell controller's client: capture, plan, check, stream, report (issue 5).
-# The pure core (plan -> checked joint stream, flow control, outcomes) is a library so that tests link it.
+# The pure core (plan -> checked joint stream, flow control, outcomes) is a library so that tests link it. On robot,
+# learning (the plan's trajectory values), the online client and the plan codec: no OpenCV (tests/deps).
 add_library(skill_robot_agent_core STATIC plan.cc execution.cc flow.cc)
 add_library(skill::robot_agent_core ALIAS skill_robot_agent_core)
 target_include_directories(skill_robot_agent_core PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(skill_robot_agent_core PUBLIC skill::learning skill::client_rpc skill::service_proto skill::plan_codec
+target_link_libraries(skill_robot_agent_core PUBLIC skill::robot skill::learning skill::client_rpc skill::service_proto skill::plan_codec
                       PRIVATE skill::options)
 
 find_package(Threads REQUIRED)
 add_executable(robot-agent main.cc)
 target_link_libraries(robot-agent PRIVATE skill::robot_agent_core skill::client_rpc skill::scara_proto
-                      skill::learning skill::cli CLI11::CLI11 nlohmann_json::nlohmann_json Threads::Threads skill::options)
+                      skill::robot skill::learning skill::cli CLI11::CLI11 nlohmann_json::nlohmann_json Threads::Threads skill::options)

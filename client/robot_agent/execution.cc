@@ -4,7 +4,7 @@
 #include <cmath>
 #include <sstream>
 
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::robot_agent {
 namespace {

@@ -20,7 +20,7 @@
 #include <vector>
 
 #include "client/robot_agent/plan.h"
-#include "learning/scara.h"
+#include "robot/scara.h"
 
 namespace skill::robot_agent {
 

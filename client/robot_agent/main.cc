@@ -35,7 +35,7 @@
 #include "client/robot_agent/plan.h"
 #include "client/skill_client.h"
 #include "client/trajectory_io.h"
-#include "learning/error.h"
+#include "core/error.h"
 #include "scara/v1/controller.grpc.pb.h"
 
 namespace skill::robot_agent {

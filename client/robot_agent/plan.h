@@ -10,7 +10,7 @@
 #include <grpcpp/support/sync_stream.h>
 
 #include "client/skill_client.h"
-#include "learning/scara.h"
+#include "robot/scara.h"
 #include "learning/skill_learner.h"
 #include "skill/v1/service.pb.h"
 

@@ -15,8 +15,8 @@
 #include "client/image_io.h"
 #include "client/skillctl/commands.h"
 #include "client/trajectory_io.h"
-#include "learning/calibration.h"
-#include "learning/error.h"
+#include "vision/calibration.h"
+#include "core/error.h"
 
 namespace skill::skillctl {
 namespace {

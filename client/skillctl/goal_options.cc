@@ -1,7 +1,7 @@
 #include "client/skillctl/goal_options.h"
 
 #include "client/trajectory_io.h"
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::skillctl {
 

@@ -7,7 +7,7 @@
 
 #include <CLI/CLI.hpp>
 
-#include "learning/vsl.h"
+#include "vision/vsl.h"
 
 namespace skill::skillctl {
 

@@ -16,14 +16,14 @@
 #include "client/skillctl/goal_options.h"
 #include "client/skillctl/text_files.h"
 #include "client/trajectory_io.h"
-#include "learning/error.h"
-#include "learning/goal_drawing.h"
-#include "learning/goal_generalisation.h"
-#include "learning/keyframes.h"
-#include "learning/vsl.h"
-#include "media/media.h"
-#include "proto/codec/skill_codec.h"
-#include "proto/codec/task_codec.h"
+#include "core/error.h"
+#include "vision/goal_drawing.h"
+#include "vision/goal_generalisation.h"
+#include "vision/keyframes.h"
+#include "vision/vsl.h"
+#include "vision/media/media.h"
+#include "codec/skill_codec.h"
+#include "codec/task_codec.h"
 
 namespace skill::skillctl {
 namespace {

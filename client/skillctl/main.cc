@@ -7,10 +7,10 @@
 #include <CLI/CLI.hpp>
 
 #include "cli/conventions.h"
-#include "learning/allocator_tuning.h"
+#include "core/allocator_tuning.h"
 #include "client/skillctl/commands.h"
 #include "client/trajectory_io.h"
-#include "learning/error.h"
+#include "core/error.h"
 
 int main(int argc, char** argv) {
   skill::learning::TuneAllocatorForVision();  // SIFT's pyramids stay on the heap between images

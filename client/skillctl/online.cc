@@ -11,7 +11,7 @@
 
 #include "client/skillctl/commands.h"
 #include "client/trajectory_io.h"
-#include "proto/codec/skill_codec.h"
+#include "codec/skill_codec.h"
 
 namespace skill::skillctl {
 namespace online {

@@ -19,11 +19,12 @@
 #include "client/skillctl/online.h"
 #include "client/skillctl/text_files.h"
 #include "client/trajectory_io.h"
-#include "learning/error.h"
+#include "core/angles.h"
+#include "core/error.h"
 #include "learning/skill_learner.h"
-#include "learning/vsl.h"
-#include "proto/codec/skill_codec.h"
-#include "proto/codec/task_codec.h"
+#include "vision/vsl.h"
+#include "codec/skill_codec.h"
+#include "codec/task_codec.h"
 
 namespace skill::skillctl::online {
 namespace {
@@ -31,7 +32,7 @@ namespace {
 using Clock = std::chrono::steady_clock;
 using Options = std::shared_ptr<const GlobalOptions>;
 
-constexpr double kPi = 3.14159265358979323846;
+using skill::core::kPi;
 // Samples per UploadDemonstration message: ~32 kB, far below any message limit.
 constexpr int kSamplesPerChunk = 1000;
 // Bytes per LearnTask chunk.

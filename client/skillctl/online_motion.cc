@@ -12,10 +12,11 @@
 #include "client/skillctl/commands.h"
 #include "client/skillctl/online.h"
 #include "client/trajectory_io.h"
-#include "learning/error.h"
-#include "proto/codec/plan_codec.h"
-#include "proto/codec/skill_codec.h"
-#include "proto/codec/vector3.h"
+#include "core/angles.h"
+#include "core/error.h"
+#include "codec/plan_codec.h"
+#include "codec/skill_codec.h"
+#include "codec/vector3.h"
 
 namespace skill::skillctl::online {
 namespace {
@@ -23,7 +24,7 @@ namespace {
 using Clock = std::chrono::steady_clock;
 using Options = std::shared_ptr<const GlobalOptions>;
 
-constexpr double kPi = 3.14159265358979323846;
+using skill::core::kPi;
 
 double Seconds(Clock::time_point since) { return std::chrono::duration<double>(Clock::now() - since).count(); }
 

@@ -18,8 +18,8 @@
 #include "client/skillctl/commands.h"
 #include "client/image_io.h"
 #include "client/trajectory_io.h"
-#include "learning/camera.h"
-#include "media/media.h"
+#include "vision/camera.h"
+#include "vision/media/media.h"
 #include "sim/cell.h"
 #include "sim/photo_scenes.h"
 #include "sim/top_camera.h"
@@ -39,8 +39,7 @@ struct ScenesOptions {
 // The calibration the scenes are rendered with: the simulated Kinect over the cell with a small, realistic
 // lens distortion, so that a consumer that skips undistortion is off by a few pixels at the image edges.
 learning::CameraCalibration ScenesCalibration() {
-  learning::CameraCalibration c = learning::TopDownKinectCalibration();
-  c.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+  learning::CameraCalibration c = sim::SimulatedCameraCalibration();
   return c;
 }
 

@@ -12,12 +12,12 @@
 #include "client/skillctl/text_files.h"
 #include "client/calibration_io.h"
 #include "client/trajectory_io.h"
-#include "learning/arm_check.h"
-#include "learning/error.h"
+#include "robot/arm_check.h"
+#include "core/error.h"
 #include "learning/operations.h"
 #include "learning/segment.h"
 #include "learning/skill_learner.h"
-#include "proto/codec/skill_codec.h"
+#include "codec/skill_codec.h"
 
 namespace skill::skillctl {
 namespace {

@@ -30,12 +30,12 @@
 
 #include "cli/conventions.h"
 #include "cli/logging.h"
-#include "learning/error.h"
+#include "core/error.h"
 #include "sim/cell.h"
 #include "sim/controller.h"
 #include "sim/scara_sim/service.h"
-#if __has_include("sim/physics_world.h")
-#include "sim/physics_world.h"
+#if __has_include("sim/physics/physics_world.h")
+#include "sim/physics/physics_world.h"
 #define SCARA_SIM_HAS_PHYSICS 1
 #endif
 
@@ -140,7 +140,7 @@ int main(int argc, char** argv) {
 #ifdef SCARA_SIM_HAS_PHYSICS
       world = skill::sim::MakePhysicsWorld(limits, gripper);
 #else
-      log->error("physics mode not available: this build has no sim/physics_world.h (MakePhysicsWorld)");
+      log->error("physics mode not available: this build has no sim/physics/physics_world.h (MakePhysicsWorld)");
       return 2;
 #endif
     } else {

@@ -7,8 +7,8 @@
 
 #include <opencv2/imgcodecs.hpp>
 
-#include "learning/error.h"
-#include "proto/codec/status_names.h"
+#include "core/error.h"
+#include "codec/status_names.h"
 #include "sim/cell.h"
 
 namespace skill::sim {
@@ -17,12 +17,6 @@ namespace v1 = ::scara::v1;
 using Clock = std::chrono::steady_clock;
 using grpc::Status;
 using grpc::StatusCode;
-
-learning::CameraCalibration SimulatedCameraCalibration() {
-  learning::CameraCalibration c = learning::TopDownKinectCalibration();
-  c.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
-  return c;
-}
 
 namespace {
 

@@ -12,17 +12,12 @@
 
 #include <spdlog/spdlog.h>
 
-#include "learning/camera.h"
+#include "vision/camera.h"
 #include "scara/v1/controller.grpc.pb.h"
 #include "sim/controller.h"
 #include "sim/top_camera.h"
 
 namespace skill::sim {
-
-/// The calibration of the simulated top camera: learning::TopDownKinectCalibration() with the small lens
-/// distortion (k1 = 0.02, k2 = -0.01) that `skillctl simulate scenes` renders with, so that the skill
-/// server's stored calibration for the simulated cell matches the images scara-sim captures.
-learning::CameraCalibration SimulatedCameraCalibration();
 
 class StreamReactor;
 

@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include "client/trajectory_io.h"
+#include "sim/cell.h"
 
 namespace skill::client {
 namespace {
@@ -25,7 +26,7 @@ std::string Write(const std::string& name, const std::string& text) {
 
 // Verifies that a written calibration reads back exactly, distortion and odd rotations included.
 TEST(CalibrationIoTest, RoundTripsExactly) {
-  learning::CameraCalibration c = learning::TopDownKinectCalibration(0.27, -0.03, 1.1, 0.012);
+  learning::CameraCalibration c = sim::TopDownKinectCalibration(0.27, -0.03, 1.1, 0.012);
   c.distortion << 0.1, -0.05, 1e-3, -5e-4, 0.01;
   c.base_T_camera.rotate(Eigen::AngleAxisd(0.3, Eigen::Vector3d(1, 2, 3).normalized()));
   const std::string path = TempPath("round.yaml");

@@ -14,7 +14,7 @@
 
 #include <gtest/gtest.h>
 
-#include "learning/error.h"
+#include "core/error.h"
 #include "learning/metrics.h"
 #include "learning/skill_learner.h"
 #include "sim/demonstrator.h"

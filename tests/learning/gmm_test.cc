@@ -14,9 +14,10 @@
 #include <Eigen/LU>
 #include <gtest/gtest.h>
 
+#include "core/angles.h"
 #include "tests/test_util.h"
 
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::learning {
 namespace {
@@ -26,7 +27,7 @@ using skill::testing::PropertySeed;
 using skill::testing::MatrixNear;
 using skill::testing::ExpectThrowNaming;
 
-constexpr double kPi = 3.14159265358979323846;
+using skill::core::kPi;
 
 GaussianComponent MakeComponent(double prior, const Eigen::VectorXd& mean, const Eigen::MatrixXd& covariance) {
   return GaussianComponent{prior, mean, covariance};

@@ -10,9 +10,10 @@
 #include <Eigen/LU>
 #include <gtest/gtest.h>
 
+#include "core/angles.h"
 #include "tests/test_util.h"
 
-#include "learning/error.h"
+#include "core/error.h"
 #include "learning/gmm.h"
 
 namespace skill::learning {
@@ -21,7 +22,7 @@ namespace {
 using skill::testing::MatrixNear;
 using skill::testing::ExpectThrowNaming;
 
-constexpr double kPi = 3.14159265358979323846;
+using skill::core::kPi;
 
 // Two overlapping components with time-position correlations (a hand-built model, not a fit).
 Gmm TwoComponents() {

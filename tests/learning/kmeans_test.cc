@@ -11,7 +11,7 @@
 
 #include "tests/test_util.h"
 
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::learning {
 namespace {

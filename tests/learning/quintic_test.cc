@@ -6,7 +6,7 @@
 
 #include <gtest/gtest.h>
 
-#include "learning/error.h"
+#include "core/error.h"
 #include "tests/test_util.h"
 
 namespace skill::learning {

@@ -4,7 +4,7 @@
 
 #include <gtest/gtest.h>
 
-#include "learning/error.h"
+#include "core/error.h"
 #include "learning/operations.h"
 #include "learning/segment.h"
 #include "learning/skill_learner.h"

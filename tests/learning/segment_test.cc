@@ -5,7 +5,7 @@
 
 #include <gtest/gtest.h>
 
-#include "learning/error.h"
+#include "core/error.h"
 #include "learning/operations.h"
 #include "sim/demonstrator.h"
 #include "tests/test_util.h"

@@ -4,10 +4,10 @@
 
 #include <gtest/gtest.h>
 
-#include "learning/error.h"
+#include "core/error.h"
 #include "learning/evaluation.h"
 #include "learning/metrics.h"
-#include "proto/codec/skill_codec.h"
+#include "codec/skill_codec.h"
 #include "sim/demonstrator.h"
 #include "sim/evaluation.h"
 #include "tests/test_util.h"

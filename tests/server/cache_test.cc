@@ -9,13 +9,13 @@
 
 #include <gtest/gtest.h>
 
-#include "learning/camera.h"
+#include "vision/camera.h"
 #include "learning/skill_learner.h"
-#include "learning/vsl.h"
-#include "proto/codec/plan_codec.h"
-#include "proto/codec/skill_codec.h"
-#include "proto/codec/task_codec.h"
-#include "proto/codec/vector3.h"
+#include "vision/vsl.h"
+#include "codec/plan_codec.h"
+#include "codec/skill_codec.h"
+#include "codec/task_codec.h"
+#include "codec/vector3.h"
 #include "server/generation_cache.h"
 #include "sim/cell.h"
 #include "sim/demonstrator.h"
@@ -48,7 +48,7 @@ class CacheTest : public ::testing::Test {
   static void SetUpTestSuite() {
     skill_a_ = new std::string(SkillJson(6, 5));
     skill_b_ = new std::string(SkillJson(5, 11));
-    const learning::CameraCalibration calibration = learning::TopDownKinectCalibration();
+    const learning::CameraCalibration calibration = sim::TopDownKinectCalibration();
     const sim::TopCamera camera(calibration);
     const sim::Demonstration demonstration(camera, sim::DemonstrationScene(1));
     std::vector<cv::Mat> keyframes;

@@ -7,14 +7,14 @@
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
 
-#include "learning/goal_generalisation.h"
-#include "learning/image_codec.h"
+#include "vision/goal_generalisation.h"
+#include "vision/image_codec.h"
 #include "learning/skill_learner.h"
-#include "learning/vsl.h"
-#include "proto/codec/plan_codec.h"
-#include "proto/codec/skill_codec.h"
-#include "proto/codec/task_codec.h"
-#include "proto/codec/vector3.h"
+#include "vision/vsl.h"
+#include "codec/plan_codec.h"
+#include "codec/skill_codec.h"
+#include "codec/task_codec.h"
+#include "codec/vector3.h"
 #include "sim/cell.h"
 #include "sim/demonstrator.h"
 #include "sim/top_camera.h"
@@ -33,8 +33,7 @@ std::string Png(const cv::Mat& image) {
 }
 
 learning::CameraCalibration Calibration() {
-  learning::CameraCalibration c = learning::TopDownKinectCalibration();
-  c.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+  learning::CameraCalibration c = sim::SimulatedCameraCalibration();
   return c;
 }
 

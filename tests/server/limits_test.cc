@@ -18,8 +18,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/videoio.hpp>
 
-#include "proto/codec/skill_codec.h"
-#include "proto/codec/task_codec.h"
+#include "codec/skill_codec.h"
+#include "codec/task_codec.h"
 #include "sim/cell.h"
 #include "sim/demonstrator.h"
 #include "sim/top_camera.h"

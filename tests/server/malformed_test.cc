@@ -17,7 +17,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/videoio.hpp>
 
-#include "proto/codec/task_codec.h"
+#include "codec/task_codec.h"
 #include "sim/cell.h"
 #include "sim/demonstrator.h"
 #include "sim/top_camera.h"

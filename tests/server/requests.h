@@ -12,12 +12,13 @@
 #include <grpcpp/grpcpp.h>
 #include <opencv2/imgcodecs.hpp>
 
-#include "learning/camera.h"
-#include "learning/trajectory.h"
+#include "vision/camera.h"
+#include "core/trajectory.h"
+#include "sim/cell.h"
 #include "skill/v1/service.grpc.pb.h"
 #include "tests/server/server_harness.h"
 
-#include "proto/codec/status_names.h"
+#include "codec/status_names.h"
 
 namespace skill::testing {
 
@@ -33,8 +34,7 @@ inline std::string Png(const cv::Mat& image) {
 
 /// The calibration the server tests store: the simulated top camera with a little distortion.
 inline learning::CameraCalibration TestCalibration() {
-  learning::CameraCalibration c = learning::TopDownKinectCalibration();
-  c.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+  learning::CameraCalibration c = sim::SimulatedCameraCalibration();
   return c;
 }
 

@@ -18,7 +18,7 @@
 #include <google/protobuf/descriptor.h>
 #include <gtest/gtest.h>
 
-#include "proto/codec/task_codec.h"
+#include "codec/task_codec.h"
 #include "tests/server/requests.h"
 #include "tests/server/server_harness.h"
 

@@ -6,10 +6,11 @@
 
 #include <gtest/gtest.h>
 
-#include "learning/camera.h"
+#include "vision/camera.h"
 #include "learning/skill_learner.h"
-#include "proto/codec/skill_codec.h"
-#include "proto/codec/task_codec.h"
+#include "codec/skill_codec.h"
+#include "codec/task_codec.h"
+#include "sim/cell.h"
 #include "sim/demonstrator.h"
 #include "tests/server/server_harness.h"
 
@@ -178,7 +179,7 @@ TEST_F(StartupTest, LearnsCameraFrameDemonstrationsThroughTheStoredCalibration) 
   ServerProcess server(dir_ / "data");
   auto stub = server.Stub();
   const std::string token = server.operator_token();
-  learning::CameraCalibration calibration = learning::TopDownKinectCalibration();
+  learning::CameraCalibration calibration = sim::TopDownKinectCalibration();
   const auto demos = sim::SimulateDemonstrations(3, 4);
   const auto upload = [&](const std::string& skill, const learning::Trajectory& tr, v1::Frame frame) {
     auto ctx = Authorized(token);

@@ -8,7 +8,8 @@
 #include <string>
 #include <vector>
 
-#include "learning/camera.h"
+#include "core/angles.h"
+#include "vision/camera.h"
 #include "tests/test_util.h"
 
 namespace skill::sim {
@@ -17,7 +18,7 @@ namespace {
 using ::skill::testing::ExpectThrowNaming;
 using ::skill::testing::MatrixNear;
 
-constexpr double kPi = 3.14159265358979323846;
+using skill::core::kPi;
 constexpr double kDeg = kPi / 180.0;
 
 std::string Describe(const CellScene& s) {
@@ -207,7 +208,7 @@ TEST(CellSceneTest, DemonstrationStatesFollowTheKeyframeConvention) {
 TEST(CellSceneTest, TruthProjectsTheTopCentres) {
   // Verifies the truth of the nominal scene through the undistorted top-down camera, against the pinhole
   // model worked by hand: u = cx + f (-y) / (1 - z), v = cy - f (x - 0.25) / (1 - z).
-  const learning::CameraCalibration c = learning::TopDownKinectCalibration();
+  const learning::CameraCalibration c = sim::TopDownKinectCalibration();
   const CellScene s = NominalScene();
   const SceneTruth t = ComputeTruth(s, c);
   auto expected = [](const Eigen::Vector3d& p) {

@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "learning/error.h"
+#include "core/error.h"
 
 namespace skill::sim {
 namespace {

@@ -1,5 +1,5 @@
-// The generalisation picture (learning/goal_drawing.h) on the simulated camera's images.
-#include "learning/goal_drawing.h"
+// The generalisation picture (vision/goal_drawing.h) on the simulated camera's images.
+#include "vision/goal_drawing.h"
 
 #include <gtest/gtest.h>
 
@@ -7,10 +7,10 @@
 
 #include <opencv2/imgproc.hpp>
 
-#include "learning/camera.h"
-#include "learning/error.h"
-#include "learning/goal_generalisation.h"
-#include "learning/vsl.h"
+#include "vision/camera.h"
+#include "core/error.h"
+#include "vision/goal_generalisation.h"
+#include "vision/vsl.h"
 #include "sim/cell.h"
 #include "sim/top_camera.h"
 
@@ -20,8 +20,7 @@ namespace {
 TEST(GoalDrawingTest, ThePictureHasTheImagesSizeAndMarksEveryFoundCentre) {
   // Verifies the picture of experiment 6 (rendered): the image's size, every found centre's pixel in its pick or
   // place colour, and that the drawing changed the image elsewhere only where it draws (most pixels kept).
-  learning::CameraCalibration c = learning::TopDownKinectCalibration();
-  c.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+  learning::CameraCalibration c = sim::SimulatedCameraCalibration();
   const TopCamera camera(c);
   const Demonstration demo(camera, DemonstrationScene(1));
   std::vector<cv::Mat> keyframes;

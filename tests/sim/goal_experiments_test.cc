@@ -6,9 +6,9 @@
 
 #include <gtest/gtest.h>
 
-#include "learning/camera.h"
-#include "learning/goal_generalisation.h"
-#include "learning/vsl.h"
+#include "vision/camera.h"
+#include "vision/goal_generalisation.h"
+#include "vision/vsl.h"
 #include "sim/cell.h"
 #include "sim/top_camera.h"
 #include "tests/test_util.h"
@@ -22,8 +22,7 @@ constexpr double kPointBar = 0.001;   // m
 constexpr double kRotationBar = 1.0 * 3.14159265358979323846 / 180.0;
 
 learning::CameraCalibration Calibration() {
-  learning::CameraCalibration c = learning::TopDownKinectCalibration();
-  c.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;  // a Kinect-like lens, so that undistortion matters
+  learning::CameraCalibration c = sim::SimulatedCameraCalibration();
   return c;
 }
 

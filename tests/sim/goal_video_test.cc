@@ -2,9 +2,9 @@
 // for keyframes, and the goals learned from the extracted keyframes match those from the rendered ones.
 #include <gtest/gtest.h>
 
-#include "learning/camera.h"
-#include "learning/keyframes.h"
-#include "learning/vsl.h"
+#include "vision/camera.h"
+#include "vision/keyframes.h"
+#include "vision/vsl.h"
 #include "sim/cell.h"
 #include "sim/top_camera.h"
 
@@ -14,8 +14,7 @@ namespace {
 TEST(GoalVideoTest, ExtractsHandFreeKeyframesAndLearnsTheSameGoals) {
   // Verifies that static-scene detection on the video yields 2 * 4 + 1 keyframes, rejects the scenes where the
   // hand rests on a peg, and that the goals learned from them lie within half a pixel of the truth.
-  learning::CameraCalibration calibration = learning::TopDownKinectCalibration();
-  calibration.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+  learning::CameraCalibration calibration = sim::SimulatedCameraCalibration();
   const TopCamera camera(calibration);
   Demonstration demonstration(camera, DemonstrationScene(1));
   learning::KeyframeExtractor extractor;

@@ -8,19 +8,19 @@
 
 #include <opencv2/imgproc.hpp>
 
-#include "learning/camera.h"
-#include "learning/error.h"
+#include "core/angles.h"
+#include "vision/camera.h"
+#include "core/error.h"
 #include "sim/cell.h"
 #include "sim/top_camera.h"
 
 namespace skill::sim {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
+using skill::core::kPi;
 
 learning::CameraCalibration Nominal() {
-  learning::CameraCalibration c = learning::TopDownKinectCalibration();
-  c.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+  learning::CameraCalibration c = sim::SimulatedCameraCalibration();
   return c;
 }
 

@@ -1,4 +1,4 @@
-#include "sim/physics_world.h"
+#include "sim/physics/physics_world.h"
 
 #include <gtest/gtest.h>
 
@@ -9,7 +9,8 @@
 #include <string>
 #include <vector>
 
-#include "learning/scara.h"
+#include "core/angles.h"
+#include "robot/scara.h"
 #include "sim/cell.h"
 #include "tests/test_util.h"
 
@@ -22,7 +23,7 @@ using learning::ScaraLimits;
 using learning::ToolPose;
 using ::skill::testing::ExpectThrowNaming;
 
-constexpr double kPi = 3.14159265358979323846;
+using skill::core::kPi;
 constexpr double kDeg = kPi / 180.0;
 constexpr double kControlPeriod = 0.002;  // 500 Hz, as the controller steps the world
 constexpr double kApproachZ = 0.12;

@@ -24,7 +24,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "client/process.h"
-#include "learning/camera.h"
+#include "vision/camera.h"
 #include "scara/v1/controller.grpc.pb.h"
 #include "sim/cell.h"
 #include "sim/top_camera.h"
@@ -365,8 +365,7 @@ TEST_F(ScaraSimTest, VerifiesThatTheCameraShowsTheLoadedSceneWithTheProjectsCali
   EXPECT_EQ(image.cols, 1920);
   std::printf("capture: %zu bytes of PNG\n", bytes.size());
   // The same camera renders the same scene here: identical pixels.
-  learning::CameraCalibration c = learning::TopDownKinectCalibration();
-  c.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+  learning::CameraCalibration c = sim::SimulatedCameraCalibration();
   const TopCamera camera(c);
   const cv::Mat expected = camera.Render(ExperimentScene(1, 3));
   EXPECT_EQ(cv::norm(image, expected, cv::NORM_INF), 0.0);

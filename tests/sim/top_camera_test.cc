@@ -11,7 +11,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/features2d.hpp>
 
-#include "learning/camera.h"
+#include "vision/camera.h"
 #include "sim/cell.h"
 #include "tests/test_util.h"
 
@@ -23,8 +23,7 @@ using ::skill::testing::MatrixNear;
 
 // The simulated camera with a small lens distortion, so that every test also exercises undistortion.
 learning::CameraCalibration DistortedCalibration() {
-  learning::CameraCalibration c = learning::TopDownKinectCalibration();
-  c.distortion << 0.02, -0.01, 0.0, 0.0, 0.0;
+  learning::CameraCalibration c = sim::SimulatedCameraCalibration();
   return c;
 }
 
@@ -91,10 +90,10 @@ TEST(TopCameraTest, CachedRaysAgreeWithTheCameraModel) {
 
 TEST(TopCameraTest, RejectsACalibrationItCannotRender) {
   // Verifies the camera's preconditions: a table at z = 0 and a camera above the cell.
-  learning::CameraCalibration c = learning::TopDownKinectCalibration();
+  learning::CameraCalibration c = sim::TopDownKinectCalibration();
   c.table_z = 0.1;
   ExpectThrowNaming([&] { TopCamera camera(c); }, "table_z");
-  c = learning::TopDownKinectCalibration(0.25, 0.0, 0.2);
+  c = sim::TopDownKinectCalibration(0.25, 0.0, 0.2);
   ExpectThrowNaming([&] { TopCamera camera(c); }, "above the cell");
 }
 
