@@ -81,3 +81,16 @@ if(SKILL_BUILD_BENCHMARKS)  # skill-paper is a bench/ program
   set_tests_properties(report_browser_test PROPERTIES TIMEOUT 180 FIXTURES_REQUIRED paper_quick SKIP_RETURN_CODE 77)
 endif()
 
+# The dependency rule (README, "Architecture"): every library's and program's link closure, the programs' NEEDED
+# entries and the static libraries' undefined symbols against what the design forbids (tests/deps).
+include(${CMAKE_CURRENT_SOURCE_DIR}/deps/link_closure.cmake)
+set(skill_checked_targets skill_core skill_learning skill_robot skill_arm_check skill_vision skill_sim
+    skill_robot_agent_core robot-agent skillctl skill-server core_tests learning_tests)
+skill_write_link_closures(${CMAKE_CURRENT_BINARY_DIR}/link_closures.txt ${skill_checked_targets})
+add_test(NAME dependency_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deps/dependency_test.py
+         ${CMAKE_CURRENT_BINARY_DIR}/link_closures.txt
+         robot-agent=$<TARGET_FILE:robot-agent> skillctl=$<TARGET_FILE:skillctl> skill-server=$<TARGET_FILE:skill-server>
+         core_tests=$<TARGET_FILE:core_tests> learning_tests=$<TARGET_FILE:learning_tests>
+         skill_core=$<TARGET_FILE:skill_core> skill_learning=$<TARGET_FILE:skill_learning>
+         skill_robot=$<TARGET_FILE:skill_robot> skill_sim=$<TARGET_FILE:skill_sim>)
+set_tests_properties(dependency_test PROPERTIES TIMEOUT 60)
