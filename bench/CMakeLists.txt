@@ -28,7 +28,7 @@ target_compile_definitions(bench_server_load PRIVATE SKILL_SERVER_BINARY="$<TARG
 add_dependencies(bench_server_load skill-server)
 if(SKILL_BUILD_TESTS)
   add_test(NAME bench_server_load_smoke COMMAND bench_server_load --clients 2 --seconds 1 --warmup 0.2 --rpc both)
-  set_tests_properties(bench_server_load_smoke PROPERTIES TIMEOUT 60)
+  set_tests_properties(bench_server_load_smoke PROPERTIES TIMEOUT 60 LABELS integration)
 endif()
 
 # The paper's Tables 1-7 and Figures 5-11 in one command (runs skill-demo for the cell's six experiments).
@@ -48,7 +48,7 @@ add_dependencies(skill-soak skill-server)
 if(SKILL_BUILD_TESTS)
   # 15 s of CI: 32 clients, a SIGKILL and restart in the middle; nothing acknowledged may be lost.
   add_test(NAME skill_soak_smoke COMMAND skill-soak --clients 32 --seconds 12 --window 3 --kill-at 6)
-  set_tests_properties(skill_soak_smoke PROPERTIES TIMEOUT 120)
+  set_tests_properties(skill_soak_smoke PROPERTIES TIMEOUT 120 LABELS soak)
 endif()
 
 # Multi-operation recordings split and segmented against the simulator's truth (issue 15, acceptance 3).
@@ -56,7 +56,7 @@ add_executable(recording-report recording_report.cc)
 target_link_libraries(recording-report PRIVATE skill::learning skill::sim CLI11::CLI11 skill::options)
 if(SKILL_BUILD_TESTS)
   add_test(NAME recording_report_smoke COMMAND recording-report --count 10)
-  set_tests_properties(recording_report_smoke PROPERTIES TIMEOUT 60)
+  set_tests_properties(recording_report_smoke PROPERTIES TIMEOUT 60 LABELS integration)
 endif()
 
 # Issue 14: the agent's pre-motion checks of learned skills' plans over random scenes (kinematic, fast).
@@ -64,5 +64,5 @@ add_executable(arm-report arm_report.cc)
 target_link_libraries(arm-report PRIVATE skill::robot_agent_core skill::arm_check skill::learning skill::vision skill::sim CLI11::CLI11 skill::options)
 if(SKILL_BUILD_TESTS)
   add_test(NAME arm_report_smoke COMMAND arm-report --seeds 77 --scenes 3)
-  set_tests_properties(arm_report_smoke PROPERTIES TIMEOUT 60)
+  set_tests_properties(arm_report_smoke PROPERTIES TIMEOUT 60 LABELS integration)
 endif()

@@ -2,9 +2,18 @@ include(GoogleTest)
 
 # One test program per part of the architecture, mirroring the source tree; every *_test.cc in the folder belongs
 # to it. IMAGE_FILES: the tests read and write images and videos with OpenCV directly (the programs go through
-# skill::media); without it a program links only what it names.
+# skill::media); without it a program links only what it names. LABEL (unit, integration, e2e, soak; default
+# unit) and TIMEOUT (seconds per test, default 120: several times a test's time on a loaded 2-core machine) go on
+# every test the program holds:
+#   ctest --preset release -L unit     # the in-process tests only, for a pre-commit run
 function(skill_add_test_program name folder)
-  cmake_parse_arguments(T "IMAGE_FILES" "" "" ${ARGN})
+  cmake_parse_arguments(T "IMAGE_FILES" "LABEL;TIMEOUT" "" ${ARGN})
+  if(NOT T_LABEL)
+    set(T_LABEL unit)
+  endif()
+  if(NOT T_TIMEOUT)
+    set(T_TIMEOUT 120)
+  endif()
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*_test.cc)
   add_executable(${name} ${sources})
   target_link_libraries(${name} PRIVATE ${T_UNPARSED_ARGUMENTS} GTest::gtest GTest::gtest_main skill::options)
@@ -15,25 +24,25 @@ function(skill_add_test_program name folder)
   target_compile_definitions(${name} PRIVATE
     SKILL_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
     SKILL_BINARY_DIR="${PROJECT_BINARY_DIR}")
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${T_LABEL} TIMEOUT ${T_TIMEOUT})
 endfunction()
 
 skill_add_test_program(core_tests core skill::core)
 # The learning tests draw demonstrations from the simulator without physics (no MuJoCo: tests/deps checks).
-skill_add_test_program(learning_tests learning skill::learning skill::sim skill::proto_codec)
+skill_add_test_program(learning_tests learning TIMEOUT 180 skill::learning skill::sim skill::proto_codec)
 skill_add_test_program(vision_tests vision IMAGE_FILES skill::vision skill::sim)
 skill_add_test_program(robot_tests robot skill::robot skill::arm_check skill::vision skill::sim)
 skill_add_test_program(codec_tests codec skill::plan_codec skill::learning)
 # A streaming client for the test that SIGKILLs one mid-motion (a process of its own: gRPC does not survive fork).
 add_executable(scara-stream-probe tools/scara_stream_probe.cc)
 target_link_libraries(scara-stream-probe PRIVATE skill::scara_proto skill::options)
-skill_add_test_program(sim_tests sim IMAGE_FILES skill::sim skill::sim_physics skill::scara_proto skill::client_process)
+skill_add_test_program(sim_tests sim IMAGE_FILES LABEL integration TIMEOUT 300 skill::sim skill::sim_physics skill::scara_proto skill::client_process)
 add_dependencies(sim_tests scara-sim scara-stream-probe)
-skill_add_test_program(storage_tests storage skill::storage)
-skill_add_test_program(client_tests client IMAGE_FILES skill::client_io skill::client_image_io skill::learning
+skill_add_test_program(storage_tests storage TIMEOUT 180 skill::storage)
+skill_add_test_program(client_tests client IMAGE_FILES LABEL integration TIMEOUT 300 skill::client_io skill::client_image_io skill::learning
                        skill::sim skill::robot_agent_core)
 add_dependencies(client_tests skillctl)
-skill_add_test_program(server_tests server IMAGE_FILES skill::service_proto skill::learning skill::vision skill::sim
+skill_add_test_program(server_tests server IMAGE_FILES LABEL integration TIMEOUT 300 skill::service_proto skill::learning skill::vision skill::sim
                        skill::proto_codec skill::plan_codec skill::task_codec)
 add_dependencies(server_tests skill-server skillctl)
 # The crash test reads the library file itself (PRAGMA integrity_check after each SIGKILL).
@@ -41,13 +50,13 @@ find_package(SQLite3 REQUIRED)
 target_link_libraries(server_tests PRIVATE SQLite::SQLite3)
 
 # The whole product end to end through the main job's program (skill-demo and every process it starts).
-skill_add_test_program(end_to_end_tests end_to_end skill::client_process nlohmann_json::nlohmann_json)
+skill_add_test_program(end_to_end_tests end_to_end LABEL e2e TIMEOUT 600 skill::client_process nlohmann_json::nlohmann_json)
 add_dependencies(end_to_end_tests skill-demo skill-server skillctl scara-sim robot-agent)
 
 # The Python client against the real server (client/python; needs the generated stubs, skill-server and skillctl).
 if(TARGET python_stubs)
   add_test(NAME python_client_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/server/python_client_test.py)
-  set_tests_properties(python_client_test PROPERTIES TIMEOUT 60 ENVIRONMENT
+  set_tests_properties(python_client_test PROPERTIES TIMEOUT 60 LABELS integration ENVIRONMENT
     "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR};PYTHONPATH=${PROJECT_BINARY_DIR}/python")
 endif()
 
@@ -55,18 +64,18 @@ endif()
 # `package`; ~15 s, most of it cpack and learning a skill).
 if(TARGET python_stubs)
   add_test(NAME package_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/package_test.py)
-  set_tests_properties(package_test PROPERTIES TIMEOUT 180 LABELS package RUN_SERIAL ON
+  set_tests_properties(package_test PROPERTIES TIMEOUT 180 LABELS "e2e;package" RUN_SERIAL ON
     ENVIRONMENT "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR}")
 endif()
 
 # The command-line conventions and the common mistakes' messages and exit statuses (issue 18).
 add_test(NAME cli_conventions_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/cli_test.py)
-set_tests_properties(cli_conventions_test PROPERTIES TIMEOUT 120 ENVIRONMENT "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR}")
+set_tests_properties(cli_conventions_test PROPERTIES TIMEOUT 120 LABELS integration ENVIRONMENT "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR}")
 
 # examples/ as written, with the build tree's programs on PATH (issue 18).
 if(TARGET python_stubs)
   add_test(NAME examples_test COMMAND bash ${PROJECT_SOURCE_DIR}/examples/run-all.sh)
-  set_tests_properties(examples_test PROPERTIES TIMEOUT 180 ENVIRONMENT
+  set_tests_properties(examples_test PROPERTIES TIMEOUT 180 LABELS e2e ENVIRONMENT
     "PATH=${PROJECT_BINARY_DIR}/client:${PROJECT_BINARY_DIR}/server:${PROJECT_BINARY_DIR}/client/robot_agent:${PROJECT_BINARY_DIR}/sim/scara_sim:/usr/bin:/bin;PYTHONPATH=${PROJECT_BINARY_DIR}/python;SKILL_SERVER=;SKILL_TOKEN=")
 endif()
 
@@ -75,10 +84,10 @@ endif()
 if(SKILL_BUILD_BENCHMARKS)  # skill-paper is a bench/ program
   add_test(NAME skill_paper_quick COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/report/skill_paper_test.py
            ${PROJECT_BINARY_DIR} ${PROJECT_BINARY_DIR}/paper-quick)
-  set_tests_properties(skill_paper_quick PROPERTIES TIMEOUT 300 FIXTURES_SETUP paper_quick)
+  set_tests_properties(skill_paper_quick PROPERTIES TIMEOUT 300 LABELS e2e FIXTURES_SETUP paper_quick)
   add_test(NAME report_browser_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/report/report_browser_test.py
            ${PROJECT_BINARY_DIR}/paper-quick)
-  set_tests_properties(report_browser_test PROPERTIES TIMEOUT 180 FIXTURES_REQUIRED paper_quick SKIP_RETURN_CODE 77)
+  set_tests_properties(report_browser_test PROPERTIES TIMEOUT 180 LABELS e2e FIXTURES_REQUIRED paper_quick SKIP_RETURN_CODE 77)
 endif()
 
 # The dependency rule (README, "Architecture"): every library's and program's link closure, the programs' NEEDED
@@ -93,4 +102,4 @@ add_test(NAME dependency_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR
          core_tests=$<TARGET_FILE:core_tests> learning_tests=$<TARGET_FILE:learning_tests>
          skill_core=$<TARGET_FILE:skill_core> skill_learning=$<TARGET_FILE:skill_learning>
          skill_robot=$<TARGET_FILE:skill_robot> skill_sim=$<TARGET_FILE:skill_sim>)
-set_tests_properties(dependency_test PROPERTIES TIMEOUT 60)
+set_tests_properties(dependency_test PROPERTIES TIMEOUT 60 LABELS unit)
