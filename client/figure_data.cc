@@ -11,7 +11,7 @@
 #include "learning/dmp.h"
 #include "learning/preprocess.h"
 #include "learning/segment.h"
-#include "media/media.h"
+#include "vision/media/media.h"
 
 #ifndef SKILL_SOURCE_DIR
 #define SKILL_SOURCE_DIR "."

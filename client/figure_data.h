@@ -11,8 +11,8 @@
 #include <nlohmann/json.hpp>
 
 #include "learning/skill_learner.h"
-#include "learning/trajectory.h"
-#include "learning/vsl.h"
+#include "core/trajectory.h"
+#include "vision/vsl.h"
 
 namespace skill::client {
 

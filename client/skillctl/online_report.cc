@@ -24,8 +24,8 @@
 #include "client/skillctl/report_page.h"
 #include "client/trajectory_io.h"
 #include "learning/operations.h"
-#include "proto/codec/skill_codec.h"
-#include "proto/codec/task_codec.h"
+#include "codec/skill_codec.h"
+#include "codec/task_codec.h"
 
 namespace skill::skillctl::online {
 namespace {
