@@ -11,6 +11,7 @@ packages=(
   libprotobuf-dev protobuf-compiler libgrpc++-dev protobuf-compiler-grpc
   libspdlog-dev libfmt-dev
   libsqlite3-dev libssl-dev openssl
+  libpq-dev postgresql  # the PostgreSQL engine (libpq); the tests start a private cluster of their own
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev nlohmann-json3-dev libyaml-cpp-dev
   help2man dpkg-dev

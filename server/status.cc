@@ -13,6 +13,7 @@ grpc::StatusCode ToStatusCode(storage::ErrorCode code) {
     case storage::ErrorCode::kBusy: return grpc::StatusCode::UNAVAILABLE;  // retryable
     case storage::ErrorCode::kCorrupt: return grpc::StatusCode::DATA_LOSS;
     case storage::ErrorCode::kIo: return grpc::StatusCode::UNAVAILABLE;
+    case storage::ErrorCode::kUnavailable: return grpc::StatusCode::UNAVAILABLE;  // the database server; retryable
     case storage::ErrorCode::kInternal: return grpc::StatusCode::INTERNAL;
   }
   return grpc::StatusCode::INTERNAL;

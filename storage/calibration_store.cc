@@ -3,13 +3,13 @@
 #include "storage/blob.h"
 #include "storage/database.h"
 #include "storage/error.h"
-#include "storage/sqlite.h"
+#include "storage/sql.h"
 #include "storage/validation.h"
 
 namespace skill::storage {
 namespace {
-using internal::Connection;
-using internal::Query;
+using Session = internal::SqlSession;
+using Query = internal::SqlQuery;
 
 std::string Named(const std::string& name) { return "calibration " + Quoted(name); }
 }  // namespace
@@ -19,7 +19,7 @@ v1::Calibration CalibrationStore::Put(v1::Calibration calibration) {
   CheckTimestamp(Named(calibration.name()), calibration.created_at());
   if (calibration.created_at().empty()) calibration.set_created_at(NowRfc3339());
   const std::string blob = internal::SerializeRecord(calibration, Named(calibration.name()));
-  database_.Write([&](Connection& c) {
+  database_.Write([&](Session& c) {
     Query insert(c, "INSERT INTO calibrations (name, created_at, record) VALUES (?1, ?2, ?3)");
     insert.BindText(1, calibration.name()).BindText(2, calibration.created_at()).BindBlob(3, blob).Run();
   });
@@ -28,7 +28,7 @@ v1::Calibration CalibrationStore::Put(v1::Calibration calibration) {
 
 v1::Calibration CalibrationStore::Get(const std::string& name) const {
   v1::Calibration calibration;
-  database_.Read([&](Connection& c) {
+  database_.Read([&](Session& c) {
     Query select(c, "SELECT record FROM calibrations WHERE name = ?1 ORDER BY id DESC LIMIT 1");
     select.BindText(1, name);
     if (!select.Step()) throw StorageError(ErrorCode::kNotFound, Named(name) + " not found");
@@ -39,7 +39,7 @@ v1::Calibration CalibrationStore::Get(const std::string& name) const {
 
 std::vector<v1::Calibration> CalibrationStore::History(const std::string& name) const {
   std::vector<v1::Calibration> history;
-  database_.Read([&](Connection& c) {
+  database_.Read([&](Session& c) {
     Query select(c, "SELECT id, record FROM calibrations WHERE name = ?1 ORDER BY id DESC");
     select.BindText(1, name);
     while (select.Step()) {
@@ -53,7 +53,7 @@ std::vector<v1::Calibration> CalibrationStore::History(const std::string& name) 
 
 std::vector<v1::Calibration> CalibrationStore::List() const {
   std::vector<v1::Calibration> newest;
-  database_.Read([&](Connection& c) {
+  database_.Read([&](Session& c) {
     Query select(c,
                  "SELECT name, record FROM calibrations WHERE id IN "
                  "(SELECT max(id) FROM calibrations GROUP BY name) ORDER BY name");
@@ -63,7 +63,7 @@ std::vector<v1::Calibration> CalibrationStore::List() const {
 }
 
 void CalibrationStore::Delete(const std::string& name) {
-  database_.Write([&](Connection& c) {
+  database_.Write([&](Session& c) {
     Query remove(c, "DELETE FROM calibrations WHERE name = ?1");
     remove.BindText(1, name).Run();
     if (remove.changes() == 0) throw StorageError(ErrorCode::kNotFound, Named(name) + " not found");

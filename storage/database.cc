@@ -8,6 +8,7 @@
 #include <cstring>
 #include <thread>
 
+#include "storage/backup_file.h"
 #include "storage/error.h"
 #include "storage/schema.h"
 #include "storage/sqlite.h"
@@ -108,7 +109,15 @@ class BackupHandle {
 
 }  // namespace
 
-std::unique_ptr<Connection> Database::OpenConnection(bool writer) const {
+const char* EngineName(Engine engine) {
+  switch (engine) {
+    case Engine::kSqlite: return "sqlite";
+    case Engine::kPostgres: return "postgres";
+  }
+  return "unknown";
+}
+
+std::unique_ptr<Connection> SqliteDatabase::OpenConnection(bool writer) const {
   auto connection = std::make_unique<Connection>(
       path_, writer ? SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE : SQLITE_OPEN_READWRITE);
   // SQLite quietly opens a write-protected file read-only; the server would only learn at its first write.
@@ -122,7 +131,7 @@ std::unique_ptr<Connection> Database::OpenConnection(bool writer) const {
   return connection;
 }
 
-Database::Database(const std::string& path, const DatabaseOptions& options) : path_(path), options_(options) {
+SqliteDatabase::SqliteDatabase(const std::string& path, const DatabaseOptions& options) : path_(path), options_(options) {
   if (options_.reader_connections < 1) {
     throw StorageError(ErrorCode::kInvalidArgument,
                        "reader_connections must be >= 1, got " + std::to_string(options_.reader_connections));
@@ -156,20 +165,20 @@ Database::Database(const std::string& path, const DatabaseOptions& options) : pa
   }
 }
 
-Database::~Database() {
+SqliteDatabase::~SqliteDatabase() {
   // Readers first: the writer, closing last, checkpoints the WAL into the main file and removes it.
   readers_.clear();
   writer_.reset();
 }
 
-void Database::Write(const std::function<void(Connection&)>& body) {
+void SqliteDatabase::Write(const std::function<void(internal::SqlSession&)>& body) {
   std::lock_guard<std::mutex> lock(writer_mutex_);
   Transaction transaction(*writer_, Transaction::Kind::kImmediate);
   body(*writer_);
   transaction.Commit();
 }
 
-void Database::Read(const std::function<void(Connection&)>& body) const {
+void SqliteDatabase::Read(const std::function<void(internal::SqlSession&)>& body) const {
   Connection* reader = nullptr;
   {
     std::unique_lock<std::mutex> lock(readers_mutex_);
@@ -178,7 +187,7 @@ void Database::Read(const std::function<void(Connection&)>& body) const {
     free_readers_.pop_back();
   }
   struct Return {
-    const Database& db;
+    const SqliteDatabase& db;
     Connection* reader;
     ~Return() {
       {
@@ -193,19 +202,12 @@ void Database::Read(const std::function<void(Connection&)>& body) const {
   snapshot.Commit();
 }
 
-void Database::Backup(const std::string& destination, const BackupOptions& options) const {
+void SqliteDatabase::Backup(const std::string& destination, const BackupOptions& options) const {
   if (options.pages_per_step < 1) {
     throw StorageError(ErrorCode::kInvalidArgument,
                        "backup pages_per_step must be >= 1, got " + std::to_string(options.pages_per_step));
   }
-  struct stat status {};
-  if (::stat(destination.c_str(), &status) == 0) {
-    throw StorageError(ErrorCode::kAlreadyExists, "backup destination '" + destination + "' already exists");
-  }
-  const std::string partial = destination + ".partial";
-  // A leftover of an interrupted backup is ours to replace.
-  ::unlink(partial.c_str());
-  ::unlink((partial + "-journal").c_str());
+  const std::string partial = internal::PrepareBackupDestination(destination);
 
   {
     std::unique_ptr<Connection> source = OpenConnection(/*writer=*/false);
@@ -245,6 +247,26 @@ void Database::Backup(const std::string& destination, const BackupOptions& optio
     backup.Finish();  // the target's commit, synced (synchronous=FULL)
     snapshot.Commit();
   }
+  internal::PublishBackup(partial, destination);
+}
+
+namespace internal {
+
+std::string PrepareBackupDestination(const std::string& destination) {
+  struct stat status {};
+  if (::stat(destination.c_str(), &status) == 0) {
+    throw StorageError(ErrorCode::kAlreadyExists, "backup destination '" + destination + "' already exists");
+  }
+  const std::string partial = destination + ".partial";
+  // A leftover of an interrupted backup is ours to replace.
+  ::unlink(partial.c_str());
+  ::unlink((partial + "-journal").c_str());
+  ::unlink((partial + "-wal").c_str());
+  ::unlink((partial + "-shm").c_str());
+  return partial;
+}
+
+void PublishBackup(const std::string& partial, const std::string& destination) {
   // link() refuses an existing name where rename() would replace it.
   if (::link(partial.c_str(), destination.c_str()) != 0) {
     const ErrorCode code = errno == EEXIST ? ErrorCode::kAlreadyExists : ErrorCode::kIo;
@@ -254,4 +276,5 @@ void Database::Backup(const std::string& destination, const BackupOptions& optio
   SyncDirectory(ParentDirectory(destination));
 }
 
+}  // namespace internal
 }  // namespace skill::storage

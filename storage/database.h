@@ -1,15 +1,16 @@
-// The skill library's SQLite file: opening it safely, serialising writes, pooling reads, and online backup.
+// The skill library's database engine: one interface (Database: a write transaction, a read snapshot, an online
+// backup) and two engines behind it. SqliteDatabase, the embedded default, is one file in the server's data
+// directory; OpenPostgres (postgres.cc) is a PostgreSQL database that several server replicas share. The stores
+// (demonstration_store.h, ...) are written once against this interface and internal::SqlSession (sql.h).
 //
-// Threading: one writer connection behind a mutex (SQLite allows one writer at a time anyway, and one
-// in-process queue is fairer than busy-waiting on the file lock) and a fixed pool of reader connections
-// that WAL lets run beside the writer, each read in its own snapshot. Every connection is used by one
-// thread at a time; each keeps its prepared statements. A Database is safe to call from any number of
-// threads.
-//
-// Several processes may open the same file (SQLite's file locks arbitrate; a write lock held elsewhere for
-// longer than busy_timeout is kBusy), but the server is meant to be its only user.
-//
+// SQLite: one writer connection behind a mutex (SQLite allows one writer at a time anyway, and one in-process
+// queue is fairer than busy-waiting on the file lock) and a fixed pool of reader connections that WAL lets run
+// beside the writer, each read in its own snapshot. Every connection is used by one thread at a time; each
+// keeps its prepared statements. Several processes may open the same file (SQLite's file locks arbitrate; a
+// write lock held elsewhere for longer than busy_timeout is kBusy), but the server is meant to be its only user.
 // Durability: WAL with synchronous=FULL, so a write has been fsync'ed to the WAL when Write() returns.
+//
+// PostgreSQL: see postgres.h for the transactions, retries, timeouts and reconnection.
 #pragma once
 
 #include <chrono>
@@ -24,12 +25,22 @@ namespace skill::storage {
 
 namespace internal {
 class Connection;
-}
+class SqlSession;
+}  // namespace internal
 
 struct DatabaseOptions {
-  int reader_connections = 4;                       ///< size of the read pool, >= 1
+  int reader_connections = 4;                       ///< SQLite: size of the read pool; PostgreSQL: pool size - 1; >= 1
   std::chrono::milliseconds busy_timeout{5000};     ///< how long to wait for a lock another process holds
+  // PostgreSQL only (SQLite has no server to wait for).
+  std::chrono::milliseconds statement_timeout{30000};  ///< a statement running longer is cancelled (kUnavailable)
+  int connect_timeout_s = 3;                           ///< libpq connect_timeout (libpq's minimum is 2)
 };
+
+/// The engines a library can live on.
+enum class Engine { kSqlite, kPostgres };
+
+/// "sqlite" or "postgres".
+const char* EngineName(Engine engine);
 
 struct BackupOptions {
   int pages_per_step = 256;                         ///< pages copied per sqlite3_backup_step (4 KiB each)
@@ -38,7 +49,41 @@ struct BackupOptions {
   std::function<void(int remaining, int total)> progress;
 };
 
+/// A library's database: transactions for the stores, an online backup. Thread-safe. Every method throws
+/// StorageError.
 class Database {
+ public:
+  virtual ~Database() = default;
+
+  /// Runs `body` inside one write transaction, serialised with every other write (SQLite) or isolated from them
+  /// by row locks, constraints and SqlSession::SerializeOn (PostgreSQL, see postgres.h); rolls back if `body`
+  /// throws (and rethrows). When it returns the write is durable. `body` may run more than once (PostgreSQL
+  /// retries a deadlock, or a write whose connection was lost before COMMIT): it must derive everything it
+  /// hands back from what it reads, and keep no other effect.
+  virtual void Write(const std::function<void(internal::SqlSession&)>& body) = 0;
+
+  /// Runs `body` inside one read transaction (one consistent snapshot).
+  virtual void Read(const std::function<void(internal::SqlSession&)>& body) const = 0;
+
+  /// Copies the library, as one snapshot, into a new SQLite library file at `destination` (which must not
+  /// exist; its directory must): on SQLite with the backup API (see SqliteDatabase::Backup), on PostgreSQL
+  /// record by record. The copy is written to "<destination>.partial" and linked to `destination` once
+  /// complete. kAlreadyExists if `destination` exists.
+  virtual void Backup(const std::string& destination, const BackupOptions& options = {}) const = 0;
+
+  virtual Engine engine() const = 0;
+  /// Where the library lives, for messages and logs: the SQLite file's path, or the PostgreSQL host, port,
+  /// database and user (never the password).
+  virtual const std::string& location() const = 0;
+  /// The schema version of the open library (SchemaVersion() once migrated).
+  virtual int schema_version() const = 0;
+  /// True when other processes write the same library (PostgreSQL: replicas): an answer cached in memory
+  /// because this process saw no write since may be stale.
+  bool shared() const { return engine() == Engine::kPostgres; }
+};
+
+/// The embedded engine: one SQLite file.
+class SqliteDatabase final : public Database {
  public:
   /// Opens the library file at `path`, creating it (and nothing else: the directory must exist) if absent.
   /// In this order: refuses a file of another application or of a newer schema (kFailedPrecondition,
@@ -46,18 +91,18 @@ class Database {
   /// integrity_check and refuses a corrupt file (kCorrupt, with the check's first messages); switches to
   /// WAL, synchronous=FULL, foreign_keys=ON, busy_timeout, extended result codes; applies the migrations
   /// the file lacks; opens the reader pool. Throws StorageError.
-  Database(const std::string& path, const DatabaseOptions& options = {});
-  ~Database();
-  Database(const Database&) = delete;
-  Database& operator=(const Database&) = delete;
+  explicit SqliteDatabase(const std::string& path, const DatabaseOptions& options = {});
+  ~SqliteDatabase() override;
+  SqliteDatabase(const SqliteDatabase&) = delete;
+  SqliteDatabase& operator=(const SqliteDatabase&) = delete;
 
   /// Runs `body` on the writer connection inside BEGIN IMMEDIATE ... COMMIT, serialised with every other
-  /// write; rolls back if `body` throws (and rethrows). When it returns the write is durable.
-  void Write(const std::function<void(internal::Connection&)>& body);
+  /// write; rolls back if `body` throws (and rethrows). Runs `body` once.
+  void Write(const std::function<void(internal::SqlSession&)>& body) override;
 
   /// Runs `body` on a pooled reader connection inside one read transaction (one consistent snapshot),
   /// waiting for a free reader if all are busy.
-  void Read(const std::function<void(internal::Connection&)>& body) const;
+  void Read(const std::function<void(internal::SqlSession&)>& body) const override;
 
   /// Copies the library to `destination` (which must not exist; its directory must) with the SQLite
   /// backup API, `pages_per_step` pages at a time, while the server keeps reading and writing: the copy is
@@ -66,11 +111,12 @@ class Database {
   /// linked to `destination`, so a crash never leaves a half copy under the final name. Throws
   /// StorageError (kAlreadyExists if `destination` exists). While it runs, checkpoints cannot pass its
   /// snapshot, so the WAL grows by what is written meanwhile (~300 MB/s copy rate here: seconds per GB).
-  void Backup(const std::string& destination, const BackupOptions& options = {}) const;
+  void Backup(const std::string& destination, const BackupOptions& options = {}) const override;
 
+  Engine engine() const override { return Engine::kSqlite; }
+  const std::string& location() const override { return path_; }
   const std::string& path() const { return path_; }
-  /// The schema version of the open file (SchemaVersion() once migrated).
-  int schema_version() const { return schema_version_; }
+  int schema_version() const override { return schema_version_; }
 
  private:
   std::unique_ptr<internal::Connection> OpenConnection(bool writer) const;
@@ -87,5 +133,12 @@ class Database {
   mutable std::condition_variable reader_returned_;
   mutable std::vector<internal::Connection*> free_readers_;
 };
+
+/// Opens the PostgreSQL library named by `dsn` (a libpq connection string or postgresql:// URI; a password
+/// may come from PGPASSWORD or a passfile instead), creating its tables if the database (its current_schema)
+/// holds none; see postgres.h for what is checked. Throws StorageError: kUnavailable naming the host, port and
+/// database if the server cannot be reached within options.connect_timeout_s, kFailedPrecondition for a
+/// database of another application or a newer schema.
+std::unique_ptr<Database> OpenPostgres(const std::string& dsn, const DatabaseOptions& options = {});
 
 }  // namespace skill::storage

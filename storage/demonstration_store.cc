@@ -9,14 +9,14 @@
 #include "storage/database.h"
 #include "storage/error.h"
 #include "storage/sha256.h"
-#include "storage/sqlite.h"
+#include "storage/sql.h"
 #include "storage/validation.h"
 
 namespace skill::storage {
 namespace {
 
-using internal::Connection;
-using internal::Query;
+using Session = internal::SqlSession;
+using Query = internal::SqlQuery;
 
 constexpr const char* kInfoColumns =
     "id, skill, frame, units, rate_hz, source, sample_count, created_at, content_sha256, up_x, up_y, up_z";
@@ -105,15 +105,20 @@ v1::DemonstrationInfo DemonstrationStore::Insert(const v1::DemonstrationInfo& in
   const std::string blob = internal::SerializeRecord(samples, what);
   internal::SerializeRecord(info, what);  // only to check that its strings would parse back
 
-  v1::DemonstrationInfo stored = info;
-  stored.set_samples(static_cast<std::uint32_t>(n));
-  stored.set_content_sha256(ContentHash(info.frame(), blob));
-  stored.clear_duplicate();
-  stored.clear_operations();
-  stored.clear_warnings();
-  if (stored.created_at().empty()) stored.set_created_at(NowRfc3339());
-  database_.Write([&](Connection& c) {
+  v1::DemonstrationInfo prepared = info;
+  prepared.set_samples(static_cast<std::uint32_t>(n));
+  prepared.set_content_sha256(ContentHash(info.frame(), blob));
+  prepared.clear_duplicate();
+  prepared.clear_operations();
+  prepared.clear_warnings();
+  if (prepared.created_at().empty()) prepared.set_created_at(NowRfc3339());
+  v1::DemonstrationInfo stored;
+  database_.Write([&](Session& c) {
+    // The body may run again (Database::Write): it starts from `prepared` every time.
+    stored = prepared;
     if (unless_duplicate) {
+      // Two identical uploads at once (through two replicas) must not both pass the check.
+      c.SerializeOn("demonstration content " + stored.skill() + "\n" + stored.content_sha256());
       Query select(c, std::string("SELECT ") + kInfoColumns +
                           " FROM demonstrations WHERE skill = ?1 AND content_sha256 = ?2 ORDER BY id LIMIT 1");
       select.BindText(1, stored.skill()).BindText(2, stored.content_sha256());
@@ -125,7 +130,8 @@ v1::DemonstrationInfo DemonstrationStore::Insert(const v1::DemonstrationInfo& in
     }
     Query insert(c,
                  "INSERT INTO demonstrations (skill, frame, units, rate_hz, source, sample_count, created_at, samples, "
-                 "content_sha256, up_x, up_y, up_z) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)");
+                 "content_sha256, up_x, up_y, up_z) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12) "
+                 "RETURNING id");
     insert.BindText(1, stored.skill())
         .BindInt(2, stored.frame())
         .BindText(3, stored.units())
@@ -138,8 +144,9 @@ v1::DemonstrationInfo DemonstrationStore::Insert(const v1::DemonstrationInfo& in
         .BindReal(10, up.x())
         .BindReal(11, up.y())
         .BindReal(12, up.z());
+    if (!insert.Step()) throw StorageError(ErrorCode::kInternal, what + ": the insert returned no id");
+    stored.set_id(static_cast<std::uint64_t>(insert.Int(0)));
     insert.Run();
-    stored.set_id(static_cast<std::uint64_t>(sqlite3_last_insert_rowid(c.get())));
   });
   return stored;
 }
@@ -148,7 +155,7 @@ v1::Demonstration DemonstrationStore::Get(std::uint64_t id) const {
   v1::Demonstration demonstration;
   bool found = false;
   if (Representable(id)) {
-    database_.Read([&](Connection& c) {
+    database_.Read([&](Session& c) {
       Query select(c, std::string("SELECT ") + kInfoColumns + ", samples FROM demonstrations WHERE id = ?1");
       select.BindInt(1, static_cast<std::int64_t>(id));
       if (!select.Step()) return;
@@ -163,7 +170,7 @@ v1::Demonstration DemonstrationStore::Get(std::uint64_t id) const {
 
 std::vector<v1::DemonstrationInfo> DemonstrationStore::List(const std::string& skill) const {
   std::vector<v1::DemonstrationInfo> infos;
-  database_.Read([&](Connection& c) {
+  database_.Read([&](Session& c) {
     if (skill.empty()) {
       Query select(c, std::string("SELECT ") + kInfoColumns + " FROM demonstrations ORDER BY id");
       while (select.Step()) infos.push_back(InfoOfRow(select));
@@ -178,7 +185,7 @@ std::vector<v1::DemonstrationInfo> DemonstrationStore::List(const std::string& s
 
 std::vector<v1::Demonstration> DemonstrationStore::GetAll(const std::string& skill) const {
   std::vector<v1::Demonstration> demonstrations;
-  database_.Read([&](Connection& c) {
+  database_.Read([&](Session& c) {
     Query select(c, std::string("SELECT ") + kInfoColumns +
                         ", samples FROM demonstrations WHERE skill = ?1 ORDER BY id");
     select.BindText(1, skill);
@@ -195,7 +202,7 @@ void DemonstrationStore::Delete(const std::vector<std::uint64_t>& ids) {
   std::vector<std::uint64_t> unique = ids;
   std::sort(unique.begin(), unique.end());
   unique.erase(std::unique(unique.begin(), unique.end()), unique.end());
-  database_.Write([&](Connection& c) {
+  database_.Write([&](Session& c) {
     for (const std::uint64_t id : unique) {
       int changed = 0;
       if (Representable(id)) {

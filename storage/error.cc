@@ -11,6 +11,7 @@ const char* ErrorCodeName(ErrorCode code) {
     case ErrorCode::kBusy: return "Busy";
     case ErrorCode::kCorrupt: return "Corrupt";
     case ErrorCode::kIo: return "Io";
+    case ErrorCode::kUnavailable: return "Unavailable";
     case ErrorCode::kInternal: return "Internal";
   }
   return "Unknown";

@@ -16,6 +16,7 @@ enum class ErrorCode {
   kBusy,                ///< a lock was not obtained within the busy timeout (another process writes); retryable
   kCorrupt,             ///< the file failed integrity_check, is not a database, or a stored blob does not parse
   kIo,                  ///< the operating system failed us: I/O error, disk full, cannot open, read-only
+  kUnavailable,         ///< the database server cannot be reached or dropped the connection; retryable
   kInternal,            ///< a bug in this library (SQL misuse, an SQLite result nobody expected)
 };
 

@@ -3,17 +3,17 @@
 #include "storage/blob.h"
 #include "storage/database.h"
 #include "storage/error.h"
-#include "storage/sqlite.h"
+#include "storage/sql.h"
 #include "storage/validation.h"
 
 namespace skill::storage {
 namespace {
-using internal::Connection;
-using internal::Query;
+using Session = internal::SqlSession;
+using Query = internal::SqlQuery;
 
 std::string Named(const std::string& id) { return "plan " + Quoted(id); }
 
-bool PlanExists(Connection& c, const std::string& id) {
+bool PlanExists(Session& c, const std::string& id) {
   Query select(c, "SELECT 1 FROM plans WHERE id = ?1");
   select.BindText(1, id);
   return select.Step();
@@ -25,7 +25,7 @@ v1::Plan PlanStore::Add(v1::Plan plan) {
   CheckTimestamp(Named(plan.id()), plan.created_at());
   if (plan.created_at().empty()) plan.set_created_at(NowRfc3339());
   const std::string blob = internal::SerializeRecord(plan, Named(plan.id()));
-  database_.Write([&](Connection& c) {
+  database_.Write([&](Session& c) {
     if (PlanExists(c, plan.id())) throw StorageError(ErrorCode::kAlreadyExists, Named(plan.id()) + " already exists");
     Query insert(c,
                  "INSERT INTO plans (id, task, task_version, skill, skill_version, created_at, record) "
@@ -44,7 +44,7 @@ v1::Plan PlanStore::Add(v1::Plan plan) {
 
 v1::Plan PlanStore::Get(const std::string& id) const {
   v1::Plan plan;
-  database_.Read([&](Connection& c) {
+  database_.Read([&](Session& c) {
     Query select(c, "SELECT record FROM plans WHERE id = ?1");
     select.BindText(1, id);
     if (!select.Step()) throw StorageError(ErrorCode::kNotFound, Named(id) + " not found");
@@ -54,7 +54,7 @@ v1::Plan PlanStore::Get(const std::string& id) const {
 }
 
 void PlanStore::Delete(const std::string& id) {
-  database_.Write([&](Connection& c) {
+  database_.Write([&](Session& c) {
     Query remove(c, "DELETE FROM plans WHERE id = ?1");
     remove.BindText(1, id).Run();
     if (remove.changes() == 0) throw StorageError(ErrorCode::kNotFound, Named(id) + " not found");
@@ -68,16 +68,19 @@ v1::ExecutionReport ExecutionStore::Add(v1::ExecutionReport report) {
   report.set_id(0);
   // Checked against the size the record will have with its id (at most 10 more bytes).
   CheckRecordBytes(what, report.ByteSizeLong() + 16);
-  database_.Write([&](Connection& c) {
+  database_.Write([&](Session& c) {
     if (!PlanExists(c, report.plan_id())) {
       throw StorageError(ErrorCode::kNotFound, what + ": " + Named(report.plan_id()) + " not found");
     }
     // The id is the row's: take the next one first, so the blob carries the id it is stored under.
     std::int64_t id = 0;
     {
-      Query insert(c, "INSERT INTO execution_reports (plan_id, cell, created_at, record) VALUES (?1, ?2, ?3, x'')");
-      insert.BindText(1, report.plan_id()).BindText(2, report.cell()).BindText(3, report.created_at()).Run();
-      id = sqlite3_last_insert_rowid(c.get());
+      Query insert(c,
+                   "INSERT INTO execution_reports (plan_id, cell, created_at, record) VALUES (?1, ?2, ?3, ?4) RETURNING id");
+      insert.BindText(1, report.plan_id()).BindText(2, report.cell()).BindText(3, report.created_at()).BindBlob(4, "");
+      if (!insert.Step()) throw StorageError(ErrorCode::kInternal, what + ": the insert returned no id");
+      id = insert.Int(0);
+      insert.Run();
     }
     report.set_id(static_cast<std::uint64_t>(id));
     const std::string blob = internal::SerializeRecord(report, "execution report " + std::to_string(id));
@@ -89,7 +92,7 @@ v1::ExecutionReport ExecutionStore::Add(v1::ExecutionReport report) {
 
 std::vector<v1::ExecutionReport> ExecutionStore::ListForPlan(const std::string& plan_id) const {
   std::vector<v1::ExecutionReport> reports;
-  database_.Read([&](Connection& c) {
+  database_.Read([&](Session& c) {
     if (!PlanExists(c, plan_id)) throw StorageError(ErrorCode::kNotFound, Named(plan_id) + " not found");
     Query select(c, "SELECT id, record FROM execution_reports WHERE plan_id = ?1 ORDER BY id");
     select.BindText(1, plan_id);

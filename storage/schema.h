@@ -1,5 +1,6 @@
-// The skill library's file format: the application id that marks a file as ours, the schema version, and the
-// migrations that bring an older file up to it (one PRAGMA user_version step per BEGIN IMMEDIATE transaction).
+// The skill library's format: the application id that marks a library as ours, the schema version, and the
+// migrations that bring an older library up to it, one step per transaction. The same versions on both engines:
+// each step has its SQLite script (PRAGMA user_version) and its PostgreSQL script (skill_library_header).
 #pragma once
 
 #include <cstdint>
@@ -15,7 +16,8 @@ inline constexpr std::int32_t kApplicationId = 0x534B4C42;
 struct Migration {
   int to_version;
   const char* description;
-  const char* sql;  ///< one or more statements
+  const char* sql;  ///< one or more statements (SQLite)
+  const char* postgres_sql = nullptr;  ///< the same step on PostgreSQL (postgres.cc); nullptr: SQLite only
 };
 
 /// The migrations of this build, in order; the last one's to_version is the schema version.

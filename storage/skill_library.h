@@ -1,13 +1,14 @@
-// The skill server's durable skill library: one SQLite file in the server's data directory holding
-// demonstrations, versioned skills and tasks, calibrations, plans, execution reports and access tokens,
-// each record stored as its skill.v1 message. See database.h for the threading and durability model and
-// schema.cc for the tables.
+// The skill server's durable skill library: demonstrations, versioned skills and tasks, calibrations, plans,
+// execution reports and access tokens, each record stored as its skill.v1 message, on one of two engines: one
+// SQLite file in the server's data directory (the default), or a PostgreSQL database shared by replicas. See
+// database.h for the threading and durability model and schema.cc for the tables.
 //
 //   storage::SkillLibrary library(storage::SkillLibrary::PathIn(data_dir));
 //   const v1::DemonstrationInfo info = library.demonstrations().Add(header, samples);
 //   const v1::Skill skill = library.skills().Get("peg");  // the pinned version, else the latest
 #pragma once
 
+#include <memory>
 #include <string>
 
 #include "storage/calibration_store.h"
@@ -30,8 +31,10 @@ class SkillLibrary {
   /// `data_directory`/kFileName.
   static std::string PathIn(const std::string& data_directory);
 
-  /// Opens (creating if absent) the library at `path`; see Database::Database for what is checked.
+  /// Opens (creating if absent) the SQLite library at `path`; see SqliteDatabase for what is checked.
   explicit SkillLibrary(const std::string& path, const DatabaseOptions& options = {});
+  /// The library on an open database of either engine (OpenPostgres, or a SqliteDatabase).
+  explicit SkillLibrary(std::unique_ptr<Database> database);
 
   DemonstrationStore& demonstrations() { return demonstrations_; }
   const DemonstrationStore& demonstrations() const { return demonstrations_; }
@@ -50,21 +53,24 @@ class SkillLibrary {
 
   /// Online backup to `destination`; see Database::Backup.
   void Backup(const std::string& destination, const BackupOptions& options = {}) const {
-    database_.Backup(destination, options);
+    database_->Backup(destination, options);
   }
 
-  const std::string& path() const { return database_.path(); }
-  int schema_version() const { return database_.schema_version(); }
+  /// The SQLite file's path, or the PostgreSQL database's description (Database::location).
+  const std::string& path() const { return database_->location(); }
+  int schema_version() const { return database_->schema_version(); }
+  Engine engine() const { return database_->engine(); }
+  const Database& database() const { return *database_; }
 
  private:
-  Database database_;
-  DemonstrationStore demonstrations_{database_};
-  SkillStore skills_{database_};
-  TaskStore tasks_{database_};
-  CalibrationStore calibrations_{database_};
-  PlanStore plans_{database_};
-  ExecutionStore executions_{database_};
-  TokenStore tokens_{database_};
+  std::unique_ptr<Database> database_;
+  DemonstrationStore demonstrations_{*database_};
+  SkillStore skills_{*database_};
+  TaskStore tasks_{*database_};
+  CalibrationStore calibrations_{*database_};
+  PlanStore plans_{*database_};
+  ExecutionStore executions_{*database_};
+  TokenStore tokens_{*database_};
 };
 
 }  // namespace skill::storage

@@ -47,7 +47,7 @@ void ThrowSqlite(sqlite3* db, int rc, std::string_view what) {
 
 // ---------------------------------------------------------------------------------------------------------
 
-Statement::Statement(Connection& connection, std::string sql) : sql_(std::move(sql)) {
+Statement::Statement(Connection& connection, std::string sql) : connection_(connection), sql_(std::move(sql)) {
   const char* tail = nullptr;
   const int rc = sqlite3_prepare_v3(connection.get(), sql_.c_str(), static_cast<int>(sql_.size() + 1),
                                     SQLITE_PREPARE_PERSISTENT, &stmt_, &tail);
@@ -102,8 +102,62 @@ Statement& Connection::Cached(std::string_view sql) {
 
 // ---------------------------------------------------------------------------------------------------------
 
-Query::Query(Connection& connection, std::string_view sql)
-    : connection_(connection), statement_(connection.Cached(sql)) {
+void Statement::CheckBind(int rc, int index) {
+  if (rc != SQLITE_OK) ThrowSqlite(connection_.get(), rc, "binding parameter " + std::to_string(index) + " of \"" + sql_ + "\"");
+}
+
+void Statement::BindInt(int index, std::int64_t value) { CheckBind(sqlite3_bind_int64(stmt_, index, value), index); }
+
+void Statement::BindReal(int index, double value) { CheckBind(sqlite3_bind_double(stmt_, index, value), index); }
+
+void Statement::BindText(int index, std::string_view value) {
+  CheckBind(sqlite3_bind_text64(stmt_, index, value.data(), value.size(), SQLITE_STATIC, SQLITE_UTF8), index);
+}
+
+void Statement::BindBlob(int index, std::string_view bytes) {
+  // A zero-length blob still binds as a blob (not NULL) when the pointer is non-null.
+  static const char kEmpty = 0;
+  const void* data = bytes.empty() ? &kEmpty : bytes.data();
+  CheckBind(sqlite3_bind_blob64(stmt_, index, data, bytes.size(), SQLITE_STATIC), index);
+}
+
+void Statement::BindNull(int index) { CheckBind(sqlite3_bind_null(stmt_, index), index); }
+
+bool Statement::Step() {
+  const int rc = sqlite3_step(stmt_);
+  if (rc == SQLITE_ROW) return true;
+  if (rc == SQLITE_DONE) return false;
+  ThrowSqlite(connection_.get(), rc, "running \"" + sql_ + "\" on '" + connection_.path() + "'");
+}
+
+bool Statement::IsNull(int column) const { return sqlite3_column_type(stmt_, column) == SQLITE_NULL; }
+
+std::int64_t Statement::Int(int column) const { return sqlite3_column_int64(stmt_, column); }
+
+double Statement::Real(int column) const { return sqlite3_column_double(stmt_, column); }
+
+std::string Statement::Text(int column) const {
+  const unsigned char* text = sqlite3_column_text(stmt_, column);
+  const int bytes = sqlite3_column_bytes(stmt_, column);
+  return text == nullptr ? std::string() : std::string(reinterpret_cast<const char*>(text), bytes);
+}
+
+std::string_view Statement::Blob(int column) const {
+  const void* data = sqlite3_column_blob(stmt_, column);
+  const int bytes = sqlite3_column_bytes(stmt_, column);
+  return data == nullptr ? std::string_view() : std::string_view(static_cast<const char*>(data), bytes);
+}
+
+int Statement::changes() const { return sqlite3_changes(connection_.get()); }
+
+void Statement::Reset() {
+  sqlite3_reset(stmt_);
+  sqlite3_clear_bindings(stmt_);
+}
+
+// ---------------------------------------------------------------------------------------------------------
+
+Query::Query(Connection& connection, std::string_view sql) : statement_(connection.Cached(sql)) {
   if (statement_.in_use) {
     throw StorageError(ErrorCode::kInternal,
                        "statement already in use on this connection: \"" + statement_.sql() + "\"");
@@ -112,82 +166,48 @@ Query::Query(Connection& connection, std::string_view sql)
 }
 
 Query::~Query() {
-  sqlite3_reset(statement_.get());
-  sqlite3_clear_bindings(statement_.get());
+  statement_.Reset();
   statement_.in_use = false;
 }
 
-namespace {
-void CheckBind(Connection& connection, const Statement& statement, int rc, int index) {
-  if (rc != SQLITE_OK) {
-    ThrowSqlite(connection.get(), rc,
-                "binding parameter " + std::to_string(index) + " of \"" + statement.sql() + "\"");
-  }
-}
-}  // namespace
-
 Query& Query::BindInt(int index, std::int64_t value) {
-  CheckBind(connection_, statement_, sqlite3_bind_int64(statement_.get(), index, value), index);
+  statement_.BindInt(index, value);
   return *this;
 }
 
 Query& Query::BindReal(int index, double value) {
-  CheckBind(connection_, statement_, sqlite3_bind_double(statement_.get(), index, value), index);
+  statement_.BindReal(index, value);
   return *this;
 }
 
 Query& Query::BindText(int index, std::string_view value) {
-  CheckBind(connection_, statement_,
-            sqlite3_bind_text64(statement_.get(), index, value.data(), value.size(), SQLITE_STATIC, SQLITE_UTF8),
-            index);
+  statement_.BindText(index, value);
   return *this;
 }
 
 Query& Query::BindBlob(int index, std::string_view bytes) {
-  // A zero-length blob still binds as a blob (not NULL) when the pointer is non-null.
-  static const char kEmpty = 0;
-  const void* data = bytes.empty() ? &kEmpty : bytes.data();
-  CheckBind(connection_, statement_, sqlite3_bind_blob64(statement_.get(), index, data, bytes.size(), SQLITE_STATIC),
-            index);
+  statement_.BindBlob(index, bytes);
   return *this;
 }
 
 Query& Query::BindNull(int index) {
-  CheckBind(connection_, statement_, sqlite3_bind_null(statement_.get(), index), index);
+  statement_.BindNull(index);
   return *this;
 }
 
-bool Query::Step() {
-  const int rc = sqlite3_step(statement_.get());
-  if (rc == SQLITE_ROW) return true;
-  if (rc == SQLITE_DONE) return false;
-  ThrowSqlite(connection_.get(), rc, "running \"" + statement_.sql() + "\" on '" + connection_.path() + "'");
-}
+bool Query::Step() { return statement_.Step(); }
 
 void Query::Run() {
   while (Step()) {
   }
 }
 
-bool Query::IsNull(int column) const { return sqlite3_column_type(statement_.get(), column) == SQLITE_NULL; }
-
-std::int64_t Query::Int(int column) const { return sqlite3_column_int64(statement_.get(), column); }
-
-double Query::Real(int column) const { return sqlite3_column_double(statement_.get(), column); }
-
-std::string Query::Text(int column) const {
-  const unsigned char* text = sqlite3_column_text(statement_.get(), column);
-  const int bytes = sqlite3_column_bytes(statement_.get(), column);
-  return text == nullptr ? std::string() : std::string(reinterpret_cast<const char*>(text), bytes);
-}
-
-std::string_view Query::Blob(int column) const {
-  const void* data = sqlite3_column_blob(statement_.get(), column);
-  const int bytes = sqlite3_column_bytes(statement_.get(), column);
-  return data == nullptr ? std::string_view() : std::string_view(static_cast<const char*>(data), bytes);
-}
-
-int Query::changes() const { return sqlite3_changes(connection_.get()); }
+bool Query::IsNull(int column) const { return statement_.IsNull(column); }
+std::int64_t Query::Int(int column) const { return statement_.Int(column); }
+double Query::Real(int column) const { return statement_.Real(column); }
+std::string Query::Text(int column) const { return statement_.Text(column); }
+std::string_view Query::Blob(int column) const { return statement_.Blob(column); }
+int Query::changes() const { return statement_.changes(); }
 
 // ---------------------------------------------------------------------------------------------------------
 

@@ -15,6 +15,7 @@
 #include <string_view>
 
 #include "storage/error.h"
+#include "storage/sql.h"
 
 namespace skill::storage::internal {
 
@@ -28,29 +29,45 @@ ErrorCode CodeOfSqliteResult(int rc);
 
 class Connection;
 
-/// A prepared statement owned by a connection's cache.
-class Statement {
+/// A prepared statement owned by a connection's cache; the SQLite side of the engine-neutral SqlCursor.
+class Statement final : public SqlCursor {
  public:
   Statement(Connection& connection, std::string sql);
-  ~Statement();
+  ~Statement() override;
   Statement(const Statement&) = delete;
   Statement& operator=(const Statement&) = delete;
 
   sqlite3_stmt* get() const { return stmt_; }
-  const std::string& sql() const { return sql_; }
-  bool in_use = false;  ///< set by the Query using it, so two interleaved uses are caught
+  const std::string& sql() const override { return sql_; }
+
+  void BindInt(int index, std::int64_t value) override;
+  void BindReal(int index, double value) override;
+  void BindText(int index, std::string_view value) override;
+  void BindBlob(int index, std::string_view bytes) override;
+  void BindNull(int index) override;
+  bool Step() override;
+  bool IsNull(int column) const override;
+  std::int64_t Int(int column) const override;
+  double Real(int column) const override;
+  std::string Text(int column) const override;
+  std::string_view Blob(int column) const override;
+  int changes() const override;
+  void Reset() override;
 
  private:
+  void CheckBind(int rc, int index);
+
+  Connection& connection_;
   sqlite3_stmt* stmt_ = nullptr;
   std::string sql_;
 };
 
-/// One database connection with its statement cache.
-class Connection {
+/// One database connection with its statement cache; the SQLite side of the engine-neutral SqlSession.
+class Connection final : public SqlSession {
  public:
   /// Opens `path` with `flags` (SQLITE_OPEN_*; NOMUTEX and EXRESCODE are added). Throws kIo if it cannot.
   Connection(const std::string& path, int flags);
-  ~Connection();
+  ~Connection() override;
   Connection(const Connection&) = delete;
   Connection& operator=(const Connection&) = delete;
 
@@ -62,6 +79,7 @@ class Connection {
 
   /// The cached statement for `sql`, prepared on first use.
   Statement& Cached(std::string_view sql);
+  SqlCursor& Cursor(std::string_view sql) override { return Cached(sql); }
 
  private:
   sqlite3* db_ = nullptr;
@@ -100,7 +118,6 @@ class Query {
   int changes() const;
 
  private:
-  Connection& connection_;
   Statement& statement_;
 };
 

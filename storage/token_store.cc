@@ -4,15 +4,15 @@
 #include "storage/database.h"
 #include "storage/error.h"
 #include "storage/sha256.h"
-#include "storage/sqlite.h"
+#include "storage/sql.h"
 #include "storage/validation.h"
 #include "storage/write_generation.h"
 
 namespace skill::storage {
 namespace {
-using internal::Connection;
+using Session = internal::SqlSession;
 using internal::CountWriteOnExit;
-using internal::Query;
+using Query = internal::SqlQuery;
 
 std::string Named(const std::string& id) { return "token " + Quoted(id); }
 
@@ -20,6 +20,11 @@ std::string_view Bytes(const Sha256Digest& digest) {
   return std::string_view(reinterpret_cast<const char*>(digest.data()), digest.size());
 }
 }  // namespace
+
+std::uint64_t TokenStore::generation() const {
+  if (database_.shared()) return generation_.fetch_add(1, std::memory_order_acq_rel) + 1;
+  return generation_.load(std::memory_order_acquire);
+}
 
 v1::TokenInfo TokenStore::Add(std::string_view secret, v1::TokenInfo info) {
   const CountWriteOnExit count(generation_);
@@ -33,7 +38,7 @@ v1::TokenInfo TokenStore::Add(std::string_view secret, v1::TokenInfo info) {
   if (info.created_at().empty()) info.set_created_at(NowRfc3339());
   const Sha256Digest digest = Sha256(secret);
   const std::string blob = internal::SerializeRecord(info, Named(info.id()));
-  database_.Write([&](Connection& c) {
+  database_.Write([&](Session& c) {
     {
       Query select(c, "SELECT 1 FROM tokens WHERE id = ?1");
       select.BindText(1, info.id());
@@ -56,7 +61,7 @@ v1::TokenInfo TokenStore::Add(std::string_view secret, v1::TokenInfo info) {
 std::optional<v1::TokenInfo> TokenStore::Find(std::string_view secret) const {
   const Sha256Digest digest = Sha256(secret);
   std::optional<v1::TokenInfo> info;
-  database_.Read([&](Connection& c) {
+  database_.Read([&](Session& c) {
     Query select(c, "SELECT id, record FROM tokens WHERE digest = ?1");
     select.BindBlob(1, Bytes(digest));
     if (select.Step()) internal::ParseRecord(select.Blob(1), info.emplace(), Named(select.Text(0)));
@@ -66,7 +71,7 @@ std::optional<v1::TokenInfo> TokenStore::Find(std::string_view secret) const {
 
 v1::TokenInfo TokenStore::Get(const std::string& id) const {
   v1::TokenInfo info;
-  database_.Read([&](Connection& c) {
+  database_.Read([&](Session& c) {
     Query select(c, "SELECT record FROM tokens WHERE id = ?1");
     select.BindText(1, id);
     if (!select.Step()) throw StorageError(ErrorCode::kNotFound, Named(id) + " not found");
@@ -77,7 +82,7 @@ v1::TokenInfo TokenStore::Get(const std::string& id) const {
 
 std::vector<v1::TokenInfo> TokenStore::List() const {
   std::vector<v1::TokenInfo> tokens;
-  database_.Read([&](Connection& c) {
+  database_.Read([&](Session& c) {
     Query select(c, "SELECT id, record FROM tokens ORDER BY id");
     while (select.Step()) internal::ParseRecord(select.Blob(1), tokens.emplace_back(), Named(select.Text(0)));
   });
@@ -86,7 +91,7 @@ std::vector<v1::TokenInfo> TokenStore::List() const {
 
 void TokenStore::Revoke(const std::string& id) {
   const CountWriteOnExit count(generation_);
-  database_.Write([&](Connection& c) {
+  database_.Write([&](Session& c) {
     v1::TokenInfo info;
     {
       Query select(c, "SELECT record FROM tokens WHERE id = ?1");
@@ -102,7 +107,7 @@ void TokenStore::Revoke(const std::string& id) {
 
 void TokenStore::Delete(const std::string& id) {
   const CountWriteOnExit count(generation_);
-  database_.Write([&](Connection& c) {
+  database_.Write([&](Session& c) {
     Query remove(c, "DELETE FROM tokens WHERE id = ?1");
     remove.BindText(1, id).Run();
     if (remove.changes() == 0) throw StorageError(ErrorCode::kNotFound, Named(id) + " not found");

@@ -49,11 +49,13 @@ class TokenStore {
   /// How many writes (Add, Revoke, Delete) of this store have ended, committed or refused. A cache of Find's
   /// answers read while it had one value is valid while it keeps that value: read it before Find, keep the
   /// answer only if it is unchanged. Writes by another process or another TokenStore are not counted.
-  std::uint64_t generation() const { return generation_.load(std::memory_order_acquire); }
+  /// On a library other processes write too (Database::shared(): PostgreSQL replicas) a local count proves
+  /// nothing, so every call returns a new value: such a cache never answers, and each call asks the database.
+  std::uint64_t generation() const;
 
  private:
   Database& database_;
-  std::atomic<std::uint64_t> generation_{0};
+  mutable std::atomic<std::uint64_t> generation_{0};
 };
 
 }  // namespace skill::storage

@@ -3,16 +3,16 @@
 #include "storage/blob.h"
 #include "storage/database.h"
 #include "storage/error.h"
-#include "storage/sqlite.h"
+#include "storage/sql.h"
 #include "storage/validation.h"
 #include "storage/write_generation.h"
 
 namespace skill::storage {
 namespace {
 
-using internal::Connection;
+using Session = internal::SqlSession;
 using internal::CountWriteOnExit;
-using internal::Query;
+using Query = internal::SqlQuery;
 
 // The SQL of one kind of versioned record, with its table names filled in once.
 struct VersionedSql {
@@ -85,7 +85,7 @@ struct HeadState {
   std::uint32_t pinned_version = 0;
 };
 
-HeadState ReadHead(Connection& c, const VersionedSql& sql, const std::string& name) {
+HeadState ReadHead(Session& c, const VersionedSql& sql, const std::string& name) {
   HeadState state;
   Query select(c, sql.head_state);
   select.BindText(1, name);
@@ -111,22 +111,29 @@ HeadState ReadHead(Connection& c, const VersionedSql& sql, const std::string& na
 }  // namespace
 
 template <typename Record>
+std::uint64_t VersionedStore<Record>::generation() const {
+  if (database_.shared()) return generation_.fetch_add(1, std::memory_order_acq_rel) + 1;
+  return generation_.load(std::memory_order_acquire);
+}
+
+template <typename Record>
 Record VersionedStore<Record>::Add(Record record) {
   const CountWriteOnExit count(generation_);
   const VersionedSql& sql = Sql<Record>();
   CheckName(std::string(sql.noun) + " name", record.name());
   CheckTimestamp(Named(sql, record.name()), record.created_at());
   if (record.created_at().empty()) record.set_created_at(NowRfc3339());
-  database_.Write([&](Connection& c) {
-    Query(c, sql.insert_head).BindText(1, record.name()).Run();
+  database_.Write([&](Session& c) {
+    // Twice at most: a concurrent Delete (another replica) can remove the head between the two statements.
     std::uint32_t version = 0;
-    {
+    for (int attempt = 0; attempt < 2 && version == 0; ++attempt) {
+      Query(c, sql.insert_head).BindText(1, record.name()).Run();
       Query next(c, sql.next_version);
       next.BindText(1, record.name());
-      if (!next.Step()) throw StorageError(ErrorCode::kInternal, Named(sql, record.name()) + ": no head row");
-      version = static_cast<std::uint32_t>(next.Int(0));
+      if (next.Step()) version = static_cast<std::uint32_t>(next.Int(0));
       next.Run();
     }
+    if (version == 0) throw StorageError(ErrorCode::kInternal, Named(sql, record.name()) + ": no head row");
     record.set_version(version);
     // Serialized inside the transaction: the blob carries the version it is stored under.
     const std::string blob = internal::SerializeRecord(record, Named(sql, record.name(), version));
@@ -141,7 +148,7 @@ template <typename Record>
 Record VersionedStore<Record>::Get(const std::string& name, std::uint32_t version) const {
   const VersionedSql& sql = Sql<Record>();
   Record record;
-  database_.Read([&](Connection& c) {
+  database_.Read([&](Session& c) {
     Query select(c, version == 0 ? sql.select_served : sql.select_version);
     select.BindText(1, name);
     if (version != 0) select.BindInt(2, version);
@@ -159,7 +166,7 @@ template <typename Record>
 VersionInfo VersionedStore<Record>::Resolve(const std::string& name, std::uint32_t version) const {
   const VersionedSql& sql = Sql<Record>();
   VersionInfo info;
-  database_.Read([&](Connection& c) {
+  database_.Read([&](Session& c) {
     Query select(c, version == 0 ? sql.resolve_served : sql.resolve_version);
     select.BindText(1, name);
     if (version != 0) select.BindInt(2, version);
@@ -177,7 +184,7 @@ template <typename Record>
 std::vector<VersionSummary> VersionedStore<Record>::List() const {
   const VersionedSql& sql = Sql<Record>();
   std::vector<VersionSummary> summaries;
-  database_.Read([&](Connection& c) {
+  database_.Read([&](Session& c) {
     Query select(c, sql.list);
     while (select.Step()) {
       VersionSummary& s = summaries.emplace_back();
@@ -195,7 +202,7 @@ template <typename Record>
 std::vector<VersionInfo> VersionedStore<Record>::Versions(const std::string& name) const {
   const VersionedSql& sql = Sql<Record>();
   std::vector<VersionInfo> versions;
-  database_.Read([&](Connection& c) {
+  database_.Read([&](Session& c) {
     if (!ReadHead(c, sql, name).exists) ThrowNameNotFound(sql, name);
     Query select(c, sql.versions);
     select.BindText(1, name);
@@ -213,7 +220,7 @@ void VersionedStore<Record>::Pin(const std::string& name, std::uint32_t version)
   if (version == 0) {
     throw StorageError(ErrorCode::kInvalidArgument, "cannot pin version 0 of " + Named(sql, name) + ": use Unpin");
   }
-  database_.Write([&](Connection& c) {
+  database_.Write([&](Session& c) {
     const HeadState head = ReadHead(c, sql, name);
     // Versions are never deleted one by one, so 1..last_version all exist.
     if (!head.exists || version > head.last_version) ThrowVersionNotFound(sql, name, version, head);
@@ -225,7 +232,7 @@ template <typename Record>
 void VersionedStore<Record>::Unpin(const std::string& name) {
   const CountWriteOnExit count(generation_);
   const VersionedSql& sql = Sql<Record>();
-  database_.Write([&](Connection& c) {
+  database_.Write([&](Session& c) {
     Query update(c, sql.pin);
     update.BindText(1, name).BindNull(2).Run();
     if (update.changes() == 0) ThrowNameNotFound(sql, name);
@@ -236,7 +243,7 @@ template <typename Record>
 void VersionedStore<Record>::Delete(const std::string& name) {
   const CountWriteOnExit count(generation_);
   const VersionedSql& sql = Sql<Record>();
-  database_.Write([&](Connection& c) {
+  database_.Write([&](Session& c) {
     Query remove(c, sql.remove);
     remove.BindText(1, name).Run();
     if (remove.changes() == 0) ThrowNameNotFound(sql, name);

@@ -73,11 +73,13 @@ class VersionedStore {
   /// Resolve's or Get's answers read while it had one value is valid while it keeps that value: read it before
   /// the query, keep the answer only if it is unchanged. Writes by another process or another store object on
   /// the same file are not counted.
-  std::uint64_t generation() const { return generation_.load(std::memory_order_acquire); }
+  /// On a library other processes write too (Database::shared(): PostgreSQL replicas) a local count proves
+  /// nothing, so every call returns a new value: such a cache never answers, and each call asks the database.
+  std::uint64_t generation() const;
 
  private:
   Database& database_;
-  std::atomic<std::uint64_t> generation_{0};
+  mutable std::atomic<std::uint64_t> generation_{0};
 };
 
 using SkillStore = VersionedStore<v1::Skill>;

@@ -21,6 +21,25 @@ target_link_libraries(scara-stream-probe PRIVATE skill::scara_proto skill::optio
 skill_add_test_program(sim_tests sim skill::sim skill::scara_proto skill::client_process)
 add_dependencies(sim_tests scara-sim scara-stream-probe)
 skill_add_test_program(storage_tests storage skill::storage)
+# The storage tests create their PostgreSQL schemas themselves (storage_test_util.h).
+target_link_libraries(storage_tests PRIVATE PkgConfig::LIBPQ)
+
+# The same storage and server tests on PostgreSQL (issue 20): one private cluster for the whole run (the fixture
+# `postgres`: tests/tools/postgres_cluster.sh starts it on 127.0.0.1 and a free port and writes its connection
+# string to a file; every test makes its own schema in it), the tests named <name>.postgres.
+set(SKILL_TEST_POSTGRES_DSN_FILE ${PROJECT_BINARY_DIR}/test-postgres.dsn)
+add_test(NAME postgres_cluster_start
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/postgres_cluster.sh start ${SKILL_TEST_POSTGRES_DSN_FILE})
+set_tests_properties(postgres_cluster_start PROPERTIES FIXTURES_SETUP postgres TIMEOUT 120 LABELS postgres)
+add_test(NAME postgres_cluster_stop
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/postgres_cluster.sh stop ${SKILL_TEST_POSTGRES_DSN_FILE})
+set_tests_properties(postgres_cluster_stop PROPERTIES FIXTURES_CLEANUP postgres TIMEOUT 60 LABELS postgres)
+function(skill_discover_on_postgres target)
+  gtest_discover_tests(${target} DISCOVERY_TIMEOUT 60 TEST_SUFFIX .postgres
+    PROPERTIES FIXTURES_REQUIRED postgres LABELS postgres
+               ENVIRONMENT SKILL_TEST_POSTGRES_DSN_FILE=${SKILL_TEST_POSTGRES_DSN_FILE})
+endfunction()
+skill_discover_on_postgres(storage_tests)
 skill_add_test_program(client_tests client skill::client_io skill::learning skill::sim skill::robot_agent_core)
 add_dependencies(client_tests skillctl)
 skill_add_test_program(server_tests server skill::service_proto skill::learning skill::sim skill::proto_codec

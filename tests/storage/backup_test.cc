@@ -26,12 +26,14 @@ bool Exists(const std::string& path) { return std::ifstream(path).good(); }
 // Demonstration n (1-based, equal to its id in a fresh library) has samples seeded with n.
 constexpr int kSamples = 300;
 
-// Verifies that a backup taken in small steps while a writer thread keeps adding demonstrations (a) lets
+// Verifies, on the engine of the run (a PostgreSQL library's backup is a SQLite library file too), that a backup
+// taken in small steps while a writer thread keeps adding demonstrations (a) lets
 // the writer commit during the backup, (b) opens as a valid library (schema, integrity_check), and (c) holds
 // exactly the demonstrations 1..k for some k, each byte for byte: a consistent prefix, not a torn mix.
 TEST(BackupTest, CopiesAConsistentPrefixWhileAnotherThreadWrites) {
   TempDir dir;
-  SkillLibrary library(dir.File("live.sqlite3"));
+  const std::unique_ptr<SkillLibrary> owned = testing::OpenTestLibrary(dir, "live.sqlite3");
+  SkillLibrary& library = *owned;
   library.skills().Add(MakeSkill("peg", 1));
   for (int n = 1; n <= 40; ++n) library.demonstrations().Add(MakeInfo("peg"), MakeSamples(kSamples, n));
 
@@ -67,7 +69,8 @@ TEST(BackupTest, CopiesAConsistentPrefixWhileAnotherThreadWrites) {
   writer.join();
 
   EXPECT_GE(written_during_backup, 2) << "the writer was blocked while the backup ran";
-  EXPECT_GT(steps, 10) << "the backup did not run in steps";
+  // SQLite copies pages_per_step pages per step; PostgreSQL copies pages_per_step rows per step.
+  EXPECT_GT(steps, testing::OnPostgres() ? 4 : 10) << "the backup did not run in steps";
   EXPECT_FALSE(Exists(copy + ".partial"));
 
   SkillLibrary restored(copy);
@@ -90,10 +93,10 @@ TEST(BackupTest, CopiesAConsistentPrefixWhileAnotherThreadWrites) {
 // Verifies that a backup never replaces an existing file.
 TEST(BackupTest, RefusesAnExistingDestination) {
   TempDir dir;
-  SkillLibrary library(dir.File("live.sqlite3"));
+  const std::unique_ptr<SkillLibrary> library = testing::OpenTestLibrary(dir, "live.sqlite3");
   const std::string copy = dir.File("copy.sqlite3");
   std::ofstream(copy) << "precious";
-  ExpectStorageError([&] { library.Backup(copy); }, ErrorCode::kAlreadyExists, "'" + copy + "' already exists");
+  ExpectStorageError([&] { library->Backup(copy); }, ErrorCode::kAlreadyExists, "'" + copy + "' already exists");
   std::string content;
   std::ifstream(copy) >> content;
   EXPECT_EQ(content, "precious");

@@ -21,14 +21,15 @@ using testing::MakeSamples;
 using testing::MakeSkill;
 using testing::TempDir;
 
-// Verifies that 4 writer threads and 4 reader threads sharing 2 reader connections lose nothing and never
+// Verifies, on the engine of the run, that 4 writer threads and 4 reader threads sharing 2 reader connections lose nothing and never
 // see a torn record: every id is unique, every demonstration read back matches what its writer stored,
 // versions of one skill written from several threads are exactly 1..N, and no call fails.
 TEST(ConcurrencyTest, WritersAndReadersFromSeveralThreads) {
   TempDir dir;
   DatabaseOptions options;
   options.reader_connections = 2;
-  SkillLibrary library(dir.File("busy.sqlite3"), options);
+  const std::unique_ptr<SkillLibrary> owned = testing::OpenTestLibrary(dir, "busy.sqlite3", options);
+  SkillLibrary& library = *owned;
 
   constexpr int kWriters = 4;
   constexpr int kDemosPerWriter = 12;
@@ -94,6 +95,7 @@ TEST(ConcurrencyTest, WritersAndReadersFromSeveralThreads) {
 // Verifies that when another process holds the write lock longer than the busy timeout, a write fails with
 // kBusy (retryable) and changes nothing, while reads go on; and that it succeeds once the lock is released.
 TEST(ConcurrencyTest, AWriteLockHeldElsewhereIsBusy) {
+  if (testing::OnPostgres()) GTEST_SKIP() << "SQLite's file lock; PostgresTest.ARowLockHeldElsewhereIsBusy is its analogue";
   TempDir dir;
   const std::string path = dir.File("locked.sqlite3");
   DatabaseOptions options;

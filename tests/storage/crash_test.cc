@@ -39,9 +39,10 @@ std::string SourceOf(std::uint32_t round, std::uint32_t sequence) {
   return "round " + std::to_string(round) + " seq " + std::to_string(sequence);
 }
 
-[[noreturn]] void RunChild(const std::string& path, std::uint32_t round, int ack_fd) {
+[[noreturn]] void RunChild(const TempDir& dir, std::uint32_t round, int ack_fd) {
   try {
-    SkillLibrary library(path);
+    const std::unique_ptr<SkillLibrary> owned = testing::OpenTestLibrary(dir, "crash.sqlite3");
+    SkillLibrary& library = *owned;
     for (std::uint32_t sequence = 0;; ++sequence) {
       const auto info = library.demonstrations().Add(MakeInfo("crash", SourceOf(round, sequence)),
                                                      MakeSamples(300, SeedOf(round, sequence)));
@@ -76,8 +77,8 @@ std::string RawIntegrityCheck(const std::string& path) {
 // Verifies, over several seeded rounds, that when the writing process is SIGKILLed at a random moment (after
 // a random number of acknowledged writes plus a random delay, so the kill lands inside a transaction as
 // often as between two), reopening the library finds every acknowledged demonstration with its exact bytes,
-// at most one unacknowledged (committed, killed before it could say so) per round, and an integrity_check
-// of "ok".
+// at most one unacknowledged (committed, killed before it could say so) per round, and (SQLite) an
+// integrity_check of "ok". On PostgreSQL the kill leaves the server a dead connection mid-transaction.
 TEST(CrashTest, AcknowledgedDemonstrationsSurviveSigkill) {
   TempDir dir;
   const std::string path = dir.File("crash.sqlite3");
@@ -94,7 +95,7 @@ TEST(CrashTest, AcknowledgedDemonstrationsSurviveSigkill) {
     ASSERT_GE(child, 0);
     if (child == 0) {
       ::close(fds[0]);
-      RunChild(path, round, fds[1]);
+      RunChild(dir, round, fds[1]);
     }
     ::close(fds[1]);
     const int acks_before_kill = std::uniform_int_distribution<int>(1, 25)(rng);
@@ -117,8 +118,9 @@ TEST(CrashTest, AcknowledgedDemonstrationsSurviveSigkill) {
     ASSERT_GE(received, acks_before_kill) << "round " << round << ": the child stopped acknowledging";
   }
 
-  ASSERT_EQ(RawIntegrityCheck(path), "ok");
-  SkillLibrary library(path);
+  if (!testing::OnPostgres()) ASSERT_EQ(RawIntegrityCheck(path), "ok");
+  const std::unique_ptr<SkillLibrary> owned = testing::OpenTestLibrary(dir, "crash.sqlite3");
+  SkillLibrary& library = *owned;
   std::map<std::uint64_t, Ack> by_id;
   for (const Ack& a : acknowledged) {
     ASSERT_TRUE(by_id.emplace(a.id, a).second) << "id " << a.id << " acknowledged twice";

@@ -20,10 +20,12 @@ using testing::MakeTask;
 using testing::SameBytes;
 using testing::TempDir;
 
+// On the engine of the run (SQLite, or PostgreSQL under ctest's `postgres` fixture).
 class RecordsTest : public ::testing::Test {
  protected:
   TempDir dir_;
-  SkillLibrary library_{SkillLibrary::PathIn(dir_.path())};
+  std::unique_ptr<SkillLibrary> owned_ = testing::OpenTestLibrary(dir_, SkillLibrary::kFileName);
+  SkillLibrary& library_ = *owned_;
 };
 
 bool SameDoubles(const google::protobuf::RepeatedField<double>& a, const google::protobuf::RepeatedField<double>& b) {

@@ -1,4 +1,5 @@
-// Helpers of the storage tests: a temporary directory, deterministic records, and error expectations.
+// Helpers of the storage tests: a temporary directory, the library on the engine of the run, deterministic
+// records, and error expectations.
 #pragma once
 
 #include <stdlib.h>
@@ -7,6 +8,9 @@
 #include <cmath>
 #include <cstdint>
 #include <filesystem>
+#include <fstream>
+#include <functional>
+#include <memory>
 #include <random>
 #include <string>
 
@@ -14,6 +18,8 @@
 
 #include "skill/v1/skill.pb.h"
 #include "storage/error.h"
+#include "storage/postgres.h"
+#include "storage/skill_library.h"
 
 namespace skill::storage::testing {
 
@@ -38,6 +44,40 @@ class TempDir {
  private:
   std::string path_;
 };
+
+/// The connection string of the PostgreSQL server this run of the tests uses: the first line of the file that
+/// SKILL_TEST_POSTGRES_DSN_FILE names (ctest's `postgres` fixture writes it); "" when the run is on SQLite.
+inline std::string TestPostgresDsn() {
+  const char* file = std::getenv("SKILL_TEST_POSTGRES_DSN_FILE");
+  if (file == nullptr || *file == '\0') return "";
+  std::ifstream in(file);
+  std::string dsn;
+  std::getline(in, dsn);
+  if (dsn.empty()) ADD_FAILURE() << "SKILL_TEST_POSTGRES_DSN_FILE=" << file << " holds no connection string";
+  return dsn;
+}
+
+inline bool OnPostgres() { return !TestPostgresDsn().empty(); }
+
+/// A connection string to the PostgreSQL schema of its own that `key` names (created if absent): the same key
+/// gives the same library, another key an empty one.
+inline std::string TestSchemaDsn(const std::string& key) {
+  const std::string schema = "t_" + std::to_string(std::hash<std::string>{}(key));
+  const std::string dsn = TestPostgresDsn();
+  {
+    internal::PgSession admin(internal::ParseTarget(dsn, {}));
+    admin.Execute(("CREATE SCHEMA IF NOT EXISTS " + schema).c_str());  // our own identifier, digits only
+  }
+  return dsn + " options='-c search_path=" + schema + "'";
+}
+
+/// Opens the library `name` in `dir` on the engine of the run: the SQLite file dir/name, or a PostgreSQL schema
+/// named after dir/name, so that opening the same name again opens the same library.
+inline std::unique_ptr<SkillLibrary> OpenTestLibrary(const TempDir& dir, const std::string& name,
+                                                     const DatabaseOptions& options = {}) {
+  if (!OnPostgres()) return std::make_unique<SkillLibrary>(dir.File(name), options);
+  return std::make_unique<SkillLibrary>(OpenPostgres(TestSchemaDsn(dir.File(name)), options));
+}
 
 /// `n` samples of a smooth hand-like trajectory with seeded noise; every value distinct, so a mixed-up
 /// sample shows.
