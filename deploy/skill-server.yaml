@@ -60,6 +60,14 @@ robot:
   limit_fraction: 1.0       # joint speeds and accelerations within this fraction of the limits
   max_slowdown: 5.0         # an operation needing more re-timing than this is reported infeasible
 
+# Where the skill library lives (issue 20). sqlite: data_dir/skill_library.sqlite3 (the default, one server).
+# postgres: a PostgreSQL database that every replica configured with the same dsn shares. The dsn is a libpq
+# connection string or postgresql:// URI; keep its password out of this file: the environment variable
+# SKILL_STORAGE_DSN overrides `dsn`, and libpq reads PGPASSWORD or a passfile (PGPASSFILE, ~/.pgpass).
+storage:
+  engine: sqlite            # sqlite | postgres (also --storage-engine)
+  dsn: ""                   # e.g. "host=db.example port=5432 dbname=skills user=skill sslmode=verify-full"
+
 log:
   level: info               # trace, debug, info, warn, error; one line per call at info
   file: ""                  # empty: stderr

@@ -1,6 +1,7 @@
 #include "server/config.h"
 
 #include <cmath>
+#include <cstdlib>
 #include <set>
 
 #include <yaml-cpp/yaml.h>
@@ -63,6 +64,14 @@ const std::vector<LimitSpec>& LimitTable() {
   return table;
 }
 
+void StorageConfig::ApplyEnvironment() {
+  const char* value = std::getenv("SKILL_STORAGE_DSN");
+  if (value != nullptr && *value != '\0') {
+    dsn = value;
+    dsn_from_environment = true;
+  }
+}
+
 bool IsLoopback(const std::string& listen) {
   std::string host = listen;
   const auto colon = listen.rfind(':');
@@ -82,6 +91,13 @@ void ServerConfig::Check() const {
   }
   if (tls.enabled() && tls.key_file.empty()) throw ConfigError("tls.key: required with tls.cert");
   if (data_dir.empty()) throw ConfigError("data_dir: empty");
+  if (storage.engine != "sqlite" && storage.engine != "postgres") {
+    throw ConfigError("storage.engine: '" + storage.engine + "' is not one of sqlite postgres");
+  }
+  if (storage.engine == "postgres" && storage.dsn.empty()) {
+    throw ConfigError("storage.dsn: required with storage.engine postgres (in the file, or in the environment "
+                      "variable SKILL_STORAGE_DSN)");
+  }
   for (const LimitSpec& spec : LimitTable()) {
     const std::int64_t v = spec.Get(limits);
     if (v < spec.min || v > spec.max) {
@@ -112,7 +128,8 @@ ServerConfig LoadConfig(const std::string& path) {
   ServerConfig c;
   if (root.IsNull()) return c;
   const std::string w = path + ": ";
-  RefuseUnknown(root, {"listen", "data_dir", "allow_insecure_remote", "tls", "limits", "learning", "log", "robot"},
+  RefuseUnknown(root, {"listen", "data_dir", "allow_insecure_remote", "tls", "limits", "learning", "log", "robot",
+                       "storage"},
                 path);
   Read(root, "listen", w, &c.listen);
   Read(root, "data_dir", w, &c.data_dir);
@@ -154,6 +171,11 @@ ServerConfig LoadConfig(const std::string& path) {
     }
     Read(l, "limit_fraction", w + "robot.", &c.robot.limit_fraction);
     Read(l, "max_slowdown", w + "robot.", &c.robot.max_slowdown);
+  }
+  if (const YAML::Node l = root["storage"]) {
+    RefuseUnknown(l, {"engine", "dsn"}, w + "storage");
+    Read(l, "engine", w + "storage.", &c.storage.engine);
+    Read(l, "dsn", w + "storage.", &c.storage.dsn);
   }
   if (const YAML::Node l = root["log"]) {
     RefuseUnknown(l, {"level", "file"}, w + "log");

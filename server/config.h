@@ -77,6 +77,18 @@ struct LimitSpec {
 /// Every limit of Limits, in the order of the README's table.
 const std::vector<LimitSpec>& LimitTable();
 
+/// Where the skill library lives (`storage:` in the YAML). sqlite: data_dir/skill_library.sqlite3, the default;
+/// postgres: the database `dsn` names, shared by every replica configured with it. The dsn (a libpq connection
+/// string or postgresql:// URI) may come from the environment variable SKILL_STORAGE_DSN instead (it wins over the
+/// file), and its password from libpq's own PGPASSWORD or PGPASSFILE; it is never logged.
+struct StorageConfig {
+  std::string engine = "sqlite";  ///< sqlite | postgres
+  std::string dsn;
+  bool dsn_from_environment = false;  ///< set by ApplyEnvironment when SKILL_STORAGE_DSN gave the dsn
+  /// Takes the dsn from SKILL_STORAGE_DSN when it is set (and not empty).
+  void ApplyEnvironment();
+};
+
 struct ServerConfig {
   std::string listen = "127.0.0.1:50051";
   std::string data_dir = "./var";
@@ -90,6 +102,7 @@ struct ServerConfig {
   /// Issue 14: the cell's robot, against which every plan is checked in joint space before it is returned (a
   /// server serves one cell's arm; `robot:` in the YAML: model, limit_fraction, max_slowdown).
   learning::RobotProfile robot;
+  StorageConfig storage;
 
   /// Throws ConfigError unless every value is in range and the listen address is allowed (loopback, TLS, or
   /// allow_insecure_remote).

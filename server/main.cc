@@ -115,7 +115,15 @@ void BootstrapOperatorToken(skill::storage::SkillLibrary& library, const std::fi
     ::fsync(dir_fd);
     ::close(dir_fd);
   }
-  library.tokens().Add(secret, info);
+  try {
+    library.tokens().Add(secret, info);
+  } catch (const skill::storage::StorageError& e) {
+    // Replicas starting at once on one empty PostgreSQL library: another one stored the first token.
+    if (e.code() != skill::storage::ErrorCode::kAlreadyExists) throw;
+    ::unlink(path.c_str());
+    log.info("the first operator token was created by another replica of this library");
+    return;
+  }
   log.warn("created the first operator token in {} (mode 0600): use it to create the other tokens", path.string());
 }
 
@@ -188,7 +196,7 @@ void PrepareDataDir(const std::filesystem::path& dir, const std::string& library
   fs::permissions(dir, fs::perms::owner_all | fs::perms::group_read | fs::perms::group_exec, fs::perm_options::replace, ec);
   if (ec) log.warn("data_dir {}: cannot set its mode to 0750: {}", dir.string(), ec.message());
   std::error_code size_ec;
-  if (fs::is_regular_file(library_path, size_ec) && fs::file_size(library_path, size_ec) == 0 && !size_ec) {
+  if (!library_path.empty() && fs::is_regular_file(library_path, size_ec) && fs::file_size(library_path, size_ec) == 0 && !size_ec) {
     throw ConfigError(library_path + ": the library file is empty (0 bytes); refusing to make a new library over it "
                       "(restore it from a backup, or remove it to start an empty library)");
   }
@@ -282,12 +290,15 @@ int main(int argc, char** argv) {
   CLI::App app{"skill-server: the skill library behind an authenticated gRPC API"};
   skill::cli::Prepare(app, "skill-server");
   skill::cli::LogOptions log_options;
-  std::string config_file, data_dir, listen;
+  std::string config_file, data_dir, listen, storage_engine;
   bool allow_insecure = false;
   app.add_option("--config", config_file, "YAML configuration (see deploy/skill-server.yaml)");
   app.add_option("--data-dir", data_dir, "data directory (default ./var)");
   app.add_option("--listen", listen, "HOST:PORT to listen on (default 127.0.0.1:50051; port 0 picks a free one)");
   app.add_flag("--allow-insecure-remote", allow_insecure, "accept plaintext on a non-loopback address");
+  app.add_option("--storage-engine", storage_engine,
+                 "sqlite (default: DATA_DIR/skill_library.sqlite3) or postgres (storage.dsn in the config, or the "
+                 "environment variable SKILL_STORAGE_DSN)");
   skill::cli::AddLogOptions(app, log_options);
   if (const std::optional<int> code = skill::cli::Parse(app, argc, argv)) return *code;
 
@@ -297,6 +308,8 @@ int main(int argc, char** argv) {
     if (!data_dir.empty()) config.data_dir = data_dir;
     if (!listen.empty()) config.listen = listen;
     if (allow_insecure) config.allow_insecure_remote = true;
+    if (!storage_engine.empty()) config.storage.engine = storage_engine;
+    config.storage.ApplyEnvironment();
     if (!log_options.level.empty()) config.log_level = log_options.level;
     config.Check();
     CheckStartable(config);
@@ -331,10 +344,21 @@ int main(int argc, char** argv) {
   try {
     ::umask(077);  // every file and directory the server makes is its user's alone
     const std::string db = skill::storage::SkillLibrary::PathIn(config.data_dir);
-    PrepareDataDir(config.data_dir, db, *log);
-    skill::storage::SkillLibrary library(db);
-    log->info("start: data_dir={} library={} schema_version={} integrity=ok", config.data_dir, db,
-              library.schema_version());
+    PrepareDataDir(config.data_dir, config.storage.engine == "sqlite" ? db : std::string(), *log);
+    // The library: the SQLite file in the data directory, or the PostgreSQL database the replicas share (its
+    // location is logged without the password).
+    std::unique_ptr<skill::storage::SkillLibrary> owned_library =
+        config.storage.engine == "postgres"
+            ? std::make_unique<skill::storage::SkillLibrary>(skill::storage::OpenPostgres(config.storage.dsn))
+            : std::make_unique<skill::storage::SkillLibrary>(db);
+    skill::storage::SkillLibrary& library = *owned_library;
+    if (library.engine() == skill::storage::Engine::kPostgres) {
+      log->info("start: data_dir={} library=postgres ({}{}) schema_version={}", config.data_dir, library.path(),
+                config.storage.dsn_from_environment ? ", from SKILL_STORAGE_DSN" : "", library.schema_version());
+    } else {
+      log->info("start: data_dir={} library={} schema_version={} integrity=ok", config.data_dir, db,
+                library.schema_version());
+    }
     BootstrapOperatorToken(library, config.data_dir, *log);
 
     skill::server::SkillServiceImpl service(library, config, log);

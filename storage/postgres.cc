@@ -12,6 +12,7 @@
 
 #include "storage/backup_file.h"
 #include "storage/copy.h"
+#include "storage/sqlite.h"
 
 namespace skill::storage::internal {
 namespace {
@@ -415,7 +416,13 @@ PgSession::PgSession(const PgTarget& target) : location_(target.location) {
   const std::string setup = "SET statement_timeout = " + std::to_string(o.statement_timeout.count()) +
                             "; SET lock_timeout = " + std::to_string(o.busy_timeout.count()) +
                             "; SET idle_in_transaction_session_timeout = 60000; SET synchronous_commit = on";
-  Execute(setup.c_str());
+  try {
+    Execute(setup.c_str());
+  } catch (...) {
+    PQfinish(conn_);  // the destructor does not run for a constructor that throws
+    conn_ = nullptr;
+    throw;
+  }
 }
 
 PgSession::~PgSession() {
@@ -708,9 +715,16 @@ void PostgresDatabase::Backup(const std::string& destination, const BackupOption
   }
   const std::string partial = PrepareBackupDestination(destination);
   {
-    SqliteDatabase target(partial);
+    // A plain SQLite file without a journal: a copy that fails half way is discarded anyway, and written once
+    // (not into a WAL and then again into the file) it costs half the writes. One commit, synced (FULL).
+    Connection target(partial, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE);
+    target.Execute("PRAGMA journal_mode = OFF");
+    target.Execute("PRAGMA synchronous = FULL");
+    Migrate(target, Migrations());
     Read([&](SqlSession& from) {
-      target.Write([&](SqlSession& to) { CopyRecords(from, to, options.pages_per_step, options.progress); });
+      Transaction copy(target, Transaction::Kind::kImmediate);
+      CopyRecords(from, target, options.pages_per_step, options.progress);
+      copy.Commit();
     });
   }
   PublishBackup(partial, destination);

@@ -196,6 +196,13 @@ CREATE TABLE tokens (
   created_at TEXT NOT NULL,
   record BYTEA NOT NULL
 );
+
+-- Records are serialized doubles and PNG bytes, which pglz cannot shrink: stored out of line uncompressed, so
+-- neither a write nor a read spends time on compression.
+ALTER TABLE demonstrations ALTER COLUMN samples SET STORAGE EXTERNAL;
+ALTER TABLE skill_versions ALTER COLUMN record SET STORAGE EXTERNAL;
+ALTER TABLE task_versions ALTER COLUMN record SET STORAGE EXTERNAL;
+ALTER TABLE plans ALTER COLUMN record SET STORAGE EXTERNAL;
 )sql";
 
 constexpr const char* kPostgresSchemaV2 = R"sql(

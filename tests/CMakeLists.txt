@@ -26,7 +26,8 @@ target_link_libraries(storage_tests PRIVATE PkgConfig::LIBPQ)
 
 # The same storage and server tests on PostgreSQL (issue 20): one private cluster for the whole run (the fixture
 # `postgres`: tests/tools/postgres_cluster.sh starts it on 127.0.0.1 and a free port and writes its connection
-# string to a file; every test makes its own schema in it), the tests named <name>.postgres.
+# string to a file; every test makes its own schema in it): the storage tests named <name>.postgres, the server
+# tests in two shards (below).
 set(SKILL_TEST_POSTGRES_DSN_FILE ${PROJECT_BINARY_DIR}/test-postgres.dsn)
 add_test(NAME postgres_cluster_start
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/postgres_cluster.sh start ${SKILL_TEST_POSTGRES_DSN_FILE})
@@ -47,7 +48,15 @@ skill_add_test_program(server_tests server skill::service_proto skill::learning 
 add_dependencies(server_tests skill-server skillctl)
 # The crash test reads the library file itself (PRAGMA integrity_check after each SIGKILL).
 find_package(SQLite3 REQUIRED)
-target_link_libraries(server_tests PRIVATE SQLite::SQLite3)
+target_link_libraries(server_tests PRIVATE SQLite::SQLite3 PkgConfig::LIBPQ)  # libpq: the harness makes its schema
+# On PostgreSQL the server tests run as two gtest shards, each one process: a suite's SetUpTestSuite (a server, a
+# learned skill) then runs once per shard rather than once per test, which keeps the second engine's CI time small.
+foreach(shard RANGE 1)
+  add_test(NAME server_tests.postgres.shard${shard} COMMAND server_tests)
+  set_tests_properties(server_tests.postgres.shard${shard} PROPERTIES FIXTURES_REQUIRED postgres LABELS postgres
+    TIMEOUT 900 ENVIRONMENT
+    "SKILL_TEST_POSTGRES_DSN_FILE=${SKILL_TEST_POSTGRES_DSN_FILE};GTEST_TOTAL_SHARDS=2;GTEST_SHARD_INDEX=${shard}")
+endforeach()
 
 # The whole product end to end through the main job's program (skill-demo and every process it starts).
 skill_add_test_program(end_to_end_tests end_to_end skill::client_process nlohmann_json::nlohmann_json)

@@ -2,6 +2,9 @@
 // simulated demonstrations, learn the skill, put the calibration, learn the task from keyframes, plan the task in
 // each of the six simulated experiment images; the plans equal what the learning library computes directly
 // from the same inputs. Then export skill and task, import them into a fresh server: identical plans.
+// On the PostgreSQL run (issue 20, acceptance 2) three replicas share the library and each step (the uploads,
+// learning, calibration, the task, each plan) goes to the next replica; the fresh server is then a single server
+// on SQLite, so its plans, equal byte for byte, are the single-server SQLite ones.
 #include <cmath>
 
 #include <gtest/gtest.h>
@@ -156,7 +159,18 @@ class EndToEndTest : public ::testing::Test {
 };
 
 TEST_F(EndToEndTest, PlansThroughTheServerEqualTheLibrarysAndSurviveExportAndImport) {
-  ServerProcess server(dir_ / "a");
+  std::vector<std::unique_ptr<ServerProcess>> replicas;
+  replicas.push_back(std::make_unique<ServerProcess>(dir_ / "a"));
+  ServerProcess& server = *replicas.front();
+  if (testing::OnPostgres()) {
+    for (const char* name : {"a2", "a3"}) {
+      std::filesystem::create_directories(dir_ / name);
+      std::filesystem::copy_file(dir_ / "a" / "postgres.dsn", dir_ / name / "postgres.dsn");
+      replicas.push_back(std::make_unique<ServerProcess>(dir_ / name));
+    }
+  }
+  std::size_t step = 0;
+  const auto next_replica = [&] { return replicas[step++ % replicas.size()]->Stub(); };
   auto stub = server.Stub();
   const std::string token = server.operator_token();
 
@@ -165,10 +179,12 @@ TEST_F(EndToEndTest, PlansThroughTheServerEqualTheLibrarysAndSurviveExportAndImp
   std::vector<learning::Trajectory> trajectories;
   for (const auto& d : demos) {
     trajectories.push_back(d.trajectory);
+    stub = next_replica();
     const v1::DemonstrationInfo info = Upload(*stub, token, "peg-in-hole", d.trajectory);
     EXPECT_EQ(info.samples(), static_cast<std::uint32_t>(d.trajectory.size()));
   }
   {
+    stub = next_replica();
     v1::LearnSkillRequest req;
     req.set_skill("peg-in-hole");
     auto ctx = Authorized(token);
@@ -193,6 +209,7 @@ TEST_F(EndToEndTest, PlansThroughTheServerEqualTheLibrarysAndSurviveExportAndImp
   std::vector<std::string> keyframes;
   for (int k = 0; k < demonstration.keyframe_count(); ++k) keyframes.push_back(Png(demonstration.Keyframe(k)));
   {
+    stub = next_replica();
     v1::PutCalibrationRequest req;
     *req.mutable_calibration() = codec::EncodeCalibration(calibration, "default");
     v1::Calibration resp;
@@ -201,6 +218,7 @@ TEST_F(EndToEndTest, PlansThroughTheServerEqualTheLibrarysAndSurviveExportAndImp
     ASSERT_TRUE(status.ok()) << status.error_message();
   }
   {
+    stub = next_replica();
     auto ctx = Authorized(token);
     v1::Task task;
     auto writer = stub->LearnTask(ctx.get(), &task);
@@ -234,6 +252,7 @@ TEST_F(EndToEndTest, PlansThroughTheServerEqualTheLibrarysAndSurviveExportAndImp
   std::vector<PlanResult> first;
   for (int e = 1; e <= 6; ++e) {
     const std::string image = Png(camera.Render(sim::ExperimentScene(e, 1)));
+    stub = next_replica();
     const PlanResult plan = Plan(*stub, token, image, dt);
     first.push_back(plan);
 
@@ -303,9 +322,10 @@ TEST_F(EndToEndTest, PlansThroughTheServerEqualTheLibrarysAndSurviveExportAndImp
     auto ctx = Authorized(token);
     ASSERT_TRUE(stub->GetCalibration(ctx.get(), req, &stored_calibration).ok());
   }
-  server.Stop();
+  stub.reset();
+  for (auto& replica : replicas) replica->Stop();
 
-  ServerProcess fresh(dir_ / "b");
+  ServerProcess fresh(dir_ / "b", testing::OnPostgres() ? "--storage-engine sqlite" : "");
   auto stub2 = fresh.Stub();
   const std::string token2 = fresh.operator_token();
   {

@@ -55,8 +55,10 @@ TEST(HardeningTest, DataDirectoryAndFilesAreTheServersAlone) {
     // A write, so that the WAL exists.
     ASSERT_FALSE(testing::CreateToken(*server.Stub(), server.operator_token(), v1::ROLE_CELL).empty());
     EXPECT_EQ(Mode(data), 0750u);
-    EXPECT_EQ(Mode(data / "skill_library.sqlite3"), 0600u);
-    EXPECT_EQ(Mode(data / "skill_library.sqlite3-wal"), 0600u);
+    if (!testing::OnPostgres()) {  // a PostgreSQL library has no file here
+      EXPECT_EQ(Mode(data / "skill_library.sqlite3"), 0600u);
+      EXPECT_EQ(Mode(data / "skill_library.sqlite3-wal"), 0600u);
+    }
     EXPECT_EQ(Mode(data / "operator.token"), 0600u);
     EXPECT_FALSE(std::filesystem::exists(data / "backup-12345.sqlite3"));
     EXPECT_FALSE(std::filesystem::exists(data / "upload-678.video"));
@@ -69,6 +71,7 @@ TEST(HardeningTest, DataDirectoryAndFilesAreTheServersAlone) {
 // Verifies a zero-length library file is refused (it was silently re-initialised and the operator token
 // replaced), and that an existing operator.token is never overwritten.
 TEST(HardeningTest, ZeroLengthLibraryIsRefusedAndTheTokenFileKept) {
+  if (testing::OnPostgres()) GTEST_SKIP() << "the SQLite library file; a PostgreSQL library has none";
   const std::filesystem::path dir = testing::TempDir("hardening_empty");
   const std::filesystem::path data = dir / "data";
   std::filesystem::create_directories(data);

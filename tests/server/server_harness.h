@@ -1,5 +1,8 @@
 // Starts the real skill-server process on 127.0.0.1 with a free port and a temporary data directory, and
-// gives tests stubs that carry a token. Stops it (SIGTERM, then SIGKILL) on destruction.
+// gives tests stubs that carry a token. Stops it (SIGTERM, then SIGKILL) on destruction. On a PostgreSQL run of
+// the tests (SKILL_TEST_POSTGRES_DSN_FILE, ctest's `postgres` fixture) the server's library is a schema of its own
+// in the test cluster, made on the data directory's first start and named in DATA_DIR/postgres.dsn, so that a
+// restart on the same directory finds the same library.
 #pragma once
 
 #include <signal.h>
@@ -7,7 +10,11 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <libpq-fe.h>
+
+#include <atomic>
 #include <chrono>
+#include <cstdlib>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -22,6 +29,50 @@
 #include "skill/v1/service.grpc.pb.h"
 
 namespace skill::testing {
+
+/// The test cluster's connection string on a PostgreSQL run of the tests, else "".
+inline std::string TestPostgresDsn() {
+  const char* file = std::getenv("SKILL_TEST_POSTGRES_DSN_FILE");
+  if (file == nullptr || *file == '\0') return "";
+  std::ifstream in(file);
+  std::string dsn;
+  std::getline(in, dsn);
+  if (dsn.empty()) throw std::runtime_error(std::string("SKILL_TEST_POSTGRES_DSN_FILE=") + file + " is empty");
+  return dsn;
+}
+
+inline bool OnPostgres() { return !TestPostgresDsn().empty(); }
+
+/// The connection string of `data_dir`'s library on a PostgreSQL run: read from DATA_DIR/postgres.dsn, or a new
+/// schema made and written there.
+inline std::string LibraryDsnFor(const std::filesystem::path& data_dir) {
+  const std::filesystem::path marker = data_dir / "postgres.dsn";
+  {
+    std::ifstream in(marker);
+    std::string dsn;
+    if (std::getline(in, dsn) && !dsn.empty()) return dsn;
+  }
+  static std::atomic<int> counter{0};
+  const std::string schema = "s_" + std::to_string(::getpid()) + "_" + std::to_string(++counter) + "_" +
+                             std::to_string(std::chrono::steady_clock::now().time_since_epoch().count() % 1000000007);
+  const std::string cluster = TestPostgresDsn();
+  PGconn* conn = PQconnectdb(cluster.c_str());
+  if (PQstatus(conn) != CONNECTION_OK) {
+    const std::string why = PQerrorMessage(conn);
+    PQfinish(conn);
+    throw std::runtime_error("cannot reach the test cluster: " + why);
+  }
+  PGresult* r = PQexec(conn, ("CREATE SCHEMA " + schema).c_str());
+  const bool ok = PQresultStatus(r) == PGRES_COMMAND_OK;
+  const std::string why = PQerrorMessage(conn);
+  PQclear(r);
+  PQfinish(conn);
+  if (!ok) throw std::runtime_error("CREATE SCHEMA " + schema + ": " + why);
+  const std::string dsn = cluster + " options='-c search_path=" + schema + "'";
+  std::filesystem::create_directories(data_dir);
+  std::ofstream(marker) << dsn << "\n";
+  return dsn;
+}
 
 class ServerProcess {
  public:
@@ -40,12 +91,21 @@ class ServerProcess {
     std::filesystem::create_directories(data_dir_);
     const std::filesystem::path out = data_dir_ / "server.stdout";
     std::filesystem::remove(out);
+    // Prepared before fork: the child only calls putenv and exec.
+    std::string storage_args;
+    std::string dsn_variable = "SKILL_STORAGE_DSN=";
+    // A test that names an engine itself (a SQLite reference server on a PostgreSQL run) gets that one.
+    if (OnPostgres() && extra_args_.find("--storage-engine") == std::string::npos) {
+      storage_args = " --storage-engine postgres";
+      dsn_variable += LibraryDsnFor(data_dir_);
+    }
+    const std::string binary = std::string(SKILL_BINARY_DIR) + "/server/skill-server";
+    const std::string cmd = "exec " + binary + " --data-dir " + data_dir_.string() + " --listen 127.0.0.1:0" +
+                            storage_args + " " + extra_args_ + " >" + out.string() + " 2>>" +
+                            (data_dir_ / "server.log").string();
     pid_ = fork();
     if (pid_ == 0) {
-      const std::string binary = std::string(SKILL_BINARY_DIR) + "/server/skill-server";
-      const std::string cmd = "exec " + binary + " --data-dir " + data_dir_.string() +
-                              " --listen 127.0.0.1:0 " + extra_args_ + " >" + out.string() + " 2>>" +
-                              (data_dir_ / "server.log").string();
+      if (!storage_args.empty()) ::putenv(dsn_variable.data());
       execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
       _exit(127);
     }

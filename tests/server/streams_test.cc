@@ -42,9 +42,11 @@ class StreamsTest : public ::testing::Test {
     for (int i = 0; i < 4; ++i) {
       ASSERT_TRUE(testing::Upload(*stub, server_->operator_token(), testing::UploadMessages("big", Wave(200000, i))).ok());
     }
-    ASSERT_GE(std::filesystem::file_size(*dir_ / "data" / "skill_library.sqlite3") +
-                  std::filesystem::file_size(*dir_ / "data" / "skill_library.sqlite3-wal"),
-              24u << 20);
+    if (!testing::OnPostgres()) {  // a PostgreSQL library has no file here
+      ASSERT_GE(std::filesystem::file_size(*dir_ / "data" / "skill_library.sqlite3") +
+                    std::filesystem::file_size(*dir_ / "data" / "skill_library.sqlite3-wal"),
+                24u << 20);
+    }
   }
   static void TearDownTestSuite() {
     delete server_;

@@ -43,7 +43,8 @@ case "$action" in
     [ -f "$dsn_file.dir" ] || exit 0
     dir=$(cat "$dsn_file.dir")
     if [ -n "$bindir" ] && [ -d "$dir/data" ]; then
-      "${as_owner[@]}" "$bindir/pg_ctl" -D "$dir/data" -m fast -w -t 30 stop >/dev/null || true
+      # immediate: the cluster is removed next, so its shutdown checkpoint (~30 s of fsyncs here) is wasted work.
+      "${as_owner[@]}" "$bindir/pg_ctl" -D "$dir/data" -m immediate -w -t 30 stop >/dev/null || true
     fi
     case "$dir" in /tmp/skill-test-postgres-*) rm -rf "$dir" ;; esac
     rm -f "$dsn_file" "$dsn_file.dir"
