@@ -19,6 +19,7 @@
 #include "storage/postgres.h"
 #include "storage/schema.h"
 #include "storage/skill_library.h"
+#include "storage/sqlite.h"
 #include "tests/storage/storage_test_util.h"
 
 namespace skill::storage {
@@ -234,6 +235,30 @@ TEST_F(PostgresTest, DoublesRoundTripExactly) {
   EXPECT_EQ(got.info().up().y(), -0.1);
   EXPECT_EQ(got.info().up().z(), 0.1 + 0.2);
   EXPECT_EQ(got.samples().SerializeAsString(), MakeSamples(20, 3).SerializeAsString());
+}
+
+// Verifies that both engines' migrations make the same tables with the same columns in the same order (the
+// stores' SQL and the backup's copy rely on it).
+TEST_F(PostgresTest, BothEnginesHaveTheSameTablesAndColumns) {
+  { SkillLibrary library(OpenPostgres(dsn_)); }
+  const std::string sqlite_path = dir_.File("parity.sqlite3");
+  { SkillLibrary library(sqlite_path); }
+  std::string on_postgres, on_sqlite;
+  {
+    internal::PgSession s(internal::ParseTarget(dsn_, {}));
+    internal::SqlQuery q(s, "SELECT table_name::text, column_name::text FROM information_schema.columns "
+                            "WHERE table_schema = current_schema() AND table_name <> 'skill_library_header' "
+                            "ORDER BY table_name, ordinal_position");
+    while (q.Step()) on_postgres += q.Text(0) + "." + q.Text(1) + "\n";
+  }
+  {
+    internal::Connection c(sqlite_path, SQLITE_OPEN_READONLY);
+    internal::Query q(c, "SELECT m.name, p.name FROM sqlite_schema m, pragma_table_info(m.name) p "
+                         "WHERE m.type = 'table' AND m.name <> 'sqlite_sequence' ORDER BY m.name, p.cid");
+    while (q.Step()) on_sqlite += q.Text(0) + "." + q.Text(1) + "\n";
+  }
+  EXPECT_FALSE(on_sqlite.empty());
+  EXPECT_EQ(on_postgres, on_sqlite);
 }
 
 // Verifies the rewriting of the stores' parameters for PostgreSQL: ?N outside quotes, nothing inside.
