@@ -1,6 +1,10 @@
 #include "storage/postgres.h"
 
 #include <endian.h>
+#include <poll.h>
+
+#include <algorithm>
+#include <cerrno>
 
 #include <chrono>
 #include <cmath>
@@ -114,12 +118,16 @@ PgStatement::PgStatement(PgSession& session, std::string sql, std::string name)
     : session_(session), sql_(std::move(sql)), name_(std::move(name)) {
   int parameters = 0;
   const std::string text = ToPostgresParameters(sql_, &parameters);
-  PGresult* prepared = PQprepare(session_.get(), name_.c_str(), text.c_str(), 0, nullptr);
-  if (PQresultStatus(prepared) != PGRES_COMMAND_OK) session_.Throw(prepared, "preparing \"" + sql_ + "\"");
+  const std::string preparing = "preparing \"" + sql_ + "\"";
+  if (PQsendPrepare(session_.get(), name_.c_str(), text.c_str(), 0, nullptr) != 1) session_.Throw(nullptr, preparing);
+  PGresult* prepared = session_.LastResult(preparing);
+  if (PQresultStatus(prepared) != PGRES_COMMAND_OK) session_.Throw(prepared, preparing);
   PQclear(prepared);
   // The parameter types the server inferred, so that every value is sent in its binary form.
-  PGresult* described = PQdescribePrepared(session_.get(), name_.c_str());
-  if (PQresultStatus(described) != PGRES_COMMAND_OK) session_.Throw(described, "describing \"" + sql_ + "\"");
+  const std::string describing = "describing \"" + sql_ + "\"";
+  if (PQsendDescribePrepared(session_.get(), name_.c_str()) != 1) session_.Throw(nullptr, describing);
+  PGresult* described = session_.LastResult(describing);
+  if (PQresultStatus(described) != PGRES_COMMAND_OK) session_.Throw(described, describing);
   const int n = PQnparams(described);
   for (int i = 0; i < n; ++i) parameter_types_.push_back(PQparamtype(described, i));
   PQclear(described);
@@ -241,7 +249,13 @@ bool PgStatement::Step() {
   if (done_) return false;
   PQclear(row_);
   row_ = nullptr;
-  PGresult* result = PQgetResult(conn);
+  bool timed_out = false;
+  PGresult* result = session_.NextResult(&timed_out);
+  if (timed_out) {
+    done_ = true;
+    throw StorageError(ErrorCode::kUnavailable, "running \"" + sql_ + "\" on PostgreSQL (" + session_.location() +
+                                                    "): no answer within the timeout; the connection was dropped");
+  }
   if (result == nullptr) {
     done_ = true;
     return false;
@@ -275,7 +289,8 @@ void PgStatement::Drain() {
   done_ = true;
   PQclear(row_);
   row_ = nullptr;
-  while (PGresult* rest = PQgetResult(session_.get())) PQclear(rest);
+  bool timed_out = false;
+  while (PGresult* rest = session_.NextResult(&timed_out)) PQclear(rest);
 }
 
 void PgStatement::Reset() {
@@ -389,7 +404,8 @@ PgTarget ParseTarget(const std::string& dsn, const DatabaseOptions& options) {
   return target;
 }
 
-PgSession::PgSession(const PgTarget& target) : location_(target.location) {
+PgSession::PgSession(const PgTarget& target)
+    : answer_timeout_(target.options.statement_timeout + std::chrono::seconds(2)), location_(target.location) {
   std::vector<const char*> keywords, values;
   for (std::size_t i = 0; i < target.keywords.size(); ++i) {
     keywords.push_back(target.keywords[i].c_str());
@@ -443,8 +459,53 @@ void PgSession::SerializeOn(std::string_view key) {
   SqlQuery(*this, "SELECT pg_advisory_xact_lock(hashtextextended(?1, 0))").BindText(1, key).Run();
 }
 
+PGresult* PgSession::NextResult(bool* timed_out) {
+  *timed_out = false;
+  if (conn_ == nullptr) return nullptr;
+  const auto deadline = std::chrono::steady_clock::now() + answer_timeout_;
+  while (PQisBusy(conn_) == 1) {
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+    if (left.count() <= 0) {
+      *timed_out = true;
+      Abandon();
+      return nullptr;
+    }
+    pollfd p{PQsocket(conn_), POLLIN, 0};
+    const int rc = ::poll(&p, 1, static_cast<int>(std::min<long long>(left.count(), 1000)));
+    if (rc < 0 && errno != EINTR) break;             // PQgetResult reports the failure
+    if (rc > 0 && PQconsumeInput(conn_) != 1) break;  // the connection is gone: likewise
+  }
+  return PQgetResult(conn_);
+}
+
+PGresult* PgSession::LastResult(std::string_view what) {
+  PGresult* last = nullptr;
+  bool timed_out = false;
+  while (PGresult* r = NextResult(&timed_out)) {
+    // Keep the first failure of a multi-statement script; else the last result.
+    if (last != nullptr && PQresultStatus(last) == PGRES_FATAL_ERROR) {
+      PQclear(r);
+      continue;
+    }
+    PQclear(last);
+    last = r;
+  }
+  if (timed_out) {
+    PQclear(last);
+    throw StorageError(ErrorCode::kUnavailable, std::string(what) + " on PostgreSQL (" + location_ +
+                                                    "): no answer within the timeout; the connection was dropped");
+  }
+  return last;
+}
+
+void PgSession::Abandon() {
+  PQfinish(conn_);
+  conn_ = nullptr;
+}
+
 void PgSession::Execute(const char* sql) {
-  PGresult* result = PQexec(conn_, sql);
+  if (PQsendQuery(conn_, sql) != 1) Throw(nullptr, std::string("sending \"") + sql + "\"");
+  PGresult* result = LastResult(std::string("executing \"") + sql + "\"");
   const ExecStatusType status = PQresultStatus(result);
   if (status != PGRES_COMMAND_OK && status != PGRES_TUPLES_OK) {
     std::string what = std::string("executing \"") + sql + "\"";
@@ -460,7 +521,9 @@ void PgSession::Execute(const char* sql) {
 
 void PgSession::RollbackQuietly() {
   if (broken()) return;
-  PQclear(PQexec(conn_, "ROLLBACK"));
+  if (PQsendQuery(conn_, "ROLLBACK") != 1) return;
+  bool timed_out = false;
+  while (PGresult* r = NextResult(&timed_out)) PQclear(r);
 }
 
 void PgSession::Throw(const PGresult* result, std::string_view what) {
@@ -722,6 +785,9 @@ void PostgresDatabase::Backup(const std::string& destination, const BackupOption
     target.Execute("PRAGMA synchronous = FULL");
     Migrate(target, Migrations());
     Read([&](SqlSession& from) {
+      // A large library streams for longer than a call's statement_timeout; the client still gives up on a
+      // server that stops answering (NextResult).
+      static_cast<PgSession&>(from).Execute("SET LOCAL statement_timeout = 0");
       Transaction copy(target, Transaction::Kind::kImmediate);
       CopyRecords(from, target, options.pages_per_step, options.progress);
       copy.Commit();

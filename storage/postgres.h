@@ -16,7 +16,8 @@
 // LEVEL REPEATABLE READ READ ONLY: one snapshot.
 //
 // Failures: a lost connection is kUnavailable at once (never a hang: connect_timeout, TCP keepalives and
-// tcp_user_timeout on the socket, statement_timeout and lock_timeout on the server); the broken connection is
+// tcp_user_timeout on the socket, statement_timeout and lock_timeout on the server, and the client waits at most
+// statement_timeout + 2 s for each answer, so a frozen server is given up too); the broken connection is
 // dropped and the next call connects again, so a replica recovers by itself when the database is back. A pooled
 // connection found dead when its transaction begins is replaced and the call goes on; a write whose connection
 // was lost before COMMIT was sent is retried once on a new connection (the server rolled it back); a loss during
@@ -29,6 +30,7 @@
 
 #include <libpq-fe.h>
 
+#include <chrono>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -135,12 +137,24 @@ class PgSession final : public SqlSession {
   const std::string& location() const { return location_; }
   PGconn* get() const { return conn_; }
 
+  /// The next result of the command in flight (PQgetResult), waiting for the server at most answer_timeout
+  /// (statement_timeout + 2 s) for it: a server that is frozen, or a network that drops everything, does not
+  /// hang the call. On a timeout the connection is dropped (broken() from then on), `*timed_out` is set and
+  /// null returned. Never throws.
+  PGresult* NextResult(bool* timed_out);
+  /// The final result of the command in flight, the others cleared (null if the connection is gone). Throws
+  /// kUnavailable on a timeout, naming `what`.
+  PGresult* LastResult(std::string_view what);
+  /// Drops the connection (after a timeout: its state is unknown).
+  void Abandon();
+
   /// Throws StorageError for the failed `result` (may be null) of `what`: the code from its SQLSTATE, or
   /// kUnavailable if the connection is gone; the message names `what`, the server's message and the SQLSTATE.
   [[noreturn]] void Throw(const PGresult* result, std::string_view what);
 
  private:
   PGconn* conn_ = nullptr;
+  std::chrono::milliseconds answer_timeout_{35000};
   std::string location_;
   std::string last_sqlstate_;
   int next_statement_ = 0;

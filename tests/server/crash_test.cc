@@ -173,7 +173,9 @@ TEST(ServerCrashTest, AcknowledgedUploadsSurviveSigkillDuringConcurrentUploads) 
     for (std::thread& t : clients) t.join();
 
     // The SQLite file's own check; a PostgreSQL library has no file here (the server keeps its integrity).
-    if (!testing::OnPostgres()) ASSERT_EQ(IntegrityCheck(db), "ok") << "after the kill, before the restart";
+    if (!testing::OnPostgres()) {
+      ASSERT_EQ(IntegrityCheck(db), "ok") << "after the kill, before the restart";
+    }
     ASSERT_NO_THROW(server.Start()) << "the server refused to start on the crashed library (see its log)";
 
     auto stub = server.Stub();
@@ -229,7 +231,9 @@ TEST(ServerCrashTest, AcknowledgedUploadsSurviveSigkillDuringConcurrentUploads) 
   }
 
   server.Stop();
-  if (!testing::OnPostgres()) EXPECT_EQ(IntegrityCheck(db), "ok") << "after the final stop";
+  if (!testing::OnPostgres()) {
+    EXPECT_EQ(IntegrityCheck(db), "ok") << "after the final stop";
+  }
   std::cout << rounds << " SIGKILL rounds, " << kClients << " clients: " << ledger.Acknowledged().size()
             << " uploads acknowledged, 0 lost; failed uploads by status:";
   for (const auto& [code, n] : ledger.failures()) std::cout << " " << testing::StatusName(code) << " " << n;

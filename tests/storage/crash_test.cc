@@ -118,7 +118,9 @@ TEST(CrashTest, AcknowledgedDemonstrationsSurviveSigkill) {
     ASSERT_GE(received, acks_before_kill) << "round " << round << ": the child stopped acknowledging";
   }
 
-  if (!testing::OnPostgres()) ASSERT_EQ(RawIntegrityCheck(path), "ok");
+  if (!testing::OnPostgres()) {
+    ASSERT_EQ(RawIntegrityCheck(path), "ok");
+  }
   const std::unique_ptr<SkillLibrary> owned = testing::OpenTestLibrary(dir, "crash.sqlite3");
   SkillLibrary& library = *owned;
   std::map<std::uint64_t, Ack> by_id;

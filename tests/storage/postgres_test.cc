@@ -4,9 +4,11 @@
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <sys/socket.h>
+#include <signal.h>
 #include <unistd.h>
 
 #include <atomic>
+#include <iostream>
 #include <chrono>
 #include <mutex>
 #include <set>
@@ -162,6 +164,35 @@ TEST_F(PostgresTest, ReconnectsAfterItsConnectionsAreTerminated) {
   EXPECT_EQ(library.skills().Get("peg").version(), 1u);
   EXPECT_EQ(library.skills().Add(MakeSkill("peg", 2)).version(), 2u);
   EXPECT_EQ(library.skills().Versions("peg").size(), 2u);
+}
+
+// Verifies that a server that stops answering (its backends frozen with SIGSTOP: a hung host) does not hang the
+// calls: each waits statement_timeout + 2 s for an answer, drops the connection and goes on on a new one.
+TEST_F(PostgresTest, AFrozenServerDoesNotHangTheCalls) {
+  const std::string name = "skill-test-" + std::to_string(::getpid()) + "-frozen";
+  DatabaseOptions options;
+  options.statement_timeout = std::chrono::milliseconds(500);
+  SkillLibrary library(OpenPostgres(dsn_ + " application_name=" + name, options));
+  library.skills().Add(MakeSkill("peg", 1));
+  std::vector<int> frozen;
+  {
+    internal::PgSession s(internal::ParseTarget(dsn_, {}));
+    internal::SqlQuery q(s, "SELECT pid FROM pg_stat_activity WHERE application_name = ?1");
+    q.BindText(1, name);
+    while (q.Step()) frozen.push_back(static_cast<int>(q.Int(0)));
+  }
+  ASSERT_FALSE(frozen.empty());
+  for (const int pid : frozen) ASSERT_EQ(::kill(pid, SIGSTOP), 0) << "cannot stop backend " << pid;
+  const auto start = std::chrono::steady_clock::now();
+  std::uint32_t version = 0;
+  EXPECT_NO_THROW(version = library.skills().Get("peg").version());
+  const double waited = SecondsSince(start);
+  for (const int pid : frozen) ::kill(pid, SIGCONT);
+  EXPECT_EQ(version, 1u);
+  // ~2.5 s when the call met the frozen connection (statement_timeout 0.5 s + 2 s), less if it took another.
+  std::cout << "a call with " << frozen.size() << " frozen backend(s) took " << waited << " s\n";
+  EXPECT_LT(waited, 6.0) << "the call waited for a frozen server";
+  EXPECT_EQ(library.skills().Add(MakeSkill("peg", 2)).version(), 2u);
 }
 
 // Verifies that two libraries on one database (two replicas), three threads each, relearning one skill at once,
