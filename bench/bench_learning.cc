@@ -116,6 +116,13 @@ void BM_TaskTrajectory4ArmChecked(benchmark::State& state) {
     const Eigen::VectorXd yaw = learning::ToolYawProfile(task, yaws);
     benchmark::DoNotOptimize(learning::PlanTaskOnArm(&task, yaw, profile));
   }
+  // How the branches were decided (CheckTaskOnArm's one pass, or its reference).
+  learning::TaskTrajectory task = learning::GenerateTask(Skill(), pts, rollouts);
+  learning::ArmCheckCounts counts;
+  learning::CheckTaskOnArm(task, learning::ToolYawProfile(task, yaws), profile, &counts);
+  state.counters["fast_pass"] = counts.fast_pass;
+  state.counters["fast_fail"] = counts.fast_fail;
+  state.counters["reference"] = counts.reference;
 }
 BENCHMARK(BM_TaskTrajectory4ArmChecked)->Unit(benchmark::kMicrosecond);
 

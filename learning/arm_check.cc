@@ -31,26 +31,39 @@ std::vector<Elbow> Allowed(const RobotProfile& p) {
   return out;
 }
 
-// One operation's rows on one branch and turn: "" if they pass, else the violations (empty vector never).
-std::vector<std::string> CheckRows(const ToolTrajectory& rows, const std::vector<Eigen::Index>& bounds, Elbow elbow,
-                                   const RobotProfile& profile, double* slowdown) {
-  std::vector<std::string> out;
+// One operation's rows on one branch and turn, by the agent's own conversion: no violations if they pass; and
+// whether any of them is about R's range (then another quarter turn may pass).
+struct RowsCheck {
+  std::vector<std::string> violations;
+  bool about_r = false;
+};
+
+RowsCheck CheckRows(const ToolTrajectory& rows, const std::vector<Eigen::Index>& bounds, Elbow elbow,
+                    const RobotProfile& profile, double* slowdown) {
+  RowsCheck out;
   const std::string branch = std::string(ElbowName(elbow)) + " elbow: ";
+  const ScaraLimits& l = profile.limits;
   const IkSolution first = InverseKinematics(
-      ToolPose{rows.pose(0, 0), rows.pose(0, 1), rows.pose(0, 2), rows.pose(0, 3)}, elbow, profile.limits);
+      ToolPose{rows.pose(0, 0), rows.pose(0, 1), rows.pose(0, 2), rows.pose(0, 3)}, elbow, l);
   if (!first.ok()) {
-    out.push_back(branch + "point 0 (t = " + Num(rows.t(0)) + " s): " + first.reason);
+    out.violations.push_back(branch + "point 0 (t = " + Num(rows.t(0)) + " s): " + first.reason);
+    // The reason names every joint out of its range, R among them.
+    out.about_r = first.failure == IkFailure::kJointLimit &&
+                  (first.joints.r < l.lower(Joint::kR) - 1e-12 || first.joints.r > l.upper(Joint::kR) + 1e-12);
     return out;
   }
   // Geometry over the whole operation (one branch, R continuous); timing per stretch between gripper events,
   // each from rest to rest as the agent runs it.
   MotionTolerances tol;
-  const JointConversion all = ConvertToJoints(rows, elbow, profile.limits, first.joints, tol);
+  const JointConversion all = ConvertToJoints(rows, elbow, l, first.joints, tol);
   for (const Violation& v : all.violations) {
-    if (!IsTiming(v)) out.push_back(branch + v.message);
+    if (IsTiming(v)) continue;
+    out.violations.push_back(branch + v.message);
+    out.about_r = out.about_r || (v.kind == ViolationKind::kJointLimit && v.joint == static_cast<int>(Joint::kR));
   }
-  if (!out.empty()) return out;
-  if (all.ok()) return out;  // within the full limits at rest ends; the fraction is checked below
+  if (!out.violations.empty()) return out;
+  // Every stretch within the profile's fraction of the limits, from and to rest: also when the whole operation
+  // is within the full limits (a fraction below 1, and a stretch's rest at a gripper event, can need more).
   *slowdown = 1.0;
   for (std::size_t s = 0; s + 1 < bounds.size(); ++s) {
     const Eigen::Index a = bounds[s], b = bounds[s + 1];
@@ -60,20 +73,20 @@ std::vector<std::string> CheckRows(const ToolTrajectory& rows, const std::vector
     stretch.q = all.joints.q.middleRows(a, b - a + 1);
     // One uniform factor from the knots' finite differences first (cheap): well within the allowance, the
     // stretch passes (the agent's local re-timing only does better). Near it, the local re-timing decides.
-    const double uniform = ScaleTimeToLimits(stretch, profile.limits, profile.limit_fraction, true).scale;
+    const double uniform = ScaleTimeToLimits(stretch, l, profile.limit_fraction, true).scale;
     if (uniform * 1.1 <= profile.max_slowdown) {
       *slowdown = std::max(*slowdown, uniform);
       continue;
     }
     stretch.qd = KnotVelocities(stretch.t, stretch.q, /*rest_at_ends=*/true);
-    const LocalTimeScaling r = RetimeLocally(stretch, profile.limits, profile.limit_fraction, /*rest_at_ends=*/true);
+    const LocalTimeScaling r = RetimeLocally(stretch, l, profile.limit_fraction, /*rest_at_ends=*/true);
     *slowdown = std::max(*slowdown, r.duration_ratio);
     if (r.duration_ratio > profile.max_slowdown) {
-      out.push_back(branch + "points " + std::to_string(a) + "-" + std::to_string(b) + " (t = " + Num(rows.t(a)) +
-                    "-" + Num(rows.t(b)) + " s) would have to be slowed down " + Num(r.duration_ratio) +
-                    "x (locally up to " + Num(r.peak_factor) + "x) to stay within " +
-                    Num(100.0 * profile.limit_fraction) + "% of the joint limits, more than the allowed " +
-                    Num(profile.max_slowdown) + "x");
+      out.violations.push_back(branch + "points " + std::to_string(a) + "-" + std::to_string(b) + " (t = " +
+                               Num(rows.t(a)) + "-" + Num(rows.t(b)) + " s) would have to be slowed down " +
+                               Num(r.duration_ratio) + "x (locally up to " + Num(r.peak_factor) +
+                               "x) to stay within " + Num(100.0 * profile.limit_fraction) +
+                               "% of the joint limits, more than the allowed " + Num(profile.max_slowdown) + "x");
     }
   }
   return out;
@@ -102,27 +115,26 @@ std::string PointOutOfReach(const Eigen::Vector3d& point, const RobotProfile& pr
   const ScaraLimits& l = profile.limits;
   if (!point.allFinite()) return "the point is not finite";
   const double d = std::hypot(point.x(), point.y());
-  std::ostringstream s;
-  s << "(" << Num(point.x()) << ", " << Num(point.y()) << ", " << Num(point.z()) << ") m: ";
+  // The text is made only for a point out of reach (this runs for every goal of every plan).
+  const auto where = [&point]() {
+    return "(" + Num(point.x()) + ", " + Num(point.y()) + ", " + Num(point.z()) + ") m: ";
+  };
   if (d > l.max_reach_m()) {
-    s << Num(d) << " m from the base, beyond the arm's reach " << Num(l.max_reach_m()) << " m";
-    return s.str();
+    return where() + Num(d) + " m from the base, beyond the arm's reach " + Num(l.max_reach_m()) + " m";
   }
   if (d < l.min_reach_m()) {
-    s << Num(d) << " m from the base, inside the inner circle " << Num(l.min_reach_m()) << " m";
-    return s.str();
+    return where() + Num(d) + " m from the base, inside the inner circle " + Num(l.min_reach_m()) + " m";
   }
   if (point.z() < l.z_min_m || point.z() > l.z_max_m()) {
-    s << "Z = " << Num(point.z()) << " m outside the stroke [" << Num(l.z_min_m) << ", " << Num(l.z_max_m()) << "] m";
-    return s.str();
+    return where() + "Z = " + Num(point.z()) + " m outside the stroke [" + Num(l.z_min_m) + ", " + Num(l.z_max_m()) +
+           "] m";
   }
   // The stretched arm (J2 = 0) is singular: the joints cannot follow a path through it, nor one to a point on
   // it from any side but radially, and the arm's own repeatability puts it on either branch.
   constexpr double kSingularMargin = 0.002;
   if (d > l.max_reach_m() - kSingularMargin) {
-    s << Num(d) << " m from the base, within " << Num(kSingularMargin * 1000.0)
-      << " mm of the reach: the arm stretched (J2 = 0) is singular there";
-    return s.str();
+    return where() + Num(d) + " m from the base, within " + Num(kSingularMargin * 1000.0) +
+           " mm of the reach: the arm stretched (J2 = 0) is singular there";
   }
   std::string branches;
   for (Elbow e : Allowed(profile)) {
@@ -130,68 +142,332 @@ std::string PointOutOfReach(const Eigen::Vector3d& point, const RobotProfile& pr
     if (ik.ok() || (ik.failure == IkFailure::kJointLimit && ik.joint == Joint::kR)) return "";
     branches += (branches.empty() ? "" : "; ") + ik.reason;
   }
-  s << "no elbow branch reaches it within the joint ranges (" << branches << ")";
-  return s.str();
+  return where() + "no elbow branch reaches it within the joint ranges (" + branches + ")";
 }
 
-std::vector<OperationArmCheck> CheckTaskOnArm(const TaskTrajectory& task, const Eigen::VectorXd& yaw,
-                                              const RobotProfile& profile) {
+namespace {
+
+// One operation of a task: its rows [first, last] and the stretches between its gripper events (row offsets from
+// `first`, sorted, 0 and last - first included).
+struct OperationSpan {
+  int operation = 0;
+  Eigen::Index first = 0;
+  Eigen::Index last = -1;
+  std::vector<Eigen::Index> bounds;
+};
+
+std::vector<OperationSpan> Operations(const TaskTrajectory& task) {
+  const Eigen::Index n = task.trajectory.size();
+  std::vector<OperationSpan> out;
+  for (const TaskSegment& s : task.segments) {
+    if (out.empty() || out.back().operation != s.operation) {
+      OperationSpan span;
+      span.operation = s.operation;
+      span.first = n;
+      out.push_back(std::move(span));
+    }
+  }
+  for (OperationSpan& op : out) {
+    for (const TaskSegment& s : task.segments) {
+      if (s.operation != op.operation) continue;
+      op.first = std::min(op.first, s.first_row);
+      op.last = std::max(op.last, s.last_row);
+    }
+    const Eigen::Index m = op.last - op.first + 1;
+    op.bounds.push_back(0);
+    // The rows at each of its gripper events' times (the times increase: a binary search, then the rows within
+    // 1e-9 s).
+    const double* t = task.trajectory.t.data();
+    for (const GripperEvent& e : task.gripper) {
+      if (e.operation != op.operation) continue;
+      for (const double* p = std::lower_bound(t + op.first, t + op.first + m, e.t - 1e-9);
+           p != t + op.first + m && std::abs(*p - e.t) <= 1e-9; ++p) {
+        op.bounds.push_back(p - (t + op.first));
+      }
+    }
+    op.bounds.push_back(m - 1);
+    std::sort(op.bounds.begin(), op.bounds.end());
+    op.bounds.erase(std::unique(op.bounds.begin(), op.bounds.end()), op.bounds.end());
+  }
+  return out;
+}
+
+// The reference check of one operation on one branch (the agent's ConvertToJoints on each quarter turn, as the
+// robot agent tries them): true and `check` filled if a turn passes; otherwise the quarter-0 violations are
+// appended to `violations` (if given).
+bool ReferenceElbow(const TaskTrajectory& task, const Eigen::VectorXd& yaw, const OperationSpan& op, Elbow elbow,
+                    const RobotProfile& profile, OperationArmCheck* check, std::vector<std::string>* violations) {
+  const Eigen::Index m = op.last - op.first + 1;
+  ToolTrajectory rows;
+  rows.t = task.trajectory.t.segment(op.first, m);
+  rows.pose.resize(m, 4);
+  rows.pose.leftCols<3>() = task.trajectory.x.middleRows(op.first, m);
+  for (int quarter : kTurns) {
+    rows.pose.col(3) = yaw.segment(op.first, m).array() + quarter * kQuarter;
+    double slowdown = 1.0;
+    RowsCheck r = CheckRows(rows, op.bounds, elbow, profile, &slowdown);
+    if (r.violations.empty()) {
+      check->feasible = true;
+      check->elbow = elbow;
+      check->quarter_turns = quarter;
+      check->slowdown = slowdown;
+      return true;
+    }
+    if (quarter == 0 && violations != nullptr) {
+      violations->insert(violations->end(), r.violations.begin(), r.violations.end());
+    }
+    if (!r.about_r) return false;  // another quarter turn changes R only
+  }
+  return false;
+}
+
+// The fast check of one operation on one branch: the same decision as ReferenceElbow on every quarter turn, from
+// one pass over the rows without a trigonometric call per point, or kUnsure where a quantity lies within round-off
+// of a limit (or the case is unusual: a big step, J1 near its +-pi wrap, a non-finite value), for the reference to
+// decide. Why one pass serves every quarter turn: the turn changes only R, by a constant (R = yaw - J1 - J2 +
+// 2 pi k, continuous along the operation), so J1, J2 and Z, the continuity and every joint's speeds and
+// accelerations are the same on all turns and only R's range is checked per turn.
+//
+// The joint quantities without atan2/sincos (law of cosines and dot/cross products):
+//   cos J2 = (d^2 - l1^2 - l2^2) / (2 l1 l2), sin J2 = +-sqrt(1 - cos^2 J2) on the branch;
+//   d^2 (cos J1, sin J1) = w = (x k1 + y k2, y k1 - x k2), k = (l1 + l2 cos J2, l2 sin J2), |k| = d;
+//   the ranges |J1| <= J1max and |J2| <= J2max as cos J1 >= cos J1max and cos J2 >= cos J2max;
+//   each step's joint increment as the angle between consecutive unit vectors, atan(cross / dot) by its series;
+//   the joint-space midpoint's deviation from the chord (CheckJoints' continuity) bounded by
+//   (l1 dJ1^2 + l2 d(J1 + J2)^2) / 8 (each link's arc sagitta), computed exactly only where the bound reaches the
+//   tolerance.
+enum class Verdict { kPass, kFail, kUnsure };
+
+struct FastElbowResult {
+  Verdict verdict = Verdict::kUnsure;
+  int quarter_turns = 0;
+  double slowdown = 1.0;
+};
+
+// The angle from unit vector a to unit vector b given cross = a x b = sin(angle) and dot = a . b. Small steps by
+// the series of asin (|s| <= 0.05: the first omitted term, 63 s^11 / 2816, is below 2.3e-15 |s|).
+inline double StepAngle(double cross, double dot) {
+  if (dot > 0.0 && std::abs(cross) <= 0.05) {
+    const double q = cross * cross;
+    return cross * (1.0 + q * (1.0 / 6.0 + q * (3.0 / 40.0 + q * (5.0 / 112.0 + q * (35.0 / 1152.0)))));
+  }
+  return std::atan2(cross, dot);
+}
+
+FastElbowResult FastElbow(const TaskTrajectory& task, const Eigen::VectorXd& yaw, const OperationSpan& op,
+                          Elbow elbow, const RobotProfile& profile) {
+  FastElbowResult out;
+  const ScaraLimits& L = profile.limits;
+  // Margins: far above the round-off between this computation and the reference's (~1e-15 relative), far below
+  // anything physical. Within them the reference decides.
+  constexpr double kLen = 1e-10, kCos = 1e-9, kAngle = 1e-9, kRel = 1e-9, kSlack = 1e-12;
+  const double l1 = L.link1_m, l2 = L.link2_m, sumsq = l1 * l1 + l2 * l2, inv_2l1l2 = 1.0 / (2.0 * l1 * l2);
+  const double sigma = elbow == Elbow::kRight ? 1.0 : -1.0;
+  const double reach_hi = L.max_reach_m(), reach_lo = L.min_reach_m();
+  const double d2_fail_hi = (reach_hi + kLen) * (reach_hi + kLen), d2_sure_hi = (reach_hi - kLen) * (reach_hi - kLen);
+  const double d2_fail_lo = reach_lo > kLen ? (reach_lo - kLen) * (reach_lo - kLen) : -1.0;
+  const double d2_sure_lo = (reach_lo + kLen) * (reach_lo + kLen);
+  const double cos_j1 = std::cos(L.j1_max_rad), cos_j2 = std::cos(L.j2_max_rad);
+  const bool j1_past_quarter = L.j1_max_rad > 0.5 * 3.14159265358979323846;
+  const double z_lo = L.z_min_m - kSlack, z_hi = L.z_max_m() + kSlack;
+  const double tol = MotionTolerances{}.path_deviation_m;
+  const double f = profile.limit_fraction;
+  using Lane = Eigen::Array4d;  // J1, J2, Z, R
+  const Lane inv_vmax = 1.0 / (f * Lane(L.max_velocity.j1, L.max_velocity.j2, L.max_velocity.z, L.max_velocity.r));
+  const Lane inv_amax = 1.0 / (f * Lane(L.max_acceleration.j1, L.max_acceleration.j2, L.max_acceleration.z,
+                                        L.max_acceleration.r));
+  const Positions& X = task.trajectory.x;
+  const Eigen::VectorXd& T = task.trajectory.t;
+  const Eigen::Index m = op.last - op.first + 1;
+
+  // A point's own checks (Z, the reach, J2's and J1's ranges): kPass with cos J2, sin J2 and w = d^2 (cos J1,
+  // sin J1), kFail if it is out for certain, kUnsure within the margins.
+  struct PointJoints {
+    double d2, c2, s2, wx, wy;
+  };
+  const auto point = [&](double x, double y, double z, PointJoints* p) {
+    if (z < z_lo || z > z_hi) return Verdict::kFail;  // Z is the pose's z: the reference's very comparison
+    p->d2 = x * x + y * y;
+    if (p->d2 > d2_fail_hi || p->d2 < d2_fail_lo) return Verdict::kFail;
+    if (p->d2 > d2_sure_hi || p->d2 < d2_sure_lo) return Verdict::kUnsure;
+    p->c2 = std::clamp((p->d2 - sumsq) * inv_2l1l2, -1.0, 1.0);
+    if (p->c2 < cos_j2 - kCos) return Verdict::kFail;
+    if (p->c2 < cos_j2 + kCos) return Verdict::kUnsure;
+    p->s2 = sigma * std::sqrt(std::max(0.0, 1.0 - p->c2 * p->c2));
+    const double k1 = l1 + l2 * p->c2, k2 = l2 * p->s2;
+    p->wx = x * k1 + y * k2;
+    p->wy = y * k1 - x * k2;
+    if (p->wx < (cos_j1 - kCos) * p->d2) return Verdict::kFail;
+    if (p->wx < (cos_j1 + kCos) * p->d2) return Verdict::kUnsure;
+    if (j1_past_quarter && p->wx < 0.0) return Verdict::kUnsure;  // J1 may wrap at +-pi: the reference's business
+    return Verdict::kPass;
+  };
+  // The branch is chosen by the operation's ends and gripper events first (where a branch usually fails: the
+  // pick or the place beyond J1's range), before the pass over every row.
+  for (const Eigen::Index b : op.bounds) {
+    PointJoints p;
+    const Eigen::Index row = op.first + b;
+    if (X.row(row).allFinite() && point(X(row, 0), X(row, 1), X(row, 2), &p) == Verdict::kFail) {
+      out.verdict = Verdict::kFail;
+      return out;
+    }
+  }
+
+  // The previous point, the previous interval's velocities, R's offset from point 0 (its running sum).
+  double pt = 0.0, pz = 0.0, pyaw = 0.0, pux = 0.0, puy = 0.0, pc2 = 0.0, ps2 = 0.0, pvx = 0.0, pvy = 0.0;
+  Lane pv = Lane::Zero();
+  double j1_0 = 0.0, j2_0 = 0.0, r_sum = 0.0, r_min = 0.0, r_max = 0.0;
+  // The current stretch (bounds[s] .. bounds[s + 1]) and its peaks, as ScaleTimeToLimits measures them.
+  std::size_t s = 0;
+  Lane peak_v = Lane::Zero(), peak_a = Lane::Zero();
+  for (Eigen::Index i = 0; i < m; ++i) {
+    const Eigen::Index row = op.first + i;
+    const double t = T(row), x = X(row, 0), y = X(row, 1), z = X(row, 2), ya = yaw(row);
+    if (!(std::isfinite(t) && std::isfinite(x) && std::isfinite(y) && std::isfinite(z) && std::isfinite(ya))) {
+      return out;
+    }
+    if (i > 0 && !(t > pt)) return out;
+    PointJoints p;
+    const Verdict own = point(x, y, z, &p);
+    if (own != Verdict::kPass) {
+      out.verdict = own;
+      return out;
+    }
+    const double d2 = p.d2, c2 = p.c2, s2 = p.s2, wx = p.wx, wy = p.wy;
+    const double inv_d2 = 1.0 / d2;
+    const double ux = wx * inv_d2, uy = wy * inv_d2;                   // link 1's direction
+    const double vx = c2 * ux - s2 * uy, vy = s2 * ux + c2 * uy;       // link 2's (J1 + J2)
+    if (i == 0) {
+      j1_0 = std::atan2(uy, ux);
+      j2_0 = std::atan2(s2, c2);
+    } else {
+      const double d_j1 = StepAngle(pux * uy - puy * ux, pux * ux + puy * uy);
+      const double d_j2 = StepAngle(pc2 * s2 - ps2 * c2, pc2 * c2 + ps2 * s2);
+      if (std::abs(d_j1) > 1.0 || std::abs(d_j2) > 1.0) return out;
+      const double d_j12 = d_j1 + d_j2;
+      const double d_r = (ya - pyaw) - d_j12;
+      if (std::abs(d_r) > 3.0) return out;  // R's nearest turn would be ambiguous
+      r_sum += d_r;
+      r_min = std::min(r_min, r_sum);
+      r_max = std::max(r_max, r_sum);
+      // Continuity (CheckJoints): the arcs' sagittas bound the deviation; exact only near the tolerance.
+      if ((l1 * d_j1 * d_j1 + l2 * d_j12 * d_j12) * 0.125 >= tol * (1.0 - 1e-6)) {
+        double m1x = pux + ux, m1y = puy + uy, m2x = pvx + vx, m2y = pvy + vy;
+        const double n1 = std::hypot(m1x, m1y), n2 = std::hypot(m2x, m2y);
+        m1x /= n1, m1y /= n1, m2x /= n2, m2y /= n2;
+        const double dx = l1 * m1x + l2 * m2x - 0.5 * (l1 * (pux + ux) + l2 * (pvx + vx));
+        const double dy = l1 * m1y + l2 * m2y - 0.5 * (l1 * (puy + uy) + l2 * (pvy + vy));
+        const double dev = std::hypot(dx, dy);
+        if (dev > tol * (1.0 + 1e-8)) {
+          out.verdict = Verdict::kFail;
+          return out;
+        }
+        if (dev > tol * (1.0 - 1e-8)) return out;
+      }
+      // Timing: the interval's velocities and the accelerations as ScaleTimeToLimits measures a stretch (from
+      // and to rest at its ends).
+      const double inv_h = 1.0 / (t - pt);
+      const Lane v = Lane(d_j1, d_j2, z - pz, d_r) * inv_h;
+      const Eigen::Index k = i - 1;  // the interval k .. k + 1
+      const Eigen::Index a = op.bounds[s], b = op.bounds[s + 1];
+      if (b - a >= 2) {
+        if (k == a) {
+          peak_v = v.abs();
+          peak_a = peak_v * (2.0 * inv_h);
+        } else {
+          peak_v = peak_v.max(v.abs());
+          peak_a = peak_a.max((v - pv).abs() * (2.0 / (t - T(row - 2))));
+        }
+        if (k + 1 == b) {
+          peak_a = peak_a.max(v.abs() * (2.0 * inv_h));
+          double scale = std::max({1.0, (peak_v * inv_vmax).maxCoeff(), std::sqrt((peak_a * inv_amax).maxCoeff())});
+          if (scale > 1.0) scale *= 1.0 + 1e-9;  // ScaleTimeToLimits' margin
+          // Within the allowance by a margin the stretch passes on its uniform factor; near it the reference's
+          // local re-timing decides.
+          if (!(scale * 1.1 <= profile.max_slowdown * (1.0 - kRel))) return out;
+          out.slowdown = std::max(out.slowdown, scale);
+        }
+      }
+      if (k + 1 == b) ++s;
+      pv = v;
+    }
+    pt = t, pz = z, pyaw = ya, pux = ux, puy = uy, pc2 = c2, ps2 = s2, pvx = vx, pvy = vy;
+  }
+  // J1, J2, Z, continuity and timing pass on every quarter turn: the first turn whose R stays in its range.
+  const double r_hi = L.r_max_rad;
+  for (int quarter : kTurns) {
+    const double r0 = std::remainder((yaw(op.first) + quarter * kQuarter) - j1_0 - j2_0, 2.0 * 3.14159265358979323846);
+    if (std::abs(r0) > 3.14159265358979323846 - kAngle) return out;
+    const double lo = r0 + r_min, hi = r0 + r_max;
+    if (lo >= -r_hi + kAngle && hi <= r_hi - kAngle) {
+      out.verdict = Verdict::kPass;
+      out.quarter_turns = quarter;
+      return out;
+    }
+    if (!(lo < -r_hi - kAngle || hi > r_hi + kAngle)) return out;
+  }
+  out.verdict = Verdict::kFail;
+  return out;
+}
+
+// The reference check of one operation, every allowed branch (the explanation of a refusal).
+OperationArmCheck ReferenceOperation(const TaskTrajectory& task, const Eigen::VectorXd& yaw, const OperationSpan& op,
+                                     const RobotProfile& profile) {
+  OperationArmCheck check;
+  check.operation = op.operation;
+  for (Elbow elbow : Allowed(profile)) {
+    if (ReferenceElbow(task, yaw, op, elbow, profile, &check, &check.violations)) {
+      check.violations.clear();
+      break;
+    }
+  }
+  return check;
+}
+
+void CheckInputs(const TaskTrajectory& task, const Eigen::VectorXd& yaw, const RobotProfile& profile) {
   profile.CheckInvariants();
   const Eigen::Index n = task.trajectory.size();
   SKILL_THROW_UNLESS(yaw.size() == n, "arm check: " << yaw.size() << " yaws for " << n << " points");
-  std::vector<int> operations;
-  for (const TaskSegment& s : task.segments) {
-    if (operations.empty() || operations.back() != s.operation) operations.push_back(s.operation);
-  }
+}
+
+}  // namespace
+
+std::vector<OperationArmCheck> CheckTaskOnArm(const TaskTrajectory& task, const Eigen::VectorXd& yaw,
+                                              const RobotProfile& profile, ArmCheckCounts* counts) {
+  CheckInputs(task, yaw, profile);
   std::vector<OperationArmCheck> out;
-  for (int op : operations) {
-    Eigen::Index first = n, last = -1;
-    for (const TaskSegment& s : task.segments) {
-      if (s.operation != op) continue;
-      first = std::min(first, s.first_row);
-      last = std::max(last, s.last_row);
-    }
+  for (const OperationSpan& op : Operations(task)) {
     OperationArmCheck check;
-    check.operation = op;
-    const Eigen::Index m = last - first + 1;
-    ToolTrajectory rows;
-    rows.t = task.trajectory.t.segment(first, m);
-    rows.pose.resize(m, 4);
-    rows.pose.leftCols<3>() = task.trajectory.x.middleRows(first, m);
-    // The stretches between the operation's gripper events (rows relative to `first`).
-    std::vector<Eigen::Index> bounds{0};
-    for (const GripperEvent& e : task.gripper) {
-      if (e.operation != op) continue;
-      for (Eigen::Index i = 0; i < m; ++i) {
-        if (std::abs(rows.t(i) - e.t) <= 1e-9) bounds.push_back(i);
-      }
-    }
-    bounds.push_back(m - 1);
-    std::sort(bounds.begin(), bounds.end());
-    bounds.erase(std::unique(bounds.begin(), bounds.end()), bounds.end());
+    check.operation = op.operation;
     for (Elbow elbow : Allowed(profile)) {
-      for (int quarter : kTurns) {
-        rows.pose.col(3) = yaw.segment(first, m).array() + quarter * kQuarter;
-        double slowdown = 1.0;
-        std::vector<std::string> v = CheckRows(rows, bounds, elbow, profile, &slowdown);
-        if (v.empty()) {
-          check.feasible = true;
-          check.elbow = elbow;
-          check.quarter_turns = quarter;
-          check.slowdown = slowdown;
-          check.violations.clear();
-          break;
-        }
-        const bool about_r = std::any_of(v.begin(), v.end(), [](const std::string& x) {
-          return x.find(": R = ") != std::string::npos || x.find("; R = ") != std::string::npos;
-        });
-        if (quarter == 0) check.violations.insert(check.violations.end(), v.begin(), v.end());
-        if (!about_r) break;
+      const FastElbowResult fast = FastElbow(task, yaw, op, elbow, profile);
+      if (fast.verdict == Verdict::kPass) {
+        if (counts != nullptr) ++counts->fast_pass;
+        check.feasible = true;
+        check.elbow = elbow;
+        check.quarter_turns = fast.quarter_turns;
+        check.slowdown = fast.slowdown;
+        break;
       }
-      if (check.feasible) break;
+      if (fast.verdict == Verdict::kFail) {
+        if (counts != nullptr) ++counts->fast_fail;
+        continue;
+      }
+      if (counts != nullptr) ++counts->reference;
+      if (ReferenceElbow(task, yaw, op, elbow, profile, &check, nullptr)) break;
     }
+    // A refusal is explained by the reference's own violations (the quarter-0 ones of each branch).
+    if (!check.feasible) check = ReferenceOperation(task, yaw, op, profile);
     out.push_back(std::move(check));
   }
+  return out;
+}
+
+std::vector<OperationArmCheck> CheckTaskOnArmReference(const TaskTrajectory& task, const Eigen::VectorXd& yaw,
+                                                       const RobotProfile& profile) {
+  CheckInputs(task, yaw, profile);
+  std::vector<OperationArmCheck> out;
+  for (const OperationSpan& op : Operations(task)) out.push_back(ReferenceOperation(task, yaw, op, profile));
   return out;
 }
 

@@ -64,10 +64,31 @@ struct OperationArmCheck {
 /// branches, below or above Z's stroke). R is not considered (any yaw is a quarter turn from one within it).
 std::string PointOutOfReach(const Eigen::Vector3d& point, const RobotProfile& profile);
 
+/// How CheckTaskOnArm decided, per (operation, branch) tried: by its one-pass check (passed, failed), or by the
+/// reference (a quantity within round-off of a limit, an unusual case, or a stretch near the slow-down allowance).
+struct ArmCheckCounts {
+  int fast_pass = 0;
+  int fast_fail = 0;
+  int reference = 0;
+};
+
 /// Checks each operation of `task` (tool yaw `yaw`, one per row) alone, as the file comment says. Throws
 /// LearningError if the profile is invalid or `yaw` has another size than the trajectory.
+///
+/// Its result is CheckTaskOnArmReference's (tested on random plans, feasible and not): each branch is decided by
+/// one pass over the operation's rows that serves every quarter turn (the turn changes R by a constant only),
+/// with the joints from the law of cosines and dot/cross products instead of a trigonometric call per point,
+/// and no message formatted; where that pass is not sure (a value within round-off of a limit, a stretch near
+/// the slow-down allowance), the reference decides that branch; a refused operation gets the reference's
+/// violations. `counts`, if given, is incremented by how each branch was decided.
 std::vector<OperationArmCheck> CheckTaskOnArm(const TaskTrajectory& task, const Eigen::VectorXd& yaw,
-                                              const RobotProfile& profile);
+                                              const RobotProfile& profile, ArmCheckCounts* counts = nullptr);
+
+/// The same check done by the robot agent's own stage on every combination in its order (InverseKinematics,
+/// ConvertToJoints, ScaleTimeToLimits and RetimeLocally per branch and quarter turn): the definition of
+/// CheckTaskOnArm's result, and its explanation of a refusal. About 50 times slower.
+std::vector<OperationArmCheck> CheckTaskOnArmReference(const TaskTrajectory& task, const Eigen::VectorXd& yaw,
+                                                       const RobotProfile& profile);
 
 /// Feasibility shaping of one operation (issue 14), rows first..last of `task`, for `elbow`: every point of
 /// its DMP legs is moved, in polar coordinates about the base, by a soft clamp (identity up to `width` inside a

@@ -1,6 +1,7 @@
 // Issue 14: the robot profile, the reach of goals, local re-timing, and the planner's joint-space check and
 // feasibility shaping of each operation (learning/arm_check.h, learning/scara.h RetimeLocally).
 #include <cmath>
+#include <cstdio>
 #include <random>
 #include <string>
 #include <vector>
@@ -223,6 +224,92 @@ TEST(PlanTaskOnArmTest, VerifiesThatLearnedSkillsPlansOverRandomGoalsAreFeasible
     }
   }
   EXPECT_EQ(feasible, total);
+}
+
+// CheckTaskOnArm decides each branch by one pass over the rows and falls back to the reference (the agent's own
+// conversion on every quarter turn) only where it is not sure: its results must be the reference's, for plans
+// that pass and plans that fail in every way (beyond the reach, J1 and R out of range on some turns, continuity,
+// speeds near and past the slow-down allowance), on every profile.
+TEST(CheckTaskOnArmTest, VerifiesThatTheOnePassCheckDecidesAsTheReferenceOnRandomPlans) {
+  std::vector<Trajectory> demos;
+  for (const auto& d : sim::SimulateDemonstrations(10, 77)) demos.push_back(d.trajectory);
+  const SkillModel skill = LearnSkill(demos);
+  const GoalLearningParams homes;
+  std::vector<RobotProfile> profiles(7);
+  profiles[1].limit_fraction = 0.5;
+  profiles[2].allow_right = false;
+  profiles[3].allow_left = false;
+  profiles[3].limit_fraction = 0.35;
+  profiles[4].max_slowdown = 1.6;  // near the allowance: the local re-timing decides, often refusing
+  profiles[4].limit_fraction = 0.5;
+  profiles[5].limits.r_max_rad = 100.0 * kScaraRadPerDeg;  // R out of range on some quarter turns
+  profiles[6].limits.j1_max_rad = 150.0 * kScaraRadPerDeg;  // J1 past a quarter turn: its +-pi wrap
+  std::mt19937_64 rng(1414);
+  std::uniform_real_distribution<double> radius(0.08, 0.43), angle(-kPi, kPi), turn(-kPi, kPi), unit(0.0, 1.0);
+  int operations = 0, feasible = 0, refused = 0, turned = 0, left = 0, slowed = 0;
+  ArmCheckCounts counts;
+  for (int k = 0; k < 40; ++k) {
+    TaskPoints points;
+    points.initial = homes.initial_point;
+    points.final_point = homes.final_point;
+    points.approach_clearance_m = homes.approach_clearance_m;
+    std::vector<OperationYaw> yaws;
+    // Mostly goals in front of the base (plans that pass, on either branch), some anywhere in and past the reach.
+    const auto draw = [&](double z) {
+      const bool front = unit(rng) < 0.85;
+      const double r = front ? 0.15 + 0.22 * unit(rng) : radius(rng), a = (front ? 0.35 : 1.0) * angle(rng);
+      return Eigen::Vector3d(r * std::cos(a), r * std::sin(a), z);
+    };
+    for (int i = 0; i < 2; ++i) {
+      points.operations.emplace_back(draw(0.05), draw(0.055));
+      yaws.push_back({turn(rng), turn(rng)});
+    }
+    // Some sparse plans too: steps large enough for the continuity check to matter.
+    TaskTrajectory task = GenerateTask(skill, points, k % 4 == 3 ? 0.15 : k % 4 == 0 ? 0.01 : 0.02);
+    const Eigen::VectorXd yaw = ToolYawProfile(task, yaws, 0.5 * turn(rng));
+    for (std::size_t p = 0; p < profiles.size(); ++p) {
+      // The adversarial profiles (4: the allowance, 6: J1's wrap) are the reference's by design: not counted.
+      ArmCheckCounts ignored;
+      const std::vector<OperationArmCheck> fast =
+          CheckTaskOnArm(task, yaw, profiles[p], p == 4 || p == 6 ? &ignored : &counts);
+      const std::vector<OperationArmCheck> ref = CheckTaskOnArmReference(task, yaw, profiles[p]);
+      ASSERT_EQ(fast.size(), ref.size());
+      for (std::size_t o = 0; o < fast.size(); ++o) {
+        const std::string where = "plan " + std::to_string(k) + " profile " + std::to_string(p) + " operation " +
+                                  std::to_string(o + 1) + ": " + ref[o].reason();
+        ++operations;
+        EXPECT_EQ(fast[o].operation, ref[o].operation) << where;
+        EXPECT_EQ(fast[o].feasible, ref[o].feasible) << where;
+        EXPECT_EQ(fast[o].violations, ref[o].violations) << where;
+        if (!ref[o].feasible || !fast[o].feasible) {
+          ++refused;
+          continue;
+        }
+        ++feasible;
+        EXPECT_EQ(fast[o].elbow, ref[o].elbow) << where;
+        EXPECT_EQ(fast[o].quarter_turns, ref[o].quarter_turns) << where;
+        EXPECT_NEAR(fast[o].slowdown, ref[o].slowdown, 1e-9 * ref[o].slowdown) << where;
+        turned += ref[o].quarter_turns != 0;
+        left += ref[o].elbow == Elbow::kLeft;
+        slowed += ref[o].slowdown > 1.0;
+      }
+    }
+  }
+  // Every kind of outcome met, and the one pass decided nearly every branch itself.
+  EXPECT_GT(feasible, operations / 4);
+  EXPECT_GT(refused, operations / 10);
+  EXPECT_GT(turned, 10);
+  EXPECT_GT(left, 10);
+  EXPECT_GT(slowed, 10);
+  const int branches = counts.fast_pass + counts.fast_fail + counts.reference;
+  EXPECT_GT(counts.fast_pass, branches / 4);
+  EXPECT_GT(counts.fast_fail, branches / 10);
+  // (Random goals far apart make fast legs: the branches near the slow-down allowance are the reference's.)
+  EXPECT_LT(counts.reference, branches / 5) << counts.reference << " of " << branches;
+  std::printf("%d operations: %d feasible (%d turned, %d left, %d slowed), %d refused; branches: %d passed, %d failed "
+              "in one pass, %d by the reference\n",
+              operations, feasible, turned, left, slowed, refused, counts.fast_pass, counts.fast_fail,
+              counts.reference);
 }
 
 }  // namespace
