@@ -126,6 +126,27 @@ void BM_TaskTrajectory4ArmChecked(benchmark::State& state) {
 }
 BENCHMARK(BM_TaskTrajectory4ArmChecked)->Unit(benchmark::kMicrosecond);
 
+// The feasibility step alone on that plan (every operation feasible: nothing is shaped, the plan is unchanged),
+// and the same by the reference (the agent's own conversion on every branch and quarter turn, as before).
+void BM_ArmCheck4(benchmark::State& state) {
+  const learning::TaskPoints pts = FourOperations();
+  const learning::RobotProfile profile = learning::RobotProfileForModel("zarm-2140");
+  std::vector<learning::OperationYaw> yaws(pts.operations.size(), learning::OperationYaw{0.1, 0.2});
+  learning::TaskTrajectory task = learning::GenerateTask(Skill(), pts, learning::PrepareTaskRollouts(Skill(), 0.02));
+  const Eigen::VectorXd yaw = learning::ToolYawProfile(task, yaws);
+  const bool reference = state.range(0) == 1;
+  for (auto _ : state) {
+    if (reference) {
+      benchmark::DoNotOptimize(learning::CheckTaskOnArmReference(task, yaw, profile));
+    } else {
+      benchmark::DoNotOptimize(learning::PlanTaskOnArm(&task, yaw, profile));
+    }
+  }
+  state.counters["points"] = static_cast<double>(task.trajectory.size());
+  state.SetLabel(reference ? "reference" : "one pass");
+}
+BENCHMARK(BM_ArmCheck4)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+
 }  // namespace
 
 // A 30 Hz recording of 5 operations cut to its first 30 s (900 samples): split into operations, each operation

@@ -222,17 +222,19 @@ bool ReferenceElbow(const TaskTrajectory& task, const Eigen::VectorXd& yaw, cons
 }
 
 // The fast check of one operation on one branch: the same decision as ReferenceElbow on every quarter turn, from
-// one pass over the rows without a trigonometric call per point, or kUnsure where a quantity lies within round-off
-// of a limit (or the case is unusual: a big step, J1 near its +-pi wrap, a non-finite value), for the reference to
-// decide. Why one pass serves every quarter turn: the turn changes only R, by a constant (R = yaw - J1 - J2 +
-// 2 pi k, continuous along the operation), so J1, J2 and Z, the continuity and every joint's speeds and
-// accelerations are the same on all turns and only R's range is checked per turn.
+// one pass over the rows (a few vectorised array passes: each point's and each step's quantities are independent
+// of the others') without a trigonometric call per point, or kUnsure where a quantity lies within round-off of a
+// limit (or the case is unusual: a big step, J1 near its +-pi wrap, a non-finite value, a stretch near the
+// slow-down allowance), for the reference to decide. Why one pass serves every quarter turn: the turn changes
+// only R, by a constant (R = yaw - J1 - J2 + 2 pi k, continuous along the operation), so J1, J2 and Z, the
+// continuity and every joint's speeds and accelerations are the same on all turns and only R's range is checked
+// per turn.
 //
 // The joint quantities without atan2/sincos (law of cosines and dot/cross products):
 //   cos J2 = (d^2 - l1^2 - l2^2) / (2 l1 l2), sin J2 = +-sqrt(1 - cos^2 J2) on the branch;
 //   d^2 (cos J1, sin J1) = w = (x k1 + y k2, y k1 - x k2), k = (l1 + l2 cos J2, l2 sin J2), |k| = d;
 //   the ranges |J1| <= J1max and |J2| <= J2max as cos J1 >= cos J1max and cos J2 >= cos J2max;
-//   each step's joint increment as the angle between consecutive unit vectors, atan(cross / dot) by its series;
+//   each step's joint increment as the angle between consecutive unit vectors, asin(cross) by its series;
 //   the joint-space midpoint's deviation from the chord (CheckJoints' continuity) bounded by
 //   (l1 dJ1^2 + l2 d(J1 + J2)^2) / 8 (each link's arc sagitta), computed exactly only where the bound reaches the
 //   tolerance.
@@ -254,6 +256,36 @@ inline double StepAngle(double cross, double dot) {
   return std::atan2(cross, dot);
 }
 
+// The series of StepAngle on arrays (the caller handles the elements outside its range).
+template <typename A>
+auto AsinSeries(const A& s) {
+  const auto q = s * s;
+  return s * (1.0 + q * (1.0 / 6.0 + q * (3.0 / 40.0 + q * (5.0 / 112.0 + q * (35.0 / 1152.0)))));
+}
+
+// The smallest and largest of 0 and the prefix sums of d[0 .. n - 1] (kept in registers: a separate function).
+[[gnu::noinline]] void PrefixSumRange(const double* d, Eigen::Index n, double* lo, double* hi) {
+  double sum = 0.0, mn = 0.0, mx = 0.0;
+  for (Eigen::Index k = 0; k < n; ++k) {
+    sum += d[k];
+    mn = sum < mn ? sum : mn;
+    mx = sum > mx ? sum : mx;
+  }
+  *lo = mn;
+  *hi = mx;
+}
+
+// Scratch columns for FastElbow, per thread, grown but never shrunk (no allocation per plan once warm).
+enum ScratchColumn {
+  kD2, kC2, kS2, kUx, kUy,               // per point
+  kCross1, kDot1, kCross2, kDot2,        // per interval
+  kStepJ1, kStepJ2, kStepR, kInvH,       // per interval
+  kVJ1, kVJ2, kVZ, kVR,                  // per interval: the joint velocities
+  kInvSpan,                              // per interior point: 2 / (t(i + 1) - t(i - 1))
+  kScratchColumns
+};
+using Scratch = Eigen::Array<double, Eigen::Dynamic, kScratchColumns>;
+
 FastElbowResult FastElbow(const TaskTrajectory& task, const Eigen::VectorXd& yaw, const OperationSpan& op,
                           Elbow elbow, const RobotProfile& profile) {
   FastElbowResult out;
@@ -261,6 +293,7 @@ FastElbowResult FastElbow(const TaskTrajectory& task, const Eigen::VectorXd& yaw
   // Margins: far above the round-off between this computation and the reference's (~1e-15 relative), far below
   // anything physical. Within them the reference decides.
   constexpr double kLen = 1e-10, kCos = 1e-9, kAngle = 1e-9, kRel = 1e-9, kSlack = 1e-12;
+  constexpr double kPi = 3.14159265358979323846;
   const double l1 = L.link1_m, l2 = L.link2_m, sumsq = l1 * l1 + l2 * l2, inv_2l1l2 = 1.0 / (2.0 * l1 * l2);
   const double sigma = elbow == Elbow::kRight ? 1.0 : -1.0;
   const double reach_hi = L.max_reach_m(), reach_lo = L.min_reach_m();
@@ -268,95 +301,106 @@ FastElbowResult FastElbow(const TaskTrajectory& task, const Eigen::VectorXd& yaw
   const double d2_fail_lo = reach_lo > kLen ? (reach_lo - kLen) * (reach_lo - kLen) : -1.0;
   const double d2_sure_lo = (reach_lo + kLen) * (reach_lo + kLen);
   const double cos_j1 = std::cos(L.j1_max_rad), cos_j2 = std::cos(L.j2_max_rad);
-  const bool j1_past_quarter = L.j1_max_rad > 0.5 * 3.14159265358979323846;
   const double z_lo = L.z_min_m - kSlack, z_hi = L.z_max_m() + kSlack;
   const double tol = MotionTolerances{}.path_deviation_m;
-  const double f = profile.limit_fraction;
-  using Lane = Eigen::Array4d;  // J1, J2, Z, R
-  const Lane inv_vmax = 1.0 / (f * Lane(L.max_velocity.j1, L.max_velocity.j2, L.max_velocity.z, L.max_velocity.r));
-  const Lane inv_amax = 1.0 / (f * Lane(L.max_acceleration.j1, L.max_acceleration.j2, L.max_acceleration.z,
-                                        L.max_acceleration.r));
-  const Positions& X = task.trajectory.x;
-  const Eigen::VectorXd& T = task.trajectory.t;
   const Eigen::Index m = op.last - op.first + 1;
+  const auto t = task.trajectory.t.segment(op.first, m).array();
+  const auto x = task.trajectory.x.col(0).segment(op.first, m).array();
+  const auto y = task.trajectory.x.col(1).segment(op.first, m).array();
+  const auto z = task.trajectory.x.col(2).segment(op.first, m).array();
+  const auto w = yaw.segment(op.first, m).array();
+  // Every value finite: v * 0 is 0 for a finite v and NaN otherwise, and the sum of those is NaN if any is (one
+  // vectorised pass; Eigen's allFinite tests element by element).
+  if (!std::isfinite((t * 0.0 + x * 0.0 + y * 0.0 + z * 0.0 + w * 0.0).sum())) return out;
+  if (m >= 2 && !((t.tail(m - 1) - t.head(m - 1)).minCoeff() > 0.0)) return out;
+  // Z is the pose's z: the reference's very comparison.
+  if (z.minCoeff() < z_lo || z.maxCoeff() > z_hi) {
+    out.verdict = Verdict::kFail;
+    return out;
+  }
 
-  // A point's own checks (Z, the reach, J2's and J1's ranges): kPass with cos J2, sin J2 and w = d^2 (cos J1,
-  // sin J1), kFail if it is out for certain, kUnsure within the margins.
-  struct PointJoints {
-    double d2, c2, s2, wx, wy;
-  };
-  const auto point = [&](double x, double y, double z, PointJoints* p) {
-    if (z < z_lo || z > z_hi) return Verdict::kFail;  // Z is the pose's z: the reference's very comparison
-    p->d2 = x * x + y * y;
-    if (p->d2 > d2_fail_hi || p->d2 < d2_fail_lo) return Verdict::kFail;
-    if (p->d2 > d2_sure_hi || p->d2 < d2_sure_lo) return Verdict::kUnsure;
-    p->c2 = std::clamp((p->d2 - sumsq) * inv_2l1l2, -1.0, 1.0);
-    if (p->c2 < cos_j2 - kCos) return Verdict::kFail;
-    if (p->c2 < cos_j2 + kCos) return Verdict::kUnsure;
-    p->s2 = sigma * std::sqrt(std::max(0.0, 1.0 - p->c2 * p->c2));
-    const double k1 = l1 + l2 * p->c2, k2 = l2 * p->s2;
-    p->wx = x * k1 + y * k2;
-    p->wy = y * k1 - x * k2;
-    if (p->wx < (cos_j1 - kCos) * p->d2) return Verdict::kFail;
-    if (p->wx < (cos_j1 + kCos) * p->d2) return Verdict::kUnsure;
-    if (j1_past_quarter && p->wx < 0.0) return Verdict::kUnsure;  // J1 may wrap at +-pi: the reference's business
-    return Verdict::kPass;
-  };
-  // The branch is chosen by the operation's ends and gripper events first (where a branch usually fails: the
-  // pick or the place beyond J1's range), before the pass over every row.
+  // The branch is tried at the operation's ends and gripper events first (where a branch usually fails: the pick
+  // or the place beyond J1's range on it), before the passes over every row.
   for (const Eigen::Index b : op.bounds) {
-    PointJoints p;
-    const Eigen::Index row = op.first + b;
-    if (X.row(row).allFinite() && point(X(row, 0), X(row, 1), X(row, 2), &p) == Verdict::kFail) {
+    const double px = x(b), py = y(b), pd2 = px * px + py * py;
+    const double pc2 = std::clamp((pd2 - sumsq) * inv_2l1l2, -1.0, 1.0);
+    const double ps2 = sigma * std::sqrt(std::max(0.0, 1.0 - pc2 * pc2));
+    const double pwx = px * (l1 + l2 * pc2) + py * (l2 * ps2);  // d^2 cos J1, as below
+    if (pd2 > d2_fail_hi || pd2 < d2_fail_lo || pc2 < cos_j2 - kCos || pwx < (cos_j1 - kCos) * pd2) {
       out.verdict = Verdict::kFail;
       return out;
     }
   }
 
-  // The previous point, the previous interval's velocities, R's offset from point 0 (its running sum).
-  double pt = 0.0, pz = 0.0, pyaw = 0.0, pux = 0.0, puy = 0.0, pc2 = 0.0, ps2 = 0.0, pvx = 0.0, pvy = 0.0;
-  Lane pv = Lane::Zero();
-  double j1_0 = 0.0, j2_0 = 0.0, r_sum = 0.0, r_min = 0.0, r_max = 0.0;
-  // The current stretch (bounds[s] .. bounds[s + 1]) and its peaks, as ScaleTimeToLimits measures them.
-  std::size_t s = 0;
-  Lane peak_v = Lane::Zero(), peak_a = Lane::Zero();
-  for (Eigen::Index i = 0; i < m; ++i) {
-    const Eigen::Index row = op.first + i;
-    const double t = T(row), x = X(row, 0), y = X(row, 1), z = X(row, 2), ya = yaw(row);
-    if (!(std::isfinite(t) && std::isfinite(x) && std::isfinite(y) && std::isfinite(z) && std::isfinite(ya))) {
-      return out;
+  thread_local Scratch scratch;
+  if (scratch.rows() < m) scratch.resize(m, Eigen::NoChange);
+  const auto col = [&](ScratchColumn c, Eigen::Index n) { return scratch.col(c).head(n); };
+
+  // Every point's own checks (the reach, J2's and J1's ranges), all points at once (independent of each other).
+  auto d2 = col(kD2, m), c2 = col(kC2, m), s2 = col(kS2, m), ux = col(kUx, m), uy = col(kUy, m);
+  d2 = x * x + y * y;
+  const double d2_max = d2.maxCoeff(), d2_min = d2.minCoeff();
+  if (d2_max > d2_fail_hi || d2_min < d2_fail_lo) {
+    out.verdict = Verdict::kFail;
+    return out;
+  }
+  if (d2_max > d2_sure_hi || d2_min < d2_sure_lo) return out;
+  c2 = ((d2 - sumsq) * inv_2l1l2).max(-1.0).min(1.0);
+  const double c2_min = c2.minCoeff();
+  if (c2_min < cos_j2 - kCos) {
+    out.verdict = Verdict::kFail;
+    return out;
+  }
+  if (c2_min < cos_j2 + kCos) return out;
+  s2 = sigma * (1.0 - c2 * c2).max(0.0).sqrt();
+  // d^2 (cos J1, sin J1) = (x k1 + y k2, y k1 - x k2), k = (l1 + l2 cos J2, l2 sin J2); divided by d^2.
+  uy = 1.0 / d2;  // (for the moment)
+  ux = (x * (l1 + l2 * c2) + y * (l2 * s2)) * uy;
+  uy = (y * (l1 + l2 * c2) - x * (l2 * s2)) * uy;
+  const double cos_j1_min = ux.minCoeff();
+  if (cos_j1_min < cos_j1 - kCos) {
+    out.verdict = Verdict::kFail;
+    return out;
+  }
+  if (cos_j1_min < cos_j1 + kCos) return out;
+  if (L.j1_max_rad > 0.5 * kPi && cos_j1_min < 0.0) return out;  // J1 may wrap at +-pi: the reference's business
+  const double j1_0 = std::atan2(uy(0), ux(0)), j2_0 = std::atan2(s2(0), c2(0));
+
+  double r_min = 0.0, r_max = 0.0;
+  if (m >= 2) {
+    const Eigen::Index n = m - 1;  // intervals
+    auto cross1 = col(kCross1, n), dot1 = col(kDot1, n), cross2 = col(kCross2, n), dot2 = col(kDot2, n);
+    auto d_j1 = col(kStepJ1, n), d_j2 = col(kStepJ2, n), d_r = col(kStepR, n), inv_h = col(kInvH, n);
+    cross1 = ux.head(n) * uy.tail(n) - uy.head(n) * ux.tail(n);
+    dot1 = ux.head(n) * ux.tail(n) + uy.head(n) * uy.tail(n);
+    cross2 = c2.head(n) * s2.tail(n) - s2.head(n) * c2.tail(n);
+    dot2 = c2.head(n) * c2.tail(n) + s2.head(n) * s2.tail(n);
+    d_j1 = AsinSeries(cross1);
+    d_j2 = AsinSeries(cross2);
+    // Steps past the series' range (fast or sparse plans): atan2.
+    if (cross1.abs().maxCoeff() > 0.05 || dot1.minCoeff() <= 0.0 || cross2.abs().maxCoeff() > 0.05 ||
+        dot2.minCoeff() <= 0.0) {
+      for (Eigen::Index k = 0; k < n; ++k) {
+        d_j1(k) = StepAngle(cross1(k), dot1(k));
+        d_j2(k) = StepAngle(cross2(k), dot2(k));
+      }
     }
-    if (i > 0 && !(t > pt)) return out;
-    PointJoints p;
-    const Verdict own = point(x, y, z, &p);
-    if (own != Verdict::kPass) {
-      out.verdict = own;
-      return out;
-    }
-    const double d2 = p.d2, c2 = p.c2, s2 = p.s2, wx = p.wx, wy = p.wy;
-    const double inv_d2 = 1.0 / d2;
-    const double ux = wx * inv_d2, uy = wy * inv_d2;                   // link 1's direction
-    const double vx = c2 * ux - s2 * uy, vy = s2 * ux + c2 * uy;       // link 2's (J1 + J2)
-    if (i == 0) {
-      j1_0 = std::atan2(uy, ux);
-      j2_0 = std::atan2(s2, c2);
-    } else {
-      const double d_j1 = StepAngle(pux * uy - puy * ux, pux * ux + puy * uy);
-      const double d_j2 = StepAngle(pc2 * s2 - ps2 * c2, pc2 * c2 + ps2 * s2);
-      if (std::abs(d_j1) > 1.0 || std::abs(d_j2) > 1.0) return out;
-      const double d_j12 = d_j1 + d_j2;
-      const double d_r = (ya - pyaw) - d_j12;
-      if (std::abs(d_r) > 3.0) return out;  // R's nearest turn would be ambiguous
-      r_sum += d_r;
-      r_min = std::min(r_min, r_sum);
-      r_max = std::max(r_max, r_sum);
-      // Continuity (CheckJoints): the arcs' sagittas bound the deviation; exact only near the tolerance.
-      if ((l1 * d_j1 * d_j1 + l2 * d_j12 * d_j12) * 0.125 >= tol * (1.0 - 1e-6)) {
-        double m1x = pux + ux, m1y = puy + uy, m2x = pvx + vx, m2y = pvy + vy;
-        const double n1 = std::hypot(m1x, m1y), n2 = std::hypot(m2x, m2y);
-        m1x /= n1, m1y /= n1, m2x /= n2, m2y /= n2;
-        const double dx = l1 * m1x + l2 * m2x - 0.5 * (l1 * (pux + ux) + l2 * (pvx + vx));
-        const double dy = l1 * m1y + l2 * m2y - 0.5 * (l1 * (puy + uy) + l2 * (pvy + vy));
+    if (d_j1.abs().maxCoeff() > 1.0 || d_j2.abs().maxCoeff() > 1.0) return out;
+    d_r = (w.tail(n) - w.head(n)) - (d_j1 + d_j2);
+    if (d_r.abs().maxCoeff() > 3.0) return out;  // R's nearest turn would be ambiguous
+    // Continuity (CheckJoints): the arcs' sagittas bound the deviation; exact only near the tolerance.
+    const double sagitta = ((l1 * d_j1.square() + l2 * (d_j1 + d_j2).square()) * 0.125).maxCoeff();
+    if (sagitta >= tol * (1.0 - 1e-6)) {
+      for (Eigen::Index k = 0; k < n; ++k) {
+        const double dj12 = d_j1(k) + d_j2(k);
+        if ((l1 * d_j1(k) * d_j1(k) + l2 * dj12 * dj12) * 0.125 < tol * (1.0 - 1e-6)) continue;
+        // Link 1's and link 2's (J1 + J2) directions at both ends, and at the joint-space midpoint (bisectors).
+        const double ax = ux(k), ay = uy(k), bx = ux(k + 1), by = uy(k + 1);
+        const double avx = c2(k) * ax - s2(k) * ay, avy = s2(k) * ax + c2(k) * ay;
+        const double bvx = c2(k + 1) * bx - s2(k + 1) * by, bvy = s2(k + 1) * bx + c2(k + 1) * by;
+        const double n1 = std::hypot(ax + bx, ay + by), n2 = std::hypot(avx + bvx, avy + bvy);
+        const double dx = l1 * (ax + bx) / n1 + l2 * (avx + bvx) / n2 - 0.5 * (l1 * (ax + bx) + l2 * (avx + bvx));
+        const double dy = l1 * (ay + by) / n1 + l2 * (avy + bvy) / n2 - 0.5 * (l1 * (ay + by) + l2 * (avy + bvy));
         const double dev = std::hypot(dx, dy);
         if (dev > tol * (1.0 + 1e-8)) {
           out.verdict = Verdict::kFail;
@@ -364,40 +408,65 @@ FastElbowResult FastElbow(const TaskTrajectory& task, const Eigen::VectorXd& yaw
         }
         if (dev > tol * (1.0 - 1e-8)) return out;
       }
-      // Timing: the interval's velocities and the accelerations as ScaleTimeToLimits measures a stretch (from
-      // and to rest at its ends).
-      const double inv_h = 1.0 / (t - pt);
-      const Lane v = Lane(d_j1, d_j2, z - pz, d_r) * inv_h;
-      const Eigen::Index k = i - 1;  // the interval k .. k + 1
-      const Eigen::Index a = op.bounds[s], b = op.bounds[s + 1];
-      if (b - a >= 2) {
-        if (k == a) {
-          peak_v = v.abs();
-          peak_a = peak_v * (2.0 * inv_h);
-        } else {
-          peak_v = peak_v.max(v.abs());
-          peak_a = peak_a.max((v - pv).abs() * (2.0 / (t - T(row - 2))));
-        }
-        if (k + 1 == b) {
-          peak_a = peak_a.max(v.abs() * (2.0 * inv_h));
-          double scale = std::max({1.0, (peak_v * inv_vmax).maxCoeff(), std::sqrt((peak_a * inv_amax).maxCoeff())});
-          if (scale > 1.0) scale *= 1.0 + 1e-9;  // ScaleTimeToLimits' margin
-          // Within the allowance by a margin the stretch passes on its uniform factor; near it the reference's
-          // local re-timing decides.
-          if (!(scale * 1.1 <= profile.max_slowdown * (1.0 - kRel))) return out;
-          out.slowdown = std::max(out.slowdown, scale);
-        }
-      }
-      if (k + 1 == b) ++s;
-      pv = v;
     }
-    pt = t, pz = z, pyaw = ya, pux = ux, puy = uy, pc2 = c2, ps2 = s2, pvx = vx, pvy = vy;
+    // R's offset from point 0 along the operation (its range on each quarter turn below).
+    PrefixSumRange(d_r.data(), n, &r_min, &r_max);
+    // Timing: per stretch between gripper events, its speeds and its accelerations (from and to rest at its
+    // ends) as ScaleTimeToLimits measures them.
+    // Plans come at one dt: then 1 / h, and the interior points' 2 / (t(i + 1) - t(i - 1)), are one value (the
+    // intervals agree within 1e-13, far inside the margins).
+    inv_h = t.tail(n) - t.head(n);
+    const double h_min = inv_h.minCoeff(), h_max = inv_h.maxCoeff();
+    const bool uniform = h_max - h_min <= 1e-13 * h_min;
+    if (uniform) {
+      inv_h.setConstant(1.0 / h_min);
+    } else {
+      inv_h = 1.0 / inv_h;
+    }
+    auto v_j1 = col(kVJ1, n), v_j2 = col(kVJ2, n), v_z = col(kVZ, n), v_r = col(kVR, n);
+    v_j1 = d_j1 * inv_h;
+    v_j2 = d_j2 * inv_h;
+    v_z = (z.tail(n) - z.head(n)) * inv_h;
+    v_r = d_r * inv_h;
+    auto inv_span = col(kInvSpan, m);
+    if (m >= 3) {
+      if (uniform) {
+        inv_span.segment(1, m - 2).setConstant(1.0 / h_min);
+      } else {
+        inv_span.segment(1, m - 2) = 2.0 / (t.tail(m - 2) - t.head(m - 2));
+      }
+    }
+    const double f = profile.limit_fraction;
+    const double inv_v[4] = {1.0 / (f * L.max_velocity.j1), 1.0 / (f * L.max_velocity.j2),
+                             1.0 / (f * L.max_velocity.z), 1.0 / (f * L.max_velocity.r)};
+    const double inv_a[4] = {1.0 / (f * L.max_acceleration.j1), 1.0 / (f * L.max_acceleration.j2),
+                             1.0 / (f * L.max_acceleration.z), 1.0 / (f * L.max_acceleration.r)};
+    for (std::size_t s = 0; s + 1 < op.bounds.size(); ++s) {
+      const Eigen::Index a = op.bounds[s], b = op.bounds[s + 1];
+      if (b - a < 2) continue;
+      double scale = 1.0;
+      const ScratchColumn velocity[4] = {kVJ1, kVJ2, kVZ, kVR};
+      for (int c = 0; c < 4; ++c) {
+        const auto v = scratch.col(velocity[c]);
+        const double peak_v = v.segment(a, b - a).abs().maxCoeff();
+        double peak_a = std::max(std::abs(v(a)) * 2.0 * inv_h(a), std::abs(v(b - 1)) * 2.0 * inv_h(b - 1));
+        // Interior points a + 1 .. b - 1: the difference of the intervals beside each over half their span.
+        peak_a = std::max(peak_a, ((v.segment(a + 1, b - a - 1) - v.segment(a, b - a - 1)).abs() *
+                                   inv_span.segment(a + 1, b - a - 1)).maxCoeff());
+        scale = std::max({scale, peak_v * inv_v[c], std::sqrt(peak_a * inv_a[c])});
+      }
+      if (scale > 1.0) scale *= 1.0 + 1e-9;  // ScaleTimeToLimits' margin
+      // Within the allowance by a margin the stretch passes on its uniform factor; near it the reference's local
+      // re-timing decides.
+      if (!(scale * 1.1 <= profile.max_slowdown * (1.0 - kRel))) return out;
+      out.slowdown = std::max(out.slowdown, scale);
+    }
   }
   // J1, J2, Z, continuity and timing pass on every quarter turn: the first turn whose R stays in its range.
   const double r_hi = L.r_max_rad;
   for (int quarter : kTurns) {
-    const double r0 = std::remainder((yaw(op.first) + quarter * kQuarter) - j1_0 - j2_0, 2.0 * 3.14159265358979323846);
-    if (std::abs(r0) > 3.14159265358979323846 - kAngle) return out;
+    const double r0 = std::remainder((yaw(op.first) + quarter * kQuarter) - j1_0 - j2_0, 2.0 * kPi);
+    if (std::abs(r0) > kPi - kAngle) return out;
     const double lo = r0 + r_min, hi = r0 + r_max;
     if (lo >= -r_hi + kAngle && hi <= r_hi - kAngle) {
       out.verdict = Verdict::kPass;
