@@ -203,6 +203,7 @@ ControlResult Controller::Open(const std::string& motion, learning::Elbow elbow,
   stream_open_ = true;
   stream_lost_cycle_ = 0;
   refused_batches_ = 0;
+  refusing_ = false;
   last_refusal_.clear();
   std::fill(lateness_bins_.begin(), lateness_bins_.end(), 0);
   lateness_cycles_ = 0;
@@ -324,6 +325,24 @@ ControlResult Controller::Push(const std::vector<Setpoint>& batch, bool end) {
     return Result(ControlCode::kFailedPrecondition, "the controller is in FAULT (" + fault_message_ + "): Reset first");
   }
   if (!has_motion_) return Result(ControlCode::kFailedPrecondition, "motion '" + motion_ + "' was reset: open a new stream");
+  // A batch that repeats setpoints already received (the agent went back after a refusal that raced with them,
+  // or resent a batch it thought lost): those are acknowledged and skipped, the rest (if any) goes on. Refusing
+  // a repeat would make the agent go back again, to a place the controller is already past: a loop.
+  // After the end only the end batch itself may come again (a new motion's setpoints on the same stream are a
+  // mistake, refused below).
+  std::vector<Setpoint> rest;
+  if (end_received_ && end && !batch.empty() && batch.back().seq == last_received_seq_) return {};
+  if (!end_received_ && !batch.empty() && batch.front().seq <= last_received_seq_ && last_received_seq_ > 0) {
+    for (const Setpoint& sp : batch) {
+      if (sp.seq > last_received_seq_) rest.push_back(sp);
+    }
+    if (rest.empty()) return {};
+    return PushLocked(rest, end);
+  }
+  return PushLocked(batch, end);
+}
+
+ControlResult Controller::PushLocked(const std::vector<Setpoint>& batch, bool end) {
   if (end_received_) {
     if (batch.empty()) return {};
     return Result(ControlCode::kFailedPrecondition, "motion '" + motion_ + "' already ended at seq " +
@@ -354,15 +373,22 @@ ControlResult Controller::Push(const std::vector<Setpoint>& batch, bool end) {
     end_received_ = true;
     return {};
   }
+  // A gap (or a batch that does not fit) is refused once: the batches the agent sent after it are not
+  // buffered either but are not counted as refusals, until one goes on from last_received_seq + 1 (the agent
+  // goes back once per refusal: one exchange per gap).
   if (batch.front().seq != last_received_seq_ + 1) {
+    const std::string why = "batch starts at seq " + std::to_string(batch.front().seq) + ", expected " +
+                            std::to_string(last_received_seq_ + 1) + " (last received " +
+                            std::to_string(last_received_seq_) + "): not buffered";
+    if (refusing_) return Result(ControlCode::kRefused, why + " (after the refusal: " + last_refusal_ + ")");
     ++refused_batches_;
-    last_refusal_ = "batch starts at seq " + std::to_string(batch.front().seq) + ", expected " +
-                    std::to_string(last_received_seq_ + 1) + " (last received " + std::to_string(last_received_seq_) +
-                    "): not buffered";
+    refusing_ = true;
+    last_refusal_ = why;
     return Result(ControlCode::kRefused, last_refusal_);
   }
   if (count_ + batch.size() > ring_.size()) {
     ++refused_batches_;
+    refusing_ = true;
     last_refusal_ = "batch of " + std::to_string(batch.size()) + " setpoints (from seq " +
                     std::to_string(batch.front().seq) + ") does not fit: " + std::to_string(count_) + " of " +
                     std::to_string(ring_.size()) + " buffered: not buffered";
@@ -391,7 +417,22 @@ ControlResult Controller::Push(const std::vector<Setpoint>& batch, bool end) {
   last_received_seq_ = last_received_.seq;
   last_fd_velocity_ = previous_fd;
   end_received_ = end;
+  refusing_ = false;
   return {};
+}
+
+bool Controller::AwaitingSetpoints() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (!stream_open_ || !has_motion_ || done_ || end_received_ || estop_ || fault_ != FaultCode::kNone ||
+      sticky_hold_ != HoldReason::kNone) {
+    return false;
+  }
+  if (count_ == 0 && !has_previous_) return true;  // opened, nothing received yet
+  // What the watchdog needs to run on at full pace (Advance): a full stop's braking distance and its margin.
+  const double last_t = count_ > 0 ? ring_[(head_ + count_ - 1) % ring_.size()].t : previous_.t;
+  const double need = 0.5 * options_.braking_time_s + (options_.watchdog_margin_cycles + 1) * period_ +
+                      options_.resume_hysteresis_s;
+  return last_t - s_ < need;
 }
 
 void Controller::StreamLost() {

@@ -23,7 +23,10 @@
 //     consecutive setpoints, and |velocity| of each setpoint, within the limits times (1 + margin); a motion
 //     starts and (with `end`) ends at rest                -> FAULT_SPEED_LIMIT
 //   A batch whose first seq is not last_received_seq + 1, or that does not fit in the buffer, is refused
-//   (PushCode::kRefused): not buffered, no fault; the state's last_received_seq says where to go on.
+//   (PushCode::kRefused): not buffered, no fault; the state's last_received_seq says where to go on. One
+//   refusal per gap: the batches after a refused one are not buffered either, but count as refusals again only
+//   once a batch has been accepted. Setpoints already received (a batch sent again) are acknowledged and
+//   skipped, never refused, so that going back never leads to another refusal.
 // - A fault stops the arm by the same decelerating hold as below and enters MODE_FAULT with a message
 //   naming the seq, t, joint and value; only Reset leaves it.
 // - Execution: a path clock s advances by rate_scale * period every tick; the commanded position is the
@@ -207,6 +210,10 @@ class Controller {
   /// was in an earlier one, for an empty batch). kFailedPrecondition without an open stream or motion, in
   /// FAULT or ESTOP, or after the end; kInvalidArgument for an end without any setpoint.
   ControlResult Push(const std::vector<Setpoint>& batch, bool end);
+  /// Whether a motion in progress has too little buffered ahead to run on at full pace (less than a full
+  /// stop's braking distance, the watchdog's margin and the resume hysteresis) and its end is not received:
+  /// an unpaced simulation waits for setpoints then instead of ticking past them (scara-sim --speed 0).
+  bool AwaitingSetpoints() const;
   /// The stream ended or broke. Before the motion's end: HOLD_REASON_STREAM_LOST. No-op without a stream.
   void StreamLost();
   /// Controlled stop (HOLD_REASON_STOP, on the path) or, with `emergency`, ESTOP. A controlled stop without
@@ -236,6 +243,7 @@ class Controller {
 
  private:
   bool Moving() const;
+  ControlResult PushLocked(const std::vector<Setpoint>& batch, bool end);
   ControllerMode ModeLocked() const;
   void Fault(FaultCode code, const std::string& message);
   void BeginHold();
@@ -281,6 +289,7 @@ class Controller {
   std::uint64_t hold_cycle_ = 0;
   std::uint64_t stream_lost_cycle_ = 0;
   std::uint64_t refused_batches_ = 0;
+  bool refusing_ = false;  // a batch was refused and none accepted since (later ones are not counted again)
   std::string last_refusal_;
   std::string injected_collision_;
   std::uint64_t seen_collisions_ = 0;

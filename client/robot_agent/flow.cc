@@ -30,6 +30,20 @@ void BatchScheduler::OnState(std::uint64_t last_received_seq, std::uint64_t last
   while (!unacknowledged_.empty() && unacknowledged_.front().batch.last <= last_received_) unacknowledged_.pop_front();
 }
 
+bool BatchScheduler::OnRefusals(std::uint64_t refused_batches, std::uint64_t last_received_seq,
+                                std::uint64_t last_executed_seq) {
+  if (refused_batches <= refusals_seen_) return false;
+  refusals_seen_ = refused_batches;
+  // The batches sent after a refused one are not buffered either (the controller does not count them again):
+  // go on from where the controller is, once. A report naming a place already gone back to changes nothing.
+  const std::uint64_t expected = last_received_seq + 1;
+  if (expected >= next_seq_ || expected == rewound_to_) return false;
+  RestartAfter(last_received_seq, last_executed_seq);
+  rewound_to_ = expected;
+  ++rewinds_;
+  return true;
+}
+
 std::optional<BatchRange> BatchScheduler::Next(double now) {
   // A batch not acknowledged in time was refused (a gap) or lost: everything after the controller's last
   // received setpoint goes again. A refused batch refuses every later one too, so there is one place to go on.

@@ -44,6 +44,11 @@ class BatchScheduler {
   /// A state report: the controller's last received and executed seq (and its capacity, if non-zero).
   void OnState(std::uint64_t last_received_seq, std::uint64_t last_executed_seq, std::uint32_t capacity, double now);
 
+  /// A state report's refusal count (ControllerState.refused_batches: one per gap or batch that did not fit)
+  /// and where the controller is. A new refusal makes it go on at once from last_received_seq + 1, unless it
+  /// has already gone past that point or already went back there (a stale report): true if it went back.
+  bool OnRefusals(std::uint64_t refused_batches, std::uint64_t last_received_seq, std::uint64_t last_executed_seq);
+
   /// The batch to send now, if any. If the oldest unacknowledged batch is older than resend_after_s, it
   /// first rewinds to the controller's last_received_seq + 1 (a refused or lost batch).
   std::optional<BatchRange> Next(double now);
@@ -60,7 +65,7 @@ class BatchScheduler {
   std::uint64_t total() const { return total_; }
   /// Setpoints sent and not known executed.
   std::uint64_t outstanding() const { return next_seq_ - 1 - last_executed_; }
-  /// How many times it rewound.
+  /// How many times it went back (after a refusal, or a batch not acknowledged in time).
   std::uint64_t rewinds() const { return rewinds_; }
   bool all_sent() const { return next_seq_ > total_; }
 
@@ -76,6 +81,8 @@ class BatchScheduler {
   std::uint64_t last_received_ = 0;
   std::uint64_t last_executed_ = 0;
   std::uint64_t rewinds_ = 0;
+  std::uint64_t refusals_seen_ = 0;
+  std::uint64_t rewound_to_ = 0;  // where the last going back after a refusal went on from
   std::deque<Sent> unacknowledged_;
 };
 

@@ -235,8 +235,6 @@ MotionOutcome RunMotion(sv1::Controller::Stub& ctl, const std::string& motion, l
   out.last = initial;
   const auto t0 = Clock::now();
   bool resume = false;
-  std::uint64_t refused_seen = 0;
-  std::uint64_t rewound_to = 0;  // where the last rewind after a refusal went on from
   std::string last_error;
 
   auto observe = [&](const sv1::ControllerState& st, std::optional<MotionOutcome>* done) {
@@ -244,18 +242,10 @@ MotionOutcome RunMotion(sv1::Controller::Stub& ctl, const std::string& motion, l
     const bool ours = st.motion() == motion;
     if (ours) {
       scheduler.OnState(st.last_received_seq(), st.last_executed_seq(), st.buffer_capacity(), Seconds(t0));
-      if (st.refused_batches() > refused_seen) {
-        refused_seen = st.refused_batches();
-        // A gap (a batch lost before it): go on at once from where the controller is. The batches sent after
-        // the lost one are refused too; their refusals name the same place and change nothing. A duplicate
-        // (sent again after a rewind) names a place already gone on from, and is ignored as well.
-        const std::uint64_t expected = st.last_received_seq() + 1;
-        if (expected < scheduler.next_seq() && expected != rewound_to) {
-          std::fprintf(stderr, "robot-agent: a batch was refused (%s); going on from seq %llu\n",
-                       st.last_refusal().c_str(), static_cast<unsigned long long>(expected));
-          scheduler.RestartAfter(st.last_received_seq(), st.last_executed_seq());
-          rewound_to = expected;
-        }
+      // A gap (a batch lost before it) or a batch that did not fit: go on at once from where the controller is.
+      if (scheduler.OnRefusals(st.refused_batches(), st.last_received_seq(), st.last_executed_seq())) {
+        std::fprintf(stderr, "robot-agent: a batch was refused (%s); going on from seq %llu\n",
+                     st.last_refusal().c_str(), static_cast<unsigned long long>(st.last_received_seq() + 1));
       }
       if (tracker != nullptr) {
         tracker->Observe(st.last_executed_seq(), st.gripper().holding(), st.gripper().closed(), st.time());

@@ -5,7 +5,8 @@
 //
 // The control loop runs on its own thread, one Controller::Tick per period, paced with clock_nanosleep
 // (TIMER_ABSTIME, CLOCK_MONOTONIC) so that lateness does not accumulate. --speed K runs the controller's clock
-// K times faster than the wall clock; 0 runs it as fast as the world steps (lateness is measured at K = 1 only).
+// K times faster than the wall clock; 0 runs it as fast as the world steps (lateness is measured at K = 1 only),
+// waiting for the setpoint stream while a motion has too little buffered to go on at full pace.
 // The arm starts at HomeJoints() (sim/controller.h): stretched along +x at Z = 0.15 m, on both elbow branches.
 #include <pthread.h>
 #include <sched.h>
@@ -65,6 +66,8 @@ void ControlLoop(skill::sim::Controller& controller, double speed, const std::at
   }
   timespec next{};
   clock_gettime(CLOCK_MONOTONIC, &next);
+  constexpr double kUnpacedPatience = 0.25;  // s of wall time
+  double waiting_since = -1.0;  // unpaced: since when the controller has been waiting for setpoints
   while (!stop.load(std::memory_order_relaxed)) {
     double lateness = -1.0;
     if (wall_period_ns > 0) {
@@ -81,6 +84,21 @@ void ControlLoop(skill::sim::Controller& controller, double speed, const std::at
       const skill::sim::ControllerState s = controller.State();
       if (s.mode == skill::sim::ControllerMode::kIdle && !s.stream_open) {
         std::this_thread::sleep_for(std::chrono::microseconds(200));
+      }
+      // Unpaced, the controller's clock waits for the stream instead of running past it (which would starve
+      // and brake the arm at every batch): while a motion has too little buffered to go on at full pace, no
+      // tick. If setpoints stop coming for kUnpacedPatience of wall time, it ticks on and the watchdog holds
+      // the arm as a real controller's would.
+      if (controller.AwaitingSetpoints()) {
+        timespec now{};
+        clock_gettime(CLOCK_MONOTONIC, &now);
+        if (waiting_since < 0.0) waiting_since = Seconds(now);
+        if (Seconds(now) - waiting_since < kUnpacedPatience) {
+          std::this_thread::sleep_for(std::chrono::microseconds(50));
+          continue;
+        }
+      } else {
+        waiting_since = -1.0;
       }
     }
     controller.Tick(lateness);

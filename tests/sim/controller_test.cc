@@ -214,6 +214,48 @@ TEST_F(ControllerTest, VerifiesThatABatchOutOfSequenceIsRefusedWithoutAFault) {
   EXPECT_EQ(controller_.State().fault, FaultCode::kNone);
 }
 
+TEST_F(ControllerTest, VerifiesThatAGapIsRefusedOnceAndSetpointsSentAgainAreSkipped) {
+  // Issue 14: one refusal per gap (the batches after it are not buffered and not counted again), and a batch
+  // that repeats received setpoints (the agent went back) is acknowledged, never refused: no loop of refusals.
+  const auto motion = MinimumJerk(home_, target_, 1.0);
+  ASSERT_TRUE(Start(Slice(motion, 0, 100), false).ok());
+  EXPECT_EQ(controller_.Push(Slice(motion, 110, 10), false).code, ControlCode::kRefused);  // 111.. after 100
+  EXPECT_EQ(controller_.Push(Slice(motion, 120, 10), false).code, ControlCode::kRefused);  // sent after it
+  EXPECT_EQ(controller_.State().refused_batches, 1u);
+  EXPECT_NE(controller_.State().last_refusal.find("batch starts at seq 111, expected 101"), std::string::npos);
+  EXPECT_TRUE(controller_.Push(Slice(motion, 100, 10), false).ok());  // 101..110: the gap filled
+  EXPECT_TRUE(controller_.Push(Slice(motion, 95, 25), false).ok());   // 96..120: 111..120 are new
+  EXPECT_EQ(controller_.State().last_received_seq, 120u);
+  EXPECT_TRUE(controller_.Push(Slice(motion, 100, 20), false).ok());  // all repeats
+  EXPECT_EQ(controller_.State().last_received_seq, 120u);
+  // A second gap is a second refusal.
+  EXPECT_EQ(controller_.Push(Slice(motion, 130, 10), false).code, ControlCode::kRefused);
+  EXPECT_EQ(controller_.State().refused_batches, 2u);
+  EXPECT_TRUE(controller_.Push(Slice(motion, 120, motion.size() - 120), true).ok());
+  // The end batch sent again after the end: acknowledged.
+  EXPECT_TRUE(controller_.Push(Slice(motion, motion.size() - 10, 10), true).ok());
+  RunToEnd();
+  const ControllerState s = controller_.State();
+  EXPECT_TRUE(s.motion_done);
+  EXPECT_EQ(s.fault, FaultCode::kNone) << s.fault_message;
+  EXPECT_EQ(s.last_executed_seq, motion.size());
+  EXPECT_LT(MaxAbsDiff(s.commanded_position, target_), 1e-12);
+}
+
+TEST_F(ControllerTest, VerifiesThatAMotionAwaitsSetpointsWhileItsLookaheadIsShortOfAFullStop) {
+  const auto motion = MinimumJerk(home_, target_, 2.0);
+  ASSERT_TRUE(controller_.Open("m", Elbow::kRight, false).ok());
+  EXPECT_TRUE(controller_.AwaitingSetpoints());  // nothing received
+  ASSERT_TRUE(controller_.Push(Slice(motion, 0, 50), false).ok());  // 0.1 s: less than a full stop (0.15 s)
+  EXPECT_TRUE(controller_.AwaitingSetpoints());
+  ASSERT_TRUE(controller_.Push(Slice(motion, 50, 200), false).ok());  // 0.5 s
+  EXPECT_FALSE(controller_.AwaitingSetpoints());
+  Run(200);  // 0.4 s executed: 0.1 s left ahead
+  EXPECT_TRUE(controller_.AwaitingSetpoints());
+  ASSERT_TRUE(controller_.Push(Slice(motion, 250, motion.size() - 250), true).ok());
+  EXPECT_FALSE(controller_.AwaitingSetpoints());  // the end is in
+}
+
 TEST_F(ControllerTest, VerifiesThatABatchOverTheCapacityIsRefused) {
   ControllerOptions options;
   options.buffer_capacity = 150;
