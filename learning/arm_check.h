@@ -86,7 +86,7 @@ std::vector<OperationArmCheck> CheckTaskOnArm(const TaskTrajectory& task, const 
 
 /// The same check done by the robot agent's own stage on every combination in its order (InverseKinematics,
 /// ConvertToJoints, ScaleTimeToLimits and RetimeLocally per branch and quarter turn): the definition of
-/// CheckTaskOnArm's result, and its explanation of a refusal. About 50 times slower.
+/// CheckTaskOnArm's result, and its explanation of a refusal. Some 15 times slower.
 std::vector<OperationArmCheck> CheckTaskOnArmReference(const TaskTrajectory& task, const Eigen::VectorXd& yaw,
                                                        const RobotProfile& profile);
 
