@@ -55,8 +55,12 @@ endif()
 add_executable(recording-report recording_report.cc)
 target_link_libraries(recording-report PRIVATE skill::learning skill::sim CLI11::CLI11 skill::options)
 if(SKILL_BUILD_TESTS)
-  add_test(NAME recording_report_smoke COMMAND recording-report --count 10)
-  set_tests_properties(recording_report_smoke PROPERTIES TIMEOUT 60)
+  # The acceptance run itself (200 recordings take well under a second) with a bar under today's figures
+  # (30 Hz: 82.6%, 15 Hz: 72.2%), so that a regression fails; 33% and 64% before the windows lasted as
+  # long at any rate.
+  add_test(NAME recording_report_smoke COMMAND recording-report --count 200 --min-fraction 0.80)
+  add_test(NAME recording_report_smoke_15hz COMMAND recording-report --count 200 --rate 15 --min-fraction 0.70)
+  set_tests_properties(recording_report_smoke recording_report_smoke_15hz PROPERTIES TIMEOUT 60)
 endif()
 
 # Issue 14: the agent's pre-motion checks of learned skills' plans over random scenes (kinematic, fast).

@@ -42,6 +42,37 @@ void DropShortExcursions(std::vector<Crossing>* crossings, Eigen::Index min_step
   *crossings = std::move(kept);
 }
 
+// Beyond the paper: a stretch below the threshold whose lowest speed stays above `depth` times the lower peak
+// of the two movements around it is a slow-down inside one movement, not a pause (see
+// SegmentationParams::max_pause_depth). Its two crossings are dropped; the stretches dropped are returned.
+std::vector<std::pair<Eigen::Index, Eigen::Index>> MergeShallowPauses(const Eigen::VectorXd& v,
+                                                                      std::vector<Crossing>* crossings, double depth) {
+  std::vector<std::pair<Eigen::Index, Eigen::Index>> merged;
+  if (!(depth > 0.0)) return merged;
+  const Eigen::Index m = v.size();
+  std::vector<Crossing>& c = *crossings;
+  for (std::size_t i = 0; i + 1 < c.size();) {
+    if (c[i].rising || !c[i + 1].rising) {
+      ++i;
+      continue;
+    }
+    // c[i] falls, c[i + 1] rises: a stretch below the threshold between two movements.
+    const Eigen::Index lo = c[i].index, hi = c[i + 1].index;
+    const Eigen::Index before = i > 0 ? c[i - 1].index : 0;
+    const Eigen::Index after = i + 2 < c.size() ? c[i + 2].index : m - 1;
+    const double low = v.segment(lo, hi - lo + 1).minCoeff();
+    const double peak_before = v.segment(before, lo - before + 1).maxCoeff();
+    const double peak_after = v.segment(hi, after - hi + 1).maxCoeff();
+    if (low > depth * std::min(peak_before, peak_after)) {
+      merged.emplace_back(lo, hi);
+      c.erase(c.begin() + static_cast<std::ptrdiff_t>(i), c.begin() + static_cast<std::ptrdiff_t>(i) + 2);
+      continue;  // the merged movement may hold another shallow stretch: test from the same place
+    }
+    ++i;
+  }
+  return merged;
+}
+
 // Where the speed crosses `level` between steps `from` and `to` (either order), searched from `from`;
 // fractional by linear interpolation. Returns `fallback` if it stays above.
 double LevelCrossing(const Eigen::VectorXd& v, Eigen::Index from, Eigen::Index to, double level, double fallback) {
@@ -111,6 +142,27 @@ Phase ParsePhase(const std::string& name) {
   return Phase::kApproachPick;
 }
 
+std::pair<int, int> SegmentationWindows(const Trajectory& demonstration, const SegmentationParams& params) {
+  SKILL_THROW_UNLESS(params.first_window >= 1 && params.second_window >= 1,
+                     "segmentation: windows " << params.first_window << " and " << params.second_window
+                                              << ", must be >= 1");
+  SKILL_THROW_UNLESS(std::isfinite(params.window_rate_hz) && params.window_rate_hz >= 0.0,
+                     "segmentation: window rate " << params.window_rate_hz << " Hz, must be >= 0 (0: samples)");
+  const Eigen::Index n = demonstration.size();
+  if (params.window_rate_hz == 0.0 || n < 2) return {params.first_window, params.second_window};
+  // The recorded rate: one over the median time step (robust to a dropped frame or a jittered stamp).
+  std::vector<double> dt(static_cast<std::size_t>(n - 1));
+  for (Eigen::Index i = 0; i + 1 < n; ++i) dt[static_cast<std::size_t>(i)] = demonstration.t(i + 1) - demonstration.t(i);
+  const auto mid = dt.begin() + static_cast<std::ptrdiff_t>(dt.size() / 2);
+  std::nth_element(dt.begin(), mid, dt.end());
+  if (!(*mid > 0.0)) return {params.first_window, params.second_window};
+  const double scale = 1.0 / (*mid * params.window_rate_hz);
+  const auto scaled = [&](int window) {
+    return static_cast<int>(std::clamp(std::lround(window * scale), 1L, static_cast<long>(std::max<Eigen::Index>(n, 1))));
+  };
+  return {scaled(params.first_window), scaled(params.second_window)};
+}
+
 Eigen::VectorXd NormalisedSquaredSpeed(const Trajectory& demonstration, const SegmentationParams& params,
                                        double* peak_squared_speed) {
   ValidateTrajectory(demonstration, 4, "segmentation");
@@ -130,8 +182,10 @@ Eigen::VectorXd NormalisedSquaredSpeed(const Trajectory& demonstration, const Se
   for (Eigen::Index i = 1; i + 1 < n; ++i) velocity.row(i) = (x.row(i + 1) - x.row(i - 1)) / (t(i + 1) - t(i - 1));
   // Line 4: moving average twice (centred, see MovingAverage), spline-normalised to `steps`. The windows
   // keep smoothing at the two ends: an unsmoothed end difference is noisy enough to cross the threshold.
+  // The windows last as long as the paper's at 15 Hz, whatever the rate (SegmentationParams::window_rate_hz).
+  const auto [first_window, second_window] = SegmentationWindows(demonstration, params);
   const Eigen::MatrixXd smoothed =
-      MovingAverage(MovingAverage(velocity, params.first_window, FilterEdges::kTruncate), params.second_window,
+      MovingAverage(MovingAverage(velocity, first_window, FilterEdges::kTruncate), second_window,
                     FilterEdges::kTruncate);
   const CubicSpline spline(t, smoothed);
   Eigen::MatrixXd resampled;
@@ -194,6 +248,12 @@ Segmentation SegmentSpeed(const Eigen::VectorXd& speed, double duration_s, const
   // Line 10: threshold intersections, rounded.
   std::vector<Crossing> crossings = FindCrossings(v, params.threshold);
   if (params.min_motion_steps > 0) DropShortExcursions(&crossings, params.min_motion_steps);
+  // A minimum inside a slow-down that is no pause is no phase switch (line 9 eliminates it like one above theta).
+  for (const auto& [lo, hi] : MergeShallowPauses(v, &crossings, params.max_pause_depth)) {
+    std::vector<Eigen::Index> kept;
+    for (Eigen::Index mi : s.minima) (mi >= lo && mi <= hi ? s.eliminated_minima : kept).push_back(mi);
+    s.minima = std::move(kept);
+  }
   for (const Crossing& c : crossings) s.intersections.push_back(c.index);
 
   auto fail = [&](const std::string& why) {

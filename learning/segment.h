@@ -3,6 +3,7 @@
 
 #include <array>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
@@ -26,8 +27,15 @@ struct SegmentationParams {
   /// speed is then normalised to [0, 1] a constant rate cancels. The readers of recordings without
   /// timestamps use this rate to make them.
   double rate_hz = 15.0;
-  int first_window = 5;       ///< first moving average over the velocities
-  int second_window = 2;      ///< second moving average over the velocities
+  int first_window = 5;       ///< first moving average over the velocities, samples at window_rate_hz
+  int second_window = 2;      ///< second moving average over the velocities, samples at window_rate_hz
+  /// The paper's windows (n = 5, then n = 2, section 3.2) count samples of its 15 Hz tracker: 0.33 s and
+  /// 0.13 s. Beyond the paper: a recording sampled at another rate (one over its median time step) gets
+  /// windows of the same duration, round(window * rate / window_rate_hz) samples (at least 1), so that a
+  /// 30 Hz tracker's speed is smoothed like a 15 Hz one's (counted in samples, 30 Hz data is smoothed half as
+  /// long and its phase switches come out early; see SegmentationWindows). At 15 Hz the windows are the
+  /// paper's exactly. 0 counts the windows in samples whatever the rate.
+  double window_rate_hz = 15.0;
   Eigen::Index steps = 100;   ///< normalised time steps (cubic-spline resampling)
   double threshold = 0.1;     ///< theta, on the squared speed normalised to [0, 1]
   /// Beyond the paper: single-frame tracking glitches are removed from the positions before
@@ -35,6 +43,13 @@ struct SegmentationParams {
   /// normalised steps is not a movement (a glitch the filter missed, or a twitch during a pause).
   bool remove_glitches = true;
   Eigen::Index min_motion_steps = 3;
+  /// Beyond the paper: a hand that lifts an object, carries it a short way and lowers it slows down at the
+  /// top of the arc (its vertical speed passes through zero), and when the carry is slow against the
+  /// recording's fastest reach that slow-down dips below theta like a pause. A stretch below theta counts as
+  /// a pause only when its lowest squared speed falls below `max_pause_depth` times the lower peak of the two
+  /// movements around it (at a real pause the hand rests, a few percent at most); a shallower dip is part of
+  /// one movement. 0 turns it off (the paper: every dip below theta is a switch).
+  double max_pause_depth = 0.25;
   /// Beyond the paper: Algorithm 1 puts each boundary on a local speed minimum, but during a pause the
   /// speed is hand quiver and tracker noise, so where its minima fall is chance (a pause may hold one
   /// minimum, which then ends one phase and starts the next). With refinement each boundary moves to
@@ -111,6 +126,10 @@ struct ZcvSegmentation {
   std::string problem;
 };
 ZcvSegmentation SegmentZcv(const Trajectory& demonstration, const SegmentationParams& params = {});
+
+/// The two moving-average windows, in samples, that `NormalisedSquaredSpeed` applies to `demonstration`
+/// (see SegmentationParams::window_rate_hz).
+std::pair<int, int> SegmentationWindows(const Trajectory& demonstration, const SegmentationParams& params);
 
 /// Lines 1-6 of Algorithm 1: velocities by differences, moving averages, spline to `steps`, squared-speed
 /// sum normalised to [0, 1]. Exposed for the baseline, the operation splitter and tests.

@@ -145,6 +145,76 @@ TEST(SegmentTest, PhaseNames) {
   }
 }
 
+// Verifies that the paper's windows (5 then 2 samples of its 15 Hz tracker) keep their duration at another
+// rate: 10 and 4 samples at 30 Hz, the paper's own at 15 Hz (also with jittered stamps), and the windows as
+// given with window_rate_hz = 0; a bad window rate is refused by name.
+TEST(SegmentTest, WindowsLastAsLongAtAnyRate) {
+  sim::DemonstratorParams p15, p30;
+  p30.rate_hz = 30.0;
+  p15.timestamp_jitter_s = 0.004;
+  const Trajectory at15 = sim::SimulateDemonstrations(1, 3, p15).front().trajectory;
+  const Trajectory at30 = sim::SimulateDemonstrations(1, 3, p30).front().trajectory;
+  const SegmentationParams paper;
+  EXPECT_EQ(SegmentationWindows(at15, paper), std::make_pair(5, 2));
+  EXPECT_EQ(SegmentationWindows(at30, paper), std::make_pair(10, 4));
+  SegmentationParams samples;
+  samples.window_rate_hz = 0.0;
+  EXPECT_EQ(SegmentationWindows(at30, samples), std::make_pair(5, 2));
+  SegmentationParams bad;
+  bad.window_rate_hz = -1.0;
+  try {
+    NormalisedSquaredSpeed(at30, bad);
+    FAIL() << "a negative window rate was accepted";
+  } catch (const LearningError& e) {
+    EXPECT_NE(std::string(e.what()).find("window rate -1"), std::string::npos) << e.what();
+  }
+  // The same motion at 15 and 30 Hz segments alike (within a step), as it would not with windows in samples.
+  sim::DemonstratorParams quiet15 = Quiet(), quiet30 = Quiet();
+  quiet30.rate_hz = 30.0;
+  const sim::SimulatedDemo d15 = sim::SimulateDemonstrations(1, 8, quiet15).front();
+  const sim::SimulatedDemo d30 = sim::SimulateDemonstrations(1, 8, quiet30).front();
+  const Segmentation s15 = Segment(d15.trajectory), s30 = Segment(d30.trajectory);
+  ASSERT_TRUE(s15.ok && s30.ok) << s15.problem << s30.problem;
+  for (int k = 0; k < 4; ++k) {
+    EXPECT_NEAR(Boundaries(s30)[k], d30.truth.NormalisedBoundary(k), 2.0) << "boundary " << k;
+    EXPECT_NEAR(d15.truth.NormalisedBoundary(k), d30.truth.NormalisedBoundary(k), 0.5) << "the same motion";
+  }
+}
+
+// Verifies max_pause_depth on a speed profile (SegmentSpeed): an approach, a rest, a carry whose speed dips to
+// 40% of its peak at the top of its arc (below theta, since a fast withdraw sets the scale), a rest, a withdraw.
+// The dip is no pause: the phases are the approach, the whole carry and the withdraw. With the rule off (the
+// paper), the dip ends the arrive-place phase halfway.
+TEST(SegmentTest, AShallowDipInsideACarryIsNoPause) {
+  const Eigen::Index m = 100;
+  Eigen::VectorXd v = Eigen::VectorXd::Zero(m);
+  const auto bump = [&](double centre, double half, double height) {
+    for (Eigen::Index i = 0; i < m; ++i) {
+      const double u = (static_cast<double>(i) - centre) / half;
+      if (std::abs(u) < 1.0) v(i) += height * std::pow(std::cos(0.5 * 3.14159265358979 * u), 2);
+    }
+  };
+  bump(12, 10, 0.5);   // approach, ends at 22
+  bump(41, 10, 0.2);   // carry, first half (lift), from 31
+  bump(55, 10, 0.2);   // carry, second half (lower), to 65: between them the speed dips to 0.08 (below theta)
+  bump(84, 12, 1.0);   // withdraw from 72
+  v.array() += 1e-4;   // rest noise floor
+  const Segmentation s = SegmentSpeed(v, 10.0);
+  ASSERT_TRUE(s.ok) << s.problem;
+  // Each boundary where the speed enters the rest band (rest_fraction of the movement's peak): 95% of the
+  // way from a bump's centre to its edge.
+  EXPECT_NEAR(s.phases[0].end_index, 21.5, 1);
+  EXPECT_NEAR(s.phases[1].start_index, 31.5, 1);
+  EXPECT_NEAR(s.phases[1].end_index, 64.5, 1);
+  EXPECT_NEAR(s.phases[2].start_index, 72.6, 1);
+  EXPECT_FALSE(s.eliminated_minima.empty());  // the dip's minimum, eliminated like one above theta
+  SegmentationParams paper;
+  paper.max_pause_depth = 0.0;
+  const Segmentation literal = SegmentSpeed(v, 10.0, paper);
+  ASSERT_TRUE(literal.ok) << literal.problem;
+  EXPECT_LT(literal.phases[1].end_index, 52);  // the carry cut at its top
+}
+
 // Verifies that a long simulated recording of several operations is split into exactly those
 // operations, each segmented into three phases close to its truth.
 TEST(OperationsTest, SplitsSimulatedRecording) {
