@@ -109,7 +109,7 @@ int main(int argc, char** argv) {
   int count = 200;
   std::uint64_t seed = 1;
   double tolerance = 2.0, min_fraction = 0.0;
-  bool verbose = false, histogram = false, clean = false;
+  bool verbose = false, histogram = false, clean = false, estimate_up = false;
   std::string errors_csv;
   app.add_option("--count", count, "recordings")->capture_default_str();
   app.add_option("--seed", seed, "seed")->capture_default_str();
@@ -128,6 +128,7 @@ int main(int argc, char** argv) {
   app.add_option("--noise", g_noise_m, "tracker noise per axis, m (the simulator's default)")->capture_default_str();
   app.add_option("--quiver", g_quiver_m, "hand quiver at rest, RMS per axis, m")->capture_default_str();
   app.add_flag("--clean", clean, "no glitches, frozen samples, rests between operations or jitter; base frame");
+  app.add_flag("--estimate-up", estimate_up, "do not give the pipeline the camera's up axis: it estimates it");
   app.add_flag("--histogram", histogram, "print each boundary's error distribution (steps of 100, ours - truth)");
   app.add_option("--errors", errors_csv, "write every operation's boundary errors to this CSV file");
   CLI11_PARSE(app, argc, argv);
@@ -142,7 +143,8 @@ int main(int argc, char** argv) {
   }
   if (csv != nullptr) std::fprintf(csv, "recording,operation,found,segmented,local,span_s,e0,e1,e2,e3,approach_s,transport_s,withdraw_s\n");
 
-  int correct_fractional = 0;
+  int correct_fractional = 0, up_estimated = 0;
+  double worst_up_deg = 0.0;
   int operations = 0, found = 0, segmented = 0, correct = 0, recordings_exact = 0, up_warnings = 0;
   double worst = 0.0;
   ErrorStats stats[4];
@@ -152,6 +154,14 @@ int main(int argc, char** argv) {
     learning::OperationSplitParams params;
     params.segmentation.rate_hz = g_rate_hz;
     params.up = rec.up;
+    if (estimate_up) {
+      const learning::ResolvedUp up = learning::ResolveUp(rec.trajectory, Eigen::Vector3d::Zero(), params);
+      params.up = up.up;
+      if (up.estimated) {
+        ++up_estimated;
+        worst_up_deg = std::max(worst_up_deg, std::acos(std::clamp(up.up.normalized().dot(rec.up), -1.0, 1.0)) * 57.29577951308232);
+      }
+    }
     const learning::RecordingOperations split = learning::FindOperations(rec.trajectory, params);
     if (!learning::CheckUp(rec.trajectory, rec.up, params).empty()) ++up_warnings;
     if (static_cast<int>(split.operations.size()) == ops) ++recordings_exact;
@@ -220,6 +230,10 @@ int main(int argc, char** argv) {
               operations, found, segmented, tolerance, correct, 100.0 * fraction);
   std::printf("  largest boundary error of a segmented operation: %.2f steps; up-axis warnings (false alarms): %d\n",
               worst, up_warnings);
+  if (estimate_up) {
+    std::printf("  up axis not given: estimated for %d of %d recordings, at most %.1f deg off the camera's\n",
+                up_estimated, count, worst_up_deg);
+  }
   if (histogram) {
     std::printf("  (before rounding to the 100-step grid: %d, %.2f%%)\n", correct_fractional,
                 100.0 * correct_fractional / std::max(operations, 1));

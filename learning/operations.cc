@@ -2,8 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
-
 #include <sstream>
+
+#include <Eigen/Eigenvalues>
 
 #include "learning/error.h"
 #include "learning/preprocess.h"
@@ -193,6 +194,57 @@ std::string CheckUp(const Trajectory& recording, const Eigen::Vector3d& given, c
     << "), about " << AxisName(g.up) << "; is the recording in the camera frame (give its up axis, or the "
     << "camera-to-base calibration)?";
   return w.str();
+}
+
+ResolvedUp ResolveUp(const Trajectory& recording, const Eigen::Vector3d& given, const OperationSplitParams& params) {
+  ResolvedUp out;
+  if (given.norm() > 0.0) {
+    out.up = given;
+    out.warning = CheckUp(recording, given, params);
+    return out;
+  }
+  GravityEstimate g = EstimateUp(recording, params);
+  std::ostringstream w;
+  w.precision(3);
+  // The height test needs the axis within a few degrees (a 20 degree tilt raises one side of a 30 cm table by
+  // 10 cm, twice the contact band), so only clear lifts decide it: a hand carrying parts lifts them by several cm.
+  if (g.movements >= 2 && g.bulge_m >= 0.02) {
+    // The lifts give up within 10-20 degrees (a reach via a retreat point bulges sideways too). The pick and place
+    // pauses lie on the work surface: its normal, fitted to the pauses the height test keeps (a plane through
+    // their mean positions, the smallest principal axis), refines it, while they spread over the table in two
+    // directions (else the lifts' estimate stands).
+    Eigen::Vector3d up = g.up;
+    for (int iteration = 0; iteration < 3; ++iteration) {
+      OperationSplitParams by = params;
+      by.up = up;
+      const OperationSplit split = SplitOperations(recording, by);
+      if (split.pauses.size() < 4) break;
+      Eigen::MatrixXd points(static_cast<Eigen::Index>(split.pauses.size()), 3);
+      for (std::size_t k = 0; k < split.pauses.size(); ++k) {
+        const auto [a, b] = split.pauses[k];
+        points.row(static_cast<Eigen::Index>(k)) = recording.x.middleRows(a, b - a + 1).colwise().mean();
+      }
+      const Eigen::MatrixXd centred = points.rowwise() - points.colwise().mean();
+      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(centred.transpose() * centred);
+      const Eigen::Vector3d spread = eig.eigenvalues();  // increasing
+      if (!(spread(1) > 16.0 * spread(0))) break;      // not a plane: the pauses lie along a line
+      Eigen::Vector3d normal = eig.eigenvectors().col(0);
+      if (normal.dot(up) < 0.0) normal = -normal;
+      if (normal.dot(g.up) < std::cos(30.0 * 3.14159265358979323846 / 180.0)) break;  // not the lifts' up
+      up = normal;
+    }
+    g.up = up;
+    out.up = g.up;
+    out.estimated = true;
+    w << "up direction not given: estimated from the data as (" << g.up.x() << "," << g.up.y() << "," << g.up.z()
+      << "), about " << AxisName(g.up) << " (its " << g.movements << " movements between pauses lift by "
+      << 100.0 * g.bulge_m << " cm on average); give the up axis if you know it";
+  } else {
+    w << "up direction not given and the data cannot tell it (" << g.movements << " movements between pauses"
+      << (g.movements >= 2 ? ", too flat" : "") << "): every pause counts as a pick or place";
+  }
+  out.warning = w.str();
+  return out;
 }
 
 }  // namespace skill::learning

@@ -88,4 +88,15 @@ GravityEstimate EstimateUp(const Trajectory& recording, const OperationSplitPara
 std::string CheckUp(const Trajectory& recording, const Eigen::Vector3d& given, const OperationSplitParams& params = {},
                     double max_angle_deg = 45.0);
 
+/// The up direction to split a recording by. `given` non-zero: that, with CheckUp's warning when the data's
+/// gravity axis disagrees. `given` zero, the caller does not know it (a camera of unknown pose): the data's own
+/// estimate (EstimateUp, from at least 2 movements that lift at least 2 cm on average), with a warning naming
+/// it; when the data cannot tell, zero (every pause counts as pick or place) with a warning saying so.
+struct ResolvedUp {
+  Eigen::Vector3d up = Eigen::Vector3d::Zero();
+  bool estimated = false;
+  std::string warning;
+};
+ResolvedUp ResolveUp(const Trajectory& recording, const Eigen::Vector3d& given, const OperationSplitParams& params = {});
+
 }  // namespace skill::learning

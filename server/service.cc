@@ -620,10 +620,11 @@ void CheckImportedDmps(const v1::Skill& skill, const Limits& limits) {
 
 learning::Trajectory ToTrajectory(const v1::Samples& s);
 
-// The up direction a demonstration's positions were uploaded with, or +z when unset.
+// The up direction a demonstration's positions were uploaded with, +z when unset, zero when uploaded as zero (not
+// known: estimated from the data when it is split, see learning::ResolveUp).
 Eigen::Vector3d UpOf(const v1::DemonstrationInfo& info) {
-  const Eigen::Vector3d up(info.up().x(), info.up().y(), info.up().z());
-  return up.norm() > 0.0 ? up : Eigen::Vector3d::UnitZ();
+  if (!info.has_up()) return Eigen::Vector3d::UnitZ();
+  return Eigen::Vector3d(info.up().x(), info.up().y(), info.up().z());
 }
 
 class UploadReactor final : public grpc::ServerReadReactor<v1::UploadDemonstrationRequest> {
@@ -682,10 +683,10 @@ class UploadReactor final : public grpc::ServerReadReactor<v1::UploadDemonstrati
       if (!std::isfinite(h.rate_hz()) || h.rate_hz() < 0) InvalidArgument("header.rate_hz: " + std::to_string(h.rate_hz()) + " must be finite and >= 0");
       if (h.has_up()) {
         const v1::Vector3& up = h.up();
-        if (!std::isfinite(up.x()) || !std::isfinite(up.y()) || !std::isfinite(up.z()) ||
-            std::hypot(up.x(), up.y(), up.z()) == 0.0) {
+        // (0, 0, 0) means "not known": the splitter estimates it from the data, with a warning.
+        if (!std::isfinite(up.x()) || !std::isfinite(up.y()) || !std::isfinite(up.z())) {
           InvalidArgument("header.up: (" + std::to_string(up.x()) + ", " + std::to_string(up.y()) + ", " +
-                          std::to_string(up.z()) + ") is not a finite non-zero direction");
+                          std::to_string(up.z()) + ") is not a finite direction (0,0,0: not known)");
         }
       }
       if (h.expected_samples() > limits.max_samples) {
@@ -752,7 +753,8 @@ class UploadReactor final : public grpc::ServerReadReactor<v1::UploadDemonstrati
           const learning::Trajectory tr = ToTrajectory(samples_);
           learning::OperationSplitParams split;
           if (header_.rate_hz() > 0.0) split.segmentation.rate_hz = header_.rate_hz();
-          split.up = UpOf(info);
+          const learning::ResolvedUp up = learning::ResolveUp(tr, UpOf(info), split);
+          split.up = up.up;
           const learning::RecordingOperations ops = learning::FindOperations(tr, split);
           response_->set_operations(static_cast<std::uint32_t>(ops.operations.size()));
           std::size_t segmented = 0;
@@ -766,8 +768,7 @@ class UploadReactor final : public grpc::ServerReadReactor<v1::UploadDemonstrati
                                         ->segmentation.problem +
                                     ")");
           }
-          const std::string gravity = learning::CheckUp(tr, split.up, split);
-          if (!gravity.empty()) response_->add_warnings(gravity);
+          if (!up.warning.empty()) response_->add_warnings(up.warning);
         } catch (const learning::LearningError& e) {
           response_->add_warnings(std::string("not analysed: ") + e.what());
         }
@@ -1361,8 +1362,9 @@ grpc::ServerWriteReactor<v1::LearnSkillEvent>* SkillServiceImpl::LearnSkill(grpc
             origins.push_back({d.info().id(), 1, 0, static_cast<std::uint32_t>(d.samples().t_size()) - 1});
             continue;
           }
-          const std::string gravity = learning::CheckUp(tr, up, split);
-          if (!gravity.empty()) frame_warnings.push_back(name + ": " + gravity);
+          const learning::ResolvedUp resolved = learning::ResolveUp(tr, up, split);
+          split.up = resolved.up;
+          if (!resolved.warning.empty()) frame_warnings.push_back(name + ": " + resolved.warning);
           const learning::RecordingOperations ops = learning::FindOperations(tr, split);
           for (std::size_t k = 0; k < ops.operations.size(); ++k) {
             const learning::Operation& op = ops.operations[k];

@@ -62,7 +62,8 @@ void AddInputOptions(CLI::App* cmd, InputOptions* in) {
       ->capture_default_str();
   cmd->add_option("--calibration", in->calibration, "camera calibration YAML (base_T_camera) for --frame camera");
   cmd->add_option("--up", in->up, "the up direction X,Y,Z of the positions' frame (default 0,0,1; pick and place "
-                                  "pauses are the lowest; 0,0,0 when unknown)");
+                                  "pauses are the lowest; 0,0,0: every pause counts; auto: estimated from the data, "
+                                  "with a warning naming it)");
 }
 
 // One recording in the frame learning works in, with its up direction and what the reader noticed.
@@ -88,7 +89,8 @@ std::vector<Recording> ReadRecordings(const InputOptions& in) {
   if (in.frame == "camera") base_T_camera = client::ReadCalibration(in.calibration).base_T_camera;
   // --up is in the positions' own frame; mapped positions have the base +z up unless --up says otherwise.
   Eigen::Vector3d up = Eigen::Vector3d::UnitZ();
-  if (!in.up.empty()) up = base_T_camera.linear() * client::ParseVector3(in.up, "--up");
+  const bool estimate_up = in.up == "auto";
+  if (!in.up.empty() && !estimate_up) up = base_T_camera.linear() * client::ParseVector3(in.up, "--up");
   std::vector<Recording> out;
   for (const std::string& f : in.files) {
     Recording r;
@@ -96,7 +98,14 @@ std::vector<Recording> ReadRecordings(const InputOptions& in) {
     r.trajectory = client::ReadTrajectory(f, in.Read());
     if (in.frame == "camera") r.trajectory = learning::Transformed(r.trajectory, learning::RigidTransform{base_T_camera});
     r.up = up;
-    if (r.trajectory.size() >= 4) r.warning = learning::CheckUp(r.trajectory, up);
+    if (r.trajectory.size() >= 4 && estimate_up) {
+      // The data's own gravity axis (learning::ResolveUp), already in the frame learning works in.
+      const learning::ResolvedUp resolved = learning::ResolveUp(r.trajectory, Eigen::Vector3d::Zero());
+      r.up = resolved.up;
+      r.warning = resolved.warning;
+    } else if (r.trajectory.size() >= 4) {
+      r.warning = learning::CheckUp(r.trajectory, up);
+    }
     if (!r.warning.empty()) std::fprintf(stderr, "warning: %s: %s\n", f.c_str(), r.warning.c_str());
     out.push_back(std::move(r));
   }

@@ -2,6 +2,7 @@
 // agreeing, the data's gravity axis, and the quality gates of learning with their reasons.
 #include <string>
 
+#include <Eigen/Geometry>
 #include <gtest/gtest.h>
 
 #include "learning/error.h"
@@ -96,6 +97,40 @@ TEST(RecordingsTest, GravityAxisOfTheData) {
   OperationSplitParams right;
   right.up = -Eigen::Vector3d::UnitY();
   EXPECT_EQ(FindOperations(camera, right).operations.size(), 5u);
+}
+
+// Verifies ResolveUp: an up given is kept (with CheckUp's warning when wrong); an up not known (zero) is estimated
+// from the data, within 10 degrees of the truth for a camera tilted 35 degrees, with a warning naming it, and the
+// recording then splits into its operations; a recording without lifts cannot tell, and every pause counts.
+TEST(RecordingsTest, UpNotKnownIsEstimatedFromTheData) {
+  const sim::SimulatedRecording rec = sim::SimulateRecording(6, 43);
+  const Eigen::Matrix3d camera_R_base =
+      Eigen::AngleAxisd(35.0 * 3.14159265358979 / 180.0, Eigen::Vector3d::UnitX()).toRotationMatrix() *
+      (Eigen::Matrix3d() << 1, 0, 0, 0, 0, -1, 0, 1, 0).finished();
+  Eigen::Isometry3d camera_T_base = Eigen::Isometry3d::Identity();
+  camera_T_base.linear() = camera_R_base;
+  const Trajectory camera = Transformed(rec.trajectory, RigidTransform{camera_T_base});
+  const Eigen::Vector3d truth = camera_R_base * Eigen::Vector3d::UnitZ();
+  const ResolvedUp given = ResolveUp(camera, truth);
+  EXPECT_FALSE(given.estimated);
+  EXPECT_EQ(given.up, truth);
+  EXPECT_EQ(given.warning, "");
+  const ResolvedUp found = ResolveUp(camera, Eigen::Vector3d::Zero());
+  ASSERT_TRUE(found.estimated) << found.warning;
+  EXPECT_GT(found.up.normalized().dot(truth), std::cos(10.0 * 3.14159265358979 / 180.0)) << found.up.transpose();
+  EXPECT_NE(found.warning.find("estimated from the data"), std::string::npos) << found.warning;
+  OperationSplitParams by;
+  by.up = found.up;
+  EXPECT_EQ(FindOperations(camera, by).operations.size(), 6u);
+  sim::DemonstratorParams flat;
+  flat.transport_lift_m = {0.0, 0.0};
+  flat.approach_lift_m = {0.0, 0.0};
+  flat.withdraw_lift_m = {0.0, 0.0};
+  flat.retreat_height_m = {0.03, 0.04};
+  const ResolvedUp unknown = ResolveUp(sim::SimulateRecording(4, 44, flat).trajectory, Eigen::Vector3d::Zero());
+  EXPECT_FALSE(unknown.estimated);
+  EXPECT_EQ(unknown.up, Eigen::Vector3d::Zero());
+  EXPECT_NE(unknown.warning.find("cannot tell"), std::string::npos) << unknown.warning;
 }
 
 std::vector<Trajectory> Demos(int n, std::uint64_t seed) {

@@ -1,6 +1,8 @@
 // Recordings through the server (issue 15): a multi-operation recording uploaded once and learned from as its
 // operations, duplicates recognised by content, the up axis checked against the data, and the quality report
 // stored with the skill.
+#include <cmath>
+
 #include <gtest/gtest.h>
 
 #include "sim/demonstrator.h"
@@ -90,8 +92,9 @@ TEST_F(RecordingsTest, MultiOperationRecordingLearnedAndDuplicateRecognised) {
 }
 
 // Verifies the clear answers of acceptance 4 on the server: a recording uploaded with the wrong up axis is
-// stored with a warning naming the axis the data suggests; a single operation is one operation; a header up
-// that is no direction is refused naming the field; a demonstration with a 20 cm tracking jump is left out
+// stored with a warning naming the axis the data suggests; an up of (0,0,0), not known, is estimated from the
+// data with a warning naming it; a single operation is one operation; a header up that is not finite is refused
+// naming the field; a demonstration with a 20 cm tracking jump is left out
 // of learning with its reason while learning goes on with the others.
 TEST_F(RecordingsTest, WrongUpSingleOperationAndJump) {
   const sim::SimulatedRecording rec = sim::SimulateRecording(4, 22);
@@ -101,8 +104,16 @@ TEST_F(RecordingsTest, WrongUpSingleOperationAndJump) {
   ASSERT_FALSE(info.warnings().empty());
   EXPECT_NE(info.warnings(0).find("+z"), std::string::npos) << info.warnings(0);
 
+  // An up of (0,0,0) is "not known": the server estimates it from the data's lifts, says so, and splits by it.
+  const sim::SimulatedRecording other = sim::SimulateRecording(4, 24);
   const Eigen::Vector3d zero(0.0, 0.0, 0.0);
-  const grpc::Status refused = Upload("wrong-up", rec.trajectory, &info, &zero);
+  ASSERT_TRUE(Upload("unknown-up", other.trajectory, &info, &zero).ok());
+  EXPECT_EQ(info.operations(), 4u);
+  ASSERT_FALSE(info.warnings().empty());
+  EXPECT_NE(info.warnings(0).find("estimated from the data"), std::string::npos) << info.warnings(0);
+  EXPECT_NE(info.warnings(0).find("about +z"), std::string::npos) << info.warnings(0);
+  const Eigen::Vector3d not_finite(0.0, std::nan(""), 1.0);
+  const grpc::Status refused = Upload("wrong-up", rec.trajectory, &info, &not_finite);
   EXPECT_EQ(refused.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_NE(refused.error_message().find("header.up"), std::string::npos) << refused.error_message();
 
