@@ -6,7 +6,7 @@
 
 #include <Eigen/Eigenvalues>
 
-#include "learning/error.h"
+#include "core/error.h"
 #include "learning/preprocess.h"
 
 namespace skill::learning {
