@@ -58,9 +58,38 @@ GoalResult Resolve(const ObservationMatch& match, const ObservationPatch& patch,
   return goal;
 }
 
-// Zero-mean normalised cross-correlation of the observation and the new image warped back into its frame by the
-// match's homography, over the observation's mask where the warp lands inside the image.
-double AppearanceNcc(const cv::Mat& scene_grey, const ObservationPatch& patch, const cv::Matx33d& homography) {
+// Zero-mean normalised cross-correlation of `a` and `b` (CV_8U) over `mask`; NaN when fewer than 50 pixels are
+// set or `a` varies by less than `min_sd` grey levels there (too plain to say anything), 0 when `b` is flat.
+double MaskedNcc(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask, double min_sd) {
+  const int n = cv::countNonZero(mask);
+  if (n < 50) return std::numeric_limits<double>::quiet_NaN();
+  cv::Scalar ma, sa, mb, sb;
+  cv::meanStdDev(a, ma, sa, mask);
+  cv::meanStdDev(b, mb, sb, mask);
+  if (sa[0] < std::max(min_sd, 1e-6)) return min_sd > 0.0 ? std::numeric_limits<double>::quiet_NaN() : 0.0;
+  if (sb[0] < 1e-6) return 0.0;
+  double sum = 0.0;
+  for (int v = 0; v < a.rows; ++v) {
+    const uchar* pa = a.ptr<uchar>(v);
+    const uchar* pb = b.ptr<uchar>(v);
+    const uchar* m = mask.ptr<uchar>(v);
+    for (int u = 0; u < a.cols; ++u) {
+      if (m[u]) sum += (pa[u] - ma[0]) * (pb[u] - mb[0]);
+    }
+  }
+  return sum / (n * sa[0] * sb[0]);
+}
+
+// Grey levels of spread below which a quadrant of an observation is too plain for its own correlation.
+constexpr double kMinQuadrantSd = 8.0;
+
+// The appearance correlation of the observation and the new image warped back into its frame by the match's
+// homography, over the observation's mask where the warp lands inside the image. With `by_quadrant`, the
+// smallest of that and of each textured quadrant's own (the mask cut at the goal centre): an object must look
+// like the observation all over, so that a distractor sharing part of its print (one label, one side) fails in
+// the quadrants it does not share, even when the whole correlates above the bar.
+double AppearanceNcc(const cv::Mat& scene_grey, const ObservationPatch& patch, const cv::Matx33d& homography,
+                     bool by_quadrant) {
   cv::Mat grey;
   if (patch.image.channels() == 3) {
     cv::cvtColor(patch.image, grey, cv::COLOR_BGR2GRAY);
@@ -74,32 +103,29 @@ double AppearanceNcc(const cv::Mat& scene_grey, const ObservationPatch& patch, c
                       cv::INTER_NEAREST | cv::WARP_INVERSE_MAP, cv::BORDER_CONSTANT, cv::Scalar(0));
   cv::Mat mask = valid.clone();
   if (!patch.mask.empty()) mask &= patch.mask;
-  const int n = cv::countNonZero(mask);
-  if (n < 50) return 0.0;
-  cv::Scalar ma, sa, mb, sb;
-  cv::meanStdDev(grey, ma, sa, mask);
-  cv::meanStdDev(warped, mb, sb, mask);
-  if (sa[0] < 1e-6 || sb[0] < 1e-6) return 0.0;
-  double sum = 0.0;
-  for (int v = 0; v < grey.rows; ++v) {
-    const uchar* a = grey.ptr<uchar>(v);
-    const uchar* b = warped.ptr<uchar>(v);
-    const uchar* m = mask.ptr<uchar>(v);
-    for (int u = 0; u < grey.cols; ++u) {
-      if (m[u]) sum += (a[u] - ma[0]) * (b[u] - mb[0]);
-    }
+  const double whole = MaskedNcc(grey, warped, mask, 0.0);
+  if (!std::isfinite(whole)) return 0.0;
+  if (!by_quadrant) return whole;
+  double worst = whole;
+  const int cu = std::clamp(static_cast<int>(std::lround(patch.centre.x)), 1, grey.cols - 1);
+  const int cv_ = std::clamp(static_cast<int>(std::lround(patch.centre.y)), 1, grey.rows - 1);
+  for (const cv::Rect& q : {cv::Rect(0, 0, cu, cv_), cv::Rect(cu, 0, grey.cols - cu, cv_),
+                            cv::Rect(0, cv_, cu, grey.rows - cv_), cv::Rect(cu, cv_, grey.cols - cu, grey.rows - cv_)}) {
+    const double r = MaskedNcc(grey(q), warped(q), mask(q), kMinQuadrantSd);
+    if (std::isfinite(r)) worst = std::min(worst, r);
   }
-  return sum / (n * sa[0] * sb[0]);
+  return worst;
 }
 
 void CheckAppearance(const cv::Mat& scene_grey, const ObservationPatch& patch, const ObservationMatch& match,
-                     double min_ncc, GoalResult* goal) {
+                     double min_ncc, bool by_quadrant, GoalResult* goal) {
   if (!goal->found || min_ncc <= 0.0) return;
-  goal->appearance_ncc = AppearanceNcc(scene_grey, patch, match.homography);
+  goal->appearance_ncc = AppearanceNcc(scene_grey, patch, match.homography, by_quadrant);
   if (goal->appearance_ncc < min_ncc) {
     std::ostringstream r;
     r.precision(3);
     r << "appearance check failed: the matched region correlates " << goal->appearance_ncc << " < " << min_ncc
+      << (by_quadrant ? " (the worst of the whole and its quadrants)" : "")
       << " with the observation (another object?)";
     goal->found = false;
     goal->rejection = r.str();
@@ -265,7 +291,7 @@ std::vector<OperationGoals> GoalGeneraliser::Generalise(const cv::Mat& image,
     g.pick = Resolve(pick_match, op.pre_pick, op.pick_px, calibration, p.pick_surface_m, p.pick_surface_m,
                      p.pick_offset);
     g.pick.method = method;
-    CheckAppearance(grey, op.pre_pick, pick_match, params_.min_pick_ncc, &g.pick);
+    CheckAppearance(grey, op.pre_pick, pick_match, params_.min_pick_ncc, params_.pick_ncc_by_quadrant, &g.pick);
     if (!g.pick.found && colour_models_[i] && image.channels() == 3) {
       const ColourMatch c = FindColourRegion(image, roi, *colour_models_[i], params_.colour);
       if (c.found) {
@@ -288,7 +314,7 @@ std::vector<OperationGoals> GoalGeneraliser::Generalise(const cv::Mat& image,
     const ObservationMatch place_match = MatchObservation(place_features_[i], scene, params_.match);
     g.place = Resolve(place_match, op.peg_in_hole, op.place_px, calibration, p.base_surface_m, p.place_surface_m,
                       p.peg_offset);
-    CheckAppearance(grey, op.peg_in_hole, place_match, params_.min_place_ncc, &g.place);
+    CheckAppearance(grey, op.peg_in_hole, place_match, params_.min_place_ncc, false, &g.place);
     g.gripper_rotation_rad = WrapAngle(op.transport_rotation_rad + g.place.rotation_rad - g.pick.rotation_rad);
     if (g.pick.found) g.pick_yaw_rad = FoldQuarterTurn(op.pick_yaw_rad + g.pick.rotation_rad);
     if (g.place.found) g.place_yaw_rad = FoldQuarterTurn(op.place_yaw_rad + g.place.rotation_rad);

@@ -39,6 +39,11 @@ struct GeneralisationParams {
   /// homography fitted to a few coincidental matches on another object (a distractor). 0 disables it.
   double min_pick_ncc = 0.5;
   double min_place_ncc = 0.3;
+  /// For picks: the correlation is the worst of the whole mask's and of each textured quadrant's (cut at the
+  /// goal centre), so that a distractor sharing one side's print with the object fails on the others (a whole-
+  /// mask correlation of 0.56 was measured for one sharing 35% of it). The place's mask holds table as well as
+  /// base, which does not move with it, so places keep the whole-mask correlation.
+  bool pick_ncc_by_quadrant = true;
   /// Plain objects (beyond the paper): when an object's pre-pick observation has too little texture for its
   /// feature match to succeed and its colour is plain (see ColourParams), it is found by colour and silhouette.
   bool colour_fallback = true;
