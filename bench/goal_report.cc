@@ -108,7 +108,10 @@ void Check(const learning::GoalGeneraliser& g, const Setup& s, const sim::CellSc
         ++into->rejected;
         ++into->reasons[Kind(r[k]->rejection)];
         complete = false;
-        if (verbose) std::printf("    rejected: operation %zu %s: %s\n", i + 1, k ? "place" : "pick", r[k]->rejection.c_str());
+        if (verbose) {
+          std::printf("    rejected: operation %zu %s (truth at %.1f, %.1f): %s\n", i + 1, k ? "place" : "pick", tpx[k].x(),
+                      tpx[k].y(), r[k]->rejection.c_str());
+        }
         continue;
       }
       const double err = (Eigen::Vector2d(r[k]->pixel.x, r[k]->pixel.y) - tpx[k]).norm();

@@ -167,21 +167,29 @@ std::optional<ObservationMatch> RefineWeakMatch(const cv::Mat& scene_grey, const
   if (window.width < 2 * n || window.height < 2 * n) return std::nullopt;
   cv::Mat input;
   scene_grey(window).convertTo(input, CV_32F);
+  // The template at the weak match's scale (the camera's height changes it by up to +-10%, which a Euclidean
+  // ECC cannot absorb): resizing maps x to (x + 0.5) k - 0.5, so its centre stays at (m - 1) / 2.
+  const int ms = std::max(8, static_cast<int>(std::lround(n * g->scale)));
+  const double k = static_cast<double>(ms) / n;
+  cv::Mat scaled;
+  cv::resize(templ, scaled, cv::Size(ms, ms), 0, 0, k < 1.0 ? cv::INTER_AREA : cv::INTER_LINEAR);
+  const double cs = (ms - 1) / 2.0;
+  const cv::Point2d t = start - cv::Point2d(window.tl());
   // Image angle from +x towards +y: the on-screen counter-clockwise rotation negated.
   const double a = -g->rotation_rad;
   const double ca = std::cos(a), sa = std::sin(a);
-  const cv::Point2d t = start - cv::Point2d(window.tl());
-  cv::Mat warp = (cv::Mat_<float>(2, 3) << ca, -sa, t.x - (ca * c - sa * c), sa, ca, t.y - (sa * c + ca * c));
+  cv::Mat warp = (cv::Mat_<float>(2, 3) << ca, -sa, t.x - (ca * cs - sa * cs), sa, ca, t.y - (sa * cs + ca * cs));
   double rho = -1.0;
   try {
-    rho = cv::findTransformECC(templ, input, warp, cv::MOTION_EUCLIDEAN,
+    rho = cv::findTransformECC(scaled, input, warp, cv::MOTION_EUCLIDEAN,
                                cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 60, 1e-5), cv::noArray(), 3);
   } catch (const cv::Exception&) {
     return std::nullopt;
   }
   if (rho < kMinRefineCorrelation) return std::nullopt;
-  // Patch -> template (shift by the centre) -> window (the warp) -> scene.
-  const cv::Matx33d patch_to_template(1, 0, c - patch.centre.x, 0, 1, c - patch.centre.y, 0, 0, 1);
+  // Patch -> template (shift by the centre, then the scale) -> window (the warp) -> scene.
+  const cv::Matx33d patch_to_template(k, 0, (c - patch.centre.x + 0.5) * k - 0.5, 0, k, (c - patch.centre.y + 0.5) * k - 0.5,
+                                      0, 0, 1);
   const cv::Matx33d template_to_window(warp.at<float>(0, 0), warp.at<float>(0, 1), warp.at<float>(0, 2),
                                        warp.at<float>(1, 0), warp.at<float>(1, 1), warp.at<float>(1, 2), 0, 0, 1);
   const cv::Matx33d window_to_scene(1, 0, window.x, 0, 1, window.y, 0, 0, 1);
