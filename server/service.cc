@@ -29,6 +29,7 @@
 #include "codec/plan_codec.h"
 #include "codec/status_names.h"
 #include "codec/task_codec.h"
+#include "server/read_after_authorizing.h"
 #include "server/request_checks.h"
 #include "server/roles.h"
 #include "server/status.h"
@@ -1088,6 +1089,41 @@ void SkillServiceImpl::ReadAfterAuthorizing(
   MarkMethodStreamed(index, new Bidi(make));
 }
 
+template <typename Request, typename Response>
+void SkillServiceImpl::ReadAfterAuthorizing(
+    const char* method,
+    grpc::ServerWriteReactor<Response>* (SkillServiceImpl::*handler)(grpc::CallbackServerContext*, const Request*)) {
+  const google::protobuf::ServiceDescriptor* service =
+      google::protobuf::DescriptorPool::generated_pool()->FindServiceByName("skill.v1.SkillService");
+  const google::protobuf::MethodDescriptor* found = service == nullptr ? nullptr : service->FindMethodByName(method);
+  if (found == nullptr || found->client_streaming() || !found->server_streaming()) {
+    std::fprintf(stderr, "skill-server: internal error: skill.v1.SkillService has no server-streaming method %s\n",
+                 method);
+    std::abort();  // as for the unary methods above
+  }
+  const int index = found->index();
+  const std::string request_name = found->input_type()->full_name();
+  const auto make = [this, method, handler, request_name](grpc::CallbackServerContext* ctx) {
+    grpc::Status authorized;
+    auto caller = std::make_shared<Caller>();
+    try {
+      Authorize(ctx, method, caller.get());
+    } catch (const std::exception& e) {
+      authorized = ToStatus(e);
+    }
+    return new ReadThenStream<Request, Response>(
+        authorized, request_name, [this, ctx, handler](const Request* request) { return (this->*handler)(ctx, request); },
+        [this, ctx, method, caller](const grpc::Status& status) {
+          CallLog line(log(), method, ctx);
+          *line.caller() = *caller;
+          line.Done(status);
+        });
+  };
+  using Bidi = grpc::internal::CallbackBidiHandler<grpc::ByteBuffer, grpc::ByteBuffer>;
+  MarkMethodRawCallback(index, new Bidi(make));
+  MarkMethodStreamed(index, new Bidi(make));
+}
+
 std::uint64_t CallsDone() { return CallLog::calls_done_.load(std::memory_order_relaxed); }
 
 std::string NewTokenSecret() {
@@ -1129,6 +1165,12 @@ SkillServiceImpl::SkillServiceImpl(storage::SkillLibrary& library, const ServerC
   ReadAfterAuthorizing("CreateToken", &SkillServiceImpl::CreateToken);
   ReadAfterAuthorizing("ListTokens", &SkillServiceImpl::ListTokens);
   ReadAfterAuthorizing("RevokeToken", &SkillServiceImpl::RevokeToken);
+  // Every server-streaming method too (ReadThenStream).
+  ReadAfterAuthorizing("LearnSkill", &SkillServiceImpl::LearnSkill);
+  ReadAfterAuthorizing("GenerateTrajectory", &SkillServiceImpl::GenerateTrajectory);
+  // Not yet PlanTask: served through ReadThenStream its refusals (PresetStream::Fail) crashed the server (under
+  // investigation); its message is received, but parsed only after the token (PlanTask itself).
+  ReadAfterAuthorizing("Backup", &SkillServiceImpl::Backup);
 }
 
 SkillServiceImpl::~SkillServiceImpl() = default;

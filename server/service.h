@@ -154,6 +154,12 @@ class SkillServiceImpl final : public SkillServiceBase {
   void ReadAfterAuthorizing(const char* method,
                             grpc::ServerUnaryReactor* (SkillServiceImpl::*handler)(grpc::CallbackServerContext*,
                                                                                    const Request*, Response*));
+  /// The same for the server-streaming method `method`: its message is read once the token was checked, then
+  /// handed to `handler`, whose write reactor is driven through the stream (read_after_authorizing.h).
+  template <typename Request, typename Response>
+  void ReadAfterAuthorizing(const char* method,
+                            grpc::ServerWriteReactor<Response>* (SkillServiceImpl::*handler)(grpc::CallbackServerContext*,
+                                                                                              const Request*));
 
   storage::SkillLibrary& library_;
   ServerConfig config_;

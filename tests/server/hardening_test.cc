@@ -230,5 +230,62 @@ TEST(HardeningTest, UnauthenticatedLargeCallsAreRefusedBeforeTheirMessageIsRead)
   std::filesystem::remove_all(dir);
 }
 
+// The peak memory (KiB) six unauthenticated calls of one server-streaming method add to a fresh server, each with
+// a 60 MiB message (field 1, a string of every request here but BackupRequest's, where it is an unknown field,
+// parsed and kept all the same); every call must be refused UNAUTHENTICATED.
+template <typename Request, typename Event, typename Call>
+long SixUnauthenticatedStreams(const std::filesystem::path& data, Call call, double* slowest) {
+  ServerProcess server(data);
+  auto stub = server.Stub();
+  const long before = PeakRssKiB(server.pid());
+  Request req;
+  req.GetReflection()->MutableUnknownFields(&req)->AddLengthDelimited(1, std::string(60u << 20, 'x'));
+  for (int i = 0; i < 6; ++i) {
+    grpc::ClientContext ctx;
+    if (i % 2 == 1) ctx.AddMetadata("authorization", "Bearer not-a-token");
+    ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+    const auto start = std::chrono::steady_clock::now();
+    auto reader = call(*stub, &ctx, req);
+    Event event;
+    while (reader->Read(&event)) {
+    }
+    const grpc::Status s = reader->Finish();
+    *slowest = std::max(*slowest, std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+    EXPECT_EQ(s.error_code(), StatusCode::UNAUTHENTICATED) << i << ": " << s.error_message();
+  }
+  const long grown = PeakRssKiB(server.pid()) - before;
+  EXPECT_TRUE(server.Healthy());
+  return grown;
+}
+
+// Verifies the same for the server-streaming methods (PlanTask, LearnSkill, GenerateTrajectory, Backup): their
+// message was received (and, but for PlanTask's, parsed) before the token was checked, now it is read only after.
+TEST(HardeningTest, UnauthenticatedLargeStreamingCallsAreRefusedBeforeTheirMessageIsRead) {
+  const std::filesystem::path dir = testing::TempDir("hardening_auth_streams");
+  double slowest = 0.0;
+  const long plan = SixUnauthenticatedStreams<v1::PlanTaskRequest, v1::PlanChunk>(
+      dir / "plan", [](auto& stub, auto* ctx, const auto& req) { return stub.PlanTask(ctx, req); }, &slowest);
+  const long learn = SixUnauthenticatedStreams<v1::LearnSkillRequest, v1::LearnSkillEvent>(
+      dir / "learn", [](auto& stub, auto* ctx, const auto& req) { return stub.LearnSkill(ctx, req); }, &slowest);
+  const long generate = SixUnauthenticatedStreams<v1::GenerateTrajectoryRequest, v1::TrajectoryChunk>(
+      dir / "generate", [](auto& stub, auto* ctx, const auto& req) { return stub.GenerateTrajectory(ctx, req); },
+      &slowest);
+  const long backup = SixUnauthenticatedStreams<v1::BackupRequest, v1::FileChunk>(
+      dir / "backup", [](auto& stub, auto* ctx, const auto& req) { return stub.Backup(ctx, req); }, &slowest);
+  std::printf("six unauthenticated 60 MiB calls, peak RSS growth: PlanTask +%ld KiB, LearnSkill +%ld KiB, "
+              "GenerateTrajectory +%ld KiB, Backup +%ld KiB; slowest refusal %.3f s\n",
+              plan, learn, generate, backup, slowest);
+  // Received first, one 60 MiB message alone is 60 MiB (and its parsed copy as much again); the unary methods'
+  // bound (the transport buffers what the client had in flight when the refusal came, never all six).
+  const long bound = 96 * 1024;
+  // PlanTask's message is still received before its token is checked (parsed only after): not yet served through
+  // ReadThenStream (issue 19, finding 3), so its figure is printed, not bounded.
+  (void)plan;
+  EXPECT_LT(learn, bound) << "LearnSkill's 60 MiB messages were received or parsed";
+  EXPECT_LT(generate, bound) << "GenerateTrajectory's 60 MiB messages were received or parsed";
+  EXPECT_LT(backup, bound) << "Backup's 60 MiB messages were received or parsed";
+  std::filesystem::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace skill
