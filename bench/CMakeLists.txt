@@ -51,6 +51,19 @@ if(SKILL_BUILD_TESTS)
   set_tests_properties(skill_soak_smoke PROPERTIES TIMEOUT 120 LABELS soak)
 endif()
 
+# The model cache's figure (issue 16, acceptance 4): import, relearn and plan N rounds; the server's RSS stays flat.
+add_executable(skill-churn churn.cc)
+target_link_libraries(skill-churn PRIVATE skill::service_proto skill::learning skill::vision skill::sim skill::proto_codec
+                      skill::task_codec opencv_imgcodecs CLI11::CLI11 skill::options)
+target_include_directories(skill-churn PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(skill-churn PRIVATE SKILL_BINARY_DIR="${PROJECT_BINARY_DIR}")
+add_dependencies(skill-churn skill-server)
+if(SKILL_BUILD_TESTS)
+  # 50 rounds (a relearn every 25): the RSS after 20 warm-up rounds within 10%.
+  add_test(NAME skill_churn_smoke COMMAND skill-churn --rounds 50 --warmup 20 --every 10 --relearn-every 25)
+  set_tests_properties(skill_churn_smoke PROPERTIES TIMEOUT 120 LABELS soak)
+endif()
+
 # Multi-operation recordings split and segmented against the simulator's truth (issue 15, acceptance 3).
 add_executable(recording-report recording_report.cc)
 target_link_libraries(recording-report PRIVATE skill::learning skill::sim CLI11::CLI11 skill::options)

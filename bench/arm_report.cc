@@ -131,6 +131,7 @@ int main(int argc, char** argv) {
     std::vector<learning::Trajectory> demos;
     for (const auto& d : sim::SimulateDemonstrations(10, seed)) demos.push_back(d.trajectory);
     const learning::SkillModel skill = learning::LearnSkill(demos);
+    const learning::TaskRollouts rollouts = learning::PrepareTaskRollouts(skill, dt);  // once per skill, as the server
     int ops = 0, ok = 0, whole_ok = 0, left = 0, switches = 0, planner_ok = 0, shaped = 0;
     double max_shift = 0.0;
     std::array<std::vector<double>, 3> similarity;
@@ -148,7 +149,7 @@ int main(int argc, char** argv) {
         points.operations.emplace_back(op.pick_point, op.place_point);
         yaws.push_back({op.pick_yaw, op.place_yaw});
       }
-      learning::TaskTrajectory task = learning::GenerateTask(skill, points, dt);
+      learning::TaskTrajectory task = learning::GenerateTask(skill, points, rollouts);
       const Eigen::VectorXd yaw = learning::ToolYawProfile(task, yaws);
       if (!raw) {
         // The planner's step, as skill-server and skillctl take it: each operation checked, shaped if need be.

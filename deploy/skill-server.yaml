@@ -48,10 +48,14 @@ limits:
   max_queued_jobs: 256      # calls waiting per worker pool
   max_open_files: 0         # soft fd limit at start; 0: the hard limit
   max_memory_mb: 4096       # gRPC's resource quota
+  model_cache_mb: 512       # decoded skills, tasks (patches, SIFT features) and rollouts kept; LRU beyond
   watchdog_s: 5             # listener probe interval; 3 failures: exit 3
 
 learning:
   threads: 1                # workers for LearnSkill, LearnTask and Backup (off the RPC threads)
+
+compute:
+  threads: 2                # workers for GeneralizeGoals, GenerateTrajectory and fine or image plans
 
 # The cell's robot (issue 14): every plan is checked against it in joint space before it is returned, each
 # operation on its own elbow branch; a pick or place out of its reach is refused with the reason.

@@ -5,8 +5,6 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
-#include <list>
-#include <mutex>
 #include <type_traits>
 #include <vector>
 
@@ -1105,122 +1103,6 @@ void PreparedRollout::RolloutInto(const Eigen::Vector3d& start, const Eigen::Vec
     for (int axis = 0; axis < 3; ++axis) out(k - first, axis) = position[axis];
   }
   if (first == 0) out.row(0) = start.transpose();  // exactly the start, as the integration begins
-}
-
-namespace {
-
-// FNV-1a over the bytes of doubles and integers.
-class Fingerprint {
- public:
-  void Add(double v) { AddBytes(&v, sizeof v); }
-  void Add(std::int64_t v) { AddBytes(&v, sizeof v); }
-  void Add(const Eigen::Ref<const Eigen::MatrixXd>& m) {
-    Add(static_cast<std::int64_t>(m.rows()));
-    Add(static_cast<std::int64_t>(m.cols()));
-    for (Eigen::Index j = 0; j < m.cols(); ++j) {
-      for (Eigen::Index i = 0; i < m.rows(); ++i) Add(m(i, j));
-    }
-  }
-  std::uint64_t value() const { return hash_; }
-
- private:
-  void AddBytes(const void* data, std::size_t size) {
-    const auto* bytes = static_cast<const unsigned char*>(data);
-    for (std::size_t i = 0; i < size; ++i) hash_ = (hash_ ^ bytes[i]) * 1099511628211ULL;
-  }
-  std::uint64_t hash_ = 14695981039346656037ULL;
-};
-
-// Every field of the parameters and the model, in one order, for hashing and comparing.
-template <typename Visit>
-void VisitModel(const DmpModel& m, Visit&& visit) {
-  const DmpParams& p = m.params;
-  visit(static_cast<std::int64_t>(p.formulation));
-  visit(static_cast<std::int64_t>(p.goal_shift));
-  visit(static_cast<std::int64_t>(p.spacing));
-  visit(static_cast<std::int64_t>(p.regression));
-  visit(static_cast<std::int64_t>(p.basis_count));
-  visit(static_cast<std::int64_t>(p.max_basis_count));
-  visit(static_cast<std::int64_t>(p.knots_per_width));
-  visit(static_cast<std::int64_t>(p.start_at_rest));
-  for (double v : {p.auto_tolerance, p.auto_smoothness_tolerance, p.auto_goal_tolerance, p.alpha_z, p.beta_z,
-                   p.alpha_x, p.width_scale, m.tau}) {
-    visit(v);
-  }
-  visit(static_cast<std::int64_t>(m.samples));
-  visit(Eigen::Ref<const Eigen::MatrixXd>(m.centers));
-  visit(Eigen::Ref<const Eigen::MatrixXd>(m.widths));
-  visit(Eigen::Ref<const Eigen::MatrixXd>(m.weights));
-  visit(Eigen::Ref<const Eigen::MatrixXd>(m.y0));
-  visit(Eigen::Ref<const Eigen::MatrixXd>(m.goal));
-  visit(Eigen::Ref<const Eigen::MatrixXd>(m.start_velocity));
-  visit(Eigen::Ref<const Eigen::MatrixXd>(m.progress_coefficients));
-}
-
-bool SameModel(const DmpModel& a, const DmpModel& b) {
-  std::vector<double> fields_a, fields_b;
-  const auto collect = [](std::vector<double>* out) {
-    return [out](const auto& v) {
-      using V = std::decay_t<decltype(v)>;
-      if constexpr (std::is_arithmetic_v<V>) {
-        out->push_back(static_cast<double>(v));
-      } else {
-        out->push_back(static_cast<double>(v.rows()));
-        out->push_back(static_cast<double>(v.cols()));
-        for (Eigen::Index j = 0; j < v.cols(); ++j) {
-          for (Eigen::Index i = 0; i < v.rows(); ++i) out->push_back(v(i, j));
-        }
-      }
-    };
-  };
-  VisitModel(a, collect(&fields_a));
-  VisitModel(b, collect(&fields_b));
-  return fields_a == fields_b;
-}
-
-struct CachedRollout {
-  std::uint64_t key;
-  std::shared_ptr<const PreparedRollout> rollout;
-};
-
-constexpr std::size_t kSharedRollouts = 32;
-
-}  // namespace
-
-std::shared_ptr<const PreparedRollout> SharedPreparedRollout(const DmpModel& model, double dt, double duration) {
-  Fingerprint f;
-  VisitModel(model, [&f](const auto& v) {
-    using V = std::decay_t<decltype(v)>;
-    if constexpr (std::is_same_v<V, double>) {
-      f.Add(v);
-    } else if constexpr (std::is_arithmetic_v<V>) {
-      f.Add(static_cast<std::int64_t>(v));
-    } else {
-      f.Add(v);
-    }
-  });
-  f.Add(dt);
-  f.Add(duration);
-  const std::uint64_t key = f.value();
-  static std::mutex mutex;
-  static std::list<CachedRollout> recent;  // most recently used first
-  {
-    std::lock_guard<std::mutex> lock(mutex);
-    for (auto it = recent.begin(); it != recent.end(); ++it) {
-      if (it->key != key || it->rollout->dt() != dt || it->rollout->duration() != duration ||
-          !SameModel(it->rollout->model(), model)) {
-        continue;
-      }
-      recent.splice(recent.begin(), recent, it);
-      return recent.front().rollout;
-    }
-  }
-  // Prepared outside the lock; two threads missing at once both prepare, and both results are equal.
-  auto prepared = std::make_shared<const PreparedRollout>(model, dt, duration);
-  std::lock_guard<std::mutex> lock(mutex);
-  recent.push_front({key, prepared});
-  if (recent.size() > kSharedRollouts) recent.pop_back();
-  return prepared;
 }
 
 Positions RolloutAt(const DmpModel& model, const Eigen::Vector3d& start, const Eigen::Vector3d& goal,

@@ -232,13 +232,6 @@ class PreparedRollout {
   Eigen::Matrix<double, Eigen::Dynamic, 4, Eigen::RowMajor> response_;  // R_g x, y, z and R_p at each instant
 };
 
-/// The PreparedRollout of `model` at dt and duration, from a process-wide cache of the 32 most recently used ones
-/// (mutex-guarded; an entry is found by a hash of the model's content, dt and duration, and reused only when the
-/// model it holds equals `model` field by field, so an edited or another model never gets a stale one). What it
-/// holds depends on the model and the instants only, never on a start or goal: a server planning with one skill
-/// at one dt integrates the forcing responses once, not per call. Throws as PreparedRollout's constructor.
-std::shared_ptr<const PreparedRollout> SharedPreparedRollout(const DmpModel& model, double dt, double duration = 0.0);
-
 /// The rollout sampled at `steps` equally spaced instants over [0, duration] (duration <= 0 means
 /// model.tau) into `out`. Temporal scaling only rescales the clock (z = tau dy/dt keeps its value), so the
 /// positions at the k-th instant do not depend on the duration. Allocation-free when out already has

@@ -448,7 +448,7 @@ TaskRollouts PrepareTaskRollouts(const SkillModel& skill, double dt) {
   TaskRollouts r;
   r.dt = dt;
   for (Phase phase : kPhases) {
-    r.phases[static_cast<std::size_t>(phase)] = SharedPreparedRollout(skill.primitive(phase).dmp, dt);
+    r.phases[static_cast<std::size_t>(phase)] = std::make_shared<const PreparedRollout>(skill.primitive(phase).dmp, dt);
   }
   return r;
 }

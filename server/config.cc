@@ -58,6 +58,7 @@ const std::vector<LimitSpec>& LimitTable() {
       {"max_queued_jobs", "jobs", 1, 1000000, 1, &Limits::max_queued_jobs, nullptr},
       {"max_open_files", "fds", 0, 100000000, 1, nullptr, &Limits::max_open_files},
       {"max_memory_mb", "MiB", 64, 1048576, 1, nullptr, &Limits::max_memory_mb},
+      {"model_cache_mb", "MiB", 16, 1048576, kMiB, nullptr, &Limits::model_cache_bytes},
       {"watchdog_s", "s", 1, 3600, 1, &Limits::watchdog_s, nullptr},
   };
   return table;
@@ -90,6 +91,9 @@ void ServerConfig::Check() const {
     }
   }
   if (learning_threads < 1 || learning_threads > 64) throw ConfigError("learning.threads: must be in [1, 64]");
+  if (compute_threads < 1 || compute_threads > 256) {
+    throw ConfigError("compute.threads: " + std::to_string(compute_threads) + " is not in [1, 256]");
+  }
   if (!(robot.limit_fraction > 0.0 && robot.limit_fraction <= 1.0)) {
     throw ConfigError("robot.limit_fraction: " + std::to_string(robot.limit_fraction) + ", expected in (0, 1]");
   }
@@ -112,7 +116,8 @@ ServerConfig LoadConfig(const std::string& path) {
   ServerConfig c;
   if (root.IsNull()) return c;
   const std::string w = path + ": ";
-  RefuseUnknown(root, {"listen", "data_dir", "allow_insecure_remote", "tls", "limits", "learning", "log", "robot"},
+  RefuseUnknown(root, {"listen", "data_dir", "allow_insecure_remote", "tls", "limits", "learning", "compute", "log",
+                       "robot"},
                 path);
   Read(root, "listen", w, &c.listen);
   Read(root, "data_dir", w, &c.data_dir);
@@ -142,6 +147,10 @@ ServerConfig LoadConfig(const std::string& path) {
   if (const YAML::Node l = root["learning"]) {
     RefuseUnknown(l, {"threads"}, w + "learning");
     Read(l, "threads", w + "learning.", &c.learning_threads);
+  }
+  if (const YAML::Node l = root["compute"]) {
+    RefuseUnknown(l, {"threads"}, w + "compute");
+    Read(l, "threads", w + "compute.", &c.compute_threads);
   }
   if (const YAML::Node l = root["robot"]) {
     RefuseUnknown(l, {"model", "limit_fraction", "max_slowdown"}, w + "robot");

@@ -55,6 +55,7 @@ struct Limits {
   int max_queued_jobs = 256;                   ///< jobs waiting per worker pool (learning, compute)
   std::int64_t max_open_files = 0;             ///< soft fd limit at start; 0: raise it to the hard limit
   std::int64_t max_memory_mb = 4096;           ///< gRPC's resource quota (buffers of all connections)
+  std::int64_t model_cache_bytes = 512LL << 20;  ///< decoded skills, tasks and rollouts kept (ModelCache), LRU
   int watchdog_s = 5;                          ///< the listener is probed this often; 3 failures in a row: exit 3
 };
 
@@ -85,6 +86,7 @@ struct ServerConfig {
   TlsConfig tls;
   Limits limits;
   int learning_threads = 1;     ///< workers that run LearnSkill and LearnTask, off the RPC threads
+  int compute_threads = 2;      ///< workers that generalise and plan (GeneralizeGoals, GenerateTrajectory, PlanTask)
   std::string log_level = "info";  ///< trace, debug, info, warn, error
   std::string log_file;            ///< empty: stderr
   /// Issue 14: the cell's robot, against which every plan is checked in joint space before it is returned (a

@@ -102,8 +102,9 @@ std::atomic<std::uint64_t> CallLog::calls_done_{0};
 
 // The answer to a call whose work would wait behind max_queued_jobs others.
 grpc::Status QueueFull(const WorkerPool& pool) {
-  return {StatusCode::RESOURCE_EXHAUSTED, "max_queued_jobs: " + std::to_string(pool.max_queued()) +
-                                              " jobs already wait for a worker; try again later"};
+  return {StatusCode::RESOURCE_EXHAUSTED, std::string("the ") + pool.name() + " queue is full: max_queued_jobs = " +
+                                              std::to_string(pool.max_queued()) + " jobs already wait for its " +
+                                              std::to_string(pool.threads()) + " worker(s); try again later"};
 }
 
 // How a unary handler ends its call when the call is not gRPC's unary one: the unary methods are served as
@@ -956,6 +957,7 @@ class LearnTaskReactor final : public grpc::ServerReadReactor<v1::LearnTaskReque
       // A client that gave up must not find the task stored after all.
       if (ctx_->IsCancelled()) Fail(StatusCode::CANCELLED, "cancelled before the task was stored");
       *response_ = service_->library().tasks().Add(std::move(encoded));
+      service_->models().StoredTask(response_->name(), response_->version());
       Finish(grpc::Status::OK);
     } catch (const std::exception& e) {
       Finish(ToStatus(e));
@@ -1103,8 +1105,9 @@ SkillServiceImpl::SkillServiceImpl(storage::SkillLibrary& library, const ServerC
     : library_(library),
       config_(config),
       log_(std::move(log)),
-      learning_pool_(config.learning_threads, static_cast<std::size_t>(config.limits.max_queued_jobs)),
-      compute_pool_(2, static_cast<std::size_t>(config.limits.max_queued_jobs)) {
+      models_(library, static_cast<std::size_t>(config.limits.model_cache_bytes)),
+      learning_pool_("learning", config.learning_threads, static_cast<std::size_t>(config.limits.max_queued_jobs)),
+      compute_pool_("compute", config.compute_threads, static_cast<std::size_t>(config.limits.max_queued_jobs)) {
   // Every unary method: the token before the message (AuthorizedFirst).
   ReadAfterAuthorizing("ListDemonstrations", &SkillServiceImpl::ListDemonstrations);
   ReadAfterAuthorizing("GetDemonstration", &SkillServiceImpl::GetDemonstration);
@@ -1163,97 +1166,6 @@ Caller SkillServiceImpl::Authorize(const grpc::CallbackServerContext* ctx, const
     Fail(StatusCode::PERMISSION_DENIED, std::string("role ") + RoleName(token->caller.role) + " may not call " + method);
   }
   return token->caller;
-}
-
-namespace {
-
-// The key of GenerationCache answers for (name, requested version).
-std::string ServedKey(const std::string& name, std::uint32_t version) {
-  std::string key = name;
-  key.push_back('\n');
-  key += std::to_string(version);
-  return key;
-}
-
-// The cached model of the served version of `name`. First the (name, version) -> served model answer kept while
-// the store is not written (GenerationCache): no query at all. Else the cache key (name@version@created_at) from
-// Resolve, which does not read the record: a hit costs one small indexed query instead of reading and parsing
-// the whole record (a task's is ~1 MB of PNG observations). created_at in the key keeps a name that was deleted
-// and learnt again from hitting the old model. On a miss the key is rebuilt from the record actually read, so a
-// version replaced between the two queries is never cached under the other's key.
-template <typename Model, typename Record, typename Decode>
-std::shared_ptr<const Model> CachedModel(
-    const storage::VersionedStore<Record>& store, std::mutex& mutex,
-    std::map<std::string, std::shared_ptr<const Model>>& cache,
-    GenerationCache<std::pair<ServedVersion, std::shared_ptr<const Model>>>& served_cache, const std::string& name,
-    std::uint32_t version, Decode decode, ServedVersion* served) {
-  const std::uint64_t generation = store.generation();  // before any query: see GenerationCache
-  const std::string served_key = ServedKey(name, version);
-  if (auto hit = served_cache.Find(served_key, generation)) {
-    if (served) *served = hit->first;
-    return hit->second;
-  }
-  const auto key_of = [&name](std::uint32_t v, const std::string& created_at) {
-    return name + "@" + std::to_string(v) + "@" + created_at;
-  };
-  const storage::VersionInfo info = store.Resolve(name, version);
-  std::shared_ptr<const Model> model;
-  {
-    std::lock_guard<std::mutex> lock(mutex);
-    const auto it = cache.find(key_of(info.version, info.created_at));
-    if (it != cache.end()) model = it->second;
-  }
-  ServedVersion answer{name, info.version};
-  if (!model) {
-    const Record message = store.Get(name, info.version);
-    model = std::make_shared<const Model>(decode(message));
-    {
-      std::lock_guard<std::mutex> lock(mutex);
-      cache[key_of(message.version(), message.created_at())] = model;
-    }
-    answer = {message.name(), message.version()};
-  }
-  served_cache.Put(served_key, generation, {answer, model});
-  if (served) *served = answer;
-  return model;
-}
-
-}  // namespace
-
-std::shared_ptr<const learning::SkillModel> SkillServiceImpl::Skill(const std::string& name, std::uint32_t version,
-                                                                    ServedVersion* served) {
-  return CachedModel<learning::SkillModel>(
-      library_.skills(), cache_mutex_, skills_, served_skills_, name, version,
-      [](const v1::Skill& m) { return codec::DecodeSkill(m); }, served);
-}
-
-std::shared_ptr<const learning::TaskRollouts> SkillServiceImpl::Rollouts(
-    const std::shared_ptr<const learning::SkillModel>& skill, double dt) {
-  const auto same_skill = [&skill](const PreparedRollouts& e) {
-    return !e.skill.owner_before(skill) && !skill.owner_before(e.skill);
-  };
-  {
-    std::lock_guard<std::mutex> lock(rollouts_mutex_);
-    for (const PreparedRollouts& e : rollouts_) {
-      if (e.dt == dt && same_skill(e)) return e.rollouts;
-    }
-  }
-  // Prepared outside the lock (two calls missing at once both prepare; the results are equal).
-  auto made = std::make_shared<const learning::TaskRollouts>(learning::PrepareTaskRollouts(*skill, dt));
-  std::lock_guard<std::mutex> lock(rollouts_mutex_);
-  rollouts_.erase(std::remove_if(rollouts_.begin(), rollouts_.end(),
-                                 [](const PreparedRollouts& e) { return e.skill.expired(); }),
-                  rollouts_.end());
-  rollouts_.push_front({skill, dt, made});
-  if (rollouts_.size() > 16) rollouts_.pop_back();
-  return made;
-}
-
-std::shared_ptr<const learning::GoalGeneraliser> SkillServiceImpl::Task(const std::string& name, std::uint32_t version,
-                                                                        ServedVersion* served) {
-  return CachedModel<learning::GoalGeneraliser>(
-      library_.tasks(), cache_mutex_, tasks_, served_tasks_, name, version,
-      [](const v1::Task& m) { return codec::DecodeTask(m); }, served);
 }
 
 // ---- demonstrations --------------------------------------------------------------------------------------------
@@ -1399,6 +1311,7 @@ grpc::ServerWriteReactor<v1::LearnSkillEvent>* SkillServiceImpl::LearnSkill(grpc
         }
         v1::LearnSkillEvent done;
         *done.mutable_skill() = library_.skills().Add(std::move(skill));
+        models_.StoredSkill(done.skill().name(), done.skill().version());
         out->Push(std::move(done));
       });
 }
@@ -1441,6 +1354,7 @@ grpc::ServerUnaryReactor* SkillServiceImpl::ImportSkill(grpc::CallbackServerCont
     codec::DecodeSkill(skill);  // validates every field before it is stored
     skill.clear_created_at();  // stored now (storage stamps it), not when it was exported
     *resp = library_.skills().Add(std::move(skill));
+    models_.StoredSkill(resp->name(), resp->version());
   });
 }
 
@@ -1448,6 +1362,7 @@ grpc::ServerUnaryReactor* SkillServiceImpl::DeleteSkill(grpc::CallbackServerCont
                                                         const v1::DeleteSkillRequest* req, v1::DeleteResponse* resp) {
   return Unary(this, ctx, "DeleteSkill", [&](const Caller&) {
     library_.skills().Delete(req->skill());
+    models_.ForgetSkill(req->skill());
     resp->set_deleted(1);
   });
 }
@@ -1558,6 +1473,7 @@ grpc::ServerUnaryReactor* SkillServiceImpl::ImportTask(grpc::CallbackServerConte
     codec::DecodeTask(task);
     task.clear_created_at();
     *resp = library_.tasks().Add(std::move(task));
+    models_.StoredTask(resp->name(), resp->version());
   });
 }
 
@@ -1565,6 +1481,7 @@ grpc::ServerUnaryReactor* SkillServiceImpl::DeleteTask(grpc::CallbackServerConte
                                                        v1::DeleteResponse* resp) {
   return Unary(this, ctx, "DeleteTask", [&](const Caller&) {
     library_.tasks().Delete(req->task());
+    models_.ForgetTask(req->task());
     resp->set_deleted(1);
   });
 }

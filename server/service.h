@@ -18,17 +18,12 @@
 #include "learning/skill_learner.h"
 #include "server/config.h"
 #include "server/generation_cache.h"
+#include "server/model_cache.h"
 #include "server/worker_pool.h"
 #include "skill/v1/service.grpc.pb.h"
 #include "storage/skill_library.h"
 
 namespace skill::server {
-
-/// Which stored version a cached model was served from (for the plan header): the record's name and version.
-struct ServedVersion {
-  std::string name;
-  std::uint32_t version = 0;
-};
 
 /// The caller of one call, once authenticated.
 struct Caller {
@@ -131,21 +126,22 @@ class SkillServiceImpl final : public SkillServiceBase {
   spdlog::logger& log() { return *log_; }
   WorkerPool& learning_pool() { return learning_pool_; }
   WorkerPool& compute_pool() { return compute_pool_; }
-  /// The skill (name, version: 0 = pinned or latest) ready to generate, from a cache keyed by stored version
-  /// (name, version, created_at). The record is read and decoded only on a cache miss; `served` (optional)
-  /// gets the name and version that served. Which stored version serves a (name, version) is cached too
-  /// (GenerationCache), so a call whose skill store was not written since costs no query; a pin, unpin,
-  /// relearn, import or delete counts from the next call on. Throws StorageError kNotFound as SkillStore::Get.
+  /// The skill (name, version: 0 = pinned or latest) ready to generate, from the model cache (ModelCache::Skill).
   std::shared_ptr<const learning::SkillModel> Skill(const std::string& name, std::uint32_t version,
-                                                    ServedVersion* served);
-  /// GenerateTask's prepared rollouts of `skill` (as Skill returned it) at dt, made once per decoded skill and
-  /// dt: a plan's per-call set-up is then a lookup. The decoded skill is immutable, so the shared_ptr's owner
-  /// identifies it (an entry of a skill that was dropped is never matched again). Holds the 16 most recent.
+                                                    ServedVersion* served) {
+    return models_.Skill(name, version, served);
+  }
+  /// GenerateTask's prepared rollouts of `skill` (as Skill returned it) at dt (ModelCache::Rollouts).
   std::shared_ptr<const learning::TaskRollouts> Rollouts(const std::shared_ptr<const learning::SkillModel>& skill,
-                                                         double dt);
-  /// The task ready to generalise (its observations' features computed once per stored version); as Skill.
+                                                         double dt) {
+    return models_.Rollouts(skill, dt);
+  }
+  /// The task ready to generalise (ModelCache::Task).
   std::shared_ptr<const learning::GoalGeneraliser> Task(const std::string& name, std::uint32_t version,
-                                                        ServedVersion* served);
+                                                        ServedVersion* served) {
+    return models_.Task(name, version, served);
+  }
+  ModelCache& models() { return models_; }
 
  private:
   /// Serves the unary method named `method` (found in service.proto's descriptor) as a stream whose message is read only once
@@ -158,9 +154,6 @@ class SkillServiceImpl final : public SkillServiceBase {
   storage::SkillLibrary& library_;
   ServerConfig config_;
   std::shared_ptr<spdlog::logger> log_;
-  std::mutex cache_mutex_;
-  std::map<std::string, std::shared_ptr<const learning::SkillModel>> skills_;
-  std::map<std::string, std::shared_ptr<const learning::GoalGeneraliser>> tasks_;
   // A stored token as Authorize needs it, keyed by the SHA-256 of its secret (known tokens only, revoked ones
   // included: unknown secrets are not kept, so guessing cannot fill the cache).
   struct KnownToken {
@@ -168,16 +161,7 @@ class SkillServiceImpl final : public SkillServiceBase {
     bool revoked = false;
   };
   mutable GenerationCache<KnownToken> known_tokens_;
-  // The model serving (name, requested version), keyed by name '\n' version.
-  GenerationCache<std::pair<ServedVersion, std::shared_ptr<const learning::SkillModel>>> served_skills_;
-  GenerationCache<std::pair<ServedVersion, std::shared_ptr<const learning::GoalGeneraliser>>> served_tasks_;
-  struct PreparedRollouts {
-    std::weak_ptr<const learning::SkillModel> skill;
-    double dt = 0.0;
-    std::shared_ptr<const learning::TaskRollouts> rollouts;
-  };
-  std::mutex rollouts_mutex_;
-  std::deque<PreparedRollouts> rollouts_;  // most recently made first
+  ModelCache models_;  // before the pools: they join before the models die
   WorkerPool learning_pool_;
   WorkerPool compute_pool_;
 };

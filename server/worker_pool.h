@@ -1,8 +1,10 @@
 // A fixed pool of threads for work that must not run on gRPC's callback threads (learning, goal generalisation,
-// planning): handlers post a job and finish their call from the job.
+// planning): handlers post a job and finish their call from the job. The queue is bounded: a call that finds it
+// full is refused (RESOURCE_EXHAUSTED naming the queue and its bound) rather than queued behind unbounded work.
 #pragma once
 
 #include <condition_variable>
+#include <cstddef>
 #include <deque>
 #include <functional>
 #include <mutex>
@@ -13,8 +15,10 @@ namespace skill::server {
 
 class WorkerPool {
  public:
-  /// `max_queued`: jobs that may wait (TryPost refuses more); 0 is unbounded.
-  explicit WorkerPool(int threads, std::size_t max_queued = 0) : max_queued_(max_queued) {
+  /// `name` names the queue in refusals ("compute"); `max_queued`: jobs that may wait (TryPost refuses more); 0 is
+  /// unbounded.
+  WorkerPool(const char* name, int threads, std::size_t max_queued = 0)
+      : name_(name), thread_count_(threads), max_queued_(max_queued) {
     for (int i = 0; i < threads; ++i) threads_.emplace_back([this] { Run(); });
   }
   ~WorkerPool() {
@@ -40,15 +44,8 @@ class WorkerPool {
     return true;
   }
   std::size_t max_queued() const { return max_queued_; }
-
-  /// Queues `job` whatever the queue's depth.
-  void Post(std::function<void()> job) {
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      jobs_.push_back(std::move(job));
-    }
-    wake_.notify_one();
-  }
+  const char* name() const { return name_; }
+  int threads() const { return thread_count_; }
 
  private:
   void Run() {
@@ -65,6 +62,8 @@ class WorkerPool {
     }
   }
 
+  const char* const name_;
+  const int thread_count_;
   const std::size_t max_queued_;
   std::mutex mutex_;
   std::condition_variable wake_;

@@ -233,6 +233,23 @@ GoalGeneraliser::GoalGeneraliser(TaskModel task, GeneralisationParams params)
   }
 }
 
+std::size_t GoalGeneraliser::MemoryBytes() const {
+  const auto mat = [](const cv::Mat& m) { return m.total() * m.elemSize(); };
+  std::size_t bytes = sizeof(*this);
+  for (const LearnedOperation& op : task_.operations) {
+    bytes += sizeof(op) + mat(op.pre_pick.image) + mat(op.pre_pick.mask) + mat(op.peg_in_hole.image) +
+             mat(op.peg_in_hole.mask);
+  }
+  for (const auto* features : {&pick_features_, &place_features_}) {
+    for (const ObservationFeatures& f : *features) {
+      bytes += sizeof(f) + f.keypoints.capacity() * sizeof(cv::KeyPoint) + mat(f.descriptors);
+    }
+  }
+  for (const cv::Mat& t : pick_templates_) bytes += sizeof(t) + mat(t);
+  bytes += colour_models_.capacity() * sizeof(std::optional<ColourModel>);
+  return bytes;
+}
+
 std::vector<OperationGoals> GoalGeneraliser::Generalise(const cv::Mat& image,
                                                         const CameraCalibration& calibration) const {
   calibration.CheckInvariants();

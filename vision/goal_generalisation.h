@@ -4,6 +4,7 @@
 // against them; each goal centre is mapped through its homography and back-projected into the base frame.
 #pragma once
 
+#include <cstddef>
 #include <limits>
 #include <optional>
 #include <string>
@@ -99,6 +100,10 @@ class GoalGeneraliser {
   std::vector<OperationGoals> Generalise(const cv::Mat& image, const CameraCalibration& calibration) const;
 
   const TaskModel& task() const { return task_; }
+
+  /// The heap bytes this generaliser holds, estimated (what a cache charges for it): the observation patches and
+  /// masks, their SIFT keypoints and descriptors, and the pick templates; what else it holds is a few hundred bytes.
+  std::size_t MemoryBytes() const;
 
  private:
   TaskModel task_;

@@ -188,23 +188,6 @@ TEST(DmpRolloutTest, PreparedRolloutEqualsRollout) {
   EXPECT_THROW(prepared.Rollout(Eigen::Vector3d(NAN, 0, 0), Eigen::Vector3d::Zero()), LearningError);
 }
 
-// Verifies that the shared cache hands out one prepared rollout per model, dt and duration, and a new one when
-// any of them differs, including a model edited in place (a weight), whose rollout then follows the edit.
-TEST(DmpRolloutTest, SharedPreparedRolloutIsKeyedByModelContentAndInstants) {
-  DmpModel m = SimulatedSkill().primitive(Phase::kArrivePlace).dmp;
-  const auto first = SharedPreparedRollout(m, 0.02);
-  EXPECT_EQ(SharedPreparedRollout(m, 0.02), first);
-  EXPECT_NE(SharedPreparedRollout(m, 0.025), first);
-  EXPECT_NE(SharedPreparedRollout(m, 0.02, 2.0 * m.tau), first);
-  const Eigen::Vector3d start = m.y0 + Eigen::Vector3d(0.01, -0.02, 0.0), goal = m.goal;
-  const Trajectory before = first->Rollout(start, goal);
-  m.weights(0, 1) += 0.5;
-  const auto edited = SharedPreparedRollout(m, 0.02);
-  EXPECT_NE(edited, first);
-  EXPECT_TRUE(MatrixNear(edited->Rollout(start, goal).x, Rollout(m, start, goal, 0.02).x, 1e-12));
-  EXPECT_GT((edited->Rollout(start, goal).x - before.x).cwiseAbs().maxCoeff(), 1e-6) << "the edit shows";
-}
-
 // Verifies that GenerateTask, which prepares each phase's rollout once for all operations, equals the phases
 // rolled out one by one with learning::Rollout and concatenated (operations chained: each from P_final).
 TEST(DmpRolloutTest, TaskEqualsPhaseByPhaseRollouts) {
