@@ -41,7 +41,7 @@ add_dependencies(skill-paper skill-demo skill-server skillctl scara-sim robot-ag
 # The soak: 64 clients mixing every call for N minutes, RSS, open files, p50/p99 per window, a SIGKILL round.
 add_executable(skill-soak soak.cc)
 target_link_libraries(skill-soak PRIVATE skill::service_proto skill::learning skill::vision skill::sim skill::proto_codec opencv_imgcodecs
-                      skill::task_codec CLI11::CLI11 skill::options)
+                      skill::task_codec CLI11::CLI11 skill::options PkgConfig::LIBPQ)  # libpq: tests/server's harness
 target_include_directories(skill-soak PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(skill-soak PRIVATE SKILL_BINARY_DIR="${PROJECT_BINARY_DIR}")
 add_dependencies(skill-soak skill-server)
@@ -54,7 +54,7 @@ endif()
 # The model cache's figure (issue 16, acceptance 4): import, relearn and plan N rounds; the server's RSS stays flat.
 add_executable(skill-churn churn.cc)
 target_link_libraries(skill-churn PRIVATE skill::service_proto skill::learning skill::vision skill::sim skill::proto_codec
-                      skill::task_codec opencv_imgcodecs CLI11::CLI11 skill::options)
+                      skill::task_codec opencv_imgcodecs CLI11::CLI11 skill::options PkgConfig::LIBPQ)
 target_include_directories(skill-churn PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(skill-churn PRIVATE SKILL_BINARY_DIR="${PROJECT_BINARY_DIR}")
 add_dependencies(skill-churn skill-server)
