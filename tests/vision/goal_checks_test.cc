@@ -17,41 +17,15 @@
 #include "vision/colour_matching.h"
 #include "vision/goal_generalisation.h"
 #include "vision/vsl.h"
+#include "tests/vision/synthetic_images.h"
 
 namespace skill::learning {
 namespace {
 
+using skill::testing::AddNoise;
+using skill::testing::Texture;
+
 const cv::Scalar kTable(150, 160, 172);
-
-// Random rectangles, discs and strokes on a coloured ground: a printed object or base.
-cv::Mat Texture(cv::Size size, std::uint64_t seed) {
-  std::mt19937_64 rng(seed);
-  std::uniform_int_distribution<int> level(0, 255);
-  cv::Mat t(size, CV_8UC3, cv::Scalar(level(rng), level(rng), level(rng)));
-  std::uniform_int_distribution<int> x(0, size.width - 1);
-  std::uniform_int_distribution<int> y(0, size.height - 1);
-  std::uniform_int_distribution<int> extent(2, std::max(3, std::min(size.width, size.height) / 5));
-  for (int i = 0; i < size.area() / 50; ++i) {
-    const cv::Scalar colour(level(rng), level(rng), level(rng));
-    switch (i % 3) {
-      case 0: cv::rectangle(t, cv::Rect(x(rng), y(rng), extent(rng), extent(rng)), colour, cv::FILLED, cv::LINE_AA); break;
-      case 1: cv::circle(t, {x(rng), y(rng)}, extent(rng) / 2 + 1, colour, cv::FILLED, cv::LINE_AA); break;
-      default: cv::line(t, {x(rng), y(rng)}, {x(rng), y(rng)}, colour, 1 + i % 2, cv::LINE_AA); break;
-    }
-  }
-  cv::GaussianBlur(t, t, cv::Size(0, 0), 0.7);
-  return t;
-}
-
-void AddNoise(cv::Mat& image, std::uint64_t seed, double sigma) {
-  cv::RNG rng(seed);
-  cv::Mat noise(image.size(), CV_16SC3);
-  rng.fill(noise, cv::RNG::NORMAL, 0.0, sigma);
-  cv::Mat wide;
-  image.convertTo(wide, CV_16SC3);
-  wide += noise;
-  wide.convertTo(image, CV_8UC3);
-}
 
 // A camera 1 m straight above the table looking down, 640 x 480 (only the pixels matter here).
 CameraCalibration DownCamera() {

@@ -14,11 +14,13 @@
 
 #include "core/error.h"
 #include "tests/test_util.h"
+#include "tests/vision/synthetic_images.h"
 
 namespace skill::learning {
 namespace {
 
 using skill::testing::ExpectThrowNaming;
+using skill::testing::Texture;
 
 const std::string kSamples = SKILL_TEST_DATA_DIR "/opencv-samples/";
 
@@ -29,26 +31,6 @@ cv::Point2d Apply(const cv::Matx33d& h, const cv::Point2d& p) {
 
 // ---- Synthetic scenes ------------------------------------------------------------------------------------------
 
-// Random rectangles, discs and strokes on a coloured ground: a part with printed or moulded detail.
-cv::Mat Texture(cv::Size size, std::uint64_t seed) {
-  std::mt19937_64 rng(seed);
-  std::uniform_int_distribution<int> level(0, 255);
-  cv::Mat t(size, CV_8UC3, cv::Scalar(level(rng), level(rng), level(rng)));
-  std::uniform_int_distribution<int> x(0, size.width - 1);
-  std::uniform_int_distribution<int> y(0, size.height - 1);
-  std::uniform_int_distribution<int> extent(2, std::max(3, std::min(size.width, size.height) / 5));
-  for (int i = 0; i < size.area() / 50; ++i) {
-    const cv::Scalar colour(level(rng), level(rng), level(rng));
-    switch (i % 3) {
-      case 0: cv::rectangle(t, cv::Rect(x(rng), y(rng), extent(rng), extent(rng)), colour, cv::FILLED, cv::LINE_AA); break;
-      case 1: cv::circle(t, {x(rng), y(rng)}, extent(rng) / 2 + 1, colour, cv::FILLED, cv::LINE_AA); break;
-      default: cv::line(t, {x(rng), y(rng)}, {x(rng), y(rng)}, colour, 1 + i % 2, cv::LINE_AA); break;
-    }
-  }
-  cv::GaussianBlur(t, t, cv::Size(0, 0), 0.7);
-  return t;
-}
-
 // A plain table of `size` with copies of `part` drawn through `part_to_image` and Gaussian sensor noise.
 cv::Mat Table(cv::Size size, const cv::Mat& part, const std::vector<cv::Matx33d>& part_to_image,
               std::uint64_t noise_seed, double noise_sigma = 3.0) {
@@ -56,13 +38,7 @@ cv::Mat Table(cv::Size size, const cv::Mat& part, const std::vector<cv::Matx33d>
   for (const cv::Matx33d& h : part_to_image) {
     cv::warpPerspective(part, image, h, size, cv::INTER_LINEAR, cv::BORDER_TRANSPARENT);
   }
-  cv::RNG rng(noise_seed);
-  cv::Mat noise(size, CV_16SC3);
-  rng.fill(noise, cv::RNG::NORMAL, 0, noise_sigma);
-  cv::Mat s;
-  image.convertTo(s, CV_16SC3);
-  s += noise;
-  s.convertTo(image, CV_8UC3);
+  skill::testing::AddNoise(image, noise_seed, noise_sigma);
   return image;
 }
 
