@@ -57,13 +57,7 @@ class OnlineReportTest(unittest.TestCase):
 
     @classmethod
     def stop_server(cls) -> None:
-        cls.server.terminate()
-        try:
-            cls.server.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            cls.server.kill()
-            cls.server.wait()
-        cls.server.stdout.close()
+        harness.stop_server(cls.server)
 
     @classmethod
     def online(cls, args, check=False) -> subprocess.CompletedProcess:

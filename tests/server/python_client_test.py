@@ -68,6 +68,17 @@ def start_server(data_dir: Path) -> Tuple[subprocess.Popen, str]:
     return process, text.split()[-1]
 
 
+def stop_server(process: subprocess.Popen) -> None:
+    """Stops a server from start_server: SIGTERM, then SIGKILL after 10 s."""
+    process.terminate()
+    try:
+        process.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+    process.stdout.close()
+
+
 def simulated_demonstrations(out: Path, count: int) -> List[List[List[float]]]:
     """`skillctl simulate demos`: the simulated demonstrator's recordings, as columns t, x, y, z."""
     subprocess.run([str(SKILLCTL), "simulate", "demos", "--count", str(count), "--out", str(out)], check=True,
@@ -141,13 +152,7 @@ class PythonClientTest(unittest.TestCase):
 
     @classmethod
     def stop_server(cls) -> None:
-        cls.server.terminate()
-        try:
-            cls.server.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            cls.server.kill()
-            cls.server.wait()
-        cls.server.stdout.close()
+        stop_server(cls.server)
 
     def test_health_reports_serving(self) -> None:
         """Verifies that health() answers SERVING from the running server."""
