@@ -1,3 +1,8 @@
+// The simulated cell: its geometry and poses, the layout rules (reach, footprints, gaps), the scene generators
+// (nominal, demonstration, the paper's experiments, random layouts) and the simulated camera's calibration.
+// Why one file of ~630 lines: the generators are rejection samplers over the layout rules, and both use the same
+// seeded streams (StreamRng) and footprint geometry; split apart, those helpers would need an internal header
+// of their own for a file only slightly over the project's 600-line guide.
 #include "sim/cell.h"
 
 #include <algorithm>
