@@ -37,3 +37,19 @@ protobuf_generate(TARGET scara_proto LANGUAGE grpc
                   PLUGIN "protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>"
                   IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
                   PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
+
+
+# scara.sim.v1: the simulator's own service (Scenario: load a scene, the world's truth, faults), with stubs;
+# scara-sim, skill-demo and the sim tests. Not part of the controller API a real arm implements.
+add_library(scara_sim_proto STATIC scara/sim/v1/scenario.proto)
+add_library(skill::scara_sim_proto ALIAS scara_sim_proto)
+target_link_libraries(scara_sim_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
+target_include_directories(scara_sim_proto PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
+protobuf_generate(TARGET scara_sim_proto LANGUAGE cpp
+                  IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
+                  PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
+protobuf_generate(TARGET scara_sim_proto LANGUAGE grpc
+                  GENERATE_EXTENSIONS .grpc.pb.h .grpc.pb.cc
+                  PLUGIN "protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>"
+                  IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
+                  PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})

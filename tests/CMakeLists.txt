@@ -36,7 +36,7 @@ skill_add_test_program(codec_tests codec skill::plan_codec skill::learning)
 # A streaming client for the test that SIGKILLs one mid-motion (a process of its own: gRPC does not survive fork).
 add_executable(scara-stream-probe tools/scara_stream_probe.cc)
 target_link_libraries(scara-stream-probe PRIVATE skill::scara_proto skill::options)
-skill_add_test_program(sim_tests sim IMAGE_FILES LABEL integration TIMEOUT 300 skill::sim skill::sim_physics skill::scara_proto skill::client_process)
+skill_add_test_program(sim_tests sim IMAGE_FILES LABEL integration TIMEOUT 300 skill::sim skill::sim_physics skill::scara_proto skill::scara_sim_proto skill::client_process)
 add_dependencies(sim_tests scara-sim scara-stream-probe)
 skill_add_test_program(storage_tests storage TIMEOUT 180 skill::storage)
 # The storage tests create their PostgreSQL schemas themselves (storage_test_util.h).

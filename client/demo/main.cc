@@ -37,6 +37,7 @@
 #include "learning/skill_learner.h"
 #include "vision/vsl.h"
 #include "codec/skill_codec.h"
+#include "scara/sim/v1/scenario.grpc.pb.h"
 #include "scara/v1/controller.grpc.pb.h"
 #include "skill/v1/service.grpc.pb.h"
 
@@ -72,6 +73,8 @@ struct Options {
   int random_first = 0;  // the first random scene's k
   std::string recover;    // robot-agent's --recover, if given
   int collide_when_held = -1;  // for the test of recovery: inject a collision when this peg is first held
+  int hide_from_agent = -1;    // for the test of capturing again: the agent's first capture does not show this peg
+  int hidden_captures = 1;     // ... nor its next ones, up to this many captures in all
   double limit_fraction = -1.0;  // robot-agent's --limit-fraction; < 0: 0.5 in physics, 1 in kinematic mode
   bool chain_operations = false;  // the task's chain_operations: operations 2-4 from P_final (beyond the paper)
 };
@@ -158,7 +161,7 @@ class Demo {
   }
 
   // Loads `load` (experiment, or 0 with a random scene), lets the agent execute the task, judges it.
-  nlohmann::json RunScene(const scara::v1::LoadScenarioRequest& load, const std::string& label,
+  nlohmann::json RunScene(const scara::sim::v1::LoadScenarioRequest& load, const std::string& label,
                           const learning::SkillModel& skill, const learning::GoalLearningParams& params);
 
   Options o_;
@@ -166,11 +169,11 @@ class Demo {
   std::unique_ptr<ChildProcess> server_, sim_, agent_;
   std::string server_address_, sim_address_, operator_token_;
   std::unique_ptr<v1::SkillService::Stub> skill_stub_;
-  std::unique_ptr<scara::v1::Scenario::Stub> scenario_stub_;
+  std::unique_ptr<scara::sim::v1::Scenario::Stub> scenario_stub_;
   std::unique_ptr<scara::v1::Controller::Stub> controller_stub_;
 };
 
-nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const std::string& label,
+nlohmann::json Demo::RunScene(const scara::sim::v1::LoadScenarioRequest& load, const std::string& label,
                               const learning::SkillModel& skill, const learning::GoalLearningParams& params) {
   CheckInterrupted();
   const auto t0 = Clock::now();
@@ -191,7 +194,7 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
-  scara::v1::WorldState before;
+  scara::sim::v1::WorldState before;
   {
     grpc::ClientContext ctx;
     ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
@@ -212,6 +215,17 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
   v1::GeneralizedGoals goals;
   Check(skill_stub_->GeneralizeGoals(Context().get(), greq, &goals), "skill-server: generalize goals");
 
+  // The test of capturing again: the agent's first captures (the next ones) show the cell without that peg.
+  if (o_.hide_from_agent >= 0) {
+    grpc::ClientContext ctx;
+    ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(5));
+    scara::sim::v1::InjectFaultRequest fault;
+    fault.set_hidden_captures(static_cast<std::uint32_t>(o_.hidden_captures));
+    fault.set_hidden_peg(static_cast<std::uint32_t>(o_.hide_from_agent));
+    scara::sim::v1::InjectFaultResponse none;
+    Check(scenario_stub_->InjectFault(&ctx, fault, &none), "scara-sim: hide a peg from the next capture");
+    std::printf("    (peg %d hidden from the agent's first %d capture(s))\n", o_.hide_from_agent, o_.hidden_captures);
+  }
   // The agent: capture, plan, check, stream, report.
   const fs::path agent_out = logs_ / ("agent_" + label + ".json");
   const fs::path agent_err = logs_ / ("agent_" + label + ".err");
@@ -242,15 +256,15 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
     if (!injected) {  // the test of recovery: an obstacle hits the arm as soon as it holds that peg
       grpc::ClientContext ctx;
       ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(5));
-      scara::v1::WorldState world;
-      if (scenario_stub_->GetWorld(&ctx, scara::v1::GetWorldRequest(), &world).ok()) {
-        for (const scara::v1::PegTruth& peg : world.pegs()) {
+      scara::sim::v1::WorldState world;
+      if (scenario_stub_->GetWorld(&ctx, scara::sim::v1::GetWorldRequest(), &world).ok()) {
+        for (const scara::sim::v1::PegTruth& peg : world.pegs()) {
           if (static_cast<int>(peg.peg()) != o_.collide_when_held || !peg.held()) continue;
           grpc::ClientContext inject;
           inject.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(5));
-          scara::v1::InjectFaultRequest fault;
+          scara::sim::v1::InjectFaultRequest fault;
           fault.set_collision(true);
-          scara::v1::InjectFaultResponse none;
+          scara::sim::v1::InjectFaultResponse none;
           Check(scenario_stub_->InjectFault(&inject, fault, &none), "scara-sim: inject a collision");
           std::printf("    (a collision injected while peg %d was held)\n", o_.collide_when_held);
           injected = true;
@@ -271,11 +285,11 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
     agent = nlohmann::json::object();
   }
 
-  scara::v1::WorldState after;
+  scara::sim::v1::WorldState after;
   {
     grpc::ClientContext ctx;
     ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
-    Check(scenario_stub_->GetWorld(&ctx, scara::v1::GetWorldRequest(), &after), "scara-sim: world");
+    Check(scenario_stub_->GetWorld(&ctx, scara::sim::v1::GetWorldRequest(), &after), "scara-sim: world");
   }
   const auto t1 = Clock::now();
 
@@ -291,7 +305,7 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
   for (int i = 0; i < goals.operations_size(); ++i) {
     const v1::OperationGoals& g = goals.operations(i);
     bool seated = false;
-    for (const scara::v1::PegTruth& peg : after.pegs()) {
+    for (const scara::sim::v1::PegTruth& peg : after.pegs()) {
       if (static_cast<int>(peg.peg()) == i) seated = peg.in_hole() == i;
     }
     nlohmann::json sub = {{"operation", i + 1}, {"success", seated}};
@@ -343,7 +357,7 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
     }
     if (!seated && reason.empty()) {
       reason = "not seated";
-      for (const scara::v1::PegTruth& peg : after.pegs()) {
+      for (const scara::sim::v1::PegTruth& peg : after.pegs()) {
         if (static_cast<int>(peg.peg()) == i) {
           char b[160];
           std::snprintf(b, sizeof b, "jammed or dropped: peg top at (%.4f, %.4f, %.4f), tilted %.1f deg%s", peg.x(),
@@ -358,7 +372,7 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
       reason = "jammed (" + reason + ")";
     }
     if (!seated && reason.rfind("jammed (", 0) == 0) {  // where the peg ended, for the report
-      for (const scara::v1::PegTruth& peg : after.pegs()) {
+      for (const scara::sim::v1::PegTruth& peg : after.pegs()) {
         if (static_cast<int>(peg.peg()) != i) continue;
         char b[200];
         std::snprintf(b, sizeof b, "; peg top at (%.4f, %.4f, %.4f), tilted %.1f deg%s", peg.x(), peg.y(), peg.z(),
@@ -387,7 +401,10 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
                            {"collisions", after.collisions()}};
   if (agent.contains("lateness_p99_ms")) result["lateness_p99_ms"] = agent["lateness_p99_ms"];
   if (agent.contains("plan_id")) result["plan_id"] = agent["plan_id"];
-  if (load.scene_case() == scara::v1::LoadScenarioRequest::kExperiment) {
+  for (const char* key : {"recoveries", "recaptures"}) {
+    if (agent.contains(key)) result[key] = agent[key];
+  }
+  if (load.scene_case() == scara::sim::v1::LoadScenarioRequest::kExperiment) {
     result["experiment"] = load.experiment();
   } else {
     result["random_seed"] = load.random_seed();
@@ -456,14 +473,14 @@ int Demo::Run() {
   sim_ = std::make_unique<ChildProcess>(sim_args, logs_ / "scara-sim.out", logs_ / "scara-sim.log");
   sim_address_ = sim_->WaitForListening(std::chrono::seconds(30));
   auto sim_channel = grpc::CreateChannel(sim_address_, grpc::InsecureChannelCredentials());
-  scenario_stub_ = scara::v1::Scenario::NewStub(sim_channel);
+  scenario_stub_ = scara::sim::v1::Scenario::NewStub(sim_channel);
   controller_stub_ = scara::v1::Controller::NewStub(sim_channel);
   std::printf("  scara-sim (%s) at %s\n\n", o_.mode.c_str(), sim_address_.c_str());
   std::fflush(stdout);
 
   nlohmann::json experiments = nlohmann::json::array();
   int succeeded = 0, total = 0;
-  const auto run = [&](const scara::v1::LoadScenarioRequest& load, const std::string& label) {
+  const auto run = [&](const scara::sim::v1::LoadScenarioRequest& load, const std::string& label) {
     nlohmann::json r = RunScene(load, label, skill, params);
     int ok = 0;
     for (const auto& s : r["subtasks"]) ok += s["success"].get<bool>() ? 1 : 0;
@@ -482,7 +499,7 @@ int Demo::Run() {
   if (o_.random > 0) {
     nlohmann::json scenes = nlohmann::json::array();
     for (int k = o_.random_first; k < o_.random_first + o_.random; ++k) {
-      scara::v1::LoadScenarioRequest load;
+      scara::sim::v1::LoadScenarioRequest load;
       load.set_random_seed(o_.seed * 1000 + static_cast<std::uint64_t>(k));
       char label[32];
       std::snprintf(label, sizeof label, "random_%03d", k);
@@ -501,7 +518,7 @@ int Demo::Run() {
     return succeeded == total ? 0 : 3;
   }
   for (int e : o_.experiments) {
-    scara::v1::LoadScenarioRequest load;
+    scara::sim::v1::LoadScenarioRequest load;
     load.set_experiment(static_cast<std::uint32_t>(e));
     load.set_seed(o_.seed);
     experiments.push_back(run(load, "exp" + std::to_string(e)));
@@ -577,6 +594,13 @@ int main(int argc, char** argv) {
                                                      "limits (default: 0.5 in physics, 1 in kinematic mode)");
   app.add_option("--recover", o.recover, "robot-agent's --recover (none, jams or faults; default: the agent's, jams)")
       ->check(CLI::IsMember({"none", "jams", "faults"}));
+  app.add_option("--hide-from-agent", o.hide_from_agent, "for tests: the agent's first capture of each scene does "
+                 "not show this peg (0..3), as if a hand covered it")
+      ->check(CLI::Range(0, 3));
+  app.add_option("--hidden-captures", o.hidden_captures, "for tests: with --hide-from-agent, this many of the agent's "
+                 "captures in each scene do not show the peg")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 10));
   app.add_option("--collide-when-held", o.collide_when_held, "for tests: make an obstacle hit the arm as soon as it "
                                                              "holds this peg (0..3), in every scene")
       ->check(CLI::Range(0, 3));

@@ -1,4 +1,4 @@
-// scara-sim: the simulated SCARA cell behind scara.v1.Controller and scara.v1.Scenario (issue 5).
+// scara-sim: the simulated SCARA cell behind scara.v1.Controller and scara.sim.v1.Scenario (issue 5).
 //   scara-sim --listen HOST:PORT --mode kinematic|physics [--rate 500] [--speed 1] [--experiment N] [--seed S]
 //             [--random-seed S] [--clearance M] [--log-level info]
 // Prints "listening on HOST:PORT" on stdout once it serves (port 0 picks a free one). SIGINT / SIGTERM stop it.
@@ -116,7 +116,7 @@ int main(int argc, char** argv) {
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
   std::signal(SIGPIPE, SIG_IGN);
 
-  CLI::App app{"scara-sim: the simulated SCARA cell (scara.v1.Controller and scara.v1.Scenario)"};
+  CLI::App app{"scara-sim: the simulated SCARA cell (scara.v1.Controller and scara.sim.v1.Scenario)"};
   skill::cli::Prepare(app, "scara-sim");
   skill::cli::LogOptions log_options;
   std::string listen = "127.0.0.1:50061", mode = "kinematic";

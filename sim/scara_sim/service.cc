@@ -14,6 +14,7 @@
 namespace skill::sim {
 
 namespace v1 = ::scara::v1;
+namespace simv1 = ::scara::sim::v1;
 using Clock = std::chrono::steady_clock;
 using grpc::Status;
 using grpc::StatusCode;
@@ -472,6 +473,16 @@ grpc::ServerUnaryReactor* ControllerServiceImpl::Capture(grpc::CallbackServerCon
   double time = 0.0;
   shared_.controller.WithWorld([&](const CellWorld& world) { scene = world.scene(); });
   time = shared_.controller.State().time;
+  std::string hidden;
+  {
+    std::lock_guard<std::recursive_mutex> lock(shared_.mu);
+    CaptureFaults& f = shared_.capture_faults;
+    if (f.hidden_captures > 0) {
+      --f.hidden_captures;
+      scene.pegs[static_cast<std::size_t>(f.hidden_peg)] = PegRemoved();
+      hidden = " hidden_peg=" + std::to_string(f.hidden_peg);
+    }
+  }
   try {
     // The scene's own lighting and noise draw: the same world state gives the same bytes (reproducible runs).
     const cv::Mat image = shared_.camera().Render(scene);
@@ -483,7 +494,7 @@ grpc::ServerUnaryReactor* ControllerServiceImpl::Capture(grpc::CallbackServerCon
     resp->set_width(static_cast<std::uint32_t>(image.cols));
     resp->set_height(static_cast<std::uint32_t>(image.rows));
     resp->set_time(time);
-    return Finish(ctx, log, Status::OK, "bytes=" + std::to_string(png.size()));
+    return Finish(ctx, log, Status::OK, "bytes=" + std::to_string(png.size()) + hidden);
   } catch (const std::exception& e) {
     return Finish(ctx, log, Status(StatusCode::INTERNAL, std::string("render: ") + e.what()));
   }
@@ -493,12 +504,12 @@ grpc::ServerUnaryReactor* ControllerServiceImpl::Capture(grpc::CallbackServerCon
 
 namespace {
 
-void FillWorld(const Controller& controller, v1::WorldState* out) {
+void FillWorld(const Controller& controller, simv1::WorldState* out) {
   controller.WithWorld([&](const CellWorld& world) {
     const CellScene scene = world.scene();
     out->set_mode(world.mode());
     for (const PegStatus& p : world.pegs()) {
-      v1::PegTruth* t = out->add_pegs();
+      simv1::PegTruth* t = out->add_pegs();
       t->set_peg(static_cast<std::uint32_t>(p.peg));
       t->set_name(PegName(p.peg));
       t->set_x(p.top_centre.x());
@@ -520,13 +531,13 @@ void FillWorld(const Controller& controller, v1::WorldState* out) {
 }  // namespace
 
 grpc::ServerUnaryReactor* ScenarioServiceImpl::LoadScenario(grpc::CallbackServerContext* ctx,
-                                                            const v1::LoadScenarioRequest* req, v1::WorldState* resp) {
+                                                            const simv1::LoadScenarioRequest* req, simv1::WorldState* resp) {
   CallLog log(*shared_.log, "LoadScenario", ctx);
   CellScene scene;
   std::string what;
   try {
     switch (req->scene_case()) {
-      case v1::LoadScenarioRequest::kExperiment:
+      case simv1::LoadScenarioRequest::kExperiment:
         if (req->experiment() < 1 || req->experiment() > 6) {
           return Finish(ctx, log, Status(StatusCode::INVALID_ARGUMENT,
                                          "experiment: " + std::to_string(req->experiment()) + " (1..6)"));
@@ -534,11 +545,11 @@ grpc::ServerUnaryReactor* ScenarioServiceImpl::LoadScenario(grpc::CallbackServer
         scene = ExperimentScene(static_cast<int>(req->experiment()), req->seed());
         what = "experiment=" + std::to_string(req->experiment()) + " seed=" + std::to_string(req->seed());
         break;
-      case v1::LoadScenarioRequest::kRandomSeed:
+      case simv1::LoadScenarioRequest::kRandomSeed:
         scene = RandomScene(req->random_seed());
         what = "random_seed=" + std::to_string(req->random_seed());
         break;
-      case v1::LoadScenarioRequest::SCENE_NOT_SET:
+      case simv1::LoadScenarioRequest::SCENE_NOT_SET:
         return Finish(ctx, log, Status(StatusCode::INVALID_ARGUMENT, "scene: set experiment (1..6) or random_seed"));
     }
   } catch (const learning::LearningError& e) {
@@ -555,16 +566,16 @@ grpc::ServerUnaryReactor* ScenarioServiceImpl::LoadScenario(grpc::CallbackServer
   return Finish(ctx, log, ToStatus(r), what + " clearance_m=" + std::to_string(clearance));
 }
 
-grpc::ServerUnaryReactor* ScenarioServiceImpl::GetWorld(grpc::CallbackServerContext* ctx, const v1::GetWorldRequest*,
-                                                        v1::WorldState* resp) {
+grpc::ServerUnaryReactor* ScenarioServiceImpl::GetWorld(grpc::CallbackServerContext* ctx, const simv1::GetWorldRequest*,
+                                                        simv1::WorldState* resp) {
   CallLog log(*shared_.log, "GetWorld", ctx);
   FillWorld(shared_.controller, resp);
   return Finish(ctx, log, Status::OK);
 }
 
 grpc::ServerUnaryReactor* ScenarioServiceImpl::InjectFault(grpc::CallbackServerContext* ctx,
-                                                           const v1::InjectFaultRequest* req,
-                                                           v1::InjectFaultResponse*) {
+                                                           const simv1::InjectFaultRequest* req,
+                                                           simv1::InjectFaultResponse*) {
   CallLog log(*shared_.log, "InjectFault", ctx);
   auto bad_seconds = [](double v) { return !std::isfinite(v) || v < 0.0 || v > 60.0; };
   if (bad_seconds(req->delay_s())) {
@@ -577,8 +588,21 @@ grpc::ServerUnaryReactor* ScenarioServiceImpl::InjectFault(grpc::CallbackServerC
   if (bad_seconds(req->stall_s())) {
     return Finish(ctx, log, Status(StatusCode::INVALID_ARGUMENT, "stall_s: " + std::to_string(req->stall_s()) + " (0..60 s)"));
   }
+  if (req->hidden_captures() > 0 && req->hidden_peg() >= static_cast<std::uint32_t>(kPegCount)) {
+    return Finish(ctx, log, Status(StatusCode::INVALID_ARGUMENT,
+                                   "hidden_peg: " + std::to_string(req->hidden_peg()) + " (0.." +
+                                       std::to_string(kPegCount - 1) + ")"));
+  }
+  if (req->hidden_captures() > 100) {
+    return Finish(ctx, log, Status(StatusCode::INVALID_ARGUMENT,
+                                   "hidden_captures: " + std::to_string(req->hidden_captures()) + " (0..100)"));
+  }
   {
     std::lock_guard<std::recursive_mutex> lock(shared_.mu);
+    if (req->hidden_captures() > 0) {
+      shared_.capture_faults.hidden_captures = req->hidden_captures();
+      shared_.capture_faults.hidden_peg = static_cast<int>(req->hidden_peg());
+    }
     StreamFaults& f = shared_.faults;
     f.drop_batches += req->drop_batches();
     if (req->delay_batches() > 0) {
@@ -590,7 +614,8 @@ grpc::ServerUnaryReactor* ScenarioServiceImpl::InjectFault(grpc::CallbackServerC
   if (req->collision()) shared_.controller.InjectCollision("injected by Scenario.InjectFault");
   std::ostringstream detail;
   detail << "drop_batches=" << req->drop_batches() << " delay_batches=" << req->delay_batches()
-         << " delay_s=" << req->delay_s() << " stall_s=" << req->stall_s() << " collision=" << req->collision();
+         << " delay_s=" << req->delay_s() << " stall_s=" << req->stall_s() << " collision=" << req->collision()
+         << " hidden_captures=" << req->hidden_captures() << " hidden_peg=" << req->hidden_peg();
   return Finish(ctx, log, Status::OK, detail.str());
 }
 

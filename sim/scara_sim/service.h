@@ -1,5 +1,5 @@
 // scara-sim's gRPC services: scara.v1.Controller over a sim::Controller, and the simulator-only
-// scara.v1.Scenario. The handlers validate and convert, then call the controller; no control logic here.
+// scara.sim.v1.Scenario. The handlers validate and convert, then call the controller; no control logic here.
 #pragma once
 
 #include <atomic>
@@ -13,6 +13,7 @@
 #include <spdlog/spdlog.h>
 
 #include "vision/camera.h"
+#include "scara/sim/v1/scenario.grpc.pb.h"
 #include "scara/v1/controller.grpc.pb.h"
 #include "sim/controller.h"
 #include "sim/top_camera.h"
@@ -21,12 +22,19 @@ namespace skill::sim {
 
 class StreamReactor;
 
-/// What the scenario's fault injection asks of the setpoint stream (see scara.v1.InjectFaultRequest).
+/// What the scenario's fault injection asks of the setpoint stream (see scara.sim.v1.InjectFaultRequest).
 struct StreamFaults {
   std::uint32_t drop_batches = 0;
   std::uint32_t delay_batches = 0;
   double delay_s = 0.0;
   double stall_s = 0.0;
+};
+
+/// What the scenario's fault injection asks of the camera: the next `hidden_captures` captures render the cell
+/// without peg `hidden_peg` (see scara.sim.v1.InjectFaultRequest).
+struct CaptureFaults {
+  std::uint32_t hidden_captures = 0;
+  int hidden_peg = 0;
 };
 
 /// State shared by the two services and the stream reactor: the controller, the camera, the open stream,
@@ -47,9 +55,10 @@ class SimShared {
   /// Made on first use (its per-pixel caches take a moment and ~40 MB).
   const TopCamera& camera();
 
-  std::recursive_mutex mu;         // guards active and faults
+  std::recursive_mutex mu;         // guards active, faults and capture_faults
   StreamReactor* active = nullptr;  // the open setpoint stream
   StreamFaults faults;
+  CaptureFaults capture_faults;
 
  private:
   std::mutex camera_mu_;
@@ -79,16 +88,16 @@ class ControllerServiceImpl final : public scara::v1::Controller::CallbackServic
   SimShared& shared_;
 };
 
-class ScenarioServiceImpl final : public scara::v1::Scenario::CallbackService {
+class ScenarioServiceImpl final : public scara::sim::v1::Scenario::CallbackService {
  public:
   explicit ScenarioServiceImpl(SimShared& shared) : shared_(shared) {}
 
-  grpc::ServerUnaryReactor* LoadScenario(grpc::CallbackServerContext* ctx, const scara::v1::LoadScenarioRequest* req,
-                                         scara::v1::WorldState* resp) override;
-  grpc::ServerUnaryReactor* GetWorld(grpc::CallbackServerContext* ctx, const scara::v1::GetWorldRequest* req,
-                                     scara::v1::WorldState* resp) override;
-  grpc::ServerUnaryReactor* InjectFault(grpc::CallbackServerContext* ctx, const scara::v1::InjectFaultRequest* req,
-                                        scara::v1::InjectFaultResponse* resp) override;
+  grpc::ServerUnaryReactor* LoadScenario(grpc::CallbackServerContext* ctx, const scara::sim::v1::LoadScenarioRequest* req,
+                                         scara::sim::v1::WorldState* resp) override;
+  grpc::ServerUnaryReactor* GetWorld(grpc::CallbackServerContext* ctx, const scara::sim::v1::GetWorldRequest* req,
+                                     scara::sim::v1::WorldState* resp) override;
+  grpc::ServerUnaryReactor* InjectFault(grpc::CallbackServerContext* ctx, const scara::sim::v1::InjectFaultRequest* req,
+                                        scara::sim::v1::InjectFaultResponse* resp) override;
 
  private:
   SimShared& shared_;

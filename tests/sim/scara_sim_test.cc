@@ -25,6 +25,7 @@
 
 #include "client/process.h"
 #include "vision/camera.h"
+#include "scara/sim/v1/scenario.grpc.pb.h"
 #include "scara/v1/controller.grpc.pb.h"
 #include "sim/cell.h"
 #include "sim/top_camera.h"
@@ -33,6 +34,7 @@ namespace skill::sim {
 namespace {
 
 namespace v1 = ::scara::v1;
+namespace simv1 = ::scara::sim::v1;
 constexpr double kRate = 500.0;
 
 // Starts scara-sim and stops it (SIGTERM, then SIGKILL) on destruction.
@@ -93,7 +95,7 @@ class SimProcess {
   std::unique_ptr<v1::Controller::Stub> Controller() const { return v1::Controller::NewStub(channel_); }
   const std::string& address() const { return address_; }
   std::unique_ptr<v1::Controller::Stub> BigController() const { return v1::Controller::NewStub(big_channel_); }
-  std::unique_ptr<v1::Scenario::Stub> Scenario() const { return v1::Scenario::NewStub(channel_); }
+  std::unique_ptr<simv1::Scenario::Stub> Scenario() const { return simv1::Scenario::NewStub(channel_); }
   std::string Log() const {
     std::ifstream f(dir_ / "log");
     return std::string((std::istreambuf_iterator<char>(f)), {});
@@ -228,10 +230,10 @@ class ScaraSimTest : public ::testing::Test {
     auto ctx = Context();
     v1::ControllerState s;
     ASSERT_TRUE(sim_->Controller()->Reset(ctx.get(), v1::ResetRequest(), &s).ok());
-    v1::LoadScenarioRequest req;
+    simv1::LoadScenarioRequest req;
     req.set_experiment(1);
     req.set_seed(3);
-    v1::WorldState world;
+    simv1::WorldState world;
     auto ctx2 = Context();
     const grpc::Status status = sim_->Scenario()->LoadScenario(ctx2.get(), req, &world);
     ASSERT_TRUE(status.ok()) << status.error_message();
@@ -369,6 +371,29 @@ TEST_F(ScaraSimTest, VerifiesThatTheCameraShowsTheLoadedSceneWithTheProjectsCali
   const TopCamera camera(c);
   const cv::Mat expected = camera.Render(ExperimentScene(1, 3));
   EXPECT_EQ(cv::norm(image, expected, cv::NORM_INF), 0.0);
+
+  // A peg hidden from the next capture (Scenario.InjectFault hidden_captures): that capture renders the scene
+  // without it, the one after shows it again.
+  {
+    auto fctx = Context();
+    simv1::InjectFaultRequest req;
+    req.set_hidden_captures(1);
+    req.set_hidden_peg(2);
+    simv1::InjectFaultResponse none;
+    ASSERT_TRUE(sim_->Scenario()->InjectFault(fctx.get(), req, &none).ok());
+  }
+  CellScene without = ExperimentScene(1, 3);
+  without.pegs[2] = PegRemoved();
+  for (const cv::Mat& want : {camera.Render(without), expected}) {
+    auto cctx = Context(60);
+    v1::CaptureResponse again;
+    ASSERT_TRUE(sim_->BigController()->Capture(cctx.get(), v1::CaptureRequest(), &again).ok());
+    const cv::Mat got = cv::imdecode(std::vector<unsigned char>(again.png().begin(), again.png().end()),
+                                     cv::IMREAD_UNCHANGED);
+    ASSERT_FALSE(got.empty());
+    EXPECT_EQ(cv::norm(got, want, cv::NORM_INF), 0.0);
+  }
+  EXPECT_GT(cv::norm(camera.Render(without), expected, cv::NORM_INF), 0.0);
 }
 
 TEST_F(ScaraSimTest, VerifiesThatBadRequestsGetPreciseStatuses) {
@@ -433,9 +458,9 @@ TEST_F(ScaraSimTest, VerifiesThatBadRequestsGetPreciseStatuses) {
   // Scenario and gripper validation.
   {
     auto ctx = Context();
-    v1::LoadScenarioRequest req;
+    simv1::LoadScenarioRequest req;
     req.set_experiment(9);
-    v1::WorldState world;
+    simv1::WorldState world;
     const grpc::Status status = sim_->Scenario()->LoadScenario(ctx.get(), req, &world);
     EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
     EXPECT_EQ(status.error_message(), "experiment: 9 (1..6)");
@@ -449,20 +474,30 @@ TEST_F(ScaraSimTest, VerifiesThatBadRequestsGetPreciseStatuses) {
   }
   {
     auto ctx = Context();
-    v1::InjectFaultRequest req;
+    simv1::InjectFaultRequest req;
     req.set_delay_batches(2);
-    v1::InjectFaultResponse resp;
+    simv1::InjectFaultResponse resp;
     const grpc::Status status = sim_->Scenario()->InjectFault(ctx.get(), req, &resp);
     EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
     EXPECT_NE(status.error_message().find("delay_s"), std::string::npos);
   }
+  {
+    auto ctx = Context();
+    simv1::InjectFaultRequest req;
+    req.set_hidden_captures(1);
+    req.set_hidden_peg(4);
+    simv1::InjectFaultResponse resp;
+    const grpc::Status status = sim_->Scenario()->InjectFault(ctx.get(), req, &resp);
+    EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_EQ(status.error_message(), "hidden_peg: 4 (0..3)");
+  }
   // The world's truth after loading a random scene.
   {
     auto ctx = Context();
-    v1::LoadScenarioRequest req;
+    simv1::LoadScenarioRequest req;
     req.set_random_seed(11);
     req.set_clearance_m(0.001);
-    v1::WorldState world;
+    simv1::WorldState world;
     ASSERT_TRUE(sim_->Scenario()->LoadScenario(ctx.get(), req, &world).ok());
     EXPECT_EQ(world.mode(), "kinematic");
     ASSERT_EQ(world.pegs_size(), 4);
@@ -477,10 +512,10 @@ TEST_F(ScaraSimTest, VerifiesThatDelayedBatchesCompleteTheMotionAndADroppedOpeni
   const auto motion = MinimumJerk({0.3, 0.8, 0.12, 0.2}, 1.0);
   {
     auto ctx = Context();
-    v1::InjectFaultRequest req;
+    simv1::InjectFaultRequest req;
     req.set_delay_batches(2);
     req.set_delay_s(0.2);
-    v1::InjectFaultResponse resp;
+    simv1::InjectFaultResponse resp;
     ASSERT_TRUE(sim_->Scenario()->InjectFault(ctx.get(), req, &resp).ok());
   }
   StreamResult r = Stream(*sim_, motion, 0, false);
@@ -491,9 +526,9 @@ TEST_F(ScaraSimTest, VerifiesThatDelayedBatchesCompleteTheMotionAndADroppedOpeni
   EXPECT_NEAR(s.measured_position().j1(), 0.3, 1e-12);
   {
     auto ctx = Context();
-    v1::InjectFaultRequest req;
+    simv1::InjectFaultRequest req;
     req.set_drop_batches(1);
-    v1::InjectFaultResponse resp;
+    simv1::InjectFaultResponse resp;
     ASSERT_TRUE(sim_->Scenario()->InjectFault(ctx.get(), req, &resp).ok());
   }
   // The dropped batch opened the motion: the next one arrives first and names none.
