@@ -6,6 +6,7 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <cstdlib>
@@ -42,17 +43,31 @@ std::string Env(const char* name) {
   return v != nullptr ? std::string(v) : std::string();
 }
 
-// The signal handler's only link to the session: async-signal-safe state (a lock-free flag and a pipe).
+// The signal handler's only link to the session: async-signal-safe state (lock-free atomics, a pipe, and the
+// second signal's notice in a fixed buffer written before the handler is installed or while it is idle).
 std::atomic<bool> g_interrupted{false};
+std::atomic<int> g_signal_number{0};
 std::atomic<int> g_signal_pipe{-1};
+std::atomic<int> g_second_exit_code{-1};
+constexpr std::size_t kNoticeCapacity = 512;
+char g_second_notice[kNoticeCapacity] = {};
+std::atomic<std::size_t> g_second_notice_size{0};
 
 extern "C" void OnInterrupt(int signal_number) {
   if (g_interrupted.exchange(true)) {
-    // A second signal: the user means it. Die the ordinary way.
+    // A second signal: the user means it. Say so if asked, then end as asked or die the ordinary way.
+    const std::size_t n = g_second_notice_size.load();
+    if (n > 0) {
+      const ssize_t ignored = ::write(STDERR_FILENO, g_second_notice, n);
+      (void)ignored;
+    }
+    const int code = g_second_exit_code.load();
+    if (code >= 0) ::_exit(code);
     ::signal(signal_number, SIG_DFL);
     ::raise(signal_number);
     return;
   }
+  g_signal_number = signal_number;
   const int fd = g_signal_pipe.load();
   if (fd >= 0) {
     const char c = 'i';
@@ -188,12 +203,16 @@ struct Session::Watcher {
   std::thread thread;
   std::mutex mutex;
   std::weak_ptr<grpc::ClientContext> current;
+  std::function<void(int)> on_first;  // under `mutex`
   struct sigaction old_int {}, old_term {};
   bool installed = false;
 
   Watcher() {
     if (::pipe2(fds, O_CLOEXEC) != 0) return;  // no cancellation then; the calls still have deadlines
     g_interrupted = false;
+    g_signal_number = 0;
+    g_second_exit_code = -1;
+    g_second_notice_size = 0;
     g_signal_pipe = fds[1];
     thread = std::thread([this] { Run(); });
     struct sigaction sa {};
@@ -225,14 +244,23 @@ struct Session::Watcher {
       if (n < 0 && errno == EINTR) continue;
       if (n <= 0 || c == 'q') return;
       std::shared_ptr<grpc::ClientContext> ctx;
+      std::function<void(int)> notice;
       {
         std::lock_guard<std::mutex> lock(mutex);
         ctx = current.lock();
+        notice = on_first;
       }
+      if (notice) notice(g_signal_number.load());
       if (ctx) ctx->TryCancel();
     }
   }
 };
+
+std::string SignalName(int signal_number) {
+  if (signal_number == SIGINT) return "SIGINT";
+  if (signal_number == SIGTERM) return "SIGTERM";
+  return "signal " + std::to_string(signal_number);
+}
 
 Session::Session(Connection connection)
     : connection_(std::move(connection)),
@@ -252,7 +280,27 @@ std::shared_ptr<grpc::ClientContext> Session::Context(std::chrono::milliseconds 
   return ctx;
 }
 
+std::shared_ptr<grpc::ClientContext> Session::UncancelledContext(std::chrono::milliseconds deadline) const {
+  auto ctx = std::make_shared<grpc::ClientContext>();
+  if (!connection_.token.empty()) ctx->AddMetadata("authorization", "Bearer " + connection_.token);
+  ctx->set_deadline(std::chrono::system_clock::now() + deadline);
+  return ctx;
+}
+
 bool Session::interrupted() const { return g_interrupted.load(); }
+
+int Session::signal_number() const { return g_signal_number.load(); }
+
+void Session::SetInterruptPolicy(InterruptPolicy policy) {
+  // The notice is copied while the handler cannot be reading it: its size is 0 until the bytes are in place.
+  g_second_notice_size = 0;
+  const std::size_t n = std::min(policy.second_notice.size(), kNoticeCapacity);
+  std::copy_n(policy.second_notice.data(), n, g_second_notice);
+  g_second_notice_size = n;
+  g_second_exit_code = policy.second_exit_code;
+  std::lock_guard<std::mutex> lock(watcher_->mutex);
+  watcher_->on_first = std::move(policy.on_first);
+}
 
 v1::Plan ReadPlan(grpc::ClientReaderInterface<v1::PlanChunk>* reader) {
   codec::PlanAssembler assembler;

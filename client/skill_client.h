@@ -4,6 +4,7 @@
 #pragma once
 
 #include <chrono>
+#include <functional>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -82,10 +83,25 @@ void CheckStatus(const grpc::Status& status);
 /// lengths, another number of points than announced, points outside the header's segments).
 v1::Plan ReadPlan(grpc::ClientReaderInterface<v1::PlanChunk>* reader);
 
+/// What a program does about SIGINT and SIGTERM beyond cancelling the call in flight (Session).
+struct InterruptPolicy {
+  /// Called once, on the first signal, from the session's watcher thread (not from the signal handler), with
+  /// the signal's number: a program's notice ("stopping; a second signal exits at once"). May be empty.
+  std::function<void(int signal_number)> on_first;
+  /// Written to stderr by the handler itself on a second signal, before the process ends. May be empty.
+  std::string second_notice;
+  /// A second signal ends the process with this exit status (_exit); negative: by the signal's default action.
+  int second_exit_code = -1;
+};
+
+/// "SIGINT", "SIGTERM" (or "signal N").
+std::string SignalName(int signal_number);
+
 /// One client's connection to the server: the stub, and a fresh context per call carrying the token and a
 /// deadline. While a Session lives, SIGINT and SIGTERM cancel the call in flight (the latest context made by
 /// Context()) instead of killing the process; the call then fails with CANCELLED and interrupted() is true.
-/// A second signal restores the default action (a stuck client can still be killed). One Session at a time.
+/// A second signal restores the default action (a stuck client can still be killed), or does what the
+/// session's InterruptPolicy says. One Session at a time. skillctl and robot-agent share it.
 class Session {
  public:
   /// Creates the channel (see CreateChannel) and installs the signal handlers.
@@ -101,8 +117,18 @@ class Session {
   /// Throws RpcError(CANCELLED) if a signal already came.
   std::shared_ptr<grpc::ClientContext> Context(std::chrono::milliseconds deadline);
 
+  /// A context like Context()'s that a signal does not cancel, made even after one: for a call that must go out
+  /// anyway (robot-agent's execution report after an interrupted motion).
+  std::shared_ptr<grpc::ClientContext> UncancelledContext(std::chrono::milliseconds deadline) const;
+
   /// True once SIGINT or SIGTERM arrived during this session.
   bool interrupted() const;
+
+  /// The first signal's number (SIGINT or SIGTERM); 0 before one arrived.
+  int signal_number() const;
+
+  /// Sets what the first and a second signal do besides cancelling (replaces the policy set before).
+  void SetInterruptPolicy(InterruptPolicy policy);
 
  private:
   struct Watcher;

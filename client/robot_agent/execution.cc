@@ -4,6 +4,7 @@
 #include <cmath>
 #include <sstream>
 
+#include "core/angles.h"
 #include "core/error.h"
 
 namespace skill::robot_agent {
@@ -38,12 +39,30 @@ bool IsTiming(const Violation& v) {
   return v.kind == ViolationKind::kSpeedLimit || v.kind == ViolationKind::kAccelerationLimit;
 }
 
+// A refusal by the arm's checks, typed by what its message names (the first violation): whether that is the
+// position of R, which a quarter turn of the (square) grasp may bring into range.
+class ArmRefusal : public PlanError {
+ public:
+  ArmRefusal(const std::string& message, std::vector<std::string> details, bool about_r)
+      : PlanError(message, std::move(details)), about_r_(about_r) {}
+  bool about_r() const { return about_r_; }
+
+ private:
+  bool about_r_;
+};
+
+bool AboutR(const Violation& v) {
+  return v.joint == static_cast<int>(learning::Joint::kR) &&
+         (v.kind == ViolationKind::kJointLimit || v.kind == ViolationKind::kStartMismatch ||
+          v.kind == ViolationKind::kNonFinite);
+}
+
 [[noreturn]] void Refuse(const std::string& context, const std::vector<Violation>& violations) {
   std::vector<std::string> lines;
   for (const Violation& v : violations) lines.push_back(context + v.message);
   std::string message = lines.empty() ? context + "refused" : lines.front();
   if (lines.size() > 1) message += " (and " + std::to_string(lines.size() - 1) + " more)";
-  throw PlanError(message, std::move(lines));
+  throw ArmRefusal(message, std::move(lines), !violations.empty() && AboutR(violations.front()));
 }
 
 JointState Row(const Eigen::Matrix<double, Eigen::Dynamic, learning::kScaraJoints>& m, Eigen::Index i) {
@@ -455,7 +474,7 @@ std::vector<OperationExecution> PrepareOperations(const TaskPlan& plan, const Jo
                                                   const std::vector<learning::Elbow>& elbows) {
   options.CheckInvariants();
   SKILL_THROW_UNLESS(!elbows.empty(), "PrepareOperations: no elbow branch allowed");
-  constexpr double kQuarter = 0.5 * 3.14159265358979323846;
+  constexpr double kQuarter = 0.5 * core::kPi;  // rad
   const double branch_slack = options.tolerances.start.j2;
   std::vector<OperationExecution> out;
   JointState at = measured;  // where the arm will be when the next operation's turn comes
@@ -489,8 +508,9 @@ std::vector<OperationExecution> PrepareOperations(const TaskPlan& plan, const Jo
                 {turned.tool.pose(0, 0), turned.tool.pose(0, 1), turned.tool.pose(0, 2), turned.tool.pose(0, 3)},
                 elbow, options.limits, at.r);
             if (!first.ok()) {
-              throw PlanError("plan " + sub.id + ": its first point on the " + learning::ElbowName(elbow) +
-                              " elbow: " + first.reason);
+              throw ArmRefusal("plan " + sub.id + ": its first point on the " + learning::ElbowName(elbow) +
+                                   " elbow: " + first.reason, {},
+                               first.failure == learning::IkFailure::kJointLimit && first.joint == learning::Joint::kR);
             }
             ex = PrepareExecution(turned, first.joints, eo);
             // At rest through the stretched arm: J1 and R halfway, Z the higher of the two (clear of the cell).
@@ -523,7 +543,8 @@ std::vector<OperationExecution> PrepareOperations(const TaskPlan& plan, const Jo
               result.details.push_back(std::string(learning::ElbowName(elbow)) + " elbow: " + line);
             }
           }
-          if (quarter == 0 && std::string(e.what()).find(": R = ") == std::string::npos) break;  // not about R
+          const auto* arm = dynamic_cast<const ArmRefusal*>(&e);
+          if (quarter == 0 && (arm == nullptr || !arm->about_r())) break;  // not about R: a turn cannot help
         }
       }
       if (result.feasible) break;

@@ -570,5 +570,23 @@ TEST(PrepareOperationsTest, VerifiesThatEachOperationTakesTheBranchItFitsAndSwit
   EXPECT_TRUE(left[1].feasible) << left[1].refusal;
 }
 
+TEST(PrepareOperationsTest, VerifiesThatAnOperationWhoseROutOfRangeIsTurnedByAQuarterTurn) {
+  // The tool yaw is constant; the links' angle j1 + j2 grows from the home to the pick by ~0.14 rad on the right
+  // elbow, so R = yaw - (j1 + j2) starts 0.05 rad inside -180 deg and leaves the range on the way to the pick.
+  // The refusal names R's position (typed: ArmRefusal::about_r, not its text): the square grasp turned by a
+  // quarter turn fits.
+  const Eigen::Vector3d home(0.25, 0.0, 0.15);
+  const learning::TaskTrajectory task = QuinticTask({{home, {0.28, 0.08, 0.05}, {0.25, -0.08, 0.055}, home}});
+  const double phi0 = std::acos((0.25 * 0.25 - 0.08) / 0.08) / 2.0;  // j1 + j2 at the home (l1 = l2 = 0.2 m)
+  const double yaw = -learning::kScaraRadPerDeg * 180.0 + 0.05 + phi0;
+  const TaskPlan plan = TaskPlanFromTask(task, Eigen::VectorXd::Constant(task.trajectory.size(), yaw), "p");
+  ExecutionOptions eo;
+  ExpectRefused(plan, StartOf(plan), eo, {"R = "});
+  const std::vector<OperationExecution> ops = PrepareOperations(plan, StartOf(plan), eo, {Elbow::kRight});
+  ASSERT_EQ(ops.size(), 1u);
+  ASSERT_TRUE(ops[0].feasible) << ops[0].refusal;
+  EXPECT_NE(ops[0].quarter, 0);
+}
+
 }  // namespace
 }  // namespace skill::robot_agent

@@ -215,6 +215,28 @@ class ServerRefusesTest(unittest.TestCase):
             self.assertEqual(set(record), {"time", "level", "logger", "message"})
         self.assertTrue(any("UNAUTHENTICATED" in json.loads(l)["message"] for l in lines), lines)
 
+    def test_robot_agent_log_level_and_json(self) -> None:
+        # Nothing listens at the controller: robot-agent says so as an error, in the format and at the level asked.
+        agent = PROGRAMS["robot-agent"]
+        dead = f"127.0.0.1:{free_port()}"
+        args = [agent, "--server", dead, "--token", "t", "--controller", dead, "--task", "t", "--skill", "s"]
+        r = run(args + ["--log-format", "json"])
+        self.assertEqual(r.returncode, 2, r.stderr)
+        lines = [l for l in r.stderr.splitlines() if l.strip()]
+        self.assertTrue(lines, r.stderr)
+        for line in lines:
+            record = json.loads(line)
+            self.assertEqual(set(record), {"time", "level", "logger", "message"})
+            self.assertEqual(record["logger"], "robot-agent")
+        self.assertTrue(any(json.loads(l)["level"] == "error" and "controller GetState: UNAVAILABLE" in
+                            json.loads(l)["message"] for l in lines), lines)
+        text = run(args)
+        self.assertEqual(text.returncode, 2)
+        self.assertTrue(text.stderr.startswith("robot-agent: controller GetState: UNAVAILABLE"), text.stderr)
+        quiet = run(args + ["--log-level", "off"])
+        self.assertEqual(quiet.returncode, 2)
+        self.assertEqual(quiet.stderr, "")
+
 
 if __name__ == "__main__":
     unittest.main(verbosity=2)

@@ -120,5 +120,21 @@ TEST(CellDemoTest, TheAgentRecoversFromAFaultAndGoesOnWithTheOperationsLeft) {
   }
 }
 
+TEST(CellDemoTest, TheAgentCapturesAgainForAnOperationWhoseGoalsItDidNotSee) {
+  // Issue 13: the agent's first capture does not show peg 1 (operation 2's pick): PlanTask skips operation 2,
+  // the agent executes 1, 3 and 4, captures again, finds peg 1 and executes operation 2 from that capture.
+  int code = -1;
+  const nlohmann::json summary = RunDemo(
+      "recapture", {"--mode", "kinematic", "--seed", "1", "--experiments", "1", "--speed", "0", "--hide-from-agent", "1"},
+      &code);
+  EXPECT_EQ(code, 0);
+  ASSERT_EQ(summary["experiments"].size(), 1u);
+  const auto& experiment = summary["experiments"][0];
+  EXPECT_EQ(experiment.value("recaptures", -1), 1) << experiment.dump();
+  int total = 0;
+  EXPECT_EQ(CountSucceeded(summary, &total), 4);
+  EXPECT_EQ(total, 4);
+}
+
 }  // namespace
 }  // namespace skill

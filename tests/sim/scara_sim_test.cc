@@ -384,7 +384,9 @@ TEST_F(ScaraSimTest, VerifiesThatTheCameraShowsTheLoadedSceneWithTheProjectsCali
   }
   CellScene without = ExperimentScene(1, 3);
   without.pegs[2] = PegRemoved();
-  for (const cv::Mat& want : {camera.Render(without), expected}) {
+  const cv::Mat hidden = camera.Render(without);
+  EXPECT_GT(cv::norm(hidden, expected, cv::NORM_INF), 0.0);
+  for (const cv::Mat& want : {hidden, expected}) {
     auto cctx = Context(60);
     v1::CaptureResponse again;
     ASSERT_TRUE(sim_->BigController()->Capture(cctx.get(), v1::CaptureRequest(), &again).ok());
@@ -393,7 +395,6 @@ TEST_F(ScaraSimTest, VerifiesThatTheCameraShowsTheLoadedSceneWithTheProjectsCali
     ASSERT_FALSE(got.empty());
     EXPECT_EQ(cv::norm(got, want, cv::NORM_INF), 0.0);
   }
-  EXPECT_GT(cv::norm(camera.Render(without), expected, cv::NORM_INF), 0.0);
 }
 
 TEST_F(ScaraSimTest, VerifiesThatBadRequestsGetPreciseStatuses) {

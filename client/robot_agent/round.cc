@@ -1,0 +1,396 @@
+#include "client/robot_agent/round.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <thread>
+
+#include <nlohmann/json.hpp>
+
+#include "client/robot_agent/execution.h"
+#include "client/robot_agent/log.h"
+#include "client/robot_agent/plan.h"
+
+namespace skill::robot_agent {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+/// After a preparatory move the arm must settle where the next motion starts (the controller checks it against
+/// the first setpoint): within this fraction of the start tolerance, within kSettleTimeout_s.
+constexpr double kSettleFraction = 0.5;
+constexpr double kSettleTimeout_s = 2.0;
+constexpr double kSettlePoll_s = 0.005;
+
+double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+void ThrowIfInterrupted(const AgentEnv& env) {
+  if (env.session.interrupted()) throw Interrupted();
+}
+
+std::string InterruptedText(const AgentEnv& env) {
+  return "interrupted by " + client::SignalName(env.session.signal_number());
+}
+
+sv1::CaptureResponse Capture(AgentEnv& env) {
+  sv1::CaptureResponse image;
+  auto ctx = ControllerContext(kCaptureDeadline);
+  CheckController(env.ctl->Capture(ctx.get(), sv1::CaptureRequest(), &image), "Capture");
+  return image;
+}
+
+// The plan request of a round, and (for an explicit round) the operations it plans and those whose goals this
+// capture did not show.
+struct PlanRequest {
+  v1::PlanTaskRequest request;
+  std::vector<int> task_operation;      // explicit plans: the task's number of the plan's operation k + 1
+  std::vector<OperationResult> unfound;  // task numbering
+};
+
+PlanRequest BuildPlanRequest(const AgentOptions& o, AgentEnv& env, const RoundScope& scope,
+                             const sv1::CaptureResponse& image) {
+  PlanRequest out;
+  v1::PlanTaskRequest& req = out.request;
+  req.set_task(o.task);
+  req.set_skill(o.skill);
+  req.set_calibration(o.calibration);
+  req.set_dt(o.dt);
+  req.set_store(!o.dry_run);
+  if (scope.only.empty()) {
+    req.set_image(image.png());
+    req.set_skip_unfound(true);
+    return out;
+  }
+  v1::GeneralizeGoalsRequest greq;
+  greq.set_task(o.task);
+  greq.set_calibration(o.calibration);
+  greq.set_image(image.png());
+  v1::GeneralizedGoals goals;
+  {
+    auto ctx = env.session.Context(kPlanDeadline);
+    client::CheckStatus(env.session.stub().GeneralizeGoals(ctx.get(), greq, &goals));
+  }
+  for (int op : scope.only) {
+    const v1::OperationGoals* g = nullptr;
+    for (const v1::OperationGoals& candidate : goals.operations()) {
+      if (static_cast<int>(candidate.operation()) == op) g = &candidate;
+    }
+    if (g == nullptr || !g->pick().found() || !g->place().found()) {
+      const std::string why = g == nullptr ? "the task has no such operation"
+                              : !g->pick().found() ? "pick not found: " + g->pick().rejection()
+                                                   : "place not found: " + g->place().rejection();
+      out.unfound.push_back(OperationResult{op, Outcome::kSkipped, "match rejected " + scope.again + ": " + why, 0.0});
+      continue;
+    }
+    // The goals as explicit goals, with the yaws this capture found (an unknown pick yaw: the gripper's own).
+    v1::ExplicitGoal* e = req.mutable_explicit_goals()->add_operations();
+    *e->mutable_pick() = g->pick().point();
+    *e->mutable_place() = g->place().point();
+    const double pick_yaw = std::isfinite(g->pick_yaw_rad()) ? g->pick_yaw_rad() : 0.0;
+    e->set_pick_yaw_rad(pick_yaw);
+    e->set_gripper_rotation_rad(std::isfinite(g->place_yaw_rad()) ? g->place_yaw_rad() - pick_yaw
+                                                                  : g->gripper_rotation_rad());
+    out.task_operation.push_back(op);
+  }
+  return out;
+}
+
+// The operations the plan leaves out, in its numbering: those whose goals the capture did not show (`unfound`)
+// and those the planner refused as beyond the arm (`refused`).
+void PlanSkips(const v1::Plan& proto, std::vector<OperationResult>* unfound, std::vector<OperationResult>* refused) {
+  for (const v1::OperationGoals& g : proto.goals().operations()) {
+    if (g.pick().found() && g.place().found()) continue;
+    OperationResult r;
+    r.operation = static_cast<int>(g.operation());
+    r.outcome = Outcome::kSkipped;
+    r.reason = std::string("match rejected: ") + (g.pick().found() ? "place" : "pick") + " not found: " +
+               (g.pick().found() ? g.place().rejection() : g.pick().rejection());
+    unfound->push_back(r);
+  }
+  // Operations the planner refused (a pick or place out of the arm's reach) are not in the points.
+  for (const v1::OperationArmCheck& c : proto.arm_checks()) {
+    if (c.planned()) continue;
+    OperationResult r;
+    r.operation = static_cast<int>(c.operation());
+    r.outcome = Outcome::kFailed;
+    r.reason = "refused before motion by the planner (" + proto.robot_model() + "): " +
+               (c.violations().empty() ? std::string("infeasible") : c.violations(0));
+    Log().warn("operation {} {}", r.operation, r.reason);
+    refused->push_back(r);
+  }
+}
+
+std::vector<learning::Elbow> AllowedElbows(const std::string& elbow) {
+  if (elbow == "left") return {learning::Elbow::kLeft};
+  if (elbow == "right") return {learning::Elbow::kRight};
+  // Both: each operation on the branch its checks pass on, the arm's own first; a switch only at rest between
+  // operations.
+  return {learning::Elbow::kRight, learning::Elbow::kLeft};
+}
+
+void PrintDryRun(const AgentOptions& o, const TaskPlan& plan, double rate, double slowdown,
+                 const std::vector<OperationExecution>& prepared, const std::vector<OperationResult>& skipped) {
+  nlohmann::json j;
+  j["plan_id"] = plan.id;
+  j["rate_hz"] = rate;
+  j["slowdown"] = slowdown;
+  j["operations"] = nlohmann::json::array();
+  for (const OperationExecution& p : prepared) {
+    nlohmann::json op{{"operation", p.operation}, {"feasible", p.feasible}};
+    if (p.feasible) {
+      op["elbow"] = learning::ElbowName(p.elbow);
+      op["quarter_turns"] = p.quarter;
+      op["slowdown"] = p.ex.slowdown;
+      op["setpoints"] = p.ex.task.size();
+      op["seconds"] = p.ex.task.duration();
+      nlohmann::json moves = nlohmann::json::array();
+      for (const PreparatoryMove& m : p.moves) {
+        moves.push_back({{"move", m.name}, {"elbow", learning::ElbowName(m.elbow)}, {"seconds", m.stream.duration()}});
+      }
+      op["moves"] = moves;
+    } else {
+      op["refusal"] = p.refusal;
+    }
+    j["operations"].push_back(op);
+  }
+  for (const OperationResult& r : skipped) {
+    j["skipped"].push_back({{"operation", r.operation}, {"reason", r.reason}});
+  }
+  if (o.json) {
+    std::printf("%s\n", j.dump(2).c_str());
+    return;
+  }
+  std::printf("dry run: plan %s checked at %.0f Hz, operation by operation\n", plan.id.c_str(), rate);
+  for (const OperationExecution& p : prepared) {
+    if (!p.feasible) {
+      std::printf("  operation %d: REFUSED %s\n", p.operation, p.refusal.c_str());
+      continue;
+    }
+    for (const PreparatoryMove& m : p.moves) {
+      std::printf("  operation %d: move %s on the %s elbow: %llu setpoints, %.3f s\n", p.operation, m.name.c_str(),
+                  learning::ElbowName(m.elbow), static_cast<unsigned long long>(m.stream.size()), m.stream.duration());
+    }
+    std::printf("  operation %d: on the %s elbow, %llu setpoints, %.3f s%s\n", p.operation,
+                learning::ElbowName(p.elbow), static_cast<unsigned long long>(p.ex.task.size()), p.ex.task.duration(),
+                p.ex.slowdown_note.empty() ? "" : (", " + p.ex.slowdown_note).c_str());
+  }
+  for (const OperationResult& r : skipped) std::printf("  operation %d: SKIPPED %s\n", r.operation, r.reason.c_str());
+}
+
+// Waits until the arm has settled at `target` after a preparatory move; false (with `why`) if it did not.
+bool Settle(AgentEnv& env, const learning::JointState& target, const ExecutionOptions& eo, const std::string& move,
+            sv1::ControllerState* state, MotionEnd* end, std::string* why) {
+  const auto since = Clock::now();
+  for (;;) {
+    *state = GetState(*env.ctl);
+    const learning::JointState at = FromJoints(state->measured_position());
+    bool there = state->mode() == sv1::MODE_IDLE;
+    for (learning::Joint j : {learning::Joint::kJ1, learning::Joint::kJ2, learning::Joint::kZ, learning::Joint::kR}) {
+      there = there && std::abs(at[j] - target[j]) <= kSettleFraction * eo.tolerances.start[j];
+    }
+    if (there) return true;
+    const bool interrupted = env.session.interrupted();
+    if (Since(since) > kSettleTimeout_s || interrupted) {
+      Log().warn("the arm did not settle after the move {} within {:g} s: {}", move, kSettleTimeout_s,
+                 ModeText(*state));
+      *end = interrupted ? MotionEnd::kAborted : MotionEnd::kFault;
+      *why = interrupted ? InterruptedText(env) : "did not settle after the move " + move;
+      return false;
+    }
+    std::this_thread::sleep_for(std::chrono::duration<double>(kSettlePoll_s));
+  }
+}
+
+}  // namespace
+
+RoundResult RunRound(const AgentOptions& o, AgentEnv& env, const RoundScope& scope) {
+  RoundResult round;
+  const double rate = env.rate;
+  // 1. Capture.
+  const sv1::CaptureResponse image = Capture(env);
+  // 2. Plan.
+  PlanRequest planned = BuildPlanRequest(o, env, scope, image);
+  // The task's number of the plan's operation `k` (1-based).
+  const std::vector<int>& task_operation = planned.task_operation;
+  const auto to_task = [&](int k) {
+    return task_operation.empty() || k < 1 || k > static_cast<int>(task_operation.size()) ? k : task_operation[k - 1];
+  };
+  for (const OperationResult& r : planned.unfound) round.unfound.push_back(r.operation);
+  // Reports `ops` (the plan's numbering) with the operations the plan left out, sets the round's operations in
+  // the task's numbering and its code.
+  std::vector<OperationResult> skipped;  // the plan's numbering
+  auto finish = [&](std::vector<OperationResult> ops, int code_if_ok) {
+    ops.insert(ops.end(), skipped.begin(), skipped.end());
+    std::sort(ops.begin(), ops.end(), [](const OperationResult& a, const OperationResult& b) {
+      return a.operation < b.operation;
+    });
+    round.summary.operations = ops;
+    const bool reported = o.dry_run || ops.empty() || SendReport(env.session, env.cell, round.summary);
+    for (OperationResult& r : round.summary.operations) r.operation = to_task(r.operation);
+    round.summary.operations.insert(round.summary.operations.end(), planned.unfound.begin(), planned.unfound.end());
+    const int code = code_if_ok != kExitOk ? code_if_ok : ExitCode(round.summary.operations);
+    round.code = code == kExitOk && !reported ? kExitRpc : code;
+  };
+  if (!scope.only.empty() && task_operation.empty()) {
+    Log().warn("nothing left to execute: no remaining operation's goals were found");
+    finish({}, kExitOk);
+    return round;
+  }
+  v1::Plan proto;
+  {
+    auto ctx = env.session.Context(kPlanDeadline);
+    auto reader = env.session.stub().PlanTask(ctx.get(), planned.request);
+    proto = ReadPlan(reader.get());
+  }
+  ThrowIfInterrupted(env);
+  round.summary.plan_id = proto.id();
+  std::vector<OperationResult> unfound;
+  PlanSkips(proto, &unfound, &skipped);
+  for (const OperationResult& r : unfound) round.unfound.push_back(to_task(r.operation));
+  skipped.insert(skipped.end(), unfound.begin(), unfound.end());
+  if (proto.points_size() == 0) {
+    Log().warn("nothing to execute: every operation's goals were rejected");
+    finish({}, kExitFailed);
+    return round;
+  }
+
+  // 3. Check, before any motion, against the arm's state now.
+  sv1::ControllerState state = GetState(*env.ctl);
+  const learning::JointState measured = FromJoints(state.measured_position());
+  ExecutionOptions eo;
+  eo.rate_hz = rate;
+  eo.gripper_dwell_s = o.gripper_dwell_s;
+  eo.ease_s = o.ease_s;
+  eo.max_slowdown = o.max_slowdown;
+  eo.limit_fraction = o.limit_fraction;
+  const TaskPlan plan = TaskPlanFromProto(proto);
+  // Every operation prepared alone: one that cannot be done is refused with its reasons, the others run.
+  std::vector<OperationExecution> prepared = PrepareOperations(plan, measured, eo, AllowedElbows(o.elbow));
+  std::vector<OperationResult> refused;
+  bool any = false;
+  for (const OperationExecution& p : prepared) {
+    if (p.feasible) {
+      any = true;
+      round.elbow = p.elbow;
+      round.summary.slowdown = std::max(round.summary.slowdown, p.ex.slowdown);
+      if (!p.ex.slowdown_note.empty()) Log().info("operation {}: {}", p.operation, p.ex.slowdown_note);
+      if (p.quarter != 0) {
+        Log().info("operation {}: the gripper works turned by {} deg (the same square grasp) to keep R within its "
+                   "range", p.operation, p.quarter * 90);
+      }
+      continue;
+    }
+    std::string lines;
+    for (const std::string& line : p.details) lines += "\n  " + line;
+    Log().warn("refused operation {} of plan {} before any motion:{}", p.operation, plan.id, lines);
+    refused.push_back(OperationResult{p.operation, Outcome::kFailed, "refused before motion: " + p.refusal, 0.0});
+  }
+  if (!any) {
+    finish(refused, kExitInput);
+    return round;
+  }
+  if (o.dry_run) {
+    round.dry_run = true;
+    PrintDryRun(o, plan, rate, round.summary.slowdown, prepared, skipped);
+    round.code = kExitOk;
+    return round;
+  }
+
+  // 4. Stream, operation by operation: its moves (to its start, or a branch switch), then its own stream.
+  std::vector<OperationResult> results = refused;
+  MotionEnd end = MotionEnd::kCompleted;
+  std::string end_message;
+  std::size_t k = 0;
+  for (; k < prepared.size(); ++k) {
+    const OperationExecution& p = prepared[k];
+    if (!p.feasible) continue;
+    const std::string id = plan.id + "/op" + std::to_string(p.operation);
+    bool moved = true;
+    for (const PreparatoryMove& mv : p.moves) {
+      const MotionOutcome m = env.streamer.Stream(id + "/" + mv.name, mv.elbow, mv.stream, state, nullptr);
+      state = m.last;
+      if (m.end != MotionEnd::kCompleted) {
+        Log().warn("operation {}: the move {} did not complete: {}", p.operation, mv.name, m.message);
+        end = m.end;
+        end_message = "the move " + mv.name + " before operation " + std::to_string(p.operation) + ": " + m.message;
+        moved = false;
+        break;
+      }
+      if (!Settle(env, mv.stream.points.back().q, eo, mv.name, &state, &end, &end_message)) {
+        moved = false;
+        break;
+      }
+    }
+    if (!moved) break;
+    OperationTracker tracker(p.ex.operations, rate);
+    const MotionOutcome m = env.streamer.Stream(id, p.elbow, p.ex.task, state, &tracker);
+    state = m.last;
+    round.summary.lateness_p99_ms = std::max(round.summary.lateness_p99_ms, m.last.lateness().p99_ms());
+    round.summary.rewinds += m.rewinds;
+    round.summary.resumes += m.resumes;
+    for (const OperationResult& r : tracker.Finish(m.end, m.message)) results.push_back(r);
+    if (m.end != MotionEnd::kCompleted) {
+      Log().warn("the motion ended: {}", m.message);
+      end = m.end;
+      if (m.end == MotionEnd::kFault) round.fault = m.last.fault();
+      ++k;
+      break;
+    }
+    // The next operation starts from where this one ended.
+    if (k + 1 < prepared.size()) state = GetState(*env.ctl);
+  }
+  // Operations not reached (a motion ended early): skipped, and left for a recovery.
+  if (end != MotionEnd::kCompleted) {
+    for (; k < prepared.size(); ++k) {
+      if (!prepared[k].feasible) continue;
+      const int op = prepared[k].operation;
+      if (std::any_of(results.begin(), results.end(), [op](const OperationResult& r) { return r.operation == op; })) {
+        continue;
+      }
+      results.push_back(OperationResult{prepared[k].operation,
+                                        end == MotionEnd::kAborted ? Outcome::kAborted : Outcome::kSkipped,
+                                        end_message.empty() ? "not attempted: an earlier operation's motion ended"
+                                                            : "not attempted: " + end_message, 0.0});
+    }
+  }
+  round.end = end;
+  // 5. Report.
+  finish(results, end == MotionEnd::kAborted ? kExitInterrupted : kExitOk);
+  if (round.code == kExitOk && (end == MotionEnd::kFault || end == MotionEnd::kLost)) round.code = kExitFailed;
+  if (end == MotionEnd::kFault) {
+    for (const OperationResult& r : results) {
+      if (r.outcome == Outcome::kSkipped) round.not_attempted.push_back(to_task(r.operation));
+    }
+  }
+  return round;
+}
+
+std::string Recover(const AgentOptions& o, AgentEnv& env, learning::Elbow elbow, const std::string& motion) {
+  {
+    sv1::ControllerState after;
+    auto ctx = ControllerContext(kResetDeadline);
+    const grpc::Status status = env.ctl->Reset(ctx.get(), sv1::ResetRequest(), &after);
+    if (!status.ok()) return "Reset: " + client::FormatStatus(status);
+  }
+  const sv1::ControllerState state = GetState(*env.ctl);
+  if (state.mode() != sv1::MODE_IDLE) return "the controller is in " + ModeText(state) + " after Reset";
+  const learning::JointState from = FromJoints(state.measured_position());
+  ExecutionOptions eo;
+  eo.rate_hz = env.rate;
+  learning::JointState up = from;
+  up.z = std::max(from.z, kRecoveryClearZ_m);
+  JointStream stream;
+  stream.rate_hz = env.rate;
+  const auto dwell = std::max<std::size_t>(1, static_cast<std::size_t>(std::llround(o.gripper_dwell_s * env.rate)));
+  for (std::size_t k = 0; k < dwell; ++k) {
+    stream.points.push_back(StreamPoint{from, learning::JointState{}, k == 0 ? GripperCommand::kOpen : GripperCommand::kNone, 0});
+  }
+  const JointStream lift = MinimumJerkMove(from, up, eo);
+  stream.points.insert(stream.points.end(), lift.points.begin() + 1, lift.points.end());
+  const MotionOutcome m = env.streamer.Stream(motion, elbow, stream, state, nullptr);
+  if (m.end != MotionEnd::kCompleted) return "the recovery motion: " + m.message;
+  return "";
+}
+
+}  // namespace skill::robot_agent
