@@ -100,13 +100,18 @@ TEST(CellDemoTest, PhysicsModeAssemblesOneExperiment) {
 TEST(CellDemoTest, TheAgentRecoversFromAFaultAndGoesOnWithTheOperationsLeft) {
   // An obstacle hits the arm as soon as it holds peg 1 (operation 2): the controller faults, and robot-agent
   // --recover faults resets it, lets go, lifts, captures the scene again and executes operations 3 and 4.
+  // And (issue 13, in the same run to keep the suite short) the agent's first capture does not show peg 2
+  // (operation 3's pick): the first plan skips operation 3, and the capture after the recovery, which shows it,
+  // plans it with operation 4.
   int code = -1;
   const nlohmann::json summary =
       RunDemo("recover", {"--mode", "kinematic", "--seed", "1", "--experiments", "1", "--speed", "3", "--recover",
-                          "faults", "--collide-when-held", "1"},
+                          "faults", "--collide-when-held", "1", "--hide-from-agent", "2"},
               &code, 3);
   EXPECT_EQ(code, 3);  // a subtask failed
   ASSERT_EQ(summary["experiments"].size(), 1u);
+  EXPECT_EQ(summary["experiments"][0].value("recoveries", -1), 1) << summary["experiments"][0].dump();
+  EXPECT_EQ(summary["experiments"][0].value("recaptures", -1), 1) << summary["experiments"][0].dump();
   const auto& subtasks = summary["experiments"][0]["subtasks"];
   ASSERT_EQ(subtasks.size(), 4u);
   for (const auto& s : subtasks) {
@@ -118,22 +123,6 @@ TEST(CellDemoTest, TheAgentRecoversFromAFaultAndGoesOnWithTheOperationsLeft) {
       EXPECT_TRUE(s["success"].get<bool>()) << s.dump();
     }
   }
-}
-
-TEST(CellDemoTest, TheAgentCapturesAgainForAnOperationWhoseGoalsItDidNotSee) {
-  // Issue 13: the agent's first capture does not show peg 1 (operation 2's pick): PlanTask skips operation 2,
-  // the agent executes 1, 3 and 4, captures again, finds peg 1 and executes operation 2 from that capture.
-  int code = -1;
-  const nlohmann::json summary = RunDemo(
-      "recapture", {"--mode", "kinematic", "--seed", "1", "--experiments", "1", "--speed", "0", "--hide-from-agent", "1"},
-      &code);
-  EXPECT_EQ(code, 0);
-  ASSERT_EQ(summary["experiments"].size(), 1u);
-  const auto& experiment = summary["experiments"][0];
-  EXPECT_EQ(experiment.value("recaptures", -1), 1) << experiment.dump();
-  int total = 0;
-  EXPECT_EQ(CountSucceeded(summary, &total), 4);
-  EXPECT_EQ(total, 4);
 }
 
 }  // namespace
