@@ -2,10 +2,14 @@
 
 #include "codec/status_names.h"
 
+#include <arpa/inet.h>
 #include <fcntl.h>
+#include <netdb.h>
+#include <netinet/in.h>
 #include <signal.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <cstdlib>
@@ -13,6 +17,8 @@
 #include <mutex>
 #include <sstream>
 #include <thread>
+#include <utility>
+#include <vector>
 
 #include "client/trajectory_io.h"
 #include "core/error.h"
@@ -73,14 +79,21 @@ Connection ResolveConnection(const ConnectionFlags& flags) {
   if (c.address.empty()) {
     throw InputError(std::string("no server: give --server HOST:PORT or set ") + kServerEnv);
   }
-  for (const char* scheme : {"http://", "https://", "grpc://", "grpcs://"}) {
-    if (c.address.rfind(scheme, 0) == 0) {
-      throw InputError("--server: '" + c.address + "': give HOST:PORT without '" + scheme +
-                       "' (gRPC is not HTTP/1; for TLS add --tls-ca CA.pem)");
+  // Several servers (replicas) are a comma-separated list, each entry HOST:PORT.
+  for (const std::string& entry : ServerAddresses(c.address)) {
+    if (entry.empty()) {
+      throw InputError("--server: '" + c.address + "' has an empty entry, expected HOST:PORT[,HOST:PORT...]");
     }
-  }
-  if (c.address.find(':') == std::string::npos) {
-    throw InputError("--server: '" + c.address + "' has no port, expected HOST:PORT");
+    for (const char* scheme : {"http://", "https://", "grpc://", "grpcs://"}) {
+      if (entry.rfind(scheme, 0) == 0) {
+        throw InputError("--server: '" + entry + "': give HOST:PORT without '" + scheme +
+                         "' (gRPC is not HTTP/1; for TLS add --tls-ca CA.pem)");
+      }
+    }
+    const std::size_t colon = entry.rfind(':');
+    if (colon == std::string::npos || colon + 1 == entry.size() || entry.back() == ']') {
+      throw InputError("--server: '" + entry + "' has no port, expected HOST:PORT");
+    }
   }
   if (!flags.token.empty() && !flags.token_file.empty()) {
     throw InputError("--token and --token-file: give one of them");
@@ -113,10 +126,136 @@ Connection ResolveConnection(const ConnectionFlags& flags) {
   return c;
 }
 
+std::vector<std::string> ServerAddresses(const std::string& address) {
+  std::vector<std::string> out;
+  std::size_t from = 0;
+  for (;;) {
+    const std::size_t comma = address.find(',', from);
+    out.push_back(Trim(address.substr(from, comma == std::string::npos ? std::string::npos : comma - from)));
+    if (comma == std::string::npos) break;
+    from = comma + 1;
+  }
+  return out;
+}
+
+const std::string& ServiceConfigJson() {
+  // Idempotent calls only: reads, plans and goals (computed from what is stored; a retried PlanTask may leave the
+  // first attempt's plan record unreferenced, never a second answer), uploads (idempotent by content: the server
+  // answers a duplicate with the stored demonstration) and pins (they set a value). Not retried: learning,
+  // imports, task learning, calibration, reports, deletes and tokens, which would store or change something twice.
+  // gRPC retries at most 5 attempts; UNAVAILABLE is the only code retried: nothing listens, the replica died during
+  // the call, or the replica's database is away (storage's kUnavailable).
+  static const std::string json = [] {
+    static const char* const kIdempotent[] = {
+        "UploadDemonstration", "ListDemonstrations", "GetDemonstration", "GetSkill", "ListSkills", "ExportSkill",
+        "PinSkill", "GetTask", "ListTasks", "ExportTask", "PinTask", "GetCalibration", "GeneralizeGoals",
+        "GenerateTrajectory", "PlanTask", "ListExecutions", "ListTokens", "Backup"};
+    std::string names;
+    for (const char* method : kIdempotent) {
+      if (!names.empty()) names += ",";
+      names += std::string(R"({"service":"skill.v1.SkillService","method":")") + method + "\"}";
+    }
+    names += R"(,{"service":"grpc.health.v1.Health","method":"Check"})";
+    return std::string(R"({"loadBalancingConfig":[{"round_robin":{}}],)") +
+           R"("retryThrottling":{"maxTokens":20,"tokenRatio":0.2},)" + R"("methodConfig":[{"name":[)" + names +
+           R"(],"retryPolicy":{"maxAttempts":5,"initialBackoff":"0.05s","maxBackoff":"1s",)" +
+           R"("backoffMultiplier":2,"retryableStatusCodes":["UNAVAILABLE"]}}]})";
+  }();
+  return json;
+}
+
+namespace {
+
+bool IsIpLiteral(const std::string& host, int family) {
+  unsigned char buffer[sizeof(in6_addr)];
+  return ::inet_pton(family, host.c_str(), buffer) == 1;
+}
+
+// HOST and PORT of "HOST:PORT" or "[V6]:PORT".
+std::pair<std::string, std::string> SplitHostPort(const std::string& entry) {
+  const std::size_t colon = entry.rfind(':');
+  std::string host = entry.substr(0, colon);
+  if (host.size() >= 2 && host.front() == '[' && host.back() == ']') host = host.substr(1, host.size() - 2);
+  return {host, entry.substr(colon + 1)};
+}
+
+// The target of a channel to several servers: gRPC's static address lists "ipv4:A:P,B:P" or "ipv6:[A]:P,[B]:P".
+// A host name among them is resolved here, once (all its addresses go into the list); one family for all: IPv4
+// if every entry has an IPv4 address, else IPv6.
+std::string StaticTarget(const std::vector<std::string>& entries) {
+  std::vector<std::string> v4, v6;
+  bool all_v4 = true, all_v6 = true;
+  for (const std::string& entry : entries) {
+    const auto [host, port] = SplitHostPort(entry);
+    std::vector<std::string> mine4, mine6;
+    if (IsIpLiteral(host, AF_INET)) {
+      mine4.push_back(host + ":" + port);
+    } else if (IsIpLiteral(host, AF_INET6)) {
+      mine6.push_back("[" + host + "]:" + port);
+    } else {
+      addrinfo hints{};
+      hints.ai_family = AF_UNSPEC;
+      hints.ai_socktype = SOCK_STREAM;
+      addrinfo* found = nullptr;
+      const int rc = ::getaddrinfo(host.c_str(), port.c_str(), &hints, &found);
+      if (rc != 0) {
+        throw InputError("--server: cannot resolve '" + host + "' of '" + entry + "': " + ::gai_strerror(rc));
+      }
+      for (const addrinfo* a = found; a != nullptr; a = a->ai_next) {
+        char text[INET6_ADDRSTRLEN] = {0};
+        if (a->ai_family == AF_INET) {
+          ::inet_ntop(AF_INET, &reinterpret_cast<const sockaddr_in*>(a->ai_addr)->sin_addr, text, sizeof text);
+          mine4.push_back(std::string(text) + ":" + port);
+        } else if (a->ai_family == AF_INET6) {
+          ::inet_ntop(AF_INET6, &reinterpret_cast<const sockaddr_in6*>(a->ai_addr)->sin6_addr, text, sizeof text);
+          mine6.push_back("[" + std::string(text) + "]:" + port);
+        }
+      }
+      ::freeaddrinfo(found);
+    }
+    all_v4 = all_v4 && !mine4.empty();
+    all_v6 = all_v6 && !mine6.empty();
+    for (auto& a : mine4) {
+      if (std::find(v4.begin(), v4.end(), a) == v4.end()) v4.push_back(a);
+    }
+    for (auto& a : mine6) {
+      if (std::find(v6.begin(), v6.end(), a) == v6.end()) v6.push_back(a);
+    }
+  }
+  const auto join = [](const char* scheme, const std::vector<std::string>& list) {
+    std::string out = scheme;
+    for (std::size_t i = 0; i < list.size(); ++i) out += (i == 0 ? "" : ",") + list[i];
+    return out;
+  };
+  if (all_v4) return join("ipv4:", v4);
+  if (all_v6) return join("ipv6:", v6);
+  throw InputError("--server: the servers mix IPv4 and IPv6 addresses; give addresses of one family");
+}
+
+}  // namespace
+
 std::shared_ptr<grpc::Channel> CreateChannel(const Connection& c) {
   grpc::ChannelArguments args;
   args.SetMaxReceiveMessageSize(256 << 20);
   args.SetMaxSendMessageSize(-1);
+  // Spread and retry (issue 20): round-robin over every address (several given, or all of one DNS name's), and
+  // the idempotent calls retried on UNAVAILABLE on the next server (ServiceConfigJson). A config published by the
+  // resolver (DNS TXT records) is ignored: this one is the client's.
+  args.SetServiceConfigJSON(ServiceConfigJson());
+  args.SetInt(GRPC_ARG_SERVICE_CONFIG_DISABLE_RESOLUTION, 1);
+  args.SetInt(GRPC_ARG_ENABLE_RETRIES, 1);
+  // An upload is replayed from this buffer on a retry; a larger upload than this is not retried once sent.
+  args.SetInt(GRPC_ARG_PER_RPC_RETRY_BUFFER_SIZE, 16 << 20);
+  const std::vector<std::string> entries = ServerAddresses(c.address);
+  std::string target = c.address;
+  if (entries.size() > 1) {
+    target = StaticTarget(entries);
+    // TLS checks every server's certificate against the first entry's host name (one certificate naming all
+    // replicas, or one name the replicas share).
+    const std::string host = SplitHostPort(entries.front()).first;
+    args.SetString(GRPC_ARG_DEFAULT_AUTHORITY, entries.front());
+    if (!c.tls_ca_file.empty()) args.SetSslTargetNameOverride(host);
+  }
   std::shared_ptr<grpc::ChannelCredentials> credentials;
   if (!c.tls_ca_file.empty()) {
     grpc::SslCredentialsOptions ssl;
@@ -129,7 +268,7 @@ std::shared_ptr<grpc::Channel> CreateChannel(const Connection& c) {
   } else {
     credentials = grpc::InsecureChannelCredentials();
   }
-  return grpc::CreateCustomChannel(c.address, credentials, args);
+  return grpc::CreateCustomChannel(target, credentials, args);
 }
 
 const char* StatusCodeName(grpc::StatusCode code) { return codec::StatusCodeName(code); }

@@ -7,6 +7,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include <grpcpp/grpcpp.h>
 
@@ -16,7 +17,7 @@ namespace skill::client {
 
 /// Where the server is and how to prove who we are.
 struct Connection {
-  std::string address;   ///< HOST:PORT
+  std::string address;   ///< HOST:PORT, or several replicas: HOST:PORT,HOST:PORT,...
   std::string token;     ///< bearer token; empty sends none (the server answers UNAUTHENTICATED)
   /// TLS: the PEM CA that signed the server's certificate; TLS is on when set. Client certificate and key are
   /// only needed when the server's config asks for them (tls.client_ca_file).
@@ -27,7 +28,7 @@ struct Connection {
 
 /// What the command line gave; empty strings mean "not given".
 struct ConnectionFlags {
-  std::string server;      ///< --server HOST:PORT
+  std::string server;      ///< --server HOST:PORT[,HOST:PORT...]
   std::string token;       ///< --token T
   std::string token_file;  ///< --token-file F (its first line)
   std::string tls_ca_file, tls_cert_file, tls_key_file;
@@ -48,8 +49,20 @@ std::string ServerAddress(const std::string& server_flag);
 /// cannot be read, or --tls-cert without --tls-key (or the reverse).
 Connection ResolveConnection(const ConnectionFlags& flags);
 
+/// The entries of a comma-separated address list, surrounding whitespace dropped ("a:1, b:2" -> {"a:1", "b:2"}).
+std::vector<std::string> ServerAddresses(const std::string& address);
+
+/// The channels' gRPC service config: round_robin over every address, and a retry policy (up to 5 attempts,
+/// backoff 0.05 s doubling to 1 s, on UNAVAILABLE only) for the idempotent calls: the reads, GeneralizeGoals,
+/// GenerateTrajectory, PlanTask, UploadDemonstration (idempotent by content), the pins, Backup and Health/Check.
+const std::string& ServiceConfigJson();
+
 /// A channel to `c.address` (TLS when c.tls_ca_file is set), accepting messages up to 256 MiB (exports of tasks
-/// with their observation images exceed gRPC's default of 4 MiB). Connects lazily.
+/// with their observation images exceed gRPC's default of 4 MiB). Connects lazily. Several servers (replicas on
+/// one PostgreSQL library): "HOST:PORT,HOST:PORT,..." (host names resolved once, here), or one DNS name with
+/// several addresses (resolved by gRPC, again after a failure); calls go round-robin over the servers that are
+/// up, and the idempotent ones are retried on another on UNAVAILABLE (ServiceConfigJson). With TLS every server's
+/// certificate must name the first entry's host. Throws InputError if a host of a list cannot be resolved.
 std::shared_ptr<grpc::Channel> CreateChannel(const Connection& c);
 
 /// The canonical name of a status code, "NOT_FOUND", "PERMISSION_DENIED", ...

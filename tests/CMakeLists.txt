@@ -63,7 +63,7 @@ skill_add_test_program(client_tests client IMAGE_FILES LABEL integration TIMEOUT
                        skill::sim skill::robot_agent_core)
 add_dependencies(client_tests skillctl)
 skill_add_test_program(server_tests server IMAGE_FILES LABEL integration TIMEOUT 300 skill::service_proto skill::learning skill::vision skill::sim
-                       skill::proto_codec skill::plan_codec skill::task_codec skill::server_core)
+                       skill::proto_codec skill::plan_codec skill::task_codec skill::server_core skill::client_rpc)
 add_dependencies(server_tests skill-server skillctl)
 # The crash test reads the library file itself (PRAGMA integrity_check after each SIGKILL).
 find_package(SQLite3 REQUIRED)

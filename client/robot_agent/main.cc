@@ -968,7 +968,8 @@ int main(int argc, char** argv) {
   CLI::App app{"robot-agent: capture the cell, plan the task on the skill server, check it, stream it to the "
                "SCARA controller, report the outcome"};
   skill::cli::Prepare(app, "robot-agent");
-  app.add_option("--server", o.server.server, "skill server HOST:PORT (default: $SKILL_SERVER)");
+  app.add_option("--server", o.server.server,
+                 "skill server HOST:PORT, or several replicas HOST:PORT,HOST:PORT,... (default: $SKILL_SERVER)");
   app.add_option("--token", o.server.token, "bearer token (default: $SKILL_TOKEN)");
   app.add_option("--token-file", o.server.token_file, "file whose first line is the bearer token");
   app.add_option("--controller", o.controller, "the arm's controller HOST:PORT (scara.v1.Controller)")->required();

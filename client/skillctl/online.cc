@@ -139,7 +139,8 @@ void AddOnlineCommands(CLI::App& app) {
   const std::string group = "Skill server (online commands)";
   // Bound as they are parsed, so that `goals generalize` can choose its online form while the command line is
   // still being parsed.
-  app.add_option("--server", options->connection.server, "skill-server address HOST:PORT (default: $SKILL_SERVER)")
+  app.add_option("--server", options->connection.server,
+                 "skill-server address HOST:PORT, or several replicas HOST:PORT,HOST:PORT,... (default: $SKILL_SERVER)")
       ->group(group)
       ->trigger_on_parse();
   app.add_option("--token", options->connection.token, "bearer token (default: $SKILL_TOKEN)")

@@ -266,5 +266,45 @@ class PythonClientTest(unittest.TestCase):
         self.assertEqual(caught.exception.code, "INVALID_ARGUMENT")
 
 
+class SpreadTest(unittest.TestCase):
+    """Several servers in one address (issue 20): round-robin over them, and the idempotent calls retried on
+    another when one is down. The two servers have libraries of their own, so that which one answered shows: the
+    first server's token is unknown to the second (UNAUTHENTICATED)."""
+
+    def test_calls_go_to_both_servers_and_survive_one_stopping(self) -> None:
+        """Verifies that calls through "A,B" reach both servers, and all succeed on A once B is stopped."""
+        root = Path(tempfile.mkdtemp(prefix="skill_python_spread_test_"))
+        self.addCleanup(shutil.rmtree, root, ignore_errors=True)
+        a, address_a = start_server(root / "a")
+        self.addCleanup(stop_server, a)
+        b, address_b = start_server(root / "b")
+        self.addCleanup(stop_server, b)  # stopping twice is harmless
+        token = (root / "a" / "operator.token").read_text().strip()
+        client = skill_client.connect(f"{address_a},{address_b}", token, timeout_s=10)
+        self.addCleanup(client.close)
+        answered = {"a": 0, "b": 0}
+        for _ in range(12):
+            try:
+                client.list_demonstrations("spread")
+                answered["a"] += 1
+            except SkillServerError as e:
+                self.assertIn(e.code, ("UNAUTHENTICATED", "NOT_FOUND"), str(e))
+                answered["b" if e.code == "UNAUTHENTICATED" else "a"] += 1
+        self.assertGreater(answered["a"], 0, answered)
+        self.assertGreater(answered["b"], 0, answered)
+        stop_server(b)
+        for _ in range(10):
+            try:
+                client.list_demonstrations("spread")  # the calls sent to B are retried on A
+            except SkillServerError as e:
+                self.assertEqual(e.code, "NOT_FOUND", str(e))
+
+    def test_an_entry_without_a_port_is_refused(self) -> None:
+        """Verifies that a malformed entry of an address list is refused before any call, naming it."""
+        with self.assertRaises(ValueError) as caught:
+            skill_client.connect("127.0.0.1:1,replica-b", "t")
+        self.assertIn("'replica-b'", str(caught.exception))
+
+
 if __name__ == "__main__":
     unittest.main()

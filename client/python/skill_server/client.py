@@ -22,6 +22,8 @@ field the server sends is there; see that file for what each one means.
 
 from __future__ import annotations
 
+import json
+import socket
 from typing import Callable, Iterable, Iterator, List, Optional, Sequence, Tuple, TypeVar
 
 import grpc
@@ -72,7 +74,9 @@ def connect(address: str, token: str, *, root_certificates: Optional[bytes] = No
     """Opens a channel to the skill server at ``address`` ("HOST:PORT") that sends ``token`` with every call.
 
     Args:
-        address: where the server listens, e.g. "127.0.0.1:50051".
+        address: where the server listens, e.g. "127.0.0.1:50051"; several replicas of one PostgreSQL library
+            as "HOST:PORT,HOST:PORT,...": calls go round-robin over them, and the idempotent ones (reads, plans,
+            uploads) are retried on another replica on UNAVAILABLE.
         token: a bearer token (the operator's from DIR/operator.token, or one made with CreateToken).
         root_certificates: PEM CA certificates to verify a TLS server with; None for a plaintext channel
             (the server accepts plaintext on loopback only, unless configured otherwise).
@@ -81,13 +85,71 @@ def connect(address: str, token: str, *, root_certificates: Optional[bytes] = No
     The channel connects lazily: a wrong address shows as ``SkillServerError("UNAVAILABLE", ...)`` on the
     first call (``health()`` is a cheap one to try).
     """
+    target, first = _channel_target(address)
     options = [("grpc.max_send_message_length", _MAX_MESSAGE_BYTES),
-               ("grpc.max_receive_message_length", _MAX_MESSAGE_BYTES)]
+               ("grpc.max_receive_message_length", _MAX_MESSAGE_BYTES),
+               ("grpc.service_config", SERVICE_CONFIG_JSON), ("grpc.service_config_disable_resolution", 1),
+               ("grpc.enable_retries", 1), ("grpc.per_rpc_retry_buffer_size", 16 << 20)]
+    if first is not None:
+        options.append(("grpc.default_authority", first))
+        if root_certificates is not None:
+            options.append(("grpc.ssl_target_name_override", first.rsplit(":", 1)[0].strip("[]")))
     if root_certificates is None:
-        channel = grpc.insecure_channel(address, options=options)
+        channel = grpc.insecure_channel(target, options=options)
     else:
-        channel = grpc.secure_channel(address, grpc.ssl_channel_credentials(root_certificates), options=options)
+        channel = grpc.secure_channel(target, grpc.ssl_channel_credentials(root_certificates), options=options)
     return SkillClient(channel, token, timeout_s=timeout_s)
+
+
+# Spread and retry (issue 20), the same policy as the C++ clients' (client/skill_client.cc, ServiceConfigJson):
+# round-robin over every address, and the idempotent calls retried on UNAVAILABLE, up to 5 attempts.
+_IDEMPOTENT = ("UploadDemonstration", "ListDemonstrations", "GetDemonstration", "GetSkill", "ListSkills",
+               "ExportSkill", "PinSkill", "GetTask", "ListTasks", "ExportTask", "PinTask", "GetCalibration",
+               "GeneralizeGoals", "GenerateTrajectory", "PlanTask", "ListExecutions", "ListTokens", "Backup")
+SERVICE_CONFIG_JSON = json.dumps({
+    "loadBalancingConfig": [{"round_robin": {}}],
+    "retryThrottling": {"maxTokens": 20, "tokenRatio": 0.2},
+    "methodConfig": [{
+        "name": [{"service": "skill.v1.SkillService", "method": m} for m in _IDEMPOTENT] +
+                [{"service": "grpc.health.v1.Health", "method": "Check"}],
+        "retryPolicy": {"maxAttempts": 5, "initialBackoff": "0.05s", "maxBackoff": "1s", "backoffMultiplier": 2,
+                        "retryableStatusCodes": ["UNAVAILABLE"]},
+    }],
+}, separators=(",", ":"))
+
+
+def _channel_target(address: str) -> Tuple[str, Optional[str]]:
+    """The gRPC target of ``address`` and, for several servers, the first entry (the authority TLS checks).
+
+    One "HOST:PORT" is given to gRPC as it is (a DNS name with several addresses is spread over all of them);
+    "HOST:PORT,HOST:PORT,..." becomes a static list "ipv4:A:P,B:P" (or "ipv6:..."), host names resolved here.
+    """
+    entries = [e.strip() for e in address.split(",")]
+    if len(entries) == 1:
+        return address, None
+    v4: List[str] = []
+    v6: List[str] = []
+    all_v4 = all_v6 = True
+    for entry in entries:
+        host, sep, port = entry.rpartition(":")
+        if not entry or not sep or not port:
+            raise ValueError(f"address: {entry!r} of {address!r} is not HOST:PORT")
+        host = host.strip("[]")
+        try:
+            found = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+        except socket.gaierror as e:
+            raise ValueError(f"address: cannot resolve {host!r} of {entry!r}: {e}") from e
+        mine4 = [f"{a[4][0]}:{port}" for a in found if a[0] == socket.AF_INET]
+        mine6 = [f"[{a[4][0]}]:{port}" for a in found if a[0] == socket.AF_INET6]
+        all_v4 = all_v4 and bool(mine4)
+        all_v6 = all_v6 and bool(mine6)
+        v4 += [a for a in mine4 if a not in v4]
+        v6 += [a for a in mine6 if a not in v6]
+    if all_v4:
+        return "ipv4:" + ",".join(v4), entries[0]
+    if all_v6:
+        return "ipv6:" + ",".join(v6), entries[0]
+    raise ValueError(f"address: {address!r} mixes IPv4 and IPv6 servers; give addresses of one family")
 
 
 class SkillClient:
