@@ -1,5 +1,6 @@
 // skill-server: the skill library behind an authenticated gRPC API.
 //   skill-server --data-dir DIR --listen HOST:PORT [--config FILE]
+//   skill-server migrate [--data-dir DIR | --from FILE] [--config FILE]   (SQLite -> PostgreSQL, issue 20)
 // On first start with an empty data directory it creates an operator token in DIR/operator.token (mode 0600).
 #include <netdb.h>
 #include <fcntl.h>
@@ -42,6 +43,7 @@
 #include "server/config.h"
 #include "server/sd_notify.h"
 #include "server/service.h"
+#include "storage/database.h"
 #include "storage/error.h"
 
 namespace {
@@ -218,6 +220,34 @@ void PrepareDataDir(const std::filesystem::path& dir, const std::string& library
 
 // Refuses, before anything is created, a data directory that cannot be one and a listen address that is taken:
 // gRPC would report a busy port only after the library and its first token exist, and in its own words.
+// `skill-server migrate` (issue 20): the SQLite library `from` (default DATA_DIR/skill_library.sqlite3) copied into
+// the PostgreSQL library of storage.dsn / SKILL_STORAGE_DSN, then verified record by record (storage::CopyLibrary).
+// The exit status: 0 copied and verified, 1 a storage error (unreachable, not empty, a mismatch), 2 a usage error.
+int Migrate(const ServerConfig& config, std::string from) {
+  if (from.empty()) from = skill::storage::SkillLibrary::PathIn(config.data_dir);
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(from, ec)) {
+    std::fprintf(stderr, "skill-server migrate: error: %s: no SQLite library there (give --from FILE or --data-dir)\n",
+                 from.c_str());
+    return 2;
+  }
+  try {
+    // The source is opened as the server opens it: checked (integrity_check), migrated to this build's schema.
+    skill::storage::SqliteDatabase source(from);
+    const std::unique_ptr<skill::storage::Database> destination = skill::storage::OpenPostgres(config.storage.dsn);
+    std::printf("copying %s (schema version %d) into PostgreSQL (%s%s)\n", from.c_str(), source.schema_version(),
+                destination->location().c_str(), config.storage.dsn_from_environment ? ", from SKILL_STORAGE_DSN" : "");
+    std::fflush(stdout);
+    const skill::storage::CopyReport report = skill::storage::CopyLibrary(source, *destination);
+    for (const auto& [table, rows] : report.tables) std::printf("  %-18s %ld\n", table.c_str(), rows);
+    std::printf("copied and verified record by record: %ld rows\n", report.rows);
+    return 0;
+  } catch (const skill::storage::StorageError& e) {
+    std::fprintf(stderr, "skill-server migrate: error: %s\n", e.what());
+    return 1;
+  }
+}
+
 void CheckStartable(const ServerConfig& config) {
   std::error_code ec;
   const std::filesystem::path dir(config.data_dir);
@@ -300,6 +330,12 @@ int main(int argc, char** argv) {
                  "sqlite (default: DATA_DIR/skill_library.sqlite3) or postgres (storage.dsn in the config, or the "
                  "environment variable SKILL_STORAGE_DSN)");
   skill::cli::AddLogOptions(app, log_options);
+  std::string migrate_from;
+  CLI::App* migrate = app.add_subcommand(
+      "migrate", "copy a SQLite library into the PostgreSQL library of storage.dsn (or SKILL_STORAGE_DSN), which must "
+                 "be empty, and verify it record by record");
+  migrate->add_option("--from", migrate_from, "the SQLite library file (default: DATA_DIR/skill_library.sqlite3)");
+  migrate->fallthrough();  // --config, --data-dir after the command name too
   if (const std::optional<int> code = skill::cli::Parse(app, argc, argv)) return *code;
 
   ServerConfig config;
@@ -311,12 +347,15 @@ int main(int argc, char** argv) {
     if (!storage_engine.empty()) config.storage.engine = storage_engine;
     config.storage.ApplyEnvironment();
     if (!log_options.level.empty()) config.log_level = log_options.level;
+    if (migrate->parsed()) config.storage.engine = "postgres";  // the destination: Check asks for its dsn
     config.Check();
-    CheckStartable(config);
+    if (!migrate->parsed()) CheckStartable(config);
   } catch (const ConfigError& e) {
     std::fprintf(stderr, "skill-server: error: %s\n", e.what());
     return 2;
   }
+
+  if (migrate->parsed()) return Migrate(config, migrate_from);
 
   // One line per call: buffered, flushed at once from warnings up and otherwise every second (so an info line of
   // the last second can be lost if the process is killed; a refused or failed call's line never is).

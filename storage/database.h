@@ -19,6 +19,7 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace skill::storage {
@@ -140,5 +141,22 @@ class SqliteDatabase final : public Database {
 /// database if the server cannot be reached within options.connect_timeout_s, kFailedPrecondition for a
 /// database of another application or a newer schema.
 std::unique_ptr<Database> OpenPostgres(const std::string& dsn, const DatabaseOptions& options = {});
+
+/// What CopyLibrary copied: the rows of each table, in copy order.
+struct CopyReport {
+  std::vector<std::pair<std::string, long>> tables;
+  long rows = 0;
+};
+
+/// `skill-server migrate`: copies every record of `from` into `to` (a SQLite library into PostgreSQL, or either
+/// way), ids, versions, pins and timestamps kept, as one snapshot of `from` and one write transaction of `to`;
+/// on PostgreSQL the identity sequences are then set past the highest copied id, so that the next upload,
+/// calibration or report gets a new id. Then verifies record by record, reading both again: every row of every
+/// table equal, column by column (bytes and bit-exact numbers), the same number of rows. `to` must be empty
+/// (kFailedPrecondition naming what it holds: a server started on it once has made an operator token) and at
+/// the same schema version (kFailedPrecondition). A mismatch in the verification is kCorrupt naming the table
+/// and the row. `progress` (may be empty) as in BackupOptions, over rows. Throws StorageError.
+CopyReport CopyLibrary(const Database& from, Database& to,
+                       const std::function<void(int remaining, int total)>& progress = {});
 
 }  // namespace skill::storage
