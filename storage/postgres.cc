@@ -239,10 +239,41 @@ bool PgStatement::Step() {
     started_ = true;
     done_ = false;
     changes_ = 0;
+    // The transaction's first statement: its BEGIN goes in one pipeline with it (one round trip for both).
+    const char* begin = session_.TakePendingBegin();
+    if (begin != nullptr) {
+      if (PQenterPipelineMode(conn) != 1 || PQsendQueryParams(conn, begin, 0, nullptr, nullptr, nullptr, nullptr, 0) != 1) {
+        done_ = true;
+        session_.Throw(nullptr, std::string("sending \"") + begin + "\"");
+      }
+      pipelined_ = true;
+    }
     const int n = static_cast<int>(parameter_types_.size());
-    if (PQsendQueryPrepared(conn, name_.c_str(), n, values_.data(), lengths_.data(), formats_.data(), 1) != 1) {
+    if (PQsendQueryPrepared(conn, name_.c_str(), n, values_.data(), lengths_.data(), formats_.data(), 1) != 1 ||
+        (pipelined_ && PQpipelineSync(conn) != 1)) {
       done_ = true;
       session_.Throw(nullptr, "sending \"" + sql_ + "\"");
+    }
+    if (pipelined_) {
+      bool timed_out = false;
+      PGresult* began = session_.NextResult(&timed_out);
+      if (timed_out) {
+        done_ = true;
+        throw StorageError(ErrorCode::kUnavailable, std::string("running \"") + begin + "\" on PostgreSQL (" +
+                                                        session_.location() +
+                                                        "): no answer within the timeout; the connection was dropped");
+      }
+      if (began == nullptr || PQresultStatus(began) != PGRES_COMMAND_OK) {
+        Drain();  // the query, aborted with the pipeline, and the sync
+        try {
+          session_.Throw(began, std::string("running \"") + begin + "\"");
+        } catch (...) {
+          PQclear(began);
+          throw;
+        }
+      }
+      PQclear(began);
+      while (PGresult* rest = session_.NextResult(&timed_out)) PQclear(rest);  // the end of BEGIN's results
     }
     PQsetSingleRowMode(conn);  // rows one at a time: a large listing or a backup never sits whole in memory
   }
@@ -263,6 +294,7 @@ bool PgStatement::Step() {
   switch (PQresultStatus(result)) {
     case PGRES_SINGLE_TUPLE:
       row_ = result;
+      ++session_.rows_delivered;
       return true;
     case PGRES_TUPLES_OK:
     case PGRES_COMMAND_OK: {
@@ -291,6 +323,27 @@ void PgStatement::Drain() {
   row_ = nullptr;
   bool timed_out = false;
   while (PGresult* rest = session_.NextResult(&timed_out)) PQclear(rest);
+  if (pipelined_) FinishPipeline();
+}
+
+// After the pipelined statement's results: the sync's result, then out of pipeline mode (the connection is then
+// as after any statement). On a lost connection there is nothing more to read.
+void PgStatement::FinishPipeline() {
+  pipelined_ = false;
+  PGconn* conn = session_.get();
+  for (int results = 0; conn != nullptr && results < 8; ++results) {
+    bool timed_out = false;
+    PGresult* r = session_.NextResult(&timed_out);
+    conn = session_.get();  // null after a timeout
+    if (r == nullptr) {
+      if (timed_out || session_.broken()) return;
+      continue;  // the end of an aborted command's results
+    }
+    const bool sync = PQresultStatus(r) == PGRES_PIPELINE_SYNC;
+    PQclear(r);
+    if (sync) break;
+  }
+  if (conn != nullptr) PQexitPipelineMode(conn);
 }
 
 void PgStatement::Reset() {
@@ -504,6 +557,7 @@ void PgSession::Abandon() {
 }
 
 void PgSession::Execute(const char* sql) {
+  if (const char* begin = TakePendingBegin()) Execute(begin);  // a statement that cannot share its pipeline
   if (PQsendQuery(conn_, sql) != 1) Throw(nullptr, std::string("sending \"") + sql + "\"");
   PGresult* result = LastResult(std::string("executing \"") + sql + "\"");
   const ExecStatusType status = PQresultStatus(result);
@@ -520,10 +574,32 @@ void PgSession::Execute(const char* sql) {
 }
 
 void PgSession::RollbackQuietly() {
+  if (TakePendingBegin() != nullptr) return;  // the transaction never began
   if (broken()) return;
   if (PQsendQuery(conn_, "ROLLBACK") != 1) return;
   bool timed_out = false;
   while (PGresult* r = NextResult(&timed_out)) PQclear(r);
+}
+
+void PgSession::CommitLater() {
+  if (broken()) return;
+  if (PQsendQuery(conn_, "COMMIT") != 1) {
+    Abandon();  // its state is unknown: the next lease connects again
+    return;
+  }
+  commit_pending_ = true;
+}
+
+void PgSession::CollectPending() {
+  if (!commit_pending_) return;
+  commit_pending_ = false;
+  bool ok = false;
+  bool timed_out = false;
+  while (PGresult* r = NextResult(&timed_out)) {
+    ok = PQresultStatus(r) == PGRES_COMMAND_OK;
+    PQclear(r);
+  }
+  if (!ok && conn_ != nullptr) Abandon();
 }
 
 void PgSession::Throw(const PGresult* result, std::string_view what) {
@@ -668,6 +744,7 @@ class PostgresDatabase::Lease {
     db_.free_.pop_back();
     session_ = db_.slots_[slot_].get();
     lock.unlock();
+    if (session_ != nullptr) session_->CollectPending();  // the previous read's COMMIT
     if (session_ == nullptr || session_->broken()) {
       try {
         auto fresh = std::make_unique<PgSession>(db_.target_);
@@ -731,17 +808,26 @@ void PostgresDatabase::Run(bool write, const std::function<void(SqlSession&)>& b
     bool began = false;
     bool committing = false;
     try {
-      s.Execute(write ? "BEGIN ISOLATION LEVEL READ COMMITTED" : "BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY");
+      s.rows_delivered = 0;
+      if (write) {
+        s.Execute("BEGIN ISOLATION LEVEL READ COMMITTED");
+      } else {
+        s.BeginWithFirstStatement("BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY");  // sent with the first query
+      }
       began = true;
       body(s);
       committing = true;
-      s.Execute("COMMIT");
+      if (write) {
+        s.Execute("COMMIT");
+      } else if (s.TakePendingBegin() == nullptr) {
+        s.CommitLater();  // read only: the answer is read at the session's next use
+      }
       return;
     } catch (const StorageError& e) {
       if (s.broken()) {
         // Safe to run again on a new connection: nothing began, or (a write) the server rolled back what did.
-        // A read's body may have handed rows out already, so a read only goes on if it had not begun.
-        if (!reconnected && !committing && (!began || write)) {
+        // A read's body may have handed rows out already, so a read only goes on if it had none yet.
+        if (!reconnected && !committing && (!began || write || s.rows_delivered == 0)) {
           reconnected = true;
           continue;
         }

@@ -13,7 +13,8 @@
 // report's plan: FOREIGN KEY; a pin: CHECK), and the one no constraint can guard (an upload whose content is
 // already stored) takes an advisory lock on its key first (SqlSession::SerializeOn). A deadlock or serialization
 // failure (SQLSTATE 40P01, 40001) is retried, up to 8 times with a short random pause. A read is BEGIN ISOLATION
-// LEVEL REPEATABLE READ READ ONLY: one snapshot.
+// LEVEL REPEATABLE READ READ ONLY: one snapshot. A read costs one round trip for a one-query body: its BEGIN goes
+// in one libpq pipeline with the first query, and its COMMIT is sent without waiting (read at the next use).
 //
 // Failures: a lost connection is kUnavailable at once (never a hang: connect_timeout, TCP keepalives and
 // tcp_user_timeout on the socket, statement_timeout and lock_timeout on the server, and the client waits at most
@@ -86,6 +87,7 @@ class PgStatement final : public SqlCursor {
   void SetOwned(int index, std::string bytes);
   void CheckColumn(int column) const;
   void Drain();
+  void FinishPipeline();
 
   PgSession& session_;
   std::string sql_;
@@ -97,6 +99,7 @@ class PgStatement final : public SqlCursor {
   std::vector<int> formats_;
   bool started_ = false;
   bool done_ = false;
+  bool pipelined_ = false;  // sent in one pipeline after the transaction's BEGIN (PgSession::BeginWithFirstStatement)
   PGresult* row_ = nullptr;
   int changes_ = 0;
 };
@@ -125,10 +128,30 @@ class PgSession final : public SqlSession {
   SqlCursor& Cursor(std::string_view sql) override;
   void SerializeOn(std::string_view key) override;
 
-  /// Runs one or more statements without parameters (transaction control, schema scripts). Throws StorageError.
+  /// Runs one or more statements without parameters (transaction control, schema scripts), after a pending
+  /// BEGIN. Throws StorageError.
   void Execute(const char* sql);
-  /// ROLLBACK, ignoring its failure (the connection may be gone).
+  /// ROLLBACK, ignoring its failure (the connection may be gone); nothing if the transaction never began.
   void RollbackQuietly();
+
+  /// Round trips of a read (issue 20): its BEGIN is not sent on its own but in one pipeline with the first
+  /// statement (PgStatement::Step), so BEGIN and the query cost one round trip; `begin_sql` must stay valid.
+  void BeginWithFirstStatement(const char* begin_sql) { pending_begin_ = begin_sql; }
+  /// The pending BEGIN, taken (nullptr if none).
+  const char* TakePendingBegin() {
+    const char* b = pending_begin_;
+    pending_begin_ = nullptr;
+    return b;
+  }
+  bool begin_pending() const { return pending_begin_ != nullptr; }
+  /// Sends COMMIT without waiting for its answer (a read-only transaction's: nothing to lose); the server ends the
+  /// transaction at once, and the next lease of the session reads the answer (CollectPending).
+  void CommitLater();
+  /// Reads the answer of a CommitLater, if any; drops the connection if it is not a success. Never throws.
+  void CollectPending();
+  /// Rows a statement handed out since the transaction began: a read that met a lost connection before its first
+  /// row can run again on a new connection.
+  long rows_delivered = 0;
 
   /// True once the connection is lost: the session must be replaced.
   bool broken() const { return conn_ == nullptr || PQstatus(conn_) != CONNECTION_OK; }
@@ -157,6 +180,8 @@ class PgSession final : public SqlSession {
   std::chrono::milliseconds answer_timeout_{35000};
   std::string location_;
   std::string last_sqlstate_;
+  const char* pending_begin_ = nullptr;
+  bool commit_pending_ = false;
   int next_statement_ = 0;
   std::map<std::string, std::unique_ptr<PgStatement>, std::less<>> cache_;
 };
