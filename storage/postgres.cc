@@ -1,3 +1,9 @@
+// The PostgreSQL engine (see postgres.h). Over 600 lines on purpose, for now: its parts (the binary codec of
+// parameters and columns, PgStatement, PgSession, the pool and its retries in PostgresDatabase::Run) share one
+// libpq connection state machine (single-row mode, the pipeline a read's BEGIN travels in, the COMMIT read at the
+// next lease), and each half of that machine is only correct beside the other; apart, those file-private rules
+// would have to become declarations in postgres.h. The part that stands alone, MigratePostgres (~110 lines), is
+// the one to move out (postgres_schema.cc) when the file grows again.
 #include "storage/postgres.h"
 
 #include <endian.h>
