@@ -31,6 +31,10 @@ if(SKILL_BUILD_TESTS)
   set_tests_properties(bench_server_load_smoke PROPERTIES TIMEOUT 60 LABELS integration)
 endif()
 
+# One store call on each engine (issue 20: round trips per read on PostgreSQL; SKILL_BENCH_POSTGRES_DSN_FILE).
+add_executable(bench_storage bench_storage.cc)
+target_link_libraries(bench_storage PRIVATE skill::storage benchmark::benchmark PkgConfig::LIBPQ skill::options)
+
 # The paper's Tables 1-7 and Figures 5-11 in one command (runs skill-demo for the cell's six experiments).
 add_executable(skill-paper skill_paper.cc)
 target_link_libraries(skill-paper PRIVATE skill::learning skill::vision skill::sim skill::paper_tables skill::client_process
@@ -82,4 +86,19 @@ target_link_libraries(arm-report PRIVATE skill::robot_agent_core skill::arm_chec
 if(SKILL_BUILD_TESTS)
   add_test(NAME arm_report_smoke COMMAND arm-report --seeds 77 --scenes 3)
   set_tests_properties(arm_report_smoke PROPERTIES TIMEOUT 60 LABELS integration)
+endif()
+
+# Replicas under fire (issue 20, acceptance 3): R replicas on one PostgreSQL library, N clients spread over them,
+# one replica SIGKILLed and restarted every few seconds; plans checked against a reference, uploads read back.
+add_executable(skill-failover failover.cc)
+target_link_libraries(skill-failover PRIVATE skill::service_proto skill::learning skill::vision skill::sim skill::proto_codec
+                      skill::task_codec skill::client_rpc opencv_imgcodecs CLI11::CLI11 skill::options PkgConfig::LIBPQ)
+target_include_directories(skill-failover PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(skill-failover PRIVATE SKILL_BINARY_DIR="${PROJECT_BINARY_DIR}")
+add_dependencies(skill-failover skill-server)
+if(SKILL_BUILD_TESTS)
+  # ~20 s of CI on the test cluster (the `postgres` fixture of tests/CMakeLists.txt): 3 replicas, 4 clients, two kills.
+  add_test(NAME skill_failover_smoke COMMAND skill-failover --dsn-file ${PROJECT_BINARY_DIR}/test-postgres.dsn
+           --clients 4 --seconds 8 --every 3.5 --down 0.5)
+  set_tests_properties(skill_failover_smoke PROPERTIES TIMEOUT 180 LABELS "soak;postgres" FIXTURES_REQUIRED postgres)
 endif()

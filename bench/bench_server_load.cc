@@ -6,6 +6,7 @@
 //
 //   bench_server_load [--server HOST:PORT --token-file F] [--clients 16] [--seconds 10] [--rpc plan|health|both]
 //                     [--seed 1] [--goal-spread 0.02] [--dt 0.02] [--rounds 1]
+//                     [--storage-engine sqlite|postgres --dsn-file F]
 //
 // Every plan call asks for new goals: each pick and place point of the task's reproduction moved by a uniform
 // draw within +-spread in x and y (a seeded generator per client), so that no two calls plan the same request.
@@ -64,13 +65,65 @@ constexpr int kMaxMessageBytes = 64 << 20;
 
 // ---- the server: someone else's, or our own child process ------------------------------------------------------
 
+// CPU seconds (user + system) of process `pid` so far, from /proc/PID/stat; 0 if it is gone.
+double ProcessCpuSecondsOf(long pid) {
+  std::ifstream f("/proc/" + std::to_string(pid) + "/stat");
+  std::string text((std::istreambuf_iterator<char>(f)), {});
+  const std::size_t close = text.rfind(')');  // the command name may hold spaces
+  if (close == std::string::npos) return 0.0;
+  std::istringstream fields(text.substr(close + 2));
+  std::string field;
+  double ticks = 0.0;
+  for (int i = 3; i <= 15 && fields >> field; ++i) {
+    if (i == 14 || i == 15) ticks += std::stod(field);
+  }
+  return ticks / static_cast<double>(sysconf(_SC_CLK_TCK));
+}
+
+// The CPU of a PostgreSQL cluster of this machine (issue 20: a plan's cost on PostgreSQL includes the database's):
+// its postmaster (the first line of DATA/postmaster.pid) and every process it started (the backends serving the
+// server's connections, the WAL writer, the checkpointer). A backend that exits takes its CPU with it; the
+// server's pooled connections live as long as the server.
+class DatabaseCpu {
+ public:
+  explicit DatabaseCpu(const std::filesystem::path& data_dir) {
+    std::ifstream f(data_dir / "postmaster.pid");
+    if (!(f >> postmaster_)) throw std::runtime_error((data_dir / "postmaster.pid").string() + ": cannot read");
+  }
+  double Seconds() const {
+    double total = ProcessCpuSecondsOf(postmaster_);
+    std::error_code ec;
+    for (const auto& entry : std::filesystem::directory_iterator("/proc", ec)) {
+      const std::string name = entry.path().filename().string();
+      if (name.empty() || name.find_first_not_of("0123456789") != std::string::npos) continue;
+      std::ifstream stat(entry.path() / "stat");
+      std::string text((std::istreambuf_iterator<char>(stat)), {});
+      const std::size_t close = text.rfind(')');
+      if (close == std::string::npos) continue;
+      std::istringstream fields(text.substr(close + 2));
+      std::string state;
+      long parent = 0;
+      if (fields >> state >> parent && parent == postmaster_) total += ProcessCpuSecondsOf(std::stol(name));
+    }
+    return total;
+  }
+
+ private:
+  long postmaster_ = 0;
+};
+
 class OwnServer {
  public:
-  OwnServer(const std::string& binary, const std::string& log_level) {
+  /// `dsn` non-empty: the server's library is that PostgreSQL database (--storage-engine postgres), else SQLite
+  /// in the temporary data directory.
+  OwnServer(const std::string& binary, const std::string& log_level, const std::string& dsn = "") {
     dir_ = std::filesystem::temp_directory_path() / ("bench_server_load_" + std::to_string(::getpid()));
     std::filesystem::remove_all(dir_);
     std::filesystem::create_directories(dir_);
     const std::filesystem::path out = dir_ / "server.stdout";
+    // The connection string by the environment, never on a command line (it may hold a password); set before
+    // fork, so that the child only execs.
+    if (!dsn.empty()) ::setenv("SKILL_STORAGE_DSN", dsn.c_str(), 1);
     pid_ = fork();
     if (pid_ < 0) throw std::runtime_error("fork failed");
     if (pid_ == 0) {
@@ -79,7 +132,8 @@ class OwnServer {
       const std::filesystem::path config = dir_ / "bench.yaml";
       std::ofstream(config) << "log:\n  level: " << log_level << "\n";
       const std::string cmd = "exec " + binary + " --config " + config.string() + " --data-dir " +
-                              (dir_ / "data").string() + " --listen 127.0.0.1:0 >" + out.string() + " 2>" +
+                              (dir_ / "data").string() + " --listen 127.0.0.1:0" +
+                              (dsn.empty() ? "" : " --storage-engine postgres") + " >" + out.string() + " 2>" +
                               (dir_ / "server.log").string();
       execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
       _exit(127);
@@ -116,18 +170,7 @@ class OwnServer {
   const std::string& address() const { return address_; }
   std::filesystem::path token_file() const { return dir_ / "data" / "operator.token"; }
   /// User + system CPU seconds the server has used so far (/proc/PID/stat; the shell exec'd into it).
-  double CpuSeconds() const {
-    std::ifstream f("/proc/" + std::to_string(pid_) + "/stat");
-    std::string text((std::istreambuf_iterator<char>(f)), {});
-    const std::size_t close = text.rfind(')');  // the command name may hold spaces
-    if (close == std::string::npos) return 0.0;
-    std::istringstream fields(text.substr(close + 2));
-    std::string field;
-    double ticks = 0.0;
-    for (int i = 3; i <= 15 && fields >> field; ++i) {
-      if (i == 14 || i == 15) ticks += std::stod(field);
-    }
-    return ticks / static_cast<double>(sysconf(_SC_CLK_TCK));
+  double CpuSeconds() const { return ProcessCpuSecondsOf(pid_);
   }
 
  private:
@@ -381,6 +424,7 @@ struct Figures {
   double points_per_call = 0.0;
   double client_cpu_us = 0.0;  // this process's CPU per call (warm-up included in both the time and the calls)
   double server_cpu_us = -1.0; // the started server's CPU per call; < 0 when not known
+  double database_cpu_us = -1.0; // the PostgreSQL cluster's CPU per call (--dsn-file); < 0 when not measured
   long calls_with_warmup = 0;
 };
 
@@ -402,7 +446,7 @@ struct Pooled {
   std::vector<double> latencies_ms;
   long errors = 0, points = 0, calls_with_warmup = 0;
   double elapsed_s = 0.0;         // measured time, summed over the rounds
-  double client_cpu_s = 0.0, server_cpu_s = 0.0;
+  double client_cpu_s = 0.0, server_cpu_s = 0.0, database_cpu_s = -1.0;
 };
 
 // One round of `kind`: the clients call for warmup_s, then for `seconds` measured; adds to `out`.
@@ -473,6 +517,7 @@ Figures Summarise(Pooled& p) {
   const double calls = static_cast<double>(std::max<long>(1, p.calls_with_warmup));
   f.client_cpu_us = 1e6 * p.client_cpu_s / calls;
   f.server_cpu_us = p.server_cpu_s < 0.0 ? -1.0 : 1e6 * p.server_cpu_s / calls;
+  f.database_cpu_us = p.database_cpu_s < 0.0 ? -1.0 : 1e6 * p.database_cpu_s / calls;
   return f;
 }
 
@@ -491,6 +536,10 @@ void Print(const char* name, const Figures& f) {
   if (f.points_per_call > 0.0) std::printf("   %.0f points/plan", f.points_per_call);
   std::printf("\n        CPU per call: client %.0f us", f.client_cpu_us);
   if (f.server_cpu_us >= 0.0) std::printf(", server %.0f us", f.server_cpu_us);
+  if (f.database_cpu_us >= 0.0) {
+    std::printf(", PostgreSQL %.0f us; server + PostgreSQL %.0f us", f.database_cpu_us,
+                f.server_cpu_us + f.database_cpu_us);
+  }
   std::printf("\n");
 }
 
@@ -505,6 +554,7 @@ int main(int argc, char** argv) {
   double spread = 0.02;
   double seconds = 10.0, warmup_s = 1.0, dt = kDefaultDt;
   int rounds = 1;
+  std::string storage_engine = "sqlite", dsn_file;
   app.add_option("--server", server_address, "HOST:PORT of a running skill-server (default: start one)");
   app.add_option("--token-file", token_file, "a file holding an operator token (default: the started server's)");
   app.add_option("--server-binary", server_binary, "skill-server to start when --server is absent")
@@ -529,7 +579,33 @@ int main(int argc, char** argv) {
   app.add_option("--goal-spread", spread, "each pick and place moves within +-this in x and y, m, per call")
       ->capture_default_str()
       ->check(CLI::Range(0.0, 0.05));
+  app.add_option("--storage-engine", storage_engine,
+                 "the started server's library: sqlite (a temporary directory) or postgres (--dsn-file)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"sqlite", "postgres"}));
+  app.add_option("--dsn-file", dsn_file,
+                 "postgres: a file whose first line is the connection string (tests/tools/postgres_cluster.sh start "
+                 "FILE); when FILE.dir names the cluster's directory, the cluster's CPU is measured too");
   CLI11_PARSE(app, argc, argv);
+  std::string dsn;
+  std::unique_ptr<DatabaseCpu> database_cpu;
+  if (storage_engine == "postgres") {
+    if (dsn_file.empty() || !server_address.empty()) {
+      std::fprintf(stderr, "bench_server_load: --storage-engine postgres needs --dsn-file and no --server\n");
+      return 2;
+    }
+    std::ifstream f(dsn_file);
+    std::getline(f, dsn);
+    if (dsn.empty()) {
+      std::fprintf(stderr, "bench_server_load: --dsn-file %s: no connection string\n", dsn_file.c_str());
+      return 2;
+    }
+    std::ifstream dir_file(dsn_file + ".dir");
+    std::string cluster_dir;
+    if (std::getline(dir_file, cluster_dir) && !cluster_dir.empty()) {
+      database_cpu = std::make_unique<DatabaseCpu>(std::filesystem::path(cluster_dir) / "data");
+    }
+  }
   // As skill-server does: Debian's Abseil keeps a global lock-order graph for every gRPC mutex operation (its
   // debug checks), a cost of both kinds of call that a deployed client would not pay.
   absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
@@ -537,7 +613,7 @@ int main(int argc, char** argv) {
   try {
     std::unique_ptr<OwnServer> own;
     if (server_address.empty()) {
-      own = std::make_unique<OwnServer>(server_binary, server_log_level);
+      own = std::make_unique<OwnServer>(server_binary, server_log_level, dsn);
       server_address = own->address();
       if (token_file.empty()) token_file = own->token_file().string();
     }
@@ -563,6 +639,8 @@ int main(int argc, char** argv) {
         throw std::runtime_error("client " + std::to_string(c) + " cannot connect to " + server_address);
       }
     }
+    std::printf("storage: %s%s\n", storage_engine.c_str(),
+                database_cpu ? " (the PostgreSQL cluster's CPU measured: its postmaster and every child)" : "");
     std::printf("bench_server_load: %s, %u hardware threads; server %s%s; %d clients (one channel each), %.1f s "
                 "per kind in %d round(s) after %.1f s warm-up; set-up %.1f s\n",
                 CpuModel().c_str(), std::thread::hardware_concurrency(), server_address.c_str(),
@@ -579,10 +657,14 @@ int main(int argc, char** argv) {
     // the same other load on a shared machine; the figures pool the rounds.
     const auto measure = [&](Kind kind, int round, Pooled* pooled) {
       const double client0 = ProcessCpuSeconds(), server0 = own ? own->CpuSeconds() : 0.0;
+      const double database0 = database_cpu ? database_cpu->Seconds() : 0.0;
       const double slice = seconds / rounds;
       Run(kind, channels, token, plan, spread, seed, round, slice, round == 0 ? warmup_s : 0.1 * slice, pooled);
       pooled->client_cpu_s += ProcessCpuSeconds() - client0;
       pooled->server_cpu_s = own ? pooled->server_cpu_s + (own->CpuSeconds() - server0) : -1.0;
+      if (database_cpu) {
+        pooled->database_cpu_s = std::max(0.0, pooled->database_cpu_s) + (database_cpu->Seconds() - database0);
+      }
     };
     Pooled health_rounds, plan_rounds;
     for (int round = 0; round < rounds; ++round) {
