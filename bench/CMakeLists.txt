@@ -22,7 +22,7 @@ target_link_libraries(goal-report PRIVATE skill::learning skill::vision skill::s
 # The service under load: whole-task planning against the empty RPC, N concurrent channels (starts its own server).
 add_executable(bench_server_load bench_server_load.cc)
 target_link_libraries(bench_server_load PRIVATE skill::service_proto skill::learning skill::vision skill::sim skill::proto_codec skill::plan_codec
-                      skill::task_codec CLI11::CLI11 skill::options)
+                      skill::task_codec CLI11::CLI11 skill::options PkgConfig::LIBPQ)  # libpq: a schema per run
 target_include_directories(bench_server_load PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(bench_server_load PRIVATE SKILL_SERVER_BINARY="$<TARGET_FILE:skill-server>")
 add_dependencies(bench_server_load skill-server)

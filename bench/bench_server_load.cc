@@ -40,6 +40,7 @@
 #include <CLI/CLI.hpp>
 #include <absl/synchronization/mutex.h>
 #include <grpcpp/grpcpp.h>
+#include <libpq-fe.h>
 
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "vision/camera.h"
@@ -600,6 +601,19 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "bench_server_load: --dsn-file %s: no connection string\n", dsn_file.c_str());
       return 2;
     }
+    // A new schema of its own for each run: a library the started server makes (and its first operator token).
+    const std::string schema = "bench_load_" + std::to_string(::getpid());
+    PGconn* conn = PQconnectdb(dsn.c_str());
+    PGresult* made = PQexec(conn, ("CREATE SCHEMA " + schema).c_str());
+    const bool ok = PQresultStatus(made) == PGRES_COMMAND_OK;
+    const std::string why = PQerrorMessage(conn);
+    PQclear(made);
+    PQfinish(conn);
+    if (!ok) {
+      std::fprintf(stderr, "bench_server_load: CREATE SCHEMA %s: %s\n", schema.c_str(), why.c_str());
+      return 2;
+    }
+    dsn += " options='-c search_path=" + schema + "'";
     std::ifstream dir_file(dsn_file + ".dir");
     std::string cluster_dir;
     if (std::getline(dir_file, cluster_dir) && !cluster_dir.empty()) {
