@@ -6,6 +6,7 @@
 //   plain-coloured pegs' picks counted apart.
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <map>
 #include <memory>
@@ -26,7 +27,7 @@ namespace {
 using namespace skill;
 
 struct Errors {
-  std::vector<double> px, mm, deg;
+  std::vector<double> px, mm, deg, yaw;  // yaw: the absolute yaw the gripper aligns with, folded, deg
   int goals = 0, rejected = 0, min_inliers = 1 << 30, over2 = 0, over5 = 0, scenes = 0, scenes_complete = 0;
   double seconds = 0.0;
   std::vector<double> times;
@@ -36,6 +37,7 @@ struct Errors {
     px.insert(px.end(), o.px.begin(), o.px.end());
     mm.insert(mm.end(), o.mm.begin(), o.mm.end());
     deg.insert(deg.end(), o.deg.begin(), o.deg.end());
+    yaw.insert(yaw.end(), o.yaw.begin(), o.yaw.end());
     times.insert(times.end(), o.times.begin(), o.times.end());
     goals += o.goals;
     rejected += o.rejected;
@@ -128,6 +130,17 @@ void Check(const learning::GoalGeneraliser& g, const Setup& s, const sim::CellSc
       const double turn_error = r[k]->method == "colour" ? learning::FoldQuarterTurn(r[k]->rotation_rad - tyaw[k])
                                                          : sim::WrapAngle(r[k]->rotation_rad - tyaw[k]);
       into->deg.push_back(std::abs(turn_error) * 180.0 / 3.14159265358979323846);
+      // The yaw the gripper aligns with (modulo a quarter turn): what a 2 mm clearance is sensitive to.
+      const double yaw = k == 0 ? goals[i].pick_yaw_rad : goals[i].place_yaw_rad;
+      const double true_yaw = k == 0 ? t.pick_yaw : t.place_yaw;
+      if (verbose && std::isfinite(yaw)) {
+        std::printf("    operation %zu %s yaw %.3f deg (truth %.3f, folded error %.3f) via %s\n", i + 1, k ? "place" : "pick",
+                    yaw * 180.0 / 3.14159265358979323846, true_yaw * 180.0 / 3.14159265358979323846,
+                    learning::FoldQuarterTurn(yaw - true_yaw) * 180.0 / 3.14159265358979323846, r[k]->method.c_str());
+      }
+      if (std::isfinite(yaw)) {
+        into->yaw.push_back(std::abs(learning::FoldQuarterTurn(yaw - true_yaw)) * 180.0 / 3.14159265358979323846);
+      }
       into->min_inliers = std::min(into->min_inliers, r[k]->inliers);
     }
   }
@@ -137,9 +150,9 @@ void Check(const learning::GoalGeneraliser& g, const Setup& s, const sim::CellSc
 void Print(const char* label, const Errors& e) {
   const int found = e.goals - e.rejected;
   std::printf("  %-16s goals %4d, found %4d (%.2f%%) | px median %.3f max %.3f | > 2 px %d, > 5 px %d | mm max %.3f "
-              "mean %.3f | deg max %.3f | min inliers %d",
+              "mean %.3f | deg max %.3f | yaw deg median %.3f max %.3f | min inliers %d",
               label, e.goals, found, e.goals ? 100.0 * found / e.goals : 0.0, Median(e.px), Max(e.px), e.over2, e.over5,
-              Max(e.mm), Mean(e.mm), Max(e.deg), found ? e.min_inliers : 0);
+              Max(e.mm), Mean(e.mm), Max(e.deg), Median(e.yaw), Max(e.yaw), found ? e.min_inliers : 0);
   if (e.scenes > 0) {
     std::printf(" | scenes complete %d of %d | ms median %.0f", e.scenes_complete, e.scenes, 1000.0 * Median(e.times));
   }
@@ -214,6 +227,11 @@ int main(int argc, char** argv) {
                 (Eigen::Vector2d(naive.x, naive.y) - demo.operations[i].pick_pixel).norm(),
                 (Eigen::Vector2d(op.place_px.x, op.place_px.y) - demo.operations[i].place_pixel).norm(),
                 (Eigen::Vector2d(region.x, region.y) - demo.operations[i].place_pixel).norm());
+    constexpr double kDeg = 180.0 / 3.14159265358979323846;
+    std::printf("               yaw error: pick %.3f deg, seated %.3f deg; the transport turn %.3f deg (truth %.3f)\n",
+                learning::FoldQuarterTurn(op.pick_yaw_rad - demo.operations[i].pick_yaw) * kDeg,
+                learning::FoldQuarterTurn(op.place_yaw_rad - demo.operations[i].place_yaw) * kDeg,
+                op.transport_rotation_rad * kDeg, (demo.operations[i].place_yaw - demo.operations[i].pick_yaw) * kDeg);
   }
 
   const learning::GoalGeneraliser generaliser(task);
@@ -221,7 +239,7 @@ int main(int argc, char** argv) {
   Errors all, all_plain;
   for (int e = 1; e <= 6; ++e) {
     Errors err, plain;
-    Check(generaliser, s, sim::ExperimentScene(e, seed), seed * 1000003ULL + 900000ULL + static_cast<std::uint64_t>(e),
+    Check(generaliser, s, sim::ExperimentScene(e, seed), sim::ExperimentShotSeed(e, seed),
           demo, true, &err, &plain);
     char label[32];
     std::snprintf(label, sizeof label, "experiment %d", e);

@@ -9,6 +9,7 @@
 
 #include "core/angles.h"
 #include "core/error.h"
+#include "vision/ecc_alignment.h"
 
 namespace skill::learning {
 namespace {
@@ -153,7 +154,9 @@ cv::Mat InscribedTemplate(const ObservationPatch& patch, double area_px) {
   return sd[0] >= 10.0 ? t : cv::Mat();
 }
 
-// The refined match (patch -> scene homography, found) or nothing.
+// The refined match (patch -> scene homography, found) or nothing. From any turn (AlignEuclidean): a weak match
+// turned 130 deg (photo seed 2, experiment 6: 7 inliers, the right place and turn) was refused while ECC was
+// started from it directly.
 std::optional<ObservationMatch> RefineWeakMatch(const cv::Mat& scene_grey, const cv::Mat& templ,
                                                 const ObservationPatch& patch, const ObservationMatch& weak) {
   if (templ.empty() || weak.found || weak.inliers < kMinRefineInliers) return std::nullopt;
@@ -173,28 +176,17 @@ std::optional<ObservationMatch> RefineWeakMatch(const cv::Mat& scene_grey, const
   const double k = static_cast<double>(ms) / n;
   cv::Mat scaled;
   cv::resize(templ, scaled, cv::Size(ms, ms), 0, 0, k < 1.0 ? cv::INTER_AREA : cv::INTER_LINEAR);
-  const double cs = (ms - 1) / 2.0;
   const cv::Point2d t = start - cv::Point2d(window.tl());
   // Image angle from +x towards +y: the on-screen counter-clockwise rotation negated.
-  const double a = -g->rotation_rad;
-  const double ca = std::cos(a), sa = std::sin(a);
-  cv::Mat warp = (cv::Mat_<float>(2, 3) << ca, -sa, t.x - (ca * cs - sa * cs), sa, ca, t.y - (sa * cs + ca * cs));
-  double rho = -1.0;
-  try {
-    rho = cv::findTransformECC(scaled, input, warp, cv::MOTION_EUCLIDEAN,
-                               cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 60, 1e-5), cv::noArray(), 3);
-  } catch (const cv::Exception&) {
-    return std::nullopt;
-  }
-  if (rho < kMinRefineCorrelation) return std::nullopt;
-  // Patch -> template (shift by the centre, then the scale) -> window (the warp) -> scene.
+  const std::optional<EuclideanAlignment> aligned = AlignEuclidean(scaled, input, -g->rotation_rad, t);
+  if (!aligned || aligned->rho < kMinRefineCorrelation) return std::nullopt;
+  const double rho = aligned->rho;
+  // Patch -> template (shift by the centre, then the scale) -> window (the alignment) -> scene.
   const cv::Matx33d patch_to_template(k, 0, (c - patch.centre.x + 0.5) * k - 0.5, 0, k, (c - patch.centre.y + 0.5) * k - 0.5,
                                       0, 0, 1);
-  const cv::Matx33d template_to_window(warp.at<float>(0, 0), warp.at<float>(0, 1), warp.at<float>(0, 2),
-                                       warp.at<float>(1, 0), warp.at<float>(1, 1), warp.at<float>(1, 2), 0, 0, 1);
   const cv::Matx33d window_to_scene(1, 0, window.x, 0, 1, window.y, 0, 0, 1);
   ObservationMatch m = weak;
-  m.homography = window_to_scene * template_to_window * patch_to_template;
+  m.homography = window_to_scene * aligned->template_to_input * patch_to_template;
   m.centre = ApplyHomography(m.homography, patch.centre);
   if (cv::norm(m.centre - start) > kMaxRefineShiftPx) return std::nullopt;
   m.found = true;

@@ -8,6 +8,7 @@
 #include <opencv2/video/tracking.hpp>
 
 #include "core/error.h"
+#include "vision/ecc_alignment.h"
 #include "vision/goal_generalisation.h"
 #include "vision/goal_matching.h"
 
@@ -25,13 +26,14 @@ constexpr double kMinPlaceDisagreementPx = 1.0;
 // square of its top inscribed in the pick region (at any turn), centred exactly on the pick centre, aligned by
 // ECC (Evangelidis and Psarakis' enhanced correlation coefficient, a sub-pixel Euclidean fit of all its pixels)
 // started from the place region's centre at every quarter turn of the regions' orientations; the best
-// correlation wins. Returns the pick centre carried onto the place frame, or nothing when the top has too little
+// correlation wins. Gives the pick centre carried onto the place frame and the map of the frame before the pick
+// onto the frame after the place (a rigid motion around the object), or false when the top has too little
 // texture to align or no start correlates well.
 constexpr double kMinAlignTextureGrey = 12.0;
 constexpr double kMinAlignCorrelation = 0.85;
 
 bool AlignObject(const cv::Mat& before, const ChangeRegion& pick, const cv::Mat& after, const ChangeRegion& place,
-                 cv::Point2d* centre) {
+                 cv::Point2d* centre, cv::Matx33d* before_to_after) {
   const double side = std::sqrt(pick.area_px);
   const double turn = std::isfinite(pick.orientation_rad) ? pick.orientation_rad : 0.0;
   const int n = static_cast<int>(0.85 * side / (std::abs(std::cos(turn)) + std::abs(std::sin(turn))));
@@ -53,30 +55,20 @@ bool AlignObject(const cv::Mat& before, const ChangeRegion& pick, const cv::Mat&
   grey_after(window).convertTo(input, CV_32F);
   const double c = (n - 1) / 2.0;  // the template's centre, its own pixels
   const double place_turn = std::isfinite(place.orientation_rad) ? place.orientation_rad : 0.0;
-  double best = -1.0;
-  cv::Point2d best_centre;
+  std::optional<EuclideanAlignment> best;
   for (int k = 0; k < 4; ++k) {
     // Image angles turn from +x towards +y (down the screen).
     const double a = place_turn - turn + k * 3.14159265358979323846 / 2.0;
-    const double ca = std::cos(a), sa = std::sin(a);
-    const cv::Point2d target = place.centre - cv::Point2d(window.tl());
-    cv::Mat warp = (cv::Mat_<float>(2, 3) << ca, -sa, target.x - (ca * c - sa * c), sa, ca, target.y - (sa * c + ca * c));
-    double rho = -1.0;
-    try {
-      rho = cv::findTransformECC(templ, input, warp, cv::MOTION_EUCLIDEAN,
-                                 cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 60, 1e-5), cv::noArray(), 3);
-    } catch (const cv::Exception&) {
-      continue;  // did not converge from this start
-    }
-    if (rho > best) {
-      best = rho;
-      const cv::Point2d mapped(warp.at<float>(0, 0) * c + warp.at<float>(0, 1) * c + warp.at<float>(0, 2),
-                               warp.at<float>(1, 0) * c + warp.at<float>(1, 1) * c + warp.at<float>(1, 2));
-      best_centre = mapped + cv::Point2d(window.tl());
-    }
+    const std::optional<EuclideanAlignment> aligned =
+        AlignEuclidean(templ, input, a, place.centre - cv::Point2d(window.tl()));
+    if (aligned && (!best || aligned->rho > best->rho)) best = aligned;
   }
-  if (best < kMinAlignCorrelation) return false;
-  *centre = best_centre;
+  if (!best || best->rho < kMinAlignCorrelation) return false;
+  *centre = best->centre + cv::Point2d(window.tl());
+  // Before -> template (the pick centre to the template's) -> window -> after.
+  const cv::Matx33d to_template(1, 0, c - pick.centre.x, 0, 1, c - pick.centre.y, 0, 0, 1);
+  const cv::Matx33d to_after(1, 0, window.x, 0, 1, window.y, 0, 0, 1);
+  *before_to_after = to_after * best->template_to_input * to_template;
   return true;
 }
 
@@ -477,6 +469,7 @@ TaskModel LearnGoals(const std::vector<cv::Mat>& keyframes, const std::vector<st
     // views, or through its appearance aligned by ECC: a few tenths of a pixel).
     cv::Point2d place_centre = place.centre;
     cv::Point2d aligned;
+    cv::Matx33d aligned_map = cv::Matx33d::eye();
     // A seated top is 5 mm higher than one on the table (1% more area from 1 m): a place region with less than
     // that of the pick's area lost part of the top to what it covers.
     const bool partial = place.area_px < kMinPlaceAreaRatio * pick.area_px;
@@ -486,17 +479,26 @@ TaskModel LearnGoals(const std::vector<cv::Mat>& keyframes, const std::vector<st
       const double d = cv::norm(p - place.centre);
       return d > kMinPlaceDisagreementPx && d < kMaxPlaceShiftPx;
     };
+    // Where part of the top is lost, the object's appearance aligned by ECC (all its pixels) also gives the
+    // transport turn more precisely than a few feature matches (photo demonstration, the orange slice: 1.8 deg
+    // off by its homography, which alone carries the seated yaw there).
+    const bool aligned_ok =
+        partial && AlignObject(frames[2 * op], pick, frames[2 * op + 2], place, &aligned, &aligned_map) &&
+        cv::norm(aligned - place.centre) < kMaxPlaceShiftPx;
     if (!partial) {
       // The region is whole: its centre is the best estimate.
     } else if (match.found && match.inliers >= kMinPlaceInliers) {
       if (differs(match.centre)) place_centre = match.centre;
-    } else if (AlignObject(frames[2 * op], pick, frames[2 * op + 2], place, &aligned) && differs(aligned)) {
+    } else if (aligned_ok && differs(aligned)) {
       place_centre = aligned;
     }
     learned.place_px = place_centre;
     learned.peg_in_hole =
         CutPatch(frames[2 * op + 2], static_cast<int>(2 * op + 2), place_centre, params.place_frame_px, static_mask);
-    if (match.found) {
+    const bool transported = aligned_ok || match.found;  // the turn while carrying is known
+    if (aligned_ok) {
+      learned.transport_rotation_rad = BaseFrameRotation(aligned_map, pick.centre, calibration, params.pick_surface_m);
+    } else if (match.found) {
       const cv::Point2d o(learned.pre_pick.origin);
       const cv::Matx33d to_patch(1, 0, -o.x, 0, 1, -o.y, 0, 0, 1);
       learned.transport_rotation_rad =
@@ -504,10 +506,21 @@ TaskModel LearnGoals(const std::vector<cv::Mat>& keyframes, const std::vector<st
     }
     // Seated, the object has its pick yaw turned by the transport; the seated region's sides say the same less
     // precisely (their outline mixes the peg's top with the hole's rim): the mean of the two, modulo a quarter
-    // turn, halves the error of either (0.5-0.9 deg each on the rendered demonstration).
+    // turn, halves the error of either (0.5-0.9 deg each on the rendered demonstration). Where one of the two is
+    // not there, the other alone: without a feature match or an alignment (a plain object) the transport is unknown, and the mean
+    // with the pick yaw halved the turn (2.4 deg off on the photographic demonstration); a seated region that
+    // lost part of the top (`partial`) has sides that are not the top's (4.7 deg off there).
     const double carried = FoldQuarterTurn(learned.pick_yaw_rad + learned.transport_rotation_rad);
     const double seen = RegionBaseYaw(calibration, place, params.place_surface_m);
-    learned.place_yaw_rad = std::isfinite(seen) ? FoldQuarterTurn(carried + 0.5 * FoldQuarterTurn(seen - carried)) : carried;
+    if (!std::isfinite(seen) || (transported && partial)) {
+      learned.place_yaw_rad = carried;
+    } else if (!transported) {
+      learned.place_yaw_rad = seen;
+      // The turn of a square that looks the same every quarter turn: the smallest that agrees with both yaws.
+      if (std::isfinite(learned.pick_yaw_rad)) learned.transport_rotation_rad = FoldQuarterTurn(seen - learned.pick_yaw_rad);
+    } else {
+      learned.place_yaw_rad = FoldQuarterTurn(carried + 0.5 * FoldQuarterTurn(seen - carried));
+    }
     model.operations.push_back(std::move(learned));
   }
   return model;
