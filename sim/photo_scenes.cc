@@ -75,6 +75,10 @@ PhotoShot PhotoDemonstrationShot(std::uint64_t seed, const learning::CameraCalib
   return shot;
 }
 
+std::uint64_t ExperimentShotSeed(int experiment, std::uint64_t seed) {
+  return seed * 1000003ULL + 900000ULL + static_cast<std::uint64_t>(experiment);
+}
+
 CellScene PhotoRandomLayout(std::uint64_t seed, const PhotoFaultRanges& ranges) {
   ranges.CheckInvariants();
   for (std::uint64_t k = 0; k < 100000; ++k) {

@@ -56,6 +56,10 @@ PhotoShot PhotoDemonstrationShot(std::uint64_t seed, const learning::CameraCalib
 PhotoShot PhotoShotOf(const CellScene& layout, std::uint64_t seed, const learning::CameraCalibration& nominal,
                       const PhotoFaultRanges& ranges = {});
 
+/// The seed of experiment `experiment`'s photographic shot for the draw `seed` (as `skillctl simulate scenes
+/// --style photo --seed seed` writes exp<experiment>.png, and scara-sim --scenes photo exposes it).
+std::uint64_t ExperimentShotSeed(int experiment, std::uint64_t seed);
+
 /// A random valid layout (RandomScene) with the base turned no more than ranges.max_base_yaw_rad; deterministic.
 CellScene PhotoRandomLayout(std::uint64_t seed, const PhotoFaultRanges& ranges = {});
 

@@ -64,6 +64,7 @@ struct Options {
   std::string out;
   std::uint64_t seed = 1;
   std::string mode = "physics";
+  std::string scenes = "rendered";  // how the top camera sees the cell (scara-sim --scenes)
   double speed = 3.0;  // scara-sim runs 3x faster than real time: 500 Hz control, headless
   std::string bin_dir;
   std::vector<int> experiments{1, 2, 3, 4, 5, 6};
@@ -397,8 +398,8 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
 
 int Demo::Run() {
   const auto t_start = Clock::now();
-  std::printf("skill-demo: the whole cell on the simulator (seed %llu, %s mode); work directory %s\n",
-              static_cast<unsigned long long>(o_.seed), o_.mode.c_str(), work_.c_str());
+  std::printf("skill-demo: the whole cell on the simulator (seed %llu, %s mode, %s scenes); work directory %s\n",
+              static_cast<unsigned long long>(o_.seed), o_.mode.c_str(), o_.scenes.c_str(), work_.c_str());
   std::fflush(stdout);
 
   // 1. The skill server and a cell token.
@@ -435,10 +436,14 @@ int Demo::Run() {
 
   // 3. The camera's calibration and the task from the demonstration video.
   SkillctlOffline("simulate-scenes", {"simulate", "scenes", "--seed", std::to_string(o_.seed), "--quality", "60",
-                                      "--out", (work_ / "scenes").string()});
+                                      "--style", o_.scenes, "--out", (work_ / "scenes").string()});
   Skillctl("calibration-put", {"calibration", "put", (work_ / "scenes/calibration.yaml").string()});
   std::vector<std::string> task_learn = {"task", "learn", kTask, "--video", (work_ / "scenes/demo.avi").string()};
   if (o_.chain_operations) task_learn.push_back("--chain-operations");
+  if (o_.scenes == "photo") {  // the photographic camera's threshold (GoalLearningParams::change_threshold)
+    task_learn.push_back("--change-threshold");
+    task_learn.push_back("22");
+  }
   Skillctl("task-learn", task_learn);
   const auto t_task = Clock::now();
   std::printf("  learned task '%s' from the demonstration video in %.1f s\n", kTask, Seconds(t_learn1, t_task));
@@ -452,7 +457,7 @@ int Demo::Run() {
 
   // 4. The cell.
   std::vector<std::string> sim_args = {(bin_ / "sim/scara_sim/scara-sim").string(), "--listen", "127.0.0.1:0",
-                                       "--mode", o_.mode, "--speed", std::to_string(o_.speed)};
+                                       "--mode", o_.mode, "--speed", std::to_string(o_.speed), "--scenes", o_.scenes};
   sim_ = std::make_unique<ChildProcess>(sim_args, logs_ / "scara-sim.out", logs_ / "scara-sim.log");
   sim_address_ = sim_->WaitForListening(std::chrono::seconds(30));
   auto sim_channel = grpc::CreateChannel(sim_address_, grpc::InsecureChannelCredentials());
@@ -490,11 +495,11 @@ int Demo::Run() {
     }
     const auto t_end = Clock::now();
     const double rate = total > 0 ? static_cast<double>(succeeded) / total : 0.0;
-    std::printf("\n%d random scenes (%s mode): %d of %d subtasks succeeded (%.2f%%) in %.1f s\n", o_.random,
-                o_.mode.c_str(), succeeded, total, 100.0 * rate, Seconds(t_task, t_end));
+    std::printf("\n%d random scenes (%s mode, %s scenes): %d of %d subtasks succeeded (%.2f%%) in %.1f s\n",
+                o_.random, o_.mode.c_str(), o_.scenes.c_str(), succeeded, total, 100.0 * rate, Seconds(t_task, t_end));
     if (!o_.out.empty()) {
       nlohmann::json summary = {{"random_scenes", scenes}, {"success_rate", rate}, {"seed", o_.seed},
-                                {"mode", o_.mode}, {"seconds", Seconds(t_start, t_end)}};
+                                {"mode", o_.mode}, {"scenes", o_.scenes}, {"seconds", Seconds(t_start, t_end)}};
       std::ofstream(fs::path(o_.out) / "summary.json") << summary.dump(2) << "\n";
       std::printf("Wrote %s/summary.json\n", o_.out.c_str());
     }
@@ -508,7 +513,8 @@ int Demo::Run() {
   }
 
   // 5. The paper's tables for this run.
-  std::printf("\nTable 7: success per subtask and experiment (%s mode, clearance 2 mm)\n", o_.mode.c_str());
+  std::printf("\nTable 7: success per subtask and experiment (%s mode, %s scenes, clearance 2 mm)\n", o_.mode.c_str(),
+              o_.scenes.c_str());
   std::printf("  %-12s", "subtask");
   for (const auto& r : experiments) std::printf("  exp %d", r["experiment"].get<int>());
   std::printf("\n");
@@ -533,6 +539,7 @@ int Demo::Run() {
                               {"success_rate", rate},
                               {"seed", o_.seed},
                               {"mode", o_.mode},
+                              {"scenes", o_.scenes},
                               {"chain_operations", o_.chain_operations},
                               {"similarity_normalisation", learning::kSimilarityNormalisation},
                               {"smoothness_unit", learning::kSmoothnessUnit},
@@ -556,6 +563,12 @@ int main(int argc, char** argv) {
   app.add_option("--seed", o.seed, "seed of the demonstrations, the lighting and experiments 2-6's scenes")
       ->capture_default_str();
   app.add_option("--mode", o.mode, "scara-sim mode")->check(CLI::IsMember({"physics", "kinematic"}))->capture_default_str();
+  app.add_option("--scenes", o.scenes,
+                 "how the top camera sees the cell: rendered, or photo (textures from real photographs and a real "
+                 "camera's faults, in the demonstration video and in every scene; skillctl simulate scenes --style, "
+                 "scara-sim --scenes)")
+      ->check(CLI::IsMember({"rendered", "photo"}))
+      ->capture_default_str();
   app.add_option("--speed", o.speed, "scara-sim's clock against wall time (0: as fast as it computes)")
       ->capture_default_str();
   app.add_option("--experiments", o.experiments, "which experiments, 1..6")->check(CLI::Range(1, 6))->expected(1, 6);

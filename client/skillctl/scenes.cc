@@ -256,7 +256,7 @@ void RunSimulateScenes(const ScenesOptions& o) {
   truth["experiments"] = nlohmann::json::array();
   for (int e = 1; e <= 6; ++e) {
     nlohmann::json j = write_scene(sim::ExperimentScene(e, o.seed), "exp" + std::to_string(e) + ".png",
-                                   o.seed * 1000003ULL + 900000ULL + static_cast<std::uint64_t>(e));
+                                   sim::ExperimentShotSeed(e, o.seed));
     j["experiment"] = e;
     j["description"] = sim::ExperimentDescription(e);
     truth["experiments"].push_back(j);

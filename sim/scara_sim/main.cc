@@ -22,6 +22,7 @@
 #include <optional>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <CLI/CLI.hpp>
 #include <grpcpp/grpcpp.h>
@@ -34,6 +35,7 @@
 #include "core/error.h"
 #include "sim/cell.h"
 #include "sim/controller.h"
+#include "sim/photo_scenes.h"
 #include "sim/scara_sim/service.h"
 #if __has_include("sim/physics/physics_world.h")
 #include "sim/physics/physics_world.h"
@@ -119,7 +121,8 @@ int main(int argc, char** argv) {
   CLI::App app{"scara-sim: the simulated SCARA cell (scara.v1.Controller and scara.v1.Scenario)"};
   skill::cli::Prepare(app, "scara-sim");
   skill::cli::LogOptions log_options;
-  std::string listen = "127.0.0.1:50061", mode = "kinematic";
+  std::string listen = "127.0.0.1:50061", mode = "kinematic", scenes = "rendered";
+  std::vector<int> plain_pegs{3};
   double rate = 500.0, speed = 1.0, clearance = 0.002;
   int experiment = 0;
   std::uint64_t seed = 1, random_seed = 0;
@@ -136,6 +139,16 @@ int main(int argc, char** argv) {
   app.add_option("--seed", seed, "the experiment's draw (as skillctl simulate scenes --seed)");
   auto* random_option = app.add_option("--random-seed", random_seed, "initial scene: a seeded random layout");
   app.add_option("--clearance", clearance, "hole clearance, m")->check(CLI::Range(0.0, 0.01));
+  app.add_option("--scenes", scenes,
+                 "how the top camera sees the cell: rendered (the drawn cell) or photo (textures from real photographs "
+                 "and a real camera's faults, as `skillctl simulate scenes --style photo`: flicker, gradient, noise, "
+                 "blur, JPEG and a distractor drawn per scene; random layouts with the base within 30 deg; the camera "
+                 "at its calibrated height)")
+      ->check(CLI::IsMember({"rendered", "photo"}))
+      ->capture_default_str();
+  app.add_option("--plain-pegs", plain_pegs, "--scenes photo: pegs (0..3) with a plain, low-texture top")
+      ->check(CLI::Range(0, 3))
+      ->capture_default_str();
   skill::cli::AddLogOptions(app, log_options);
   experiment_option->excludes(random_option);
   if (const std::optional<int> code = skill::cli::Parse(app, argc, argv)) return *code;
@@ -144,10 +157,17 @@ int main(int argc, char** argv) {
   skill::cli::ApplyLogOptions(*log, log_options, "info");
   log->flush_on(spdlog::level::info);
 
+  skill::sim::CameraLook look;
+  if (scenes == "photo") {
+    look.style = skill::sim::SceneStyle::kPhoto;
+    for (int p : plain_pegs) look.plain_pegs |= 1u << p;
+  }
   std::unique_ptr<skill::sim::Controller> controller;
+  skill::sim::CellScene scene;
   try {
-    skill::sim::CellScene scene = *random_option ? skill::sim::RandomScene(random_seed)
-                                                 : skill::sim::ExperimentScene(experiment > 0 ? experiment : 1, seed);
+    scene = *random_option ? (scenes == "photo" ? skill::sim::PhotoRandomLayout(random_seed)
+                                                : skill::sim::RandomScene(random_seed))
+                           : skill::sim::ExperimentScene(experiment > 0 ? experiment : 1, seed);
     scene.geometry.clearance_m = clearance;
     const skill::learning::ScaraLimits limits;
     const skill::sim::GripperParams gripper;
@@ -171,6 +191,14 @@ int main(int argc, char** argv) {
   }
 
   skill::sim::SimShared shared(*controller, log);
+  shared.set_look(look);
+  try {
+    shared.SetExposure(scene, *random_option ? random_seed
+                                             : skill::sim::ExperimentShotSeed(experiment > 0 ? experiment : 1, seed));
+  } catch (const skill::learning::LearningError& e) {
+    log->error("{}", e.what());
+    return 2;
+  }
   skill::sim::ControllerServiceImpl controller_service(shared);
   skill::sim::ScenarioServiceImpl scenario_service(shared);
   grpc::EnableDefaultHealthCheckService(true);
@@ -203,9 +231,9 @@ int main(int argc, char** argv) {
   while (realtime.load() < 0) std::this_thread::sleep_for(std::chrono::milliseconds(1));
 
   const std::string host = listen.substr(0, listen.rfind(':'));
-  log->info("listening on {}:{} mode={} rate_hz={} speed={} clearance_m={} home=(J1 0, J2 0, Z 0.15, R 0) "
+  log->info("listening on {}:{} mode={} scenes={} rate_hz={} speed={} clearance_m={} home=(J1 0, J2 0, Z 0.15, R 0) "
             "control_thread={}",
-            host, port, mode, rate, speed, clearance,
+            host, port, mode, scenes, rate, speed, clearance,
             realtime.load() == 1 ? "SCHED_FIFO" : speed > 0.0 ? "normal (no permission for SCHED_FIFO)" : "normal");
   std::printf("listening on %s:%d\n", host.c_str(), port);
   std::fflush(stdout);

@@ -10,6 +10,7 @@
 #include "core/error.h"
 #include "codec/status_names.h"
 #include "sim/cell.h"
+#include "sim/photo_scenes.h"
 
 namespace skill::sim {
 
@@ -410,8 +411,36 @@ void SimShared::StopTicker() {
 
 const TopCamera& SimShared::camera() {
   std::lock_guard<std::mutex> lock(camera_mu_);
-  if (!camera_) camera_ = std::make_unique<TopCamera>(SimulatedCameraCalibration());
+  if (!camera_) camera_ = std::make_unique<TopCamera>(SimulatedCameraCalibration(), look_);
   return *camera_;
+}
+
+CellScene SimShared::RandomLayout(std::uint64_t seed) const {
+  return look_.style == SceneStyle::kPhoto ? PhotoRandomLayout(seed) : RandomScene(seed);
+}
+
+void SimShared::SetExposure(const CellScene& layout, std::uint64_t shot_seed) {
+  if (look_.style != SceneStyle::kPhoto) return;
+  PhotoFaultRanges ranges;
+  ranges.camera_height_spread = 0.0;
+  const PhotoShot shot = PhotoShotOf(layout, shot_seed, SimulatedCameraCalibration(), ranges);
+  std::lock_guard<std::mutex> lock(exposure_mu_);
+  exposure_lighting_ = shot.scene.lighting;
+  exposure_faults_ = shot.faults;
+}
+
+cv::Mat SimShared::Capture(const CellScene& scene) {
+  const TopCamera& c = camera();
+  CellScene exposed = scene;
+  CameraFaults faults;
+  {
+    std::lock_guard<std::mutex> lock(exposure_mu_);
+    if (exposure_lighting_) {
+      exposed.lighting = *exposure_lighting_;
+      faults = exposure_faults_;
+    }
+  }
+  return c.Render(exposed, faults);
 }
 
 // ---- Controller -------------------------------------------------------------------------------------------
@@ -474,7 +503,7 @@ grpc::ServerUnaryReactor* ControllerServiceImpl::Capture(grpc::CallbackServerCon
   time = shared_.controller.State().time;
   try {
     // The scene's own lighting and noise draw: the same world state gives the same bytes (reproducible runs).
-    const cv::Mat image = shared_.camera().Render(scene);
+    const cv::Mat image = shared_.Capture(scene);
     std::vector<unsigned char> png;
     if (!cv::imencode(".png", image, png)) {
       return Finish(ctx, log, Status(StatusCode::INTERNAL, "PNG encoding failed"));
@@ -524,6 +553,7 @@ grpc::ServerUnaryReactor* ScenarioServiceImpl::LoadScenario(grpc::CallbackServer
   CallLog log(*shared_.log, "LoadScenario", ctx);
   CellScene scene;
   std::string what;
+  std::uint64_t shot_seed = 0;
   try {
     switch (req->scene_case()) {
       case v1::LoadScenarioRequest::kExperiment:
@@ -532,10 +562,13 @@ grpc::ServerUnaryReactor* ScenarioServiceImpl::LoadScenario(grpc::CallbackServer
                                          "experiment: " + std::to_string(req->experiment()) + " (1..6)"));
         }
         scene = ExperimentScene(static_cast<int>(req->experiment()), req->seed());
+        // The photographic exposure as `skillctl simulate scenes --style photo --seed S` draws experiment e's.
+        shot_seed = ExperimentShotSeed(static_cast<int>(req->experiment()), req->seed());
         what = "experiment=" + std::to_string(req->experiment()) + " seed=" + std::to_string(req->seed());
         break;
       case v1::LoadScenarioRequest::kRandomSeed:
-        scene = RandomScene(req->random_seed());
+        scene = shared_.RandomLayout(req->random_seed());
+        shot_seed = req->random_seed();
         what = "random_seed=" + std::to_string(req->random_seed());
         break;
       case v1::LoadScenarioRequest::SCENE_NOT_SET:
@@ -551,7 +584,14 @@ grpc::ServerUnaryReactor* ScenarioServiceImpl::LoadScenario(grpc::CallbackServer
   }
   scene.geometry.clearance_m = clearance;
   const ControlResult r = shared_.controller.LoadScene(scene);
-  if (r.ok()) FillWorld(shared_.controller, resp);
+  if (r.ok()) {
+    try {
+      shared_.SetExposure(scene, shot_seed);
+    } catch (const learning::LearningError& e) {
+      return Finish(ctx, log, Status(StatusCode::INTERNAL, std::string("exposure: ") + e.what()));
+    }
+    FillWorld(shared_.controller, resp);
+  }
   return Finish(ctx, log, ToStatus(r), what + " clearance_m=" + std::to_string(clearance));
 }
 

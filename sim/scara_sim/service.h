@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
 
@@ -44,8 +45,21 @@ class SimShared {
 
   Controller& controller;
   std::shared_ptr<spdlog::logger> log;
-  /// Made on first use (its per-pixel caches take a moment and ~40 MB).
+  /// Made on first use (its per-pixel caches take a moment and ~40 MB), with look().
   const TopCamera& camera();
+
+  /// How the cell's camera looks (scara-sim --scenes). Set before the services start.
+  void set_look(const CameraLook& look) { look_ = look; }
+  const CameraLook& look() const { return look_; }
+  /// The layout a scenario asks for: a random one is RandomScene, or with the photographic look
+  /// PhotoRandomLayout (the base turned no more than 30 deg, as the photographic scenes).
+  CellScene RandomLayout(std::uint64_t seed) const;
+  /// With the photographic look: draws the exposure of the scene just loaded from `shot_seed` (flicker,
+  /// gradient, noise, blur, JPEG, a distractor: sim::PhotoShotOf), kept until the next scene. The camera stays
+  /// at its calibrated height (the server knows one calibration). The rendered look keeps the scene's lighting.
+  void SetExposure(const CellScene& layout, std::uint64_t shot_seed);
+  /// The camera image of `scene` (the world now) with the exposure of the loaded scene: CV_8UC3 BGR.
+  cv::Mat Capture(const CellScene& scene);
 
   std::recursive_mutex mu;         // guards active and faults
   StreamReactor* active = nullptr;  // the open setpoint stream
@@ -54,6 +68,10 @@ class SimShared {
  private:
   std::mutex camera_mu_;
   std::unique_ptr<TopCamera> camera_;
+  CameraLook look_;
+  std::mutex exposure_mu_;
+  std::optional<Lighting> exposure_lighting_;  // the photographic look: the loaded scene's draw
+  CameraFaults exposure_faults_;
   std::atomic<bool> stop_{false};
   std::thread ticker_;
 };

@@ -27,6 +27,7 @@
 #include "vision/camera.h"
 #include "scara/v1/controller.grpc.pb.h"
 #include "sim/cell.h"
+#include "sim/photo_scenes.h"
 #include "sim/top_camera.h"
 
 namespace skill::sim {
@@ -369,6 +370,45 @@ TEST_F(ScaraSimTest, VerifiesThatTheCameraShowsTheLoadedSceneWithTheProjectsCali
   const TopCamera camera(c);
   const cv::Mat expected = camera.Render(ExperimentScene(1, 3));
   EXPECT_EQ(cv::norm(image, expected, cv::NORM_INF), 0.0);
+}
+
+// Verifies that scara-sim --scenes photo shows the loaded scene in the photographic style with the exposure
+// `skillctl simulate scenes --style photo` draws for it (flicker, gradient, noise, blur, JPEG, a distractor),
+// the camera at its calibrated height, and a new exposure for each scene loaded.
+TEST(ScaraSimPhotoTest, VerifiesThatThePhotographicCameraShowsTheLoadedSceneAsTheSceneSimulatorDrawsIt) {
+  SimProcess sim("--mode kinematic --speed 1 --scenes photo --experiment 2 --seed 3");
+  const learning::CameraCalibration c = sim::SimulatedCameraCalibration();
+  const TopCamera camera(c, CameraLook{SceneStyle::kPhoto, 1u << 3});
+  sim::PhotoFaultRanges ranges;
+  ranges.camera_height_spread = 0.0;  // the cell's camera is the calibrated one
+  const auto capture = [&] {
+    auto ctx = Context(60);
+    v1::CaptureResponse resp;
+    const grpc::Status status = sim.BigController()->Capture(ctx.get(), v1::CaptureRequest(), &resp);
+    EXPECT_TRUE(status.ok()) << status.error_message();
+    const std::vector<unsigned char> bytes(resp.png().begin(), resp.png().end());
+    return cv::imdecode(bytes, cv::IMREAD_UNCHANGED);
+  };
+  const auto expected = [&](const CellScene& layout, std::uint64_t shot_seed) {
+    const PhotoShot shot = PhotoShotOf(layout, shot_seed, c, ranges);
+    EXPECT_TRUE(shot.faults.distractor.has_value());
+    return camera.Render(shot.scene, shot.faults);
+  };
+  const cv::Mat first = capture();
+  ASSERT_FALSE(first.empty());
+  EXPECT_EQ(cv::norm(first, expected(ExperimentScene(2, 3), ExperimentShotSeed(2, 3)), cv::NORM_INF), 0.0);
+  // Another scene: its own exposure (a random layout within the photographic base turn).
+  v1::LoadScenarioRequest req;
+  req.set_random_seed(77);
+  v1::WorldState world;
+  auto ctx = Context();
+  ASSERT_TRUE(sim.Scenario()->LoadScenario(ctx.get(), req, &world).ok());
+  const CellScene layout = PhotoRandomLayout(77);
+  EXPECT_NEAR(world.base_yaw(), layout.base.yaw, 1e-9);
+  const cv::Mat second = capture();
+  ASSERT_FALSE(second.empty());
+  EXPECT_EQ(cv::norm(second, expected(layout, 77), cv::NORM_INF), 0.0);
+  EXPECT_GT(cv::norm(second, camera.Render(layout), cv::NORM_INF), 0.0) << "the scene's own lighting, not the photo's";
 }
 
 TEST_F(ScaraSimTest, VerifiesThatBadRequestsGetPreciseStatuses) {
