@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <sstream>
+#include <stdexcept>
 #include <vector>
 
 #include <opencv2/imgcodecs.hpp>
@@ -429,7 +430,7 @@ void SimShared::SetExposure(const CellScene& layout, std::uint64_t shot_seed) {
   exposure_faults_ = shot.faults;
 }
 
-cv::Mat SimShared::Capture(const CellScene& scene) {
+std::shared_ptr<const std::string> SimShared::CapturePng(const CellScene& scene) {
   const TopCamera& c = camera();
   CellScene exposed = scene;
   CameraFaults faults;
@@ -440,7 +441,31 @@ cv::Mat SimShared::Capture(const CellScene& scene) {
       faults = exposure_faults_;
     }
   }
-  return c.Render(exposed, faults);
+  // Everything the image depends on that changes while the simulator runs.
+  std::vector<double> key = {exposed.base.x, exposed.base.y, exposed.base.yaw, exposed.geometry.clearance_m,
+                             exposed.lighting.gain, exposed.lighting.gradient_per_m.x(),
+                             exposed.lighting.gradient_per_m.y(), exposed.lighting.noise_sigma,
+                             static_cast<double>(exposed.lighting.noise_seed), faults.blur_sigma_px,
+                             static_cast<double>(faults.jpeg_quality)};
+  for (const PegState& p : exposed.pegs) {
+    key.insert(key.end(), {static_cast<double>(p.placement), p.pose.x, p.pose.y, p.pose.yaw,
+                           static_cast<double>(p.hole), p.top_z});
+  }
+  if (faults.distractor) {
+    const Distractor& d = *faults.distractor;
+    key.insert(key.end(), {d.pose.x, d.pose.y, d.pose.yaw, d.side_m, d.height_m});
+  }
+  // To a micrometre and a microradian: a resting peg in the physics world drifts by far less between two
+  // captures, and moves the image by far less than a thousandth of a pixel.
+  for (double& v : key) v = std::round(v * 1e6);
+  std::lock_guard<std::mutex> lock(capture_mu_);
+  if (captured_png_ && key == captured_key_) return captured_png_;
+  const cv::Mat image = c.Render(exposed, faults);
+  std::vector<unsigned char> png;
+  if (!cv::imencode(".png", image, png)) throw std::runtime_error("PNG encoding failed");
+  captured_png_ = std::make_shared<const std::string>(png.begin(), png.end());
+  captured_key_ = std::move(key);
+  return captured_png_;
 }
 
 // ---- Controller -------------------------------------------------------------------------------------------
@@ -503,16 +528,13 @@ grpc::ServerUnaryReactor* ControllerServiceImpl::Capture(grpc::CallbackServerCon
   time = shared_.controller.State().time;
   try {
     // The scene's own lighting and noise draw: the same world state gives the same bytes (reproducible runs).
-    const cv::Mat image = shared_.Capture(scene);
-    std::vector<unsigned char> png;
-    if (!cv::imencode(".png", image, png)) {
-      return Finish(ctx, log, Status(StatusCode::INTERNAL, "PNG encoding failed"));
-    }
-    resp->set_png(png.data(), png.size());
-    resp->set_width(static_cast<std::uint32_t>(image.cols));
-    resp->set_height(static_cast<std::uint32_t>(image.rows));
+    const std::shared_ptr<const std::string> png = shared_.CapturePng(scene);
+    const TopCamera& camera = shared_.camera();
+    resp->set_png(*png);
+    resp->set_width(static_cast<std::uint32_t>(camera.width()));
+    resp->set_height(static_cast<std::uint32_t>(camera.height()));
     resp->set_time(time);
-    return Finish(ctx, log, Status::OK, "bytes=" + std::to_string(png.size()));
+    return Finish(ctx, log, Status::OK, "bytes=" + std::to_string(png->size()));
   } catch (const std::exception& e) {
     return Finish(ctx, log, Status(StatusCode::INTERNAL, std::string("render: ") + e.what()));
   }

@@ -10,6 +10,7 @@
 #include <optional>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <spdlog/spdlog.h>
 
@@ -58,8 +59,11 @@ class SimShared {
   /// gradient, noise, blur, JPEG, a distractor: sim::PhotoShotOf), kept until the next scene. The camera stays
   /// at its calibrated height (the server knows one calibration). The rendered look keeps the scene's lighting.
   void SetExposure(const CellScene& layout, std::uint64_t shot_seed);
-  /// The camera image of `scene` (the world now) with the exposure of the loaded scene: CV_8UC3 BGR.
-  cv::Mat Capture(const CellScene& scene);
+  /// The camera image of `scene` (the world now) with the exposure of the loaded scene, PNG-encoded (8-bit BGR,
+  /// width() x height() of the camera). The last image is kept: a capture of an unchanged world (the same
+  /// scene, lighting and exposure) returns it without rendering again (a photographic frame takes 2-13 s on a
+  /// loaded 2-core machine, and a cell controller captures the scene its operator has just looked at).
+  std::shared_ptr<const std::string> CapturePng(const CellScene& scene);
 
   std::recursive_mutex mu;         // guards active and faults
   StreamReactor* active = nullptr;  // the open setpoint stream
@@ -72,6 +76,9 @@ class SimShared {
   std::mutex exposure_mu_;
   std::optional<Lighting> exposure_lighting_;  // the photographic look: the loaded scene's draw
   CameraFaults exposure_faults_;
+  std::mutex capture_mu_;                      // one render at a time; guards the two below
+  std::vector<double> captured_key_;           // what the last capture showed (see CapturePng)
+  std::shared_ptr<const std::string> captured_png_;
   std::atomic<bool> stop_{false};
   std::thread ticker_;
 };
