@@ -1,3 +1,9 @@
+// Why this file is over 600 lines (issue 16's rule): it is the renderer of one camera, whose parts share one
+// scene model and one per-pixel cache: the lens (its own distortion, kept apart from the vision code it tests),
+// the drawn and the photographic textures, the hand, TopCamera's ray casting, shading and exposure (the bulk),
+// and the demonstration video (Demonstration, from the "Demonstration" rule below). The review's split
+// (sim/render/{lens,textures,hand,top_camera}.cc and sim/demonstration_video.cc) is mechanical and is still to
+// do: session time went to the photographic cell (issue 13) first.
 #include "sim/top_camera.h"
 
 #include <algorithm>

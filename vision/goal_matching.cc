@@ -1,3 +1,9 @@
+// Why this file is over 600 lines (issue 16's rule): it is one idea, finding an observation in an image, in
+// sections that depend on each other's details: tiled SIFT detection with exact seams ("Tiles", "Scene"), the
+// observation's features, and MatchObservation's four stages (ratio test, MSAC homography, plausibility,
+// support and ambiguity). The split the review proposes (vision/scene_features.cc for the detection,
+// vision/homography.cc for estimation and refinement, each stage of MatchObservation a function returning its
+// rejection) is the next step; ECC refinement already lives apart (vision/ecc_alignment.cc).
 #include "vision/goal_matching.h"
 
 #include <algorithm>
