@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <sstream>
+#include <stdexcept>
 #include <vector>
 
 #include <opencv2/imgcodecs.hpp>
@@ -10,6 +11,7 @@
 #include "core/error.h"
 #include "codec/status_names.h"
 #include "sim/cell.h"
+#include "sim/photo_scenes.h"
 
 namespace skill::sim {
 
@@ -411,8 +413,60 @@ void SimShared::StopTicker() {
 
 const TopCamera& SimShared::camera() {
   std::lock_guard<std::mutex> lock(camera_mu_);
-  if (!camera_) camera_ = std::make_unique<TopCamera>(SimulatedCameraCalibration());
+  if (!camera_) camera_ = std::make_unique<TopCamera>(SimulatedCameraCalibration(), look_);
   return *camera_;
+}
+
+CellScene SimShared::RandomLayout(std::uint64_t seed) const {
+  return look_.style == SceneStyle::kPhoto ? PhotoRandomLayout(seed) : RandomScene(seed);
+}
+
+void SimShared::SetExposure(const CellScene& layout, std::uint64_t shot_seed) {
+  if (look_.style != SceneStyle::kPhoto) return;
+  PhotoFaultRanges ranges;
+  ranges.camera_height_spread = 0.0;
+  const PhotoShot shot = PhotoShotOf(layout, shot_seed, SimulatedCameraCalibration(), ranges);
+  std::lock_guard<std::mutex> lock(exposure_mu_);
+  exposure_lighting_ = shot.scene.lighting;
+  exposure_faults_ = shot.faults;
+}
+
+std::shared_ptr<const std::string> SimShared::CapturePng(const CellScene& scene) {
+  const TopCamera& c = camera();
+  CellScene exposed = scene;
+  CameraFaults faults;
+  {
+    std::lock_guard<std::mutex> lock(exposure_mu_);
+    if (exposure_lighting_) {
+      exposed.lighting = *exposure_lighting_;
+      faults = exposure_faults_;
+    }
+  }
+  // Everything the image depends on that changes while the simulator runs.
+  std::vector<double> key = {exposed.base.x, exposed.base.y, exposed.base.yaw, exposed.geometry.clearance_m,
+                             exposed.lighting.gain, exposed.lighting.gradient_per_m.x(),
+                             exposed.lighting.gradient_per_m.y(), exposed.lighting.noise_sigma,
+                             static_cast<double>(exposed.lighting.noise_seed), faults.blur_sigma_px,
+                             static_cast<double>(faults.jpeg_quality)};
+  for (const PegState& p : exposed.pegs) {
+    key.insert(key.end(), {static_cast<double>(p.placement), p.pose.x, p.pose.y, p.pose.yaw,
+                           static_cast<double>(p.hole), p.top_z});
+  }
+  if (faults.distractor) {
+    const Distractor& d = *faults.distractor;
+    key.insert(key.end(), {d.pose.x, d.pose.y, d.pose.yaw, d.side_m, d.height_m});
+  }
+  // To a micrometre and a microradian: a resting peg in the physics world drifts by far less between two
+  // captures, and moves the image by far less than a thousandth of a pixel.
+  for (double& v : key) v = std::round(v * 1e6);
+  std::lock_guard<std::mutex> lock(capture_mu_);
+  if (captured_png_ && key == captured_key_) return captured_png_;
+  const cv::Mat image = c.Render(exposed, faults);
+  std::vector<unsigned char> png;
+  if (!cv::imencode(".png", image, png)) throw std::runtime_error("PNG encoding failed");
+  captured_png_ = std::make_shared<const std::string>(png.begin(), png.end());
+  captured_key_ = std::move(key);
+  return captured_png_;
 }
 
 // ---- Controller -------------------------------------------------------------------------------------------
@@ -485,16 +539,13 @@ grpc::ServerUnaryReactor* ControllerServiceImpl::Capture(grpc::CallbackServerCon
   }
   try {
     // The scene's own lighting and noise draw: the same world state gives the same bytes (reproducible runs).
-    const cv::Mat image = shared_.camera().Render(scene);
-    std::vector<unsigned char> png;
-    if (!cv::imencode(".png", image, png)) {
-      return Finish(ctx, log, Status(StatusCode::INTERNAL, "PNG encoding failed"));
-    }
-    resp->set_png(png.data(), png.size());
-    resp->set_width(static_cast<std::uint32_t>(image.cols));
-    resp->set_height(static_cast<std::uint32_t>(image.rows));
+    const std::shared_ptr<const std::string> png = shared_.CapturePng(scene);
+    const TopCamera& camera = shared_.camera();
+    resp->set_png(*png);
+    resp->set_width(static_cast<std::uint32_t>(camera.width()));
+    resp->set_height(static_cast<std::uint32_t>(camera.height()));
     resp->set_time(time);
-    return Finish(ctx, log, Status::OK, "bytes=" + std::to_string(png.size()) + hidden);
+    return Finish(ctx, log, Status::OK, "bytes=" + std::to_string(png->size()) + hidden);
   } catch (const std::exception& e) {
     return Finish(ctx, log, Status(StatusCode::INTERNAL, std::string("render: ") + e.what()));
   }
@@ -535,6 +586,7 @@ grpc::ServerUnaryReactor* ScenarioServiceImpl::LoadScenario(grpc::CallbackServer
   CallLog log(*shared_.log, "LoadScenario", ctx);
   CellScene scene;
   std::string what;
+  std::uint64_t shot_seed = 0;
   try {
     switch (req->scene_case()) {
       case simv1::LoadScenarioRequest::kExperiment:
@@ -543,10 +595,13 @@ grpc::ServerUnaryReactor* ScenarioServiceImpl::LoadScenario(grpc::CallbackServer
                                          "experiment: " + std::to_string(req->experiment()) + " (1..6)"));
         }
         scene = ExperimentScene(static_cast<int>(req->experiment()), req->seed());
+        // The photographic exposure as `skillctl simulate scenes --style photo --seed S` draws experiment e's.
+        shot_seed = ExperimentShotSeed(static_cast<int>(req->experiment()), req->seed());
         what = "experiment=" + std::to_string(req->experiment()) + " seed=" + std::to_string(req->seed());
         break;
       case simv1::LoadScenarioRequest::kRandomSeed:
-        scene = RandomScene(req->random_seed());
+        scene = shared_.RandomLayout(req->random_seed());
+        shot_seed = req->random_seed();
         what = "random_seed=" + std::to_string(req->random_seed());
         break;
       case simv1::LoadScenarioRequest::SCENE_NOT_SET:
@@ -562,7 +617,14 @@ grpc::ServerUnaryReactor* ScenarioServiceImpl::LoadScenario(grpc::CallbackServer
   }
   scene.geometry.clearance_m = clearance;
   const ControlResult r = shared_.controller.LoadScene(scene);
-  if (r.ok()) FillWorld(shared_.controller, resp);
+  if (r.ok()) {
+    try {
+      shared_.SetExposure(scene, shot_seed);
+    } catch (const learning::LearningError& e) {
+      return Finish(ctx, log, Status(StatusCode::INTERNAL, std::string("exposure: ") + e.what()));
+    }
+    FillWorld(shared_.controller, resp);
+  }
   return Finish(ctx, log, ToStatus(r), what + " clearance_m=" + std::to_string(clearance));
 }
 

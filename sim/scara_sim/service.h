@@ -7,8 +7,10 @@
 #include <cstdint>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <spdlog/spdlog.h>
 
@@ -52,8 +54,24 @@ class SimShared {
 
   Controller& controller;
   std::shared_ptr<spdlog::logger> log;
-  /// Made on first use (its per-pixel caches take a moment and ~40 MB).
+  /// Made on first use (its per-pixel caches take a moment and ~40 MB), with look().
   const TopCamera& camera();
+
+  /// How the cell's camera looks (scara-sim --scenes). Set before the services start.
+  void set_look(const CameraLook& look) { look_ = look; }
+  const CameraLook& look() const { return look_; }
+  /// The layout a scenario asks for: a random one is RandomScene, or with the photographic look
+  /// PhotoRandomLayout (the base turned no more than 30 deg, as the photographic scenes).
+  CellScene RandomLayout(std::uint64_t seed) const;
+  /// With the photographic look: draws the exposure of the scene just loaded from `shot_seed` (flicker,
+  /// gradient, noise, blur, JPEG, a distractor: sim::PhotoShotOf), kept until the next scene. The camera stays
+  /// at its calibrated height (the server knows one calibration). The rendered look keeps the scene's lighting.
+  void SetExposure(const CellScene& layout, std::uint64_t shot_seed);
+  /// The camera image of `scene` (the world now) with the exposure of the loaded scene, PNG-encoded (8-bit BGR,
+  /// width() x height() of the camera). The last image is kept: a capture of an unchanged world (the same
+  /// scene, lighting and exposure) returns it without rendering again (a photographic frame takes 2-13 s on a
+  /// loaded 2-core machine, and a cell controller captures the scene its operator has just looked at).
+  std::shared_ptr<const std::string> CapturePng(const CellScene& scene);
 
   std::recursive_mutex mu;         // guards active, faults and capture_faults
   StreamReactor* active = nullptr;  // the open setpoint stream
@@ -63,6 +81,13 @@ class SimShared {
  private:
   std::mutex camera_mu_;
   std::unique_ptr<TopCamera> camera_;
+  CameraLook look_;
+  std::mutex exposure_mu_;
+  std::optional<Lighting> exposure_lighting_;  // the photographic look: the loaded scene's draw
+  CameraFaults exposure_faults_;
+  std::mutex capture_mu_;                      // one render at a time; guards the two below
+  std::vector<double> captured_key_;           // what the last capture showed (see CapturePng)
+  std::shared_ptr<const std::string> captured_png_;
   std::atomic<bool> stop_{false};
   std::thread ticker_;
 };
