@@ -18,7 +18,7 @@ struct Table {
   std::vector<Column> columns;
 };
 
-// Schema version 2, parents first (skills before skill_versions, plans before execution_reports).
+// Schema version 3, parents first (skills before skill_versions, plans before execution_reports).
 const std::vector<Table>& Tables() {
   static const std::vector<Table> tables = {
       {"demonstrations",
@@ -35,6 +35,8 @@ const std::vector<Table>& Tables() {
         {"record", 'b'}}},
       {"execution_reports", {{"id", 'i'}, {"plan_id", 't'}, {"cell", 't'}, {"created_at", 't'}, {"record", 'b'}}},
       {"tokens", {{"digest", 'b'}, {"id", 't'}, {"created_at", 't'}, {"record", 'b'}}},
+      {"deleted_skills", {{"name", 't'}, {"last_version", 'i'}}},
+      {"deleted_tasks", {{"name", 't'}, {"last_version", 'i'}}},
   };
   return tables;
 }

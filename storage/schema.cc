@@ -213,6 +213,32 @@ ALTER TABLE demonstrations ADD COLUMN up_z DOUBLE PRECISION NOT NULL DEFAULT 0;
 CREATE INDEX demonstrations_by_content ON demonstrations (skill, content_sha256);
 )sql";
 
+// Version 3 (issue 19): the last version number a deleted skill or task had handed out, so that a name learned
+// again after DeleteSkill/DeleteTask goes on from there and never reuses a number: a stored plan or an execution
+// report that says "skill 'peg' version 3" keeps meaning the model it was made with. One row per deleted name;
+// re-creating the name starts its head row at this number (versioned_store.cc).
+constexpr const char* kSchemaV3 = R"sql(
+CREATE TABLE deleted_skills (
+  name TEXT PRIMARY KEY,
+  last_version INTEGER NOT NULL CHECK (last_version >= 0)
+) STRICT;
+CREATE TABLE deleted_tasks (
+  name TEXT PRIMARY KEY,
+  last_version INTEGER NOT NULL CHECK (last_version >= 0)
+) STRICT;
+)sql";
+
+constexpr const char* kPostgresSchemaV3 = R"sql(
+CREATE TABLE deleted_skills (
+  name TEXT COLLATE "C" PRIMARY KEY,
+  last_version BIGINT NOT NULL CHECK (last_version >= 0)
+);
+CREATE TABLE deleted_tasks (
+  name TEXT COLLATE "C" PRIMARY KEY,
+  last_version BIGINT NOT NULL CHECK (last_version >= 0)
+);
+)sql";
+
 }  // namespace
 
 const std::vector<Migration>& Migrations() {
@@ -220,6 +246,7 @@ const std::vector<Migration>& Migrations() {
       {1, "demonstrations, versioned skills and tasks, calibrations, plans, execution reports, tokens", kSchemaV1,
        kPostgresSchemaV1},
       {2, "demonstration content hash and up direction", kSchemaV2, kPostgresSchemaV2},
+      {3, "the last version number of deleted skills and tasks", kSchemaV3, kPostgresSchemaV3},
   };
   return migrations;
 }

@@ -31,9 +31,15 @@ struct VersionedSql {
   std::string pin;
   std::string remove;
 
-  VersionedSql(const char* noun_, const std::string& head, const std::string& versions_table) : noun(noun_) {
+  std::string remember_deleted;
+
+  VersionedSql(const char* noun_, const std::string& head, const std::string& versions_table,
+               const std::string& deleted)
+      : noun(noun_) {
     head_exists = "SELECT last_version, pinned_version FROM " + head + " WHERE name = ?1";
-    insert_head = "INSERT INTO " + head + " (name, last_version) VALUES (?1, 0) ON CONFLICT (name) DO NOTHING";
+    // A new head goes on from the last number a deleted name of the same spelling handed out (schema v3).
+    insert_head = "INSERT INTO " + head + " (name, last_version) VALUES (?1, coalesce((SELECT last_version FROM " +
+                  deleted + " WHERE name = ?1), 0)) ON CONFLICT (name) DO NOTHING";
     next_version = "UPDATE " + head + " SET last_version = last_version + 1 WHERE name = ?1 RETURNING last_version";
     insert_version = "INSERT INTO " + versions_table + " (name, version, created_at, record) VALUES (?1, ?2, ?3, ?4)";
     select_version = "SELECT record FROM " + versions_table + " WHERE name = ?1 AND version = ?2";
@@ -52,7 +58,10 @@ struct VersionedSql {
            "FROM " + head + " h ORDER BY h.name";
     versions = "SELECT version, created_at FROM " + versions_table + " WHERE name = ?1 ORDER BY version";
     pin = "UPDATE " + head + " SET pinned_version = ?2 WHERE name = ?1";
-    remove = "DELETE FROM " + head + " WHERE name = ?1";
+    remove = "DELETE FROM " + head + " WHERE name = ?1 RETURNING last_version";
+    // The head being deleted started from the row's number, so its last_version is never smaller.
+    remember_deleted = "INSERT INTO " + deleted + " (name, last_version) VALUES (?1, ?2) "
+                       "ON CONFLICT (name) DO UPDATE SET last_version = excluded.last_version";
   }
 };
 
@@ -61,13 +70,13 @@ const VersionedSql& Sql();
 
 template <>
 const VersionedSql& Sql<v1::Skill>() {
-  static const VersionedSql sql("skill", "skills", "skill_versions");
+  static const VersionedSql sql("skill", "skills", "skill_versions", "deleted_skills");
   return sql;
 }
 
 template <>
 const VersionedSql& Sql<v1::Task>() {
-  static const VersionedSql sql("task", "tasks", "task_versions");
+  static const VersionedSql sql("task", "tasks", "task_versions", "deleted_tasks");
   return sql;
 }
 
@@ -222,8 +231,12 @@ void VersionedStore<Record>::Pin(const std::string& name, std::uint32_t version)
   }
   database_.Write([&](Session& c) {
     const HeadState head = ReadHead(c, sql, name);
-    // Versions are never deleted one by one, so 1..last_version all exist.
     if (!head.exists || version > head.last_version) ThrowVersionNotFound(sql, name, version, head);
+    // A name learned again after a deletion starts above 1 (schema v3): the versions below it do not exist.
+    Query exists(c, sql.resolve_version);
+    exists.BindText(1, name).BindInt(2, version);
+    if (!exists.Step()) ThrowVersionNotFound(sql, name, version, head);
+    exists.Run();
     Query(c, sql.pin).BindText(1, name).BindInt(2, version).Run();
   });
 }
@@ -244,9 +257,15 @@ void VersionedStore<Record>::Delete(const std::string& name) {
   const CountWriteOnExit count(generation_);
   const VersionedSql& sql = Sql<Record>();
   database_.Write([&](Session& c) {
-    Query remove(c, sql.remove);
-    remove.BindText(1, name).Run();
-    if (remove.changes() == 0) ThrowNameNotFound(sql, name);
+    std::int64_t last_version = 0;
+    {
+      Query remove(c, sql.remove);
+      remove.BindText(1, name);
+      if (!remove.Step()) ThrowNameNotFound(sql, name);
+      last_version = remove.Int(0);
+      remove.Run();
+    }
+    Query(c, sql.remember_deleted).BindText(1, name).BindInt(2, last_version).Run();
   });
 }
 

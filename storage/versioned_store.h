@@ -31,8 +31,9 @@ struct VersionInfo {
 /// A versioned store of `Record` (v1::Skill or v1::Task: messages with name, version and created_at).
 /// Thread-safe; every method throws StorageError naming the record ("skill 'peg' version 7 not found").
 ///
-/// Versions of a name are 1, 2, 3, ... in the order they were added. They are not reused while the name
-/// exists; after Delete(name) a new record of that name starts again at version 1.
+/// Versions of a name are 1, 2, 3, ... in the order they were added. They are never reused, not even after
+/// Delete(name): a new record of that name goes on from the deleted name's last version (schema v3), so a
+/// stored plan's "version 3" never comes to mean another model.
 template <typename Record>
 class VersionedStore {
  public:

@@ -103,6 +103,43 @@ TEST(OpenTest, MigrationStepsAreAtomic) {
   EXPECT_EQ(RawInt(path, "SELECT count(*) FROM sqlite_schema WHERE name IN ('a', 'b', 'c')"), 3);
 }
 
+// Verifies (issue 19) that a library written by the previous schema (version 2, before deleted names kept their
+// last version number) migrates to version 3 with its skills intact, and that from then on a skill deleted and
+// learned again goes on from its last version.
+TEST(OpenTest, MigratesAVersion2LibraryKeepingItsSkills) {
+  TempDir dir;
+  const std::string path = dir.File("v2.sqlite3");
+  const std::vector<Migration> v2(Migrations().begin(), Migrations().begin() + 2);
+  ASSERT_EQ(v2.back().to_version, 2);
+  {
+    internal::Connection c(path, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE);
+    EXPECT_EQ(internal::Migrate(c, v2), 2);
+  }
+  v1::Skill stored = MakeSkill("peg", 1);
+  stored.set_version(2);
+  stored.set_created_at("2026-01-01T00:00:00.000Z");
+  const std::string blob = stored.SerializeAsString();
+  std::string hex;
+  for (unsigned char byte : blob) {
+    static const char* digits = "0123456789abcdef";
+    hex += digits[byte >> 4];
+    hex += digits[byte & 15];
+  }
+  RawExec(path, "INSERT INTO skills (name, last_version) VALUES ('peg', 2); "
+                "INSERT INTO skill_versions (name, version, created_at, record) VALUES "
+                "('peg', 2, '2026-01-01T00:00:00.000Z', x'" + hex + "');");
+  EXPECT_EQ(RawInt(path, "SELECT count(*) FROM sqlite_schema WHERE name = 'deleted_skills'"), 0);
+  {
+    SkillLibrary library(path);
+    EXPECT_EQ(library.schema_version(), 3);
+    EXPECT_EQ(library.skills().Get("peg").SerializeAsString(), blob) << "the v2 record survives the migration";
+    library.skills().Delete("peg");
+    EXPECT_EQ(library.skills().Add(MakeSkill("peg", 2)).version(), 3u);
+  }
+  EXPECT_EQ(RawInt(path, "PRAGMA user_version"), 3);
+  EXPECT_EQ(RawInt(path, "SELECT last_version FROM deleted_skills WHERE name = 'peg'"), 2);
+}
+
 // Verifies that a database of another application is refused, naming its application_id, and is not changed
 // by the attempt; so is a plain SQLite file without an application_id that already holds tables.
 TEST(OpenTest, RefusesAFileOfAnotherApplication) {

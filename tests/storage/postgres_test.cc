@@ -98,9 +98,37 @@ TEST_F(PostgresTest, MigratesAnEmptySchemaAndReopens) {
   }
   EXPECT_EQ(Int("SELECT application_id FROM skill_library_header"), kApplicationId);
   EXPECT_EQ(Int("SELECT schema_version FROM skill_library_header"), SchemaVersion());
-  EXPECT_EQ(Int("SELECT count(*) FROM pg_tables WHERE schemaname = current_schema()"), 10);
+  EXPECT_EQ(Int("SELECT count(*) FROM pg_tables WHERE schemaname = current_schema()"), 12);
   SkillLibrary reopened(OpenPostgres(dsn_));
   EXPECT_EQ(reopened.skills().Get("peg").version(), 1u);
+}
+
+// Verifies (issue 19) that a schema at version 2 migrates to 3 with its skills intact, and that a skill deleted
+// and learned again afterwards goes on from its last version number.
+TEST_F(PostgresTest, MigratesAVersion2SchemaKeepingItsSkills) {
+  const std::vector<Migration> v2(Migrations().begin(), Migrations().begin() + 2);
+  {
+    internal::PgSession s(internal::ParseTarget(dsn_, {}));
+    EXPECT_EQ(internal::MigratePostgres(s, v2), 2);
+  }
+  Execute("INSERT INTO skills (name, last_version) VALUES ('peg', 2)");
+  v1::Skill stored = MakeSkill("peg", 1);
+  stored.set_version(2);
+  stored.set_created_at("2026-01-01T00:00:00.000Z");
+  {
+    internal::PgSession s(internal::ParseTarget(dsn_, {}));
+    const std::string blob = stored.SerializeAsString();
+    internal::SqlQuery(s, "INSERT INTO skill_versions (name, version, created_at, record) VALUES ('peg', 2, ?1, ?2)")
+        .BindText(1, stored.created_at())
+        .BindBlob(2, blob)
+        .Run();
+  }
+  SkillLibrary library(OpenPostgres(dsn_));
+  EXPECT_EQ(library.schema_version(), 3);
+  EXPECT_EQ(library.skills().Get("peg").SerializeAsString(), stored.SerializeAsString());
+  library.skills().Delete("peg");
+  EXPECT_EQ(library.skills().Add(MakeSkill("peg", 2)).version(), 3u);
+  EXPECT_EQ(Int("SELECT last_version FROM deleted_skills WHERE name = 'peg'"), 2);
 }
 
 // Verifies that a library written by a newer schema is refused with both version numbers, and left as it was.

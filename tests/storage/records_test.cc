@@ -113,7 +113,8 @@ TEST_F(RecordsTest, DemonstrationIntegrityChecks) {
 
 // Verifies that skills round-trip byte for byte with their assigned version and created_at, and the
 // versioning rules: each Add is the next version; Get(0) serves the latest unless one is pinned; pinning
-// and unpinning; listing; deleting removes every version; a deleted name starts again at version 1.
+// and unpinning; listing; deleting removes every version; a deleted name learned again goes on from its last
+// version number (never reusing one).
 TEST_F(RecordsTest, SkillVersionsAndPinning) {
   SkillStore& skills = library_.skills();
   v1::Skill first = MakeSkill("peg", 1);
@@ -169,7 +170,40 @@ TEST_F(RecordsTest, SkillVersionsAndPinning) {
   ExpectStorageError([&] { skills.Get("peg"); }, ErrorCode::kNotFound, "skill 'peg' not found");
   ExpectStorageError([&] { skills.Get("peg", 2); }, ErrorCode::kNotFound, "skill 'peg' not found");
   EXPECT_EQ(skills.List().size(), 1u);
-  EXPECT_EQ(skills.Add(MakeSkill("peg", 6)).version(), 1u);
+  EXPECT_EQ(skills.Add(MakeSkill("peg", 6)).version(), 5u);
+}
+
+// Verifies (issue 19) that a skill or task deleted and learned again never reuses a version number, across
+// several deletions, that versions 1..4 of the old name stay gone, that other names are not affected, and that
+// a reopened library remembers the numbers.
+TEST_F(RecordsTest, VersionNumbersAreNeverReusedAfterDelete) {
+  SkillStore& skills = library_.skills();
+  for (int i = 0; i < 3; ++i) skills.Add(MakeSkill("peg", i));
+  skills.Delete("peg");
+  const v1::Skill again = skills.Add(MakeSkill("peg", 10));
+  EXPECT_EQ(again.version(), 4u);
+  ExpectStorageError([&] { skills.Get("peg", 3); }, ErrorCode::kNotFound,
+                     "skill 'peg' version 3 not found (latest is version 4)");
+  const std::vector<VersionInfo> versions = skills.Versions("peg");
+  ASSERT_EQ(versions.size(), 1u);
+  EXPECT_EQ(versions[0].version, 4u);
+  skills.Pin("peg", 4);
+  ExpectStorageError([&] { skills.Pin("peg", 2); }, ErrorCode::kNotFound, "skill 'peg' version 2 not found");
+  skills.Delete("peg");
+  EXPECT_EQ(skills.Add(MakeSkill("peg", 11)).version(), 5u) << "a second deletion goes on from the second head";
+  EXPECT_EQ(skills.Add(MakeSkill("other", 1)).version(), 1u) << "another name starts at 1";
+
+  TaskStore& tasks = library_.tasks();
+  tasks.Add(MakeTask("four-pegs", 1, 100));
+  tasks.Add(MakeTask("four-pegs", 2, 100));
+  tasks.Delete("four-pegs");
+  EXPECT_EQ(tasks.Add(MakeTask("four-pegs", 3, 100)).version(), 3u);
+  EXPECT_EQ(skills.Add(MakeSkill("four-pegs", 1)).version(), 1u) << "skills and tasks are separate namespaces";
+
+  owned_.reset();
+  owned_ = testing::OpenTestLibrary(dir_, SkillLibrary::kFileName);
+  owned_->skills().Delete("peg");
+  EXPECT_EQ(owned_->skills().Add(MakeSkill("peg", 12)).version(), 6u) << "remembered across a reopen";
 }
 
 // Verifies the not-found messages of versioned records and the pin preconditions.
