@@ -50,14 +50,14 @@ add_subdirectory(sim)
 add_subdirectory(server)
 add_subdirectory(client)
 add_subdirectory(deploy)
-if(SKILL_FUZZ)
-  add_subdirectory(fuzz)
-endif()
-
 if(SKILL_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
   add_subdirectory(tests)
+endif()
+# The libFuzzer programs (SKILL_FUZZ), or else each fuzz target's regression mode as a ctest entry.
+if(SKILL_FUZZ OR SKILL_BUILD_TESTS)
+  add_subdirectory(fuzz)
 endif()
 
 if(SKILL_BUILD_BENCHMARKS)

@@ -8,6 +8,7 @@ packages=(
   build-essential cmake ninja-build pkg-config git python3
   libeigen3-dev
   libopencv-dev
+  libjpeg62-turbo-dev  # vision/image_codec.cc decodes JPEG with libjpeg directly (strict about truncation)
   libprotobuf-dev protobuf-compiler libgrpc++-dev protobuf-compiler-grpc
   libspdlog-dev libfmt-dev
   libsqlite3-dev libssl-dev openssl

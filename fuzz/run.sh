@@ -14,7 +14,7 @@ while [ $# -gt 0 ]; do
     *) break ;;
   esac
 done
-targets=${*:-"fuzz_trajectory_reader fuzz_calibration_yaml fuzz_image_decode fuzz_server_config fuzz_request_checks"}
+targets=${*:-"fuzz_trajectory_reader fuzz_calibration_yaml fuzz_image_decode fuzz_server_config fuzz_request_checks fuzz_skill_import fuzz_task_import"}
 cxx=$(command -v clang++-14 || command -v clang++ || true)
 if [ -z "$cxx" ] || ! ls /usr/lib/llvm-*/lib/clang/*/lib/linux/libclang_rt.fuzzer-x86_64.a >/dev/null 2>&1; then
   echo "fuzz: skipped: clang and libclang-rt-14-dev are needed (deploy/setup.sh installs them)"
@@ -47,6 +47,11 @@ seed fuzz_server_config "$root/deploy/skill-server.yaml"
 seed fuzz_request_checks "$data/opencv-samples/H1to3p.xml"
 printf 'RIFF\0\0\0\0AVI LIST' >"$build/corpus/fuzz_request_checks/avi"
 printf '#EXTM3U\n#EXTINF:1,\nfile:///etc/hostname\n' >"$build/corpus/fuzz_request_checks/m3u"
+# The committed corpus of each target (tests/data/fuzz/corpus/T: seeds and what earlier campaigns kept, the inputs
+# its ctest replay runs) seeds every campaign too.
+for t in $targets; do
+  if [ -d "$data/fuzz/corpus/$t" ]; then seed "$t" "$data/fuzz/corpus/$t"/*; fi
+done
 
 status=0
 for t in $targets; do

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <functional>
 #include <limits>
 #include <numeric>
 #include <type_traits>
@@ -343,8 +344,10 @@ class EmSolver {
   using FirstMoments = Eigen::Array<double, kAccumulateChunk, D>;
   using SecondMoments = Eigen::Array<double, kAccumulateChunk, D == Eigen::Dynamic ? Eigen::Dynamic : D * (D + 1) / 2>;
 
-  EmSolver(const PaddedData& x, const GmmParams& params, std::vector<Component<D>> components)
-      : x_(x),
+  EmSolver(const PaddedData& x, const GmmParams& params, std::vector<Component<D>> components,
+           const std::function<void()>* checkpoint = nullptr)
+      : checkpoint_(checkpoint),
+        x_(x),
         params_(params),
         dim_(D == Eigen::Dynamic ? x.dim() : D),
         current_(std::move(components)),
@@ -385,6 +388,7 @@ class EmSolver {
       return converged;
     };
     while (fit.iterations < params_.max_iterations) {
+      if (checkpoint_ != nullptr && *checkpoint_) (*checkpoint_)();  // may throw: the caller stops the fit
       // Two plain EM steps theta0 -> theta1 -> theta2 (paper section 2.3); theta0 and theta1 are kept in
       // previous_ and middle_ for the extrapolation.
       bool disrupted = MStep(fit, current_, middle_);
@@ -623,6 +627,7 @@ class EmSolver {
     return model;
   }
 
+  const std::function<void()>* checkpoint_;
   const PaddedData& x_;
   const GmmParams& params_;
   const int dim_;
@@ -686,10 +691,11 @@ decltype(auto) WithDimension(int dim, Fn&& fn) {
   return fn(std::integral_constant<int, Eigen::Dynamic>{});
 }
 
-GmmFit FitPadded(const PaddedData& x, int k, const GmmParams& params) {
+GmmFit FitPadded(const PaddedData& x, int k, const GmmParams& params,
+                 const std::function<void()>* checkpoint = nullptr) {
   return WithDimension(x.dim(), [&](auto tag) {
     constexpr int D = decltype(tag)::value;
-    return EmSolver<D>(x, params, InitialComponents<D>(x, k, params)).Run();
+    return EmSolver<D>(x, params, InitialComponents<D>(x, k, params), checkpoint).Run();
   });
 }
 
@@ -807,7 +813,7 @@ double Bic(double log_likelihood, int free_parameters, Eigen::Index n) {
 }
 
 GmmSelection SelectGmmByBic(const Eigen::Ref<const Eigen::MatrixXd>& data, int k_min, int k_max,
-                            const GmmParams& params) {
+                            const GmmParams& params, const std::function<void()>& checkpoint) {
   CheckData(data, "GMM selection");
   SKILL_THROW_UNLESS(k_min >= 1, "GMM selection: k_min must be >= 1, got " << k_min);
   SKILL_THROW_UNLESS(k_max >= k_min, "GMM selection: k_max = " << k_max << " is below k_min = " << k_min);
@@ -819,7 +825,8 @@ GmmSelection SelectGmmByBic(const Eigen::Ref<const Eigen::MatrixXd>& data, int k
   double best_bic = std::numeric_limits<double>::infinity();
   for (int k = k_min; k <= k_max; ++k) {
     if (k > n || GmmFreeParameters(k, dim) >= n) continue;
-    GmmFit fit = FitPadded(x, k, params);
+    if (checkpoint) checkpoint();
+    GmmFit fit = FitPadded(x, k, params, checkpoint ? &checkpoint : nullptr);
     const double bic = Bic(fit.log_likelihood, GmmFreeParameters(fit.model.size(), dim), n);
     selection.ks.push_back(k);
     selection.bic.push_back(bic);

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 #include <Eigen/Core>
@@ -126,8 +127,10 @@ struct GmmSelection {
 /// Fits K = k_min..k_max with FitGmm (same params for all) and returns the fit with the smallest BIC
 /// (paper section 2.3), the smaller K on a tie. K is skipped when K > N or its free-parameter count is
 /// >= N. BIC counts the parameters of the components actually kept.
+/// `checkpoint`, if set, is called before each K is fitted and before each EM iteration; whatever it throws stops
+/// the sweep (a server's cancelled call: the work between two calls is one EM iteration).
 /// @throws LearningError if k_min < 1, k_max < k_min, no K in the range can be fitted, or as FitGmm.
 GmmSelection SelectGmmByBic(const Eigen::Ref<const Eigen::MatrixXd>& data, int k_min = 1, int k_max = 10,
-                            const GmmParams& params = {});
+                            const GmmParams& params = {}, const std::function<void()>& checkpoint = {});
 
 }  // namespace skill::learning

@@ -100,7 +100,10 @@ std::string CheckDemonstration(const Trajectory& demo, const SkillLearningParams
 }
 
 SkillModel LearnSkill(const std::vector<Trajectory>& demonstrations, const SkillLearningParams& params,
-                      const std::vector<std::string>& names) {
+                      const std::vector<std::string>& names, const std::function<void()>& checkpoint) {
+  const auto check = [&checkpoint] {
+    if (checkpoint) checkpoint();
+  };
   const QualityParams& quality = params.quality;
   SKILL_THROW_UNLESS(quality.min_demonstrations >= 2,
                      "quality: min_demonstrations " << quality.min_demonstrations << ", must be >= 2");
@@ -116,6 +119,7 @@ SkillModel LearnSkill(const std::vector<Trajectory>& demonstrations, const Skill
   // Paper 2.1-2.2: segment each recording (the gates first), preprocess it, cut it into its three phases.
   std::vector<Segmentation> segmentation(demonstrations.size());
   for (std::size_t i = 0; i < demonstrations.size(); ++i) {
+    check();
     const std::string name = NameOf(names, i);
     ValidateTrajectory(demonstrations[i], 4, name.c_str());
     DemonstrationVerdict verdict;
@@ -211,6 +215,7 @@ SkillModel LearnSkill(const std::vector<Trajectory>& demonstrations, const Skill
     prim.duration_s = duration_sum[p] / used_count;
 
     // Paper 2.3: DTW to one length, then a GMM over (t, x, y, z) with K by BIC, and GMR.
+    check();
     const DtwAlignment alignment = AlignDtw(phase_data[p], params.dtw);
     const Eigen::Index steps = alignment.length();
     {
@@ -235,7 +240,7 @@ SkillModel LearnSkill(const std::vector<Trajectory>& demonstrations, const Skill
       block.rightCols(3) = alignment.aligned[d];
     }
     align_s += watch.Lap();
-    prim.selection = SelectGmmByBic(data, params.k_min, params.k_max, params.gmm);
+    prim.selection = SelectGmmByBic(data, params.k_min, params.k_max, params.gmm, checkpoint);
     gmm_s += watch.Lap();
     prim.gmr = Gmr(prim.gmm(), params.reference_steps > 0
                                    ? UniformTimeline(0.0, prim.duration_s, params.reference_steps)

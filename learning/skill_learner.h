@@ -3,6 +3,7 @@
 #pragma once
 
 #include <array>
+#include <functional>
 #include <memory>
 #include <string>
 #include <utility>
@@ -108,8 +109,10 @@ struct SkillModel {
 /// Each demonstration passes the quality gates (params.quality) or is left out with its reason (see
 /// SkillModel::verdicts); throws LearningError, listing every refusal with its reason, if fewer than
 /// params.quality.min_demonstrations (at least 2) remain, and on invalid input.
+/// `checkpoint`, if set, is called between the steps of the work (each demonstration's gates, each phase, each K
+/// of the BIC sweep); whatever it throws stops learning there and propagates (the server's cancelled call).
 SkillModel LearnSkill(const std::vector<Trajectory>& demonstrations, const SkillLearningParams& params = {},
-                      const std::vector<std::string>& names = {});
+                      const std::vector<std::string>& names = {}, const std::function<void()>& checkpoint = {});
 
 /// The reason (empty if none) a demonstration fails the gates that need no other demonstration: too short,
 /// tracking frozen, tracking jumps, cannot be segmented, a phase too short or too slow. Fills *segmentation.

@@ -1,7 +1,11 @@
 #include "vision/image_codec.h"
 
 #include <algorithm>
+#include <csetjmp>
+#include <cstdio>
 #include <cstring>
+
+#include <jpeglib.h>
 
 #include "core/error.h"
 #include "vision/media/media.h"
@@ -32,6 +36,68 @@ bool JpegComplete(const std::vector<std::uint8_t>& b) {
     if (b[i - 2] == 0xFF && b[i - 1] == 0xD9) return true;
   }
   return false;
+}
+
+// libjpeg's error manager with its warnings kept: libjpeg decodes a cut-short scan (even one with an end marker
+// appended) by filling the rest with grey and only warns ("Premature end of JPEG file", "Corrupt JPEG data");
+// OpenCV's imdecode drops those warnings and returns the partial image. Errors jump back to DecodeJpegStrict.
+struct StrictJpegErrors {
+  jpeg_error_mgr manager;
+  std::jmp_buf jump;
+  char message[JMSG_LENGTH_MAX] = {};
+  bool warned = false;
+};
+
+void JpegErrorExit(j_common_ptr info) {
+  auto* errors = reinterpret_cast<StrictJpegErrors*>(info->err);
+  (*info->err->format_message)(info, errors->message);
+  std::longjmp(errors->jump, 1);
+}
+
+void JpegEmitMessage(j_common_ptr info, int level) {
+  auto* errors = reinterpret_cast<StrictJpegErrors*>(info->err);
+  if (level < 0 && !errors->warned) {  // -1: a warning (corrupt or truncated data); >= 0: trace messages
+    errors->warned = true;
+    (*info->err->format_message)(info, errors->message);
+  }
+}
+
+// Decodes a JPEG to 8-bit BGR with libjpeg directly, refusing any data libjpeg had to warn about. Returns false
+// with `problem` set (libjpeg's message). A CMYK image comes back as its 4 channels with `cmyk` set. Every object
+// that lives across setjmp is declared before it.
+bool DecodeJpegStrict(const std::vector<std::uint8_t>& bytes, cv::Mat* image, bool* cmyk, std::string* problem) {
+  jpeg_decompress_struct info{};
+  StrictJpegErrors errors;
+  info.err = jpeg_std_error(&errors.manager);
+  errors.manager.error_exit = JpegErrorExit;
+  errors.manager.emit_message = JpegEmitMessage;
+  if (setjmp(errors.jump) != 0) {
+    jpeg_destroy_decompress(&info);
+    *problem = errors.message;
+    image->release();
+    return false;
+  }
+  jpeg_create_decompress(&info);
+  jpeg_mem_src(&info, bytes.data(), static_cast<unsigned long>(bytes.size()));
+  jpeg_read_header(&info, TRUE);
+  // libjpeg converts grey and YCbCr to BGR itself; CMYK (Adobe) it decodes as it is, and OpenCV converts it after
+  // this pass has shown the data complete.
+  *cmyk = info.jpeg_color_space == JCS_CMYK || info.jpeg_color_space == JCS_YCCK;
+  info.out_color_space = *cmyk ? JCS_CMYK : JCS_EXT_BGR;
+  jpeg_start_decompress(&info);
+  image->create(static_cast<int>(info.output_height), static_cast<int>(info.output_width), *cmyk ? CV_8UC4 : CV_8UC3);
+  while (info.output_scanline < info.output_height && !errors.warned) {
+    JSAMPROW row = image->ptr<std::uint8_t>(static_cast<int>(info.output_scanline));
+    jpeg_read_scanlines(&info, &row, 1);
+  }
+  if (!errors.warned) jpeg_finish_decompress(&info);  // reads to the end marker: may warn about trailing data
+  jpeg_destroy_decompress(&info);
+  if (errors.warned) {
+    *problem = errors.message;
+    image->release();
+    return false;
+  }
+  return true;
 }
 
 }  // namespace
@@ -94,10 +160,19 @@ cv::Mat DecodeImage(const std::vector<std::uint8_t>& bytes, const std::string& w
     SKILL_THROW_UNLESS(false, what + ": truncated " + std::string(png ? "PNG (no IEND chunk at the end)" : "JPEG (no end marker)"));
   }
   cv::Mat image;
-  try {
-    image = media::DecodeImage(bytes, media::kDecodeColor);
-  } catch (const cv::Exception&) {
-    image.release();
+  bool cmyk = false;
+  if (!png) {
+    std::string problem;
+    if (!DecodeJpegStrict(bytes, &image, &cmyk, &problem)) {
+      SKILL_THROW_UNLESS(false, what + ": truncated or corrupt JPEG data, refused (libjpeg: " + problem + ")");
+    }
+  }
+  if (png || cmyk) {
+    try {
+      image = media::DecodeImage(bytes, media::kDecodeColor);
+    } catch (const cv::Exception&) {
+      image.release();
+    }
   }
   if (image.empty()) SKILL_THROW_UNLESS(false, what + ": corrupt " + std::string(png ? "PNG" : "JPEG") + " data, cannot decode");
   if (image.cols != width || image.rows != height) {

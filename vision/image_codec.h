@@ -24,7 +24,8 @@ bool PeekImageSize(const std::vector<std::uint8_t>& bytes, int* width, int* heig
 
 /// Decodes PNG or JPEG `bytes` to 8-bit BGR. Throws LearningError naming `what`: empty data, a format that is
 /// not PNG or JPEG, a size over the limits (from the header), a truncated file (no PNG IEND chunk or JPEG end
-/// marker), or data OpenCV cannot decode.
+/// marker), or data OpenCV cannot decode. JPEG is decoded with libjpeg directly and refused on any warning it
+/// gives (a scan cut short and padded with an end marker decodes "successfully" in OpenCV, half grey).
 cv::Mat DecodeImage(const std::vector<std::uint8_t>& bytes, const std::string& what, const ImageLimits& limits = {});
 
 }  // namespace skill::learning
