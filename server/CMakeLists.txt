@@ -1,5 +1,7 @@
 # skill-server: the gRPC service over the skill library.
-add_library(skill_server_core STATIC config.cc model_cache.cc request_checks.cc roles.cc status.cc service.cc)
+add_library(skill_server_core STATIC config.cc model_cache.cc request_checks.cc roles.cc status.cc service.cc
+            call_reactors.cc conversions.cc request_fields.cc demonstrations.cc skills.cc tasks.cc goals.cc plans.cc
+            executions.cc administration.cc)
 add_library(skill::server_core ALIAS skill_server_core)
 target_include_directories(skill_server_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(skill_server_core PUBLIC skill::service_proto skill::storage skill::learning skill::vision skill::arm_check skill::proto_codec
