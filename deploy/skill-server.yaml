@@ -50,6 +50,7 @@ limits:
   max_memory_mb: 4096       # gRPC's resource quota
   model_cache_mb: 512       # decoded skills, tasks (patches, SIFT features) and rollouts kept; LRU beyond
   watchdog_s: 5             # listener probe interval; 3 failures: exit 3
+  max_token_lifetime_s: 31622400  # CreateToken lifetime_s at most this (366 days); 0 there: never expires
 
 learning:
   threads: 1                # workers for LearnSkill, LearnTask and Backup (off the RPC threads)

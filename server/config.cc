@@ -61,6 +61,7 @@ const std::vector<LimitSpec>& LimitTable() {
       {"max_memory_mb", "MiB", 64, 1048576, 1, nullptr, &Limits::max_memory_mb},
       {"model_cache_mb", "MiB", 16, 1048576, kMiB, nullptr, &Limits::model_cache_bytes},
       {"watchdog_s", "s", 1, 3600, 1, &Limits::watchdog_s, nullptr},
+      {"max_token_lifetime_s", "s", 60, 10LL * 366 * 86400, 1, nullptr, &Limits::max_token_lifetime_s},
   };
   return table;
 }

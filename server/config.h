@@ -57,6 +57,7 @@ struct Limits {
   std::int64_t max_memory_mb = 4096;           ///< gRPC's resource quota (buffers of all connections)
   std::int64_t model_cache_bytes = 512LL << 20;  ///< decoded skills, tasks and rollouts kept (ModelCache), LRU
   int watchdog_s = 5;                          ///< the listener is probed this often; 3 failures in a row: exit 3
+  std::int64_t max_token_lifetime_s = 366LL * 86400;  ///< CreateToken lifetime_s (0 there: never expires)
 };
 
 /// One row of the limits table: the YAML key under `limits:`, its unit, the range Check() accepts and where the

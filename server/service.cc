@@ -15,6 +15,7 @@
 #include "server/roles.h"
 #include "server/status.h"
 #include "storage/sha256.h"
+#include "storage/validation.h"
 
 // The service: its construction (which methods are read after their token), Authorize and the token secrets. The
 // handlers are in one file per noun: demonstrations.cc, skills.cc, tasks.cc, goals.cc (calibrations and goal
@@ -230,10 +231,17 @@ Caller SkillServiceImpl::Authorize(const grpc::CallbackServerContext* ctx, const
   if (!token) {
     const std::optional<v1::TokenInfo> stored = library_.tokens().Find(secret);
     if (!stored) Fail(StatusCode::UNAUTHENTICATED, "unknown or revoked token");
-    token = KnownToken{{stored->role(), stored->id()}, stored->revoked()};
+    token = KnownToken{{stored->role(), stored->id(), stored->cell()}, stored->revoked(), stored->expires_at()};
     known_tokens_.Put(key, generation, *token);
   }
   if (token->revoked) Fail(StatusCode::UNAUTHENTICATED, "unknown or revoked token");
+  // Checked on every call, cached or not. Both times are NowRfc3339's one fixed-width UTC format, which sorts as
+  // the times follow each other.
+  if (!token->expires_at.empty() && storage::NowRfc3339() >= token->expires_at) {
+    if (identified != nullptr) *identified = token->caller;
+    Fail(StatusCode::UNAUTHENTICATED, "token " + token->caller.token_id + " expired at " + token->expires_at +
+                                          ": ask an operator for a new one");
+  }
   if (identified != nullptr) *identified = token->caller;
   const std::string full = std::string("/skill.v1.SkillService/") + method;
   if (!RoleAllows(token->caller.role, full)) {

@@ -29,6 +29,7 @@ namespace skill::server {
 struct Caller {
   v1::Role role = v1::ROLE_UNSPECIFIED;
   std::string token_id;
+  std::string cell;  ///< the cell name a cell token is bound to ("" = unbound)
 };
 
 /// Calls ended so far (every call's log line counts one): the server's idle detector for malloc_trim.
@@ -165,6 +166,7 @@ class SkillServiceImpl final : public SkillServiceBase {
   struct KnownToken {
     Caller caller;
     bool revoked = false;
+    std::string expires_at;  ///< RFC 3339 UTC as NowRfc3339 writes it; "" = never
   };
   mutable GenerationCache<KnownToken> known_tokens_;
   ModelCache models_;  // before the pools: they join before the models die

@@ -118,7 +118,10 @@ grpc::ServerWriteReactor<v1::LearnSkillEvent>* SkillServiceImpl::LearnSkill(grpc
         }
         if (ctx->IsCancelled()) Fail(StatusCode::CANCELLED, "cancelled");
         progress("segmenting, aligning, fitting GMM-GMR and DMPs", 0.1);
-        learning::SkillModel model = learning::LearnSkill(trajectories, params, names);
+        // Learning stops inside its work when the client goes (cancels, or its deadline passes): issue 19.
+        learning::SkillModel model = learning::LearnSkill(trajectories, params, names, [ctx] {
+          if (ctx->IsCancelled()) Fail(StatusCode::CANCELLED, "cancelled during learning (the client cancelled or its deadline passed)");
+        });
         model.warnings.insert(model.warnings.end(), frame_warnings.begin(), frame_warnings.end());
         if (ctx->IsCancelled()) Fail(StatusCode::CANCELLED, "cancelled");
         progress("storing", 0.95);

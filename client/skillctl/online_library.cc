@@ -677,6 +677,8 @@ struct TokenOptions {
   std::string role;
   std::string label;
   std::string id;
+  std::uint64_t lifetime_s = 0;
+  std::string cell;
   bool json = false;
 };
 
@@ -684,15 +686,19 @@ int RunTokenCreate(Client& c, const TokenOptions& o) {
   v1::CreateTokenRequest req;
   req.set_role(ParseRole(o.role));
   req.set_label(o.label);
+  req.set_lifetime_s(o.lifetime_s);
+  req.set_cell(o.cell);
   v1::CreateTokenResponse resp;
   client::CheckStatus(c.stub().CreateToken(c.Call().get(), req, &resp));
   if (o.json) {
     PrintJson(resp);
   } else {
     // The secret alone on stdout (TOKEN=$(skillctl token create cell)); what it is on stderr.
-    std::fprintf(stderr, "created token %s (role %s%s%s); its secret is shown only this once:\n",
-                 resp.info().id().c_str(), RoleName(resp.info().role()), o.label.empty() ? "" : ", label ",
-                 o.label.c_str());
+    const v1::TokenInfo& info = resp.info();
+    std::fprintf(stderr, "created token %s (role %s%s%s%s%s%s%s); its secret is shown only this once:\n",
+                 info.id().c_str(), RoleName(info.role()), o.label.empty() ? "" : ", label ", o.label.c_str(),
+                 info.cell().empty() ? "" : ", bound to cell ", info.cell().c_str(),
+                 info.expires_at().empty() ? ", never expires" : ", expires at ", info.expires_at().c_str());
     std::printf("%s\n", resp.token().c_str());
   }
   return kExitOk;
@@ -705,10 +711,13 @@ int RunTokenList(Client& c, bool json) {
     PrintJson(resp);
     return kExitOk;
   }
-  std::printf("%-24s %-12s %-8s %-20s %s\n", "ID", "ROLE", "REVOKED", "CREATED", "LABEL");
+  std::printf("%-24s %-12s %-8s %-24s %-24s %-16s %s\n", "ID", "ROLE", "REVOKED", "CREATED", "EXPIRES", "CELL",
+              "LABEL");
   for (const v1::TokenInfo& t : resp.tokens()) {
-    std::printf("%-24s %-12s %-8s %-20s %s\n", t.id().c_str(), RoleName(t.role()), t.revoked() ? "yes" : "no",
-                t.created_at().c_str(), t.label().c_str());
+    std::printf("%-24s %-12s %-8s %-24s %-24s %-16s %s\n", t.id().c_str(), RoleName(t.role()),
+                t.revoked() ? "yes" : "no", t.created_at().c_str(),
+                t.expires_at().empty() ? "never" : t.expires_at().c_str(), t.cell().empty() ? "-" : t.cell().c_str(),
+                t.label().c_str());
   }
   return kExitOk;
 }
@@ -946,6 +955,10 @@ void AddLibraryCommands(CLI::App& app, const Options& g) {
                   "read) or operator (everything); prints its secret once, alone on stdout");
     create->add_option("role", o->role, "demonstrator, cell or operator")->required();
     create->add_option("--label", o->label, "who or what it is for");
+    create->add_option("--lifetime", o->lifetime_s, "seconds until it expires (default 0: never; the server's "
+                                                    "limits.max_token_lifetime_s bounds it)");
+    create->add_option("--cell", o->cell, "cell tokens: the cell name it is bound to (its execution reports may name "
+                                          "no other cell)");
     create->add_flag("--json", o->json, "print {\"token\", \"info\"} as JSON");
     create->callback(Online(g, [o](Client& c) { return RunTokenCreate(c, *o); }));
 

@@ -8,6 +8,10 @@
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "core/error.h"
+#include "vision/image_codec.h"
 
 #include "client/trajectory_io.h"
 
@@ -94,6 +98,39 @@ TEST_F(ImageIoTest, NamesTheFileAndTheProblem) {
   std::vector<std::uint8_t> corrupt = png;
   for (std::size_t i = 60; i < corrupt.size() - 40; ++i) corrupt[i] ^= 0x5A;
   ExpectError(WriteBytes("corrupt.png", corrupt), "corrupt");
+}
+
+// Verifies (issue 19, finding 10) that a JPEG cut short with an end marker appended, which OpenCV's imdecode
+// decodes half grey without a word, is refused as truncated, naming libjpeg's reason; and that complete colour and
+// grey JPEGs decode to the same pixels OpenCV gives.
+TEST_F(ImageIoTest, TruncatedJpegWithAnEndMarkerAppendedIsRefused) {
+  cv::Mat scene(240, 320, CV_8UC3);
+  cv::randu(scene, 0, 255);
+  std::vector<std::uint8_t> jpeg;
+  ASSERT_TRUE(cv::imencode(".jpg", scene, jpeg));
+  std::vector<std::uint8_t> cut(jpeg.begin(), jpeg.begin() + static_cast<std::ptrdiff_t>(jpeg.size() * 2 / 3));
+  cut.push_back(0xFF);
+  cut.push_back(0xD9);
+  const cv::Mat lenient = cv::imdecode(cut, cv::IMREAD_COLOR);
+  ASSERT_FALSE(lenient.empty()) << "the finding: OpenCV takes the cut JPEG as a " << lenient.cols << "x" << lenient.rows
+                                << " image";
+  ExpectError(WriteBytes("cut-with-eoi.jpg", cut), "truncated or corrupt JPEG data, refused (libjpeg: ");
+  try {
+    learning::DecodeImage(cut, "image");
+    ADD_FAILURE() << "DecodeImage took the cut JPEG";
+  } catch (const learning::LearningError& e) {
+    EXPECT_NE(std::string(e.what()).find("image: truncated or corrupt JPEG data"), std::string::npos) << e.what();
+  }
+
+  const cv::Mat whole = learning::DecodeImage(jpeg, "image");
+  EXPECT_EQ(cv::norm(whole, cv::imdecode(jpeg, cv::IMREAD_COLOR), cv::NORM_INF), 0.0);
+  cv::Mat grey;
+  cv::cvtColor(scene, grey, cv::COLOR_BGR2GRAY);
+  std::vector<std::uint8_t> grey_jpeg;
+  ASSERT_TRUE(cv::imencode(".jpg", grey, grey_jpeg));
+  const cv::Mat grey_back = learning::DecodeImage(grey_jpeg, "image");
+  EXPECT_EQ(grey_back.type(), CV_8UC3);
+  EXPECT_EQ(cv::norm(grey_back, cv::imdecode(grey_jpeg, cv::IMREAD_COLOR), cv::NORM_INF), 0.0);
 }
 
 }  // namespace

@@ -202,6 +202,26 @@ TEST(SkillLearnerTest, Deterministic) {
   }
 }
 
+// Verifies (issue 19) that learning calls its checkpoint between steps (each demonstration, each phase, each K of
+// the BIC sweep and each EM iteration: at least 10 + 3 + 3 * 10 calls for 10 demonstrations) and that what the checkpoint throws stops
+// the work there and reaches the caller, and that with a checkpoint that never throws the skill is the same.
+TEST(SkillLearnerTest, CheckpointStopsLearning) {
+  struct Stop {};
+  int calls = 0;
+  const SkillModel same = LearnSkill(Demos(10, 1001), {}, {}, [&] { ++calls; });
+  EXPECT_GE(calls, 10 + 3 + 3 * 10);
+  EXPECT_EQ(same.primitive(Phase::kApproachPick).dmp.weights, Learned().primitive(Phase::kApproachPick).dmp.weights);
+  for (const int stop_at : {1, 12, calls}) {
+    int seen = 0;
+    EXPECT_THROW(LearnSkill(Demos(10, 1001), {}, {},
+                            [&] {
+                              if (++seen == stop_at) throw Stop{};
+                            }),
+                 Stop);
+    EXPECT_EQ(seen, stop_at) << "learning went on after its checkpoint threw";
+  }
+}
+
 // Verifies that the skill message round-trips: decoded from its JSON, it generates identical
 // trajectories, and a damaged message is refused naming the field.
 TEST(SkillLearnerTest, CodecRoundTrip) {

@@ -2,9 +2,13 @@
 // memory while the store it came from is not written. These tests verify, against the real skill-server process,
 // that each write that can change such an answer (token create and revoke; skill and task import, pin, unpin,
 // delete) counts from the very next call; and, in-process, the cache's generation rule.
+#include <atomic>
+#include <chrono>
 #include <cstdint>
+#include <cstdio>
 #include <filesystem>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -243,8 +247,9 @@ TEST_F(CacheTest, VerifiesThatSkillImportPinUnpinAndDeleteCountOnTheVeryNextPlan
   EXPECT_EQ(unpinned.plan.skill_version(), 2u);
   EXPECT_TRUE(SamePoints(unpinned.plan, b.plan)) << "the latest version planned another skill's points";
 
-  // Deleting the name: the next plan does not find it. Imported again, it starts at version 1 with the new
-  // content (not the first version 1's points, which an answer cached by name and version would give).
+  // Deleting the name: the next plan does not find it. Imported again, it goes on at version 3 (issue 19: a number
+  // is never reused, so a stored plan's "version 1" keeps meaning the model it was made with), with the new content
+  // (not the deleted version's points, which an answer cached by name and version would give).
   {
     v1::DeleteSkillRequest req;
     req.set_skill("peg");
@@ -255,11 +260,88 @@ TEST_F(CacheTest, VerifiesThatSkillImportPinUnpinAndDeleteCountOnTheVeryNextPlan
   const Planned gone = Plan();
   EXPECT_EQ(gone.status.error_code(), StatusCode::NOT_FOUND) << gone.status.error_message();
   EXPECT_EQ(Plan(1).status.error_code(), StatusCode::NOT_FOUND);
-  ASSERT_EQ(ImportSkill(*skill_b_).error_code(), StatusCode::OK);
-  const Planned again = PlanTwice(1);
+  ASSERT_EQ(ImportSkill(*skill_a_).error_code(), StatusCode::OK);
+  const Planned again = PlanTwice();
   ASSERT_TRUE(again.status.ok()) << again.status.error_message();
-  EXPECT_EQ(again.plan.skill_version(), 1u);
-  EXPECT_TRUE(SamePoints(again.plan, b.plan)) << "the new version 1 planned the deleted version 1's points";
+  EXPECT_EQ(again.plan.skill_version(), 3u);
+  EXPECT_TRUE(SamePoints(again.plan, a.plan)) << "the new version 3 planned another skill's points";
+  EXPECT_EQ(Plan(1).status.error_code(), StatusCode::NOT_FOUND) << "a deleted version number came back";
+  EXPECT_EQ(Plan(2).status.error_code(), StatusCode::NOT_FOUND) << "a deleted version number came back";
+}
+
+// Verifies (issue 19, finding 10) that DeleteSkill while plans are in flight lets each of them end cleanly (a
+// whole, well-formed plan or NOT_FOUND; never a torn stream or another status), and that a plan stored before the
+// deletion stays usable: execution reports against it are accepted and listed, naming the deleted version.
+TEST_F(CacheTest, VerifiesThatDeleteSkillWhilePlanningEndsEveryPlanCleanly) {
+  const Planned stored = Plan();
+  ASSERT_TRUE(stored.status.ok()) << stored.status.error_message();
+  ASSERT_FALSE(stored.plan.id().empty());
+  constexpr int kPlanners = 4;
+  std::vector<std::thread> planners;
+  std::vector<int> ok(kPlanners, 0), gone(kPlanners, 0), other(kPlanners, 0);
+  std::atomic<bool> deleted{false};
+  for (int i = 0; i < kPlanners; ++i) {
+    planners.emplace_back([&, i] {
+      // Plans until one after the deletion has been refused.
+      for (int round = 0; round < 200; ++round) {
+        const bool after = deleted.load();
+        const Planned p = Plan();
+        if (p.status.ok()) {
+          ++ok[i];
+          EXPECT_EQ(p.plan.points_size(), stored.plan.points_size()) << "a plan in flight came back torn";
+        } else if (p.status.error_code() == StatusCode::NOT_FOUND) {
+          ++gone[i];
+          if (after) return;
+        } else {
+          ++other[i];
+          ADD_FAILURE() << "plan during DeleteSkill: " << testing::StatusName(p.status.error_code()) << ": "
+                        << p.status.error_message();
+        }
+      }
+    });
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  {
+    v1::DeleteSkillRequest req;
+    req.set_skill("peg");
+    v1::DeleteResponse resp;
+    auto ctx = Authorized(op_);
+    ASSERT_TRUE(stub_->DeleteSkill(ctx.get(), req, &resp).ok());
+  }
+  deleted = true;
+  for (std::thread& t : planners) t.join();
+  int total_ok = 0, total_gone = 0;
+  for (int i = 0; i < kPlanners; ++i) {
+    total_ok += ok[i];
+    total_gone += gone[i];
+    EXPECT_EQ(other[i], 0);
+    EXPECT_GE(gone[i], 1) << "planner " << i << " never saw the deletion";
+  }
+  std::printf("plans during DeleteSkill: %d whole, %d NOT_FOUND, 0 other\n", total_ok, total_gone);
+  EXPECT_GE(total_ok, kPlanners) << "no plan was in flight when the skill was deleted";
+
+  v1::ExecutionReport report;
+  report.set_plan_id(stored.plan.id());
+  report.set_cell("cell-1");
+  report.add_operations()->set_outcome(v1::OUTCOME_SUCCEEDED);
+  v1::ExecutionReport reported;
+  {
+    auto ctx = Authorized(cell_);
+    const grpc::Status s = stub_->ReportExecution(ctx.get(), report, &reported);
+    ASSERT_TRUE(s.ok()) << "a plan of a deleted skill no longer takes reports: " << s.error_message();
+  }
+  v1::ListExecutionsRequest list;
+  list.set_plan_id(stored.plan.id());
+  v1::ListExecutionsResponse listed;
+  {
+    auto ctx = Authorized(op_);
+    ASSERT_TRUE(stub_->ListExecutions(ctx.get(), list, &listed).ok());
+  }
+  ASSERT_EQ(listed.executions_size(), 1);
+  EXPECT_EQ(listed.executions(0).plan_id(), stored.plan.id());
+  EXPECT_EQ(stored.plan.skill_version(), 1u);
+  ASSERT_EQ(ImportSkill(*skill_b_).error_code(), StatusCode::OK);
+  EXPECT_EQ(Plan().plan.skill_version(), 2u) << "the stored plan's version 1 would now name another model";
 }
 
 TEST_F(CacheTest, VerifiesThatTaskImportPinAndDeleteCountOnTheVeryNextPlan) {

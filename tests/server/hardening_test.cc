@@ -4,6 +4,8 @@
 // the secret, labels without control characters, the last operator token kept.
 #include <sys/stat.h>
 
+#include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <regex>
@@ -14,6 +16,7 @@
 
 #include <gtest/gtest.h>
 
+#include "sim/demonstrator.h"
 #include "tests/server/requests.h"
 #include "tests/server/server_harness.h"
 
@@ -287,6 +290,47 @@ TEST(HardeningTest, UnauthenticatedLargeStreamingCallsAreRefusedBeforeTheirMessa
   EXPECT_LT(learn, bound) << "LearnSkill's 60 MiB messages were received or parsed";
   EXPECT_LT(generate, bound) << "GenerateTrajectory's 60 MiB messages were received or parsed";
   EXPECT_LT(backup, bound) << "Backup's 60 MiB messages were received or parsed";
+  std::filesystem::remove_all(dir);
+}
+
+// Verifies (issue 19, finding 2: "learning ignores the client's deadline and cannot be cancelled") that a
+// LearnSkill whose client deadline passes stops its work there: with one learning worker, a second LearnSkill sent
+// right after the first one's deadline is served at once instead of queueing behind minutes of EM (em_tolerance 0,
+// 10000 iterations, K up to 20, 1000 steps over 12 demonstrations), and the first call is logged CANCELLED.
+TEST(HardeningTest, LearningStopsAtTheClientsDeadline) {
+  const std::filesystem::path dir = testing::TempDir("learn_deadline");
+  ServerProcess server(dir / "data");
+  auto stub = server.Stub();
+  const std::string op = server.operator_token();
+  for (const auto& d : sim::SimulateDemonstrations(12, 7)) {
+    ASSERT_TRUE(testing::Upload(*stub, op, testing::UploadMessages("peg", testing::ToSamples(d.trajectory))).ok());
+  }
+  v1::LearnSkillRequest heavy;
+  heavy.set_skill("peg");
+  heavy.mutable_parameters()->set_steps(1000);
+  heavy.mutable_parameters()->set_k_min(1);
+  heavy.mutable_parameters()->set_k_max(20);
+  heavy.mutable_parameters()->set_em_max_iterations(10000);
+  heavy.mutable_parameters()->set_em_tolerance(1e-300);
+  const auto start = std::chrono::steady_clock::now();
+  {
+    auto ctx = Authorized(op, 1);
+    auto reader = stub->LearnSkill(ctx.get(), heavy);
+    const grpc::Status s = testing::ReadAll<v1::LearnSkillEvent>(reader);
+    EXPECT_EQ(s.error_code(), StatusCode::DEADLINE_EXCEEDED) << s.error_message();
+  }
+  const auto cancelled = std::chrono::steady_clock::now();
+  v1::Skill learned;
+  const grpc::Status light = testing::LearnSkill(*stub, op, "peg", &learned);
+  ASSERT_TRUE(light.ok()) << light.error_message();
+  const double waited = std::chrono::duration<double>(std::chrono::steady_clock::now() - cancelled).count();
+  std::printf("LearnSkill cancelled by its 1 s deadline after %.2f s; the next LearnSkill served %.2f s later\n",
+              std::chrono::duration<double>(cancelled - start).count(), waited);
+  EXPECT_LT(waited, 20.0) << "the next LearnSkill waited behind the abandoned one's work";
+  EXPECT_EQ(learned.version(), 1u) << "the abandoned call stored a skill";
+  const std::string log = LogAfterStop(server);
+  EXPECT_NE(log.find("method=LearnSkill"), std::string::npos);
+  EXPECT_NE(log.find("status=CANCELLED"), std::string::npos) << "the abandoned LearnSkill is not logged CANCELLED";
   std::filesystem::remove_all(dir);
 }
 

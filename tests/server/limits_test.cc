@@ -10,6 +10,8 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <map>
+#include <set>
 #include <string>
 #include <thread>
 #include <vector>
@@ -19,6 +21,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "codec/skill_codec.h"
+#include "server/config.h"
 #include "codec/task_codec.h"
 #include "sim/cell.h"
 #include "sim/demonstrator.h"
@@ -44,6 +47,7 @@ constexpr int kMaxTau = 30;
 constexpr int kMaxKnots = 5000;
 constexpr int kMaxObservation = 512;
 constexpr int kMaxVideoFrames = 10;
+constexpr int kMaxVideoMb = 1;
 
 v1::Vector3 Vec(double x, double y, double z) {
   v1::Vector3 v;
@@ -133,6 +137,7 @@ class LimitsTest : public ::testing::Test {
                           << "  max_dmp_knots: " << kMaxKnots << "\n"
                           << "  max_observation_px: " << kMaxObservation << "\n"
                           << "  max_video_frames: " << kMaxVideoFrames << "\n"
+                          << "  max_video_mb: " << kMaxVideoMb << "\n"
                           << "  max_concurrent_streams: 7\n";
     server_ = new ServerProcess(*dir_ / "data", "--config " + config.string());
     stub_ = server_->Stub().release();
@@ -366,6 +371,141 @@ TEST_F(LimitsTest, VideoFormatsAndFrames) {
   EXPECT_REFUSED(LearnFromVideo("ffconcat version 1.0\nfile '/etc/hostname'\n"), StatusCode::INVALID_ARGUMENT,
                  "first bytes 6666636f6e636174");
   EXPECT_REFUSED(LearnFromVideo(*video_), StatusCode::RESOURCE_EXHAUSTED, "video: more than max_video_frames = 10");
+}
+
+// Verifies the limits of names (max_name_length, default 128), keyframes (max_keyframes, default 41), an image's
+// declared size (max_image_width/height, default 8192) and a video's bytes (max_video_mb): each refused before the
+// work it bounds, naming the field, the value and the limit.
+TEST_F(LimitsTest, NamesKeyframesImageSizeAndVideoBytes) {
+  {
+    v1::LearnSkillRequest req;
+    req.set_skill(std::string(129, 'n'));
+    auto ctx = Authorized(*op_);
+    auto reader = stub_->LearnSkill(ctx.get(), req);
+    EXPECT_REFUSED(testing::ReadAll<v1::LearnSkillEvent>(reader), StatusCode::INVALID_ARGUMENT,
+                   "skill: 'nnnnnnnnnnnnnnnnnnnnnnnnnnnnnnnn...' is 129 characters, the limit is 128");
+  }
+  v1::Skill renamed = *skill_;
+  v1::ImportSkillRequest import;
+  import.set_json(codec::ToJson(renamed));
+  import.set_rename(std::string(128, 'n'));
+  {
+    v1::Skill resp;
+    auto ctx = Authorized(*op_);
+    EXPECT_TRUE(stub_->ImportSkill(ctx.get(), import, &resp).ok()) << "a name of exactly the limit is served";
+  }
+  std::vector<v1::LearnTaskRequest> many{testing::TaskHeader("many", v1::LearnTaskHeader::SOURCE_KEYFRAMES, 43)};
+  EXPECT_REFUSED(testing::LearnTask(*stub_, *op_, many), StatusCode::INVALID_ARGUMENT,
+                 "header.keyframes: 43, expected 2 * eta + 1 in [3, 41]");
+
+  v1::GeneralizeGoalsRequest goals;
+  goals.set_task("pegs");
+  goals.set_image(PngDeclaring(9000, 100));
+  {
+    v1::GeneralizedGoals resp;
+    auto ctx = Authorized(*cell_);
+    EXPECT_REFUSED(stub_->GeneralizeGoals(ctx.get(), goals, &resp), StatusCode::RESOURCE_EXHAUSTED,
+                   "image: declared size 9000x100 over the limit of 8192x8192 (refused before decoding)");
+  }
+  goals.set_image(PngDeclaring(100, 9000));
+  {
+    v1::GeneralizedGoals resp;
+    auto ctx = Authorized(*cell_);
+    EXPECT_REFUSED(stub_->GeneralizeGoals(ctx.get(), goals, &resp), StatusCode::RESOURCE_EXHAUSTED,
+                   "declared size 100x9000 over the limit");
+  }
+  // An AVI-looking upload one byte over max_video_mb: refused as it arrives, before any of it is decoded.
+  std::string video = *video_;
+  video.resize((static_cast<std::size_t>(kMaxVideoMb) << 20) + 1, '\0');
+  EXPECT_REFUSED(LearnFromVideo(video), StatusCode::RESOURCE_EXHAUSTED,
+                 "over the limit of " + std::to_string(kMaxVideoMb << 20) + " bytes");
+}
+
+// The README's limits table: the backquoted keys of the rows of the "### Limits" section.
+std::vector<std::string> ReadmeLimitKeys() {
+  std::ifstream in(std::string(SKILL_TEST_DATA_DIR) + "/../../README.md");
+  std::vector<std::string> keys;
+  bool in_section = false;
+  for (std::string line; std::getline(in, line);) {
+    if (line.rfind("### ", 0) == 0) in_section = line == "### Limits";
+    if (!in_section || line.rfind("| `", 0) != 0) continue;
+    const std::string first = line.substr(0, line.find(" |", 2));  // the key column: `a` or `a`, `b`
+    std::size_t at = first.find('`');
+    while (at != std::string::npos) {
+      const std::size_t end = first.find('`', at + 1);
+      if (end == std::string::npos) break;
+      keys.push_back(first.substr(at + 1, end - at - 1));
+      at = first.find('`', end + 1);
+    }
+  }
+  return keys;
+}
+
+// Verifies (issue 19, acceptance 4) that the README's limits table and the server's LimitTable() name the same
+// keys, and that every key has a test of this program that enforces it against the real process (looked up in
+// the registry of this binary, so a renamed or deleted test fails here). The settings gRPC itself applies and that
+// no test here exercises (a minute and more, or all connections' memory) are listed apart, checked at start only.
+TEST(LimitsTableTest, EveryLimitOfTheReadmeTableIsEnforcedByATest) {
+  const std::map<std::string, std::vector<std::string>> enforced_by = {
+      {"max_message_mb", {"HardeningTest.UnauthenticatedLargeCallsAreRefusedBeforeTheirMessageIsRead",
+                          "LimitsConfigTest.EveryLimitsRangeIsCheckedAtStart"}},
+      {"max_samples", {"MalformedRequestsTest.EveryMalformedRequestGetsItsStatusAndTheServerStaysUp"}},
+      {"max_image_width", {"LimitsTest.NamesKeyframesImageSizeAndVideoBytes"}},
+      {"max_image_height", {"LimitsTest.NamesKeyframesImageSizeAndVideoBytes"}},
+      {"max_image_mb", {"MalformedRequestsTest.EveryMalformedRequestGetsItsStatusAndTheServerStaysUp"}},
+      {"max_observation_px", {"LimitsTest.ImagePixelsBeforeDecoding"}},
+      {"max_video_mb", {"LimitsTest.NamesKeyframesImageSizeAndVideoBytes"}},
+      {"max_video_frames", {"LimitsTest.VideoFormatsAndFrames"}},
+      {"max_keyframes", {"LimitsTest.NamesKeyframesImageSizeAndVideoBytes"}},
+      {"max_name_length", {"LimitsTest.NamesKeyframesImageSizeAndVideoBytes"}},
+      {"max_plan_operations", {"LimitsTest.OperationsPerPlan"}},
+      {"max_points_per_request", {"LimitsTest.PointsPerRequest"}},
+      {"max_coordinate_m", {"LimitsTest.GoalCoordinatesFiniteAndBounded"}},
+      {"max_learning_steps", {"LimitsTest.LearningParameters"}},
+      {"max_learning_k", {"LimitsTest.LearningParameters"}},
+      {"max_em_iterations", {"LimitsTest.LearningParameters"}},
+      {"max_dmp_tau_s", {"LimitsTest.ImportedDmpWidthsAndTaus"}},
+      {"max_dmp_knots", {"LimitsTest.ImportedDmpWidthsAndTaus"}},
+      {"max_token_lifetime_s", {"RolesTest.ExpiredTokenIsUnauthenticatedNamingItsExpiry"}},
+      {"max_concurrent_streams", {"ConnectionsTest.StreamsPerConnectionAndIdleConnectionsAreBounded"}},
+      {"max_connection_idle_s", {"ConnectionsTest.StreamsPerConnectionAndIdleConnectionsAreBounded"}},
+      {"handshake_timeout_s", {"ConnectionsTest.SilentAndHalfSentConnectionsAreClosed"}},
+      {"max_open_files", {"ConnectionsTest.FdExhaustionEndsInAnsweringOrExitingForARestart"}},
+      {"watchdog_s", {"ConnectionsTest.FdExhaustionEndsInAnsweringOrExitingForARestart"}},
+      {"max_queued_jobs", {"QueueTest.AFullComputeQueueAnswersResourceExhausted"}},
+      {"model_cache_mb", {"AdaptiveTest.TasksAreEvictedLeastRecentlyUsedWithinTheBudget"}},
+  };
+  // gRPC's own settings with time or memory scales no CI test reaches (GOAWAY after >= 60 s; a ping unanswered
+  // for 20 s; the resource quota of all connections): their ranges are checked at start only.
+  const std::set<std::string> range_only = {"max_connection_age_s", "keepalive_s", "max_memory_mb"};
+
+  std::set<std::string> registered_tests;
+  const ::testing::UnitTest& unit = *::testing::UnitTest::GetInstance();
+  for (int i = 0; i < unit.total_test_suite_count(); ++i) {
+    const ::testing::TestSuite& suite = *unit.GetTestSuite(i);
+    for (int j = 0; j < suite.total_test_count(); ++j) {
+      registered_tests.insert(std::string(suite.name()) + "." + suite.GetTestInfo(j)->name());
+    }
+  }
+  const std::vector<std::string> readme = ReadmeLimitKeys();
+  ASSERT_GE(readme.size(), 25u) << "the README's limits table was not found";
+  std::set<std::string> table_keys;
+  for (const server::LimitSpec& spec : server::LimitTable()) table_keys.insert(spec.key);
+  EXPECT_EQ(std::set<std::string>(readme.begin(), readme.end()), table_keys)
+      << "the README's table and LimitTable() differ";
+  int tested = 0;
+  for (const std::string& key : readme) {
+    SCOPED_TRACE(key);
+    if (range_only.count(key) != 0) continue;
+    const auto named = enforced_by.find(key);
+    ASSERT_TRUE(named != enforced_by.end()) << "no test enforces " << key;
+    for (const std::string& test : named->second) {
+      EXPECT_EQ(registered_tests.count(test), 1u) << test << " is not a test of this program";
+    }
+    ++tested;
+  }
+  std::printf("limits: %d of %zu README keys enforced by a named test, %zu checked at start only\n", tested,
+              readme.size(), range_only.size());
 }
 
 }  // namespace

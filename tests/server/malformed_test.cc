@@ -3,6 +3,12 @@
 // message that names the field or the value; after every one the server must still answer its health check.
 // One server for the whole table, with low limits from a --config file (max_samples 1000, max_image_mb 8) so
 // that the limits can be reached cheaply.
+//
+// Why this file is over 600 lines (issue 16's rule): it is one table, Table(), of about 90 rows of 3-8 lines each,
+// read top to bottom as the list of what a bad client can send; the fixture above it builds the one library every
+// row refers to, and the one test below walks the table against one server. Split by noun, the rows would need
+// that fixture in a header and the learned library once per file (a server and a learned skill and task per
+// part: ~10 s of CI each); adding a row means finding its noun's section here instead.
 #include <cmath>
 #include <cstdint>
 #include <filesystem>
@@ -507,6 +513,16 @@ std::vector<Case> MalformedRequestsTest::Table() {
       [this] { return Plan(PlanningInImage("")); });
   add("PlanTask: bytes that are no image", StatusCode::INVALID_ARGUMENT, "not a PNG or JPEG",
       [this] { return Plan(PlanningInImage("hello, this is not an image")); });
+  // Issue 19, finding 10: OpenCV decodes a JPEG cut short (with an end marker appended) half grey, without a word.
+  add("GeneralizeGoals: JPEG cut at 2/3 with an end marker appended", StatusCode::INVALID_ARGUMENT,
+      "image: truncated or corrupt JPEG data", [this] {
+        std::vector<std::uint8_t> jpeg;
+        cv::imencode(".jpg", cv::imdecode(std::vector<std::uint8_t>(scene_.begin(), scene_.end()), cv::IMREAD_COLOR),
+                     jpeg);
+        std::string cut(jpeg.begin(), jpeg.begin() + static_cast<std::ptrdiff_t>(jpeg.size() * 2 / 3));
+        cut += "\xff\xd9";
+        return Generalize(cut);
+      });
   add("PlanTask: corrupt PNG (bytes flipped in the pixel data)", StatusCode::INVALID_ARGUMENT, "corrupt PNG", [this] {
     std::string image = scene_;
     for (std::size_t i = image.size() / 2; i < image.size() / 2 + 64; ++i) image[i] = static_cast<char>(~image[i]);

@@ -6,12 +6,14 @@
 // the first operator token. A call that passes the role check may still fail validation: for an allowed call
 // only "neither UNAUTHENTICATED nor PERMISSION_DENIED" is asserted.
 #include <algorithm>
+#include <chrono>
 #include <filesystem>
 #include <functional>
 #include <map>
 #include <memory>
 #include <set>
 #include <string>
+#include <thread>
 #include <tuple>
 #include <vector>
 
@@ -323,6 +325,121 @@ TEST_F(RolesTest, RevokedTokenIsUnauthenticated) {
   }
   EXPECT_TRUE(list_skills(token(kC)).ok()) << "another cell token stopped working";
   EXPECT_TRUE(server().Healthy());
+}
+
+// Verifies (issue 19, finding 8) that a token made with a lifetime carries its expiry (created, listed), works
+// until then, and from then on is UNAUTHENTICATED on every call naming its id and when it expired; that a lifetime
+// over limits.max_token_lifetime_s is refused naming the limit; and that a token without one never expires.
+TEST_F(RolesTest, ExpiredTokenIsUnauthenticatedNamingItsExpiry) {
+  v1::CreateTokenRequest req;
+  req.set_role(kC);
+  req.set_label("expires soon");
+  req.set_lifetime_s(2);
+  v1::CreateTokenResponse created;
+  {
+    auto ctx = Authorized(token(kO));
+    const grpc::Status s = stub().CreateToken(ctx.get(), req, &created);
+    ASSERT_TRUE(s.ok()) << s.error_message();
+  }
+  const std::string expires_at = created.info().expires_at();
+  ASSERT_EQ(expires_at.size(), std::string("2026-01-01T00:00:00.000Z").size()) << expires_at;
+  EXPECT_GT(expires_at, created.info().created_at());
+  {
+    v1::ListTokensResponse listed;
+    auto ctx = Authorized(token(kO));
+    ASSERT_TRUE(stub().ListTokens(ctx.get(), v1::ListTokensRequest(), &listed).ok());
+    bool found = false;
+    for (const v1::TokenInfo& t : listed.tokens()) {
+      if (t.id() == created.info().id()) {
+        found = true;
+        EXPECT_EQ(t.expires_at(), expires_at) << "listed with its expiry";
+      } else if (t.id().rfind("operator-", 0) == 0) {
+        EXPECT_EQ(t.expires_at(), "") << "the first operator token never expires";
+      }
+    }
+    EXPECT_TRUE(found);
+  }
+  const auto list_skills = [this](const std::string& t) {
+    v1::ListSkillsResponse resp;
+    auto ctx = Authorized(t);
+    return stub().ListSkills(ctx.get(), v1::ListSkillsRequest(), &resp);
+  };
+  const auto start = std::chrono::steady_clock::now();
+  const grpc::Status before = list_skills(created.token());
+  if (std::chrono::steady_clock::now() - start < std::chrono::seconds(2)) {
+    EXPECT_TRUE(before.ok()) << before.error_message();
+  }
+  std::this_thread::sleep_until(start + std::chrono::milliseconds(2300));
+  for (const Call& call : Calls()) {
+    SCOPED_TRACE(call.method);
+    const grpc::Status status = call.send(stub(), created.token());
+    EXPECT_EQ(status.error_code(), StatusCode::UNAUTHENTICATED) << status.error_message();
+    EXPECT_NE(status.error_message().find("token " + created.info().id() + " expired at " + expires_at),
+              std::string::npos)
+        << status.error_message();
+  }
+
+  req.set_lifetime_s(1000000000);
+  {
+    auto ctx = Authorized(token(kO));
+    const grpc::Status s = stub().CreateToken(ctx.get(), req, &created);
+    EXPECT_EQ(s.error_code(), StatusCode::INVALID_ARGUMENT);
+    EXPECT_NE(s.error_message().find("lifetime_s: 1000000000, over max_token_lifetime_s = 31622400"),
+              std::string::npos)
+        << s.error_message();
+  }
+  req.set_lifetime_s(0);
+  {
+    auto ctx = Authorized(token(kO));
+    ASSERT_TRUE(stub().CreateToken(ctx.get(), req, &created).ok());
+    EXPECT_EQ(created.info().expires_at(), "");
+  }
+  EXPECT_TRUE(list_skills(created.token()).ok());
+  EXPECT_TRUE(list_skills(token(kC)).ok()) << "another cell token stopped working";
+}
+
+// Verifies (issue 19, finding 8) that a cell token bound to a cell name may report executions only under that
+// name (another cell's name is PERMISSION_DENIED naming both; an empty one is filled in), that only cell tokens can
+// be bound, that a cell name is checked like any name, and that an unbound cell token names any cell as before.
+TEST_F(RolesTest, CellTokenBoundToACellReportsOnlyForIt) {
+  const auto create = [this](v1::Role role, const std::string& cell, v1::CreateTokenResponse* out) {
+    v1::CreateTokenRequest req;
+    req.set_role(role);
+    req.set_cell(cell);
+    auto ctx = Authorized(token(kO));
+    return stub().CreateToken(ctx.get(), req, out);
+  };
+  v1::CreateTokenResponse bound;
+  ASSERT_TRUE(create(kC, "cell-a", &bound).ok());
+  EXPECT_EQ(bound.info().cell(), "cell-a");
+  const auto report = [this](const std::string& secret, const std::string& cell) {
+    v1::ExecutionReport req;
+    req.set_plan_id("no-such-plan");
+    req.set_cell(cell);
+    req.add_operations()->set_outcome(v1::OUTCOME_SUCCEEDED);
+    v1::ExecutionReport resp;
+    auto ctx = Authorized(secret);
+    return stub().ReportExecution(ctx.get(), req, &resp);
+  };
+  const grpc::Status other = report(bound.token(), "cell-b");
+  EXPECT_EQ(other.error_code(), StatusCode::PERMISSION_DENIED) << other.error_message();
+  EXPECT_NE(other.error_message().find("cell: 'cell-b', but token " + bound.info().id() +
+                                       " is bound to cell 'cell-a'"),
+            std::string::npos)
+      << other.error_message();
+  // Its own name and an empty one pass the check (and then find no such plan).
+  EXPECT_EQ(report(bound.token(), "cell-a").error_code(), StatusCode::NOT_FOUND);
+  EXPECT_EQ(report(bound.token(), "").error_code(), StatusCode::NOT_FOUND);
+  EXPECT_EQ(report(token(kC), "cell-b").error_code(), StatusCode::NOT_FOUND) << "an unbound cell token";
+
+  v1::CreateTokenResponse refused;
+  const grpc::Status demonstrator = create(kD, "cell-a", &refused);
+  EXPECT_EQ(demonstrator.error_code(), StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(demonstrator.error_message().find("cell: only cell tokens are bound to a cell"), std::string::npos)
+      << demonstrator.error_message();
+  const grpc::Status escape = create(kC, "cell\x1b[2J", &refused);
+  EXPECT_EQ(escape.error_code(), StatusCode::INVALID_ARGUMENT) << escape.error_message();
+  EXPECT_NE(escape.error_message().find("cell"), std::string::npos) << escape.error_message();
 }
 
 // Verifies that the health check needs no token (a load balancer has none) while the service's calls do.
