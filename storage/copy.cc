@@ -24,7 +24,7 @@ struct Table {
   const char* identity = nullptr;  // the column a PostgreSQL identity generates
 };
 
-// Schema version 2, parents first (skills before skill_versions, plans before execution_reports).
+// Schema version 3, parents first (skills before skill_versions, plans before execution_reports).
 const std::vector<Table>& Tables() {
   static const std::vector<Table> tables = {
       {"demonstrations",
@@ -45,6 +45,8 @@ const std::vector<Table>& Tables() {
        "1",
        "id"},
       {"tokens", {{"digest", 'b'}, {"id", 't'}, {"created_at", 't'}, {"record", 'b'}}},
+      {"deleted_skills", {{"name", 't'}, {"last_version", 'i'}}},
+      {"deleted_tasks", {{"name", 't'}, {"last_version", 'i'}}},
   };
   return tables;
 }
