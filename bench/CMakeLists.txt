@@ -69,10 +69,10 @@ add_executable(recording-report recording_report.cc)
 target_link_libraries(recording-report PRIVATE skill::learning skill::sim CLI11::CLI11 skill::options)
 if(SKILL_BUILD_TESTS)
   # The acceptance run itself (200 recordings take well under a second) with a bar under today's figures
-  # (30 Hz: 82.6%, 15 Hz: 72.2%), so that a regression fails; 33% and 64% before the windows lasted as
-  # long at any rate.
-  add_test(NAME recording_report_smoke COMMAND recording-report --count 200 --min-fraction 0.80)
-  add_test(NAME recording_report_smoke_15hz COMMAND recording-report --count 200 --rate 15 --min-fraction 0.70)
+  # (30 Hz: 95.0%, 15 Hz: 77.6% with the fitted flanks; 82.6% and 72.2% with the rest band's edge; 33% and 64%
+  # before the windows lasted as long at any rate), so that a regression fails.
+  add_test(NAME recording_report_smoke COMMAND recording-report --count 200 --min-fraction 0.93)
+  add_test(NAME recording_report_smoke_15hz COMMAND recording-report --count 200 --rate 15 --min-fraction 0.75)
   set_tests_properties(recording_report_smoke recording_report_smoke_15hz PROPERTIES TIMEOUT 60 LABELS integration)
 endif()
 

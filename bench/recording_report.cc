@@ -108,7 +108,7 @@ int main(int argc, char** argv) {
   CLI::App app{"recording-report: multi-operation recordings split and segmented, against the simulator's truth"};
   int count = 200;
   std::uint64_t seed = 1;
-  double tolerance = 2.0, min_fraction = 0.0;
+  double tolerance = 2.0, min_fraction = 0.0, contact_band_m = 0.0;
   bool verbose = false, histogram = false, clean = false, estimate_up = false;
   std::string errors_csv;
   app.add_option("--count", count, "recordings")->capture_default_str();
@@ -117,6 +117,7 @@ int main(int argc, char** argv) {
   app.add_option("--min-fraction", min_fraction, "exit 1 if fewer operations than this fraction are correct")
       ->capture_default_str();
   app.add_flag("--verbose", verbose, "print every recording");
+  app.add_option("--contact-band", contact_band_m, "the splitter's contact band, m (0: its default)");
   app.add_option("--rate", g_rate_hz, "tracker rate, Hz")->capture_default_str();
   app.add_option("--frozen", g_frozen, "chance per sample of a frozen (repeated) stretch")->capture_default_str();
   app.add_option("--glitches", g_glitches, "chance per sample of a single-frame tracking jump of 3-12 cm")
@@ -154,6 +155,7 @@ int main(int argc, char** argv) {
     learning::OperationSplitParams params;
     params.segmentation.rate_hz = g_rate_hz;
     params.up = rec.up;
+    if (contact_band_m > 0.0) params.contact_band_m = contact_band_m;
     if (estimate_up) {
       const learning::ResolvedUp up = learning::ResolveUp(rec.trajectory, Eigen::Vector3d::Zero(), params);
       params.up = up.up;

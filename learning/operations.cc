@@ -73,8 +73,23 @@ OperationSplit SplitOperations(const Trajectory& recording, const OperationSplit
   // one step a sample).
   const bool by_height = params.up.norm() > 0.0;
   const Eigen::Vector3d up = by_height ? params.up.normalized() : Eigen::Vector3d::Zero();
+  // A pause's height is where the hand rests in it: the mean of its slowest quarter of samples. A slow end of a
+  // movement below the threshold (a carry slowed down by its descent onto the place) joins the pause it ends in,
+  // and the whole stretch's mean would lie above the surface.
   std::vector<double> height;
-  for (const auto& [a, b] : pauses) height.push_back(recording.x.middleRows(a, b - a + 1).colwise().mean().dot(up));
+  for (const auto& [a, b] : pauses) {
+    std::vector<double> speeds(v.data() + a, v.data() + b + 1);
+    const auto quarter = speeds.begin() + static_cast<std::ptrdiff_t>(speeds.size() / 4);
+    std::nth_element(speeds.begin(), quarter, speeds.end());
+    double sum = 0.0;
+    int count = 0;
+    for (Eigen::Index i = a; i <= b; ++i) {
+      if (v(i) > *quarter) continue;
+      sum += recording.x.row(i).dot(up);
+      ++count;
+    }
+    height.push_back(sum / count);
+  }
   const double lowest = height.empty() ? 0.0 : *std::min_element(height.begin(), height.end());
   for (std::size_t i = 0; i < pauses.size(); ++i) {
     (!by_height || height[i] <= lowest + params.contact_band_m ? out.pauses : out.rests).push_back(pauses[i]);

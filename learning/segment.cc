@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "learning/boundary_fit.h"
 #include "learning/preprocess.h"
 
 namespace skill::learning {
@@ -45,10 +46,27 @@ void DropShortExcursions(std::vector<Crossing>* crossings, Eigen::Index min_step
 // Beyond the paper: a stretch below the threshold whose lowest speed stays above `depth` times the lower peak
 // of the two movements around it is a slow-down inside one movement, not a pause (see
 // SegmentationParams::max_pause_depth). Its two crossings are dropped; the stretches dropped are returned.
+//
+// With the positions on the same timeline (`travel` > 0), also a stretch across which the hand moves on: its net
+// speed from one crossing to the other (the positions' displacement over the stretch's duration, `step_s` a step)
+// is above `travel` times the slower neighbouring movement's peak speed (each from the positions' central
+// differences). At a pause the hand stays: a few millimetres over half a second against reaches of decimetres a
+// second, a few percent of the peak. At the top of a carry's arc it slows down vertically but goes on along the
+// table, at about half its peak speed; the squared speed alone cannot tell a short pause from that dip.
 std::vector<std::pair<Eigen::Index, Eigen::Index>> MergeShallowPauses(const Eigen::VectorXd& v,
-                                                                      std::vector<Crossing>* crossings, double depth) {
+                                                                      std::vector<Crossing>* crossings, double depth,
+                                                                      const Positions* positions, double travel,
+                                                                      double step_s) {
   std::vector<std::pair<Eigen::Index, Eigen::Index>> merged;
-  if (!(depth > 0.0)) return merged;
+  const bool by_travel = positions != nullptr && travel > 0.0 && step_s > 0.0;
+  if (!(depth > 0.0) && !by_travel) return merged;
+  const auto peak_speed = [&](Eigen::Index a, Eigen::Index b) {
+    double best = 0.0;
+    for (Eigen::Index j = std::max<Eigen::Index>(a, 1); j <= std::min<Eigen::Index>(b, v.size() - 2); ++j) {
+      best = std::max(best, (positions->row(j + 1) - positions->row(j - 1)).norm() / (2.0 * step_s));
+    }
+    return best;
+  };
   const Eigen::Index m = v.size();
   std::vector<Crossing>& c = *crossings;
   for (std::size_t i = 0; i + 1 < c.size();) {
@@ -63,7 +81,12 @@ std::vector<std::pair<Eigen::Index, Eigen::Index>> MergeShallowPauses(const Eige
     const double low = v.segment(lo, hi - lo + 1).minCoeff();
     const double peak_before = v.segment(before, lo - before + 1).maxCoeff();
     const double peak_after = v.segment(hi, after - hi + 1).maxCoeff();
-    if (low > depth * std::min(peak_before, peak_after)) {
+    bool moves_on = false;
+    if (by_travel && hi > lo) {
+      const double net = (positions->row(hi) - positions->row(lo)).norm() / (static_cast<double>(hi - lo) * step_s);
+      moves_on = net > travel * std::min(peak_speed(before, lo), peak_speed(hi, after));
+    }
+    if ((depth > 0.0 && low > depth * std::min(peak_before, peak_after)) || moves_on) {
       merged.emplace_back(lo, hi);
       c.erase(c.begin() + static_cast<std::ptrdiff_t>(i), c.begin() + static_cast<std::ptrdiff_t>(i) + 2);
       continue;  // the merged movement may hold another shallow stretch: test from the same place
@@ -163,16 +186,29 @@ std::pair<int, int> SegmentationWindows(const Trajectory& demonstration, const S
   return {scaled(params.first_window), scaled(params.second_window)};
 }
 
-Eigen::VectorXd NormalisedSquaredSpeed(const Trajectory& demonstration, const SegmentationParams& params,
-                                       double* peak_squared_speed) {
+namespace {
+
+void CheckSpeedParams(const Trajectory& demonstration, const SegmentationParams& params) {
   ValidateTrajectory(demonstration, 4, "segmentation");
   SKILL_THROW_UNLESS(params.steps >= 10, "segmentation: steps " << params.steps << ", must be >= 10");
   SKILL_THROW_UNLESS(params.threshold > 0.0 && params.threshold < 1.0,
                      "segmentation: threshold " << params.threshold << ", must be in (0, 1)");
+  SKILL_THROW_UNLESS(std::isfinite(params.max_fit_shift_s) && params.max_fit_shift_s >= 0.0,
+                     "segmentation: max_fit_shift_s " << params.max_fit_shift_s << ", must be >= 0");
+}
+
+// The positions the speed is computed from: single-frame glitches removed, tracking jumps stitched out.
+Positions CleanPositions(const Trajectory& demonstration, const SegmentationParams& params) {
+  Positions x = params.remove_glitches ? RemoveGlitches(demonstration.x) : demonstration.x;
+  if (params.max_speed_mps > 0.0) x = StitchJumps(demonstration.t, x, params.max_speed_mps);
+  return x;
+}
+
+// Lines 3-6 of Algorithm 1 on the cleaned positions `x` of `demonstration`.
+Eigen::VectorXd SquaredSpeedOf(const Trajectory& demonstration, const Positions& x, const SegmentationParams& params,
+                               double* peak_squared_speed) {
   const Eigen::Index n = demonstration.size();
   const Eigen::VectorXd& t = demonstration.t;
-  Positions x = params.remove_glitches ? RemoveGlitches(demonstration.x) : demonstration.x;
-  if (params.max_speed_mps > 0.0) x = StitchJumps(t, x, params.max_speed_mps);
   // Line 3: velocities by differences. Central differences belong to the sample instant itself (a forward
   // difference belongs to the midpoint between two samples and would shift every boundary by half a
   // sample); one-sided at the two ends.
@@ -198,10 +234,106 @@ Eigen::VectorXd NormalisedSquaredSpeed(const Trajectory& demonstration, const Se
   return v;
 }
 
+// The cleaned positions smoothed like the velocities' first window and interpolated (linearly) at the `steps`
+// normalised steps, for MergeShallowPauses' travel test.
+Positions PositionsAtSteps(const Trajectory& demonstration, const Positions& x, const SegmentationParams& params,
+                           Eigen::Index steps) {
+  const Eigen::MatrixXd smooth =
+      MovingAverage(x, SegmentationWindows(demonstration, params).first, FilterEdges::kTruncate);
+  const Eigen::VectorXd& t = demonstration.t;
+  const Eigen::VectorXd at = UniformTimeline(t(0), t(t.size() - 1), steps);
+  Positions out(steps, 3);
+  Eigen::Index j = 0;
+  for (Eigen::Index i = 0; i < steps; ++i) {
+    while (j + 2 < t.size() && t(j + 1) < at(i)) ++j;
+    const double f = std::clamp((at(i) - t(j)) / (t(j + 1) - t(j)), 0.0, 1.0);
+    out.row(i) = (1.0 - f) * smooth.row(j) + f * smooth.row(j + 1);
+  }
+  return out;
+}
+
+// The phases of `s` from its refined boundaries and the approach's start and withdraw's end (steps); false, and
+// `s` unchanged, when they are out of order.
+bool SetPhases(Segmentation* s, Eigen::Index approach_start, Eigen::Index withdraw_end) {
+  std::array<Eigen::Index, 4> b{};
+  for (int k = 0; k < 4; ++k) b[k] = static_cast<Eigen::Index>(std::lround(s->refined[k]));
+  if (!(approach_start < b[0] && b[0] <= b[1] && b[1] < b[2] && b[2] <= b[3] && b[3] < withdraw_end)) return false;
+  s->phases[0] = MakeSpan(Phase::kApproachPick, approach_start, b[0], s->timeline_s);
+  s->phases[1] = MakeSpan(Phase::kArrivePlace, b[1], b[2], s->timeline_s);
+  s->phases[2] = MakeSpan(Phase::kWithdraw, b[3], withdraw_end, s->timeline_s);
+  return true;
+}
+
+// Beyond the paper (SegmentationParams::fit_boundaries): each internal boundary moved from the rest band's edge
+// to the instant the fitted minimum-jerk profile of its movement comes to rest or sets off
+// (learning/boundary_fit.h). The window: from the pause's far end across the flank to the movement's fastest
+// point nearest the boundary (a local maximum of the speed of at least half the movement's peak), and on beyond
+// it until the speed has fallen to kFlankExtent of that maximum. Farther from the rest the
+// path's shape (the lift of a carry, a reach via a retreat point) departs from a straight minimum-jerk reach and
+// biases the fit; nearer, too few samples hold it against the tracker's noise. On recording-report (200 simulated
+// recordings, 30 Hz) 0.45-0.8 gave 92.9-95.0% of operations within 2 of 100 steps, stopping at the maximum 85.8%.
+void FitBoundaries(const Trajectory& demonstration, const Positions& x, const SegmentationParams& params,
+                   Segmentation* s) {
+  constexpr double kFlankExtent = 0.55;
+  const Eigen::VectorXd& v = s->speed;
+  const Eigen::Index m = v.size();
+  const double t0 = demonstration.t(0);
+  const double step_s = demonstration.duration() / static_cast<double>(m - 1);
+  const auto time_of = [&](double step) { return t0 + step * step_s; };
+  const Eigen::Index approach_start = s->phases[0].start_index, withdraw_end = s->phases[2].end_index;
+  const std::array<double, 4> speed_based = s->refined;
+  std::array<double, 4> fitted = speed_based;
+  for (int k = 0; k < 4; ++k) {
+    const bool arriving = k % 2 == 0;
+    const double rest_end = arriving ? speed_based[k + 1] : speed_based[k - 1];
+    // Into the movement, away from the pause, as far as `limit`: the approach (k = 0), the transport (1, 2), the
+    // withdraw (3).
+    const Eigen::Index dir = arriving ? -1 : 1;
+    const Eigen::Index limit = k == 0   ? 0
+                               : k == 1 ? std::lround(speed_based[3])
+                               : k == 2 ? std::lround(speed_based[0])
+                                        : m - 1;
+    Eigen::Index i = std::clamp<Eigen::Index>(std::lround(speed_based[k]), 0, m - 1);
+    if (arriving ? i <= limit : i >= limit) continue;
+    double peak = 0.0;
+    for (Eigen::Index j = i; j != limit + dir; j += dir) peak = std::max(peak, v(j));
+    while (i != limit && !(v(i + dir) < v(i) && v(i) >= 0.5 * peak)) i += dir;
+    const Eigen::Index fastest = i;
+    while (i != limit && v(i) >= kFlankExtent * v(fastest)) i += dir;
+    const double guess_s = time_of(speed_based[k]);
+    const FlankFit f = FitFlank(demonstration.t, x, time_of(static_cast<double>(i)), time_of(rest_end), guess_s,
+                                time_of(rest_end), 2.0 * std::abs(guess_s - time_of(static_cast<double>(fastest))),
+                                params.max_fit_shift_s);
+    if (f.ok) fitted[k] = (f.boundary_s - t0) / step_s;
+  }
+  // The two boundaries of one pause never cross.
+  for (int k : {0, 2}) {
+    if (fitted[k] > fitted[k + 1]) fitted[k] = fitted[k + 1] = 0.5 * (fitted[k] + fitted[k + 1]);
+  }
+  s->refined = fitted;
+  if (!SetPhases(s, approach_start, withdraw_end)) {
+    s->refined = speed_based;  // the fit would reorder the phases: the speed's boundaries stand
+    return;
+  }
+  s->boundaries_fitted = true;
+}
+
+}  // namespace
+
+Eigen::VectorXd NormalisedSquaredSpeed(const Trajectory& demonstration, const SegmentationParams& params,
+                                       double* peak_squared_speed) {
+  CheckSpeedParams(demonstration, params);
+  return SquaredSpeedOf(demonstration, CleanPositions(demonstration, params), params, peak_squared_speed);
+}
+
 Segmentation Segment(const Trajectory& demonstration, const SegmentationParams& params) {
+  CheckSpeedParams(demonstration, params);
+  const Positions x = CleanPositions(demonstration, params);
   double peak = 0.0;
-  const Eigen::VectorXd v = NormalisedSquaredSpeed(demonstration, params, &peak);
-  Segmentation s = SegmentSpeed(v, demonstration.duration(), params);
+  const Eigen::VectorXd v = SquaredSpeedOf(demonstration, x, params, &peak);
+  const Positions at_steps = PositionsAtSteps(demonstration, x, params, v.size());
+  const Positions* travel = params.max_pause_travel > 0.0 ? &at_steps : nullptr;
+  Segmentation s = SegmentSpeed(v, demonstration.duration(), params, travel);
   if (s.ok && std::sqrt(peak) < params.min_motion_speed_mps) {
     // Normalised to [0, 1], tracker noise looks like movement; a hand that never goes faster is at rest.
     std::ostringstream why;
@@ -211,7 +343,11 @@ Segmentation Segment(const Trajectory& demonstration, const SegmentationParams& 
     s.problem = why.str();
     return s;
   }
-  if (s.ok || !(params.local_window_s > 0.0) || !(demonstration.duration() > 0.0) || !(peak > 0.0)) return s;
+  const bool fit = params.refine_boundaries && params.fit_boundaries;
+  if (s.ok || !(params.local_window_s > 0.0) || !(demonstration.duration() > 0.0) || !(peak > 0.0)) {
+    if (s.ok && fit) FitBoundaries(demonstration, x, params, &s);
+    return s;
+  }
   const double floor = std::max(params.local_floor, params.min_motion_speed_mps * params.min_motion_speed_mps / peak);
   // Normalised to the local peak (see SegmentationParams::local_window_s).
   const Eigen::Index m = v.size();
@@ -222,15 +358,20 @@ Segmentation Segment(const Trajectory& demonstration, const SegmentationParams& 
     const Eigen::Index lo = std::max<Eigen::Index>(0, i - w), hi = std::min<Eigen::Index>(m - 1, i + w);
     local(i) = v(i) / std::max(v.segment(lo, hi - lo + 1).maxCoeff(), floor);
   }
-  Segmentation retry = SegmentSpeed(local, demonstration.duration(), params);
+  Segmentation retry = SegmentSpeed(local, demonstration.duration(), params, travel);
   if (!retry.ok) return s;
   retry.locally_normalised = true;
+  if (fit) FitBoundaries(demonstration, x, params, &retry);
   return retry;
 }
 
-Segmentation SegmentSpeed(const Eigen::VectorXd& speed, double duration_s, const SegmentationParams& params) {
+Segmentation SegmentSpeed(const Eigen::VectorXd& speed, double duration_s, const SegmentationParams& params,
+                          const Positions* positions) {
   SKILL_THROW_UNLESS(speed.size() >= 10 && speed.allFinite(),
                      "segmentation: a speed profile of " << speed.size() << " finite steps, at least 10 needed");
+  SKILL_THROW_UNLESS(positions == nullptr || positions->rows() == speed.size(),
+                     "segmentation: " << positions->rows() << " positions for a speed profile of " << speed.size()
+                                      << " steps");
   Segmentation s;
   s.speed = speed;
   const Eigen::VectorXd& v = s.speed;
@@ -249,7 +390,9 @@ Segmentation SegmentSpeed(const Eigen::VectorXd& speed, double duration_s, const
   std::vector<Crossing> crossings = FindCrossings(v, params.threshold);
   if (params.min_motion_steps > 0) DropShortExcursions(&crossings, params.min_motion_steps);
   // A minimum inside a slow-down that is no pause is no phase switch (line 9 eliminates it like one above theta).
-  for (const auto& [lo, hi] : MergeShallowPauses(v, &crossings, params.max_pause_depth)) {
+  const double step_s = duration_s / static_cast<double>(m - 1);
+  for (const auto& [lo, hi] : MergeShallowPauses(v, &crossings, params.max_pause_depth, positions,
+                                                 params.max_pause_travel, step_s)) {
     std::vector<Eigen::Index> kept;
     for (Eigen::Index mi : s.minima) (mi >= lo && mi <= hi ? s.eliminated_minima : kept).push_back(mi);
     s.minima = std::move(kept);

@@ -50,6 +50,11 @@ struct SegmentationParams {
   /// movements around it (at a real pause the hand rests, a few percent at most); a shallower dip is part of
   /// one movement. 0 turns it off (the paper: every dip below theta is a switch).
   double max_pause_depth = 0.25;
+  /// Beyond the paper: ... nor when the hand moves on across it: its net speed from one end of the stretch to the
+  /// other (from the positions, smoothed like the first window) above `max_pause_travel` times the slower
+  /// neighbouring movement's peak speed. A hand at rest stays within millimetres; at the top of a carry's arc it
+  /// slows only vertically. 0 turns it off.
+  double max_pause_travel = 0.15;
   /// Beyond the paper: Algorithm 1 puts each boundary on a local speed minimum, but during a pause the
   /// speed is hand quiver and tracker noise, so where its minima fall is chance (a pause may hold one
   /// minimum, which then ends one phase and starts the next). With refinement each boundary moves to
@@ -59,6 +64,12 @@ struct SegmentationParams {
   /// off, the withdraw ends where it comes to rest). Off reproduces the paper's Algorithm 1 exactly.
   bool refine_boundaries = true;
   double rest_fraction = 0.006;
+  /// Beyond the paper, with refine_boundaries: the rest band's edge still lies inside the movement (the speed
+  /// creeps to zero, and noise holds it above zero during the pause). Each internal boundary then moves to the
+  /// instant its movement's minimum-jerk flank, fitted to the positions, comes to rest or sets off
+  /// (learning/boundary_fit.h), by at most `max_fit_shift_s`; where the fit fails, the band's edge stands.
+  bool fit_boundaries = true;
+  double max_fit_shift_s = 0.4;
   /// Beyond the paper: when Algorithm 1 finds fewer than three phases because one movement is much faster
   /// than another (normalised to the fastest, a slow transport never reaches theta: an operation cut from a
   /// long recording holds half of the fast reach to the next part), Segment tries once more with the squared
@@ -98,6 +109,7 @@ struct Segmentation {
   bool ok = false;                         ///< false when the recording does not hold three phases
   std::string problem;                     ///< why not, when !ok
   bool locally_normalised = false;         ///< the speed was normalised to its local peak (local_window_s)
+  bool boundaries_fitted = false;          ///< the internal boundaries come from the fitted flanks (fit_boundaries)
 };
 
 /// Algorithm 1 on one demonstration. Never throws on a recording that cannot be segmented: `ok` is false
@@ -105,9 +117,10 @@ struct Segmentation {
 Segmentation Segment(const Trajectory& demonstration, const SegmentationParams& params = {});
 
 /// Lines 7-25 of Algorithm 1 on a squared-speed profile already normalised to [0, 1] on its timeline of
-/// `duration_s` seconds (Segment computes it with NormalisedSquaredSpeed; the operation splitter passes a
-/// locally normalised one).
-Segmentation SegmentSpeed(const Eigen::VectorXd& speed, double duration_s, const SegmentationParams& params = {});
+/// `duration_s` seconds (Segment computes it with NormalisedSquaredSpeed, and retries with a locally normalised
+/// one). `positions` (optional, one row a step of the same timeline) serve max_pause_travel.
+Segmentation SegmentSpeed(const Eigen::VectorXd& speed, double duration_s, const SegmentationParams& params = {},
+                          const Positions* positions = nullptr);
 
 /// Throws LearningError naming `what` and the problem unless `Segment` succeeded.
 Segmentation SegmentOrThrow(const Trajectory& demonstration, const SegmentationParams& params = {},

@@ -157,9 +157,15 @@ TEST(RecordingsTest, QualityGatesLeaveOutWithReasons) {
   still.t = Eigen::VectorXd::LinSpaced(50, 0.0, 49.0 / 15.0);
   still.x = Positions::Constant(50, 3, 0.2);
   for (Eigen::Index i = 0; i < 50; ++i) still.x(i, 0) += 1e-4 * std::sin(0.7 * static_cast<double>(i));
+  // An outlier: its carry (between the truth's pick and place rests, so that the hand still rests at both)
+  // lifted 25 cm more than the others'.
   Trajectory outlier = demos[3];
+  const sim::DemoTruth truth3 = sim::SimulateDemonstrations(4, 51)[3].truth;
+  const double lift_from = truth3.boundaries_s[sim::DemoTruth::kArrivePlaceStart];
+  const double lift_to = truth3.boundaries_s[sim::DemoTruth::kArrivePlaceEnd];
   for (Eigen::Index i = 0; i < outlier.size(); ++i) {
-    outlier.x(i, 2) += 0.25 * std::sin(3.14159 * (outlier.t(i) - outlier.t(0)) / outlier.duration());
+    const double u = (outlier.t(i) - lift_from) / (lift_to - lift_from);
+    if (u > 0.0 && u < 1.0) outlier.x(i, 2) += 0.25 * std::sin(3.14159 * u);
   }
   for (auto [tr, name] : {std::pair{jump, "jump"}, {frozen, "frozen"}, {short_one, "short"}, {still, "still"},
                           {outlier, "outlier"}}) {

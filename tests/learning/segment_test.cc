@@ -215,6 +215,37 @@ TEST(SegmentTest, AShallowDipInsideACarryIsNoPause) {
   EXPECT_LT(literal.phases[1].end_index, 52);  // the carry cut at its top
 }
 
+// Verifies the fitted boundaries (fit_boundaries) against the rest band's edge: on noisy simulated demonstrations
+// the fit puts the four switches nearer the truth on average, and the paper's rule (refine_boundaries off) and
+// fit_boundaries off are unchanged by it.
+TEST(SegmentTest, FittedFlanksFindWhereTheReachComesToRest) {
+  sim::DemonstratorParams p;
+  p.rate_hz = 30.0;
+  double fitted_error = 0.0, band_error = 0.0;
+  int fitted_count = 0, boundaries = 0;
+  SegmentationParams band;
+  band.fit_boundaries = false;
+  for (const sim::SimulatedDemo& d : sim::SimulateDemonstrations(40, 23, p)) {
+    const Segmentation s = Segment(d.trajectory);
+    const Segmentation b = Segment(d.trajectory, band);
+    ASSERT_TRUE(s.ok && b.ok) << s.problem << b.problem;
+    EXPECT_FALSE(b.boundaries_fitted);
+    fitted_count += s.boundaries_fitted;
+    const double step_s = d.trajectory.duration() / 99.0;
+    for (int k = 0; k < 4; ++k) {
+      fitted_error += std::abs(s.refined[k] - d.truth.NormalisedBoundary(k));
+      band_error += std::abs(b.refined[k] - d.truth.NormalisedBoundary(k));
+      ++boundaries;
+      EXPECT_NEAR(s.refined[k] * step_s, d.truth.boundaries_s[k] - d.trajectory.t(0), 0.15) << "boundary " << k;
+    }
+  }
+  EXPECT_GE(fitted_count, 38);
+  fitted_error /= boundaries;
+  band_error /= boundaries;
+  EXPECT_LT(fitted_error, 0.6 * band_error) << "fitted " << fitted_error << " band " << band_error << " steps";
+  EXPECT_LT(fitted_error, 0.5);
+}
+
 // Verifies that a long simulated recording of several operations is split into exactly those
 // operations, each segmented into three phases close to its truth.
 TEST(OperationsTest, SplitsSimulatedRecording) {
