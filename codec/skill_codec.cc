@@ -175,6 +175,11 @@ v1::LearningParameters ToParameters(const learning::SkillLearningParams& p) {
   out.set_min_motion_steps(static_cast<std::uint32_t>(p.segmentation.min_motion_steps));
   out.set_refine_boundaries(p.segmentation.refine_boundaries);
   out.set_rest_fraction(p.segmentation.rest_fraction);
+  out.set_window_rate_hz(p.segmentation.window_rate_hz);
+  out.set_max_pause_depth(p.segmentation.max_pause_depth);
+  out.set_max_pause_travel(p.segmentation.max_pause_travel);
+  out.set_fit_boundaries(p.segmentation.fit_boundaries);
+  out.set_max_fit_shift_s(p.segmentation.max_fit_shift_s);
   out.set_k_min(static_cast<std::uint32_t>(p.k_min));
   out.set_k_max(static_cast<std::uint32_t>(p.k_max));
   out.set_em_max_iterations(static_cast<std::uint32_t>(p.gmm.max_iterations));
@@ -210,6 +215,20 @@ learning::SkillLearningParams FromParameters(const v1::LearningParameters& p) {
   out.segmentation.min_motion_steps = p.min_motion_steps();
   out.segmentation.refine_boundaries = p.refine_boundaries();
   out.segmentation.rest_fraction = p.rest_fraction();
+  // Issue 15's fields: unset keeps the default (a skill stored or a request sent before they existed).
+  const auto at_least_zero = [](double value, const char* field) {
+    SKILL_THROW_UNLESS(std::isfinite(value) && value >= 0.0, "parameters." << field << ": " << value << ", must be >= 0");
+    return value;
+  };
+  if (p.has_window_rate_hz()) out.segmentation.window_rate_hz = at_least_zero(p.window_rate_hz(), "window_rate_hz");
+  if (p.has_max_pause_depth()) {
+    out.segmentation.max_pause_depth = at_least_zero(p.max_pause_depth(), "max_pause_depth");
+    SKILL_THROW_UNLESS(out.segmentation.max_pause_depth < 1.0,
+                       "parameters.max_pause_depth: " << p.max_pause_depth() << ", must be in [0, 1)");
+  }
+  if (p.has_max_pause_travel()) out.segmentation.max_pause_travel = at_least_zero(p.max_pause_travel(), "max_pause_travel");
+  if (p.has_fit_boundaries()) out.segmentation.fit_boundaries = p.fit_boundaries();
+  if (p.has_max_fit_shift_s()) out.segmentation.max_fit_shift_s = at_least_zero(p.max_fit_shift_s(), "max_fit_shift_s");
   out.k_min = static_cast<int>(p.k_min());
   out.k_max = static_cast<int>(p.k_max());
   out.gmm.max_iterations = static_cast<int>(p.em_max_iterations());

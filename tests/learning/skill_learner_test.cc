@@ -1,6 +1,7 @@
 #include "learning/skill_learner.h"
 
 #include <cmath>
+#include <functional>
 
 #include <gtest/gtest.h>
 
@@ -228,6 +229,62 @@ TEST(SkillLearnerTest, CodecRoundTrip) {
   EXPECT_THROW(codec::DecodeSkill(two), LearningError);
   v1::Skill junk;
   EXPECT_THROW(codec::ParseJson("{\"name\": 3, \"bogus\": 1}", &junk, "x.json"), LearningError);
+}
+
+// Verifies issue 15's segmentation parameters in the message (stored and remote learning): each round-trips; a
+// message without them (stored, or sent, before they existed) decodes to the defaults, and 0 is kept where it
+// means something (windows in samples, the paper's pause rule); a negative or non-finite value is refused naming
+// the field.
+TEST(SkillLearnerTest, SegmentationParametersOfIssue15RoundTripAndDefaultWhenUnset) {
+  SkillLearningParams p;
+  p.segmentation.window_rate_hz = 30.0;
+  p.segmentation.max_pause_depth = 0.0;
+  p.segmentation.max_pause_travel = 0.2;
+  p.segmentation.fit_boundaries = false;
+  p.segmentation.max_fit_shift_s = 0.25;
+  v1::LearningParameters m = codec::EncodeLearningParameters(p);
+  v1::LearningParameters parsed;
+  codec::ParseJson(codec::ToJson(m), &parsed, "test");
+  SkillLearningParams back = codec::DecodeLearningParameters(parsed);
+  EXPECT_EQ(back.segmentation.window_rate_hz, 30.0);
+  EXPECT_EQ(back.segmentation.max_pause_depth, 0.0);
+  EXPECT_EQ(back.segmentation.max_pause_travel, 0.2);
+  EXPECT_FALSE(back.segmentation.fit_boundaries);
+  EXPECT_EQ(back.segmentation.max_fit_shift_s, 0.25);
+  // Unset: the defaults.
+  const SegmentationParams defaults;
+  v1::LearningParameters none = m;
+  none.clear_window_rate_hz();
+  none.clear_max_pause_depth();
+  none.clear_max_pause_travel();
+  none.clear_fit_boundaries();
+  none.clear_max_fit_shift_s();
+  back = codec::DecodeLearningParameters(none);
+  EXPECT_EQ(back.segmentation.window_rate_hz, defaults.window_rate_hz);
+  EXPECT_EQ(back.segmentation.max_pause_depth, defaults.max_pause_depth);
+  EXPECT_EQ(back.segmentation.max_pause_travel, defaults.max_pause_travel);
+  EXPECT_EQ(back.segmentation.fit_boundaries, defaults.fit_boundaries);
+  EXPECT_EQ(back.segmentation.max_fit_shift_s, defaults.max_fit_shift_s);
+  // A JSON export of the defaults names them (an operator reads what learning ran with).
+  const std::string json = codec::ToJson(codec::EncodeLearningParameters(SkillLearningParams{}));
+  for (const char* name : {"window_rate_hz", "max_pause_depth", "max_pause_travel", "fit_boundaries", "max_fit_shift_s"}) {
+    EXPECT_NE(json.find(name), std::string::npos) << name << " in " << json;
+  }
+  // Out of range.
+  for (const auto& [set, field] : std::vector<std::pair<std::function<void(v1::LearningParameters*)>, std::string>>{
+           {[](v1::LearningParameters* q) { q->set_window_rate_hz(-1.0); }, "window_rate_hz"},
+           {[](v1::LearningParameters* q) { q->set_max_pause_depth(1.5); }, "max_pause_depth"},
+           {[](v1::LearningParameters* q) { q->set_max_pause_travel(std::nan("")); }, "max_pause_travel"},
+           {[](v1::LearningParameters* q) { q->set_max_fit_shift_s(-0.1); }, "max_fit_shift_s"}}) {
+    v1::LearningParameters bad = m;
+    set(&bad);
+    try {
+      codec::DecodeLearningParameters(bad);
+      ADD_FAILURE() << field << " not refused";
+    } catch (const LearningError& e) {
+      EXPECT_NE(std::string(e.what()).find("parameters." + field), std::string::npos) << e.what();
+    }
+  }
 }
 
 // Verifies the refusals: fewer than two demonstrations is an error; a demonstration that cannot be used is
