@@ -16,6 +16,10 @@
 // server are reused). With --rpc both the two kinds run one after the other, each alone on the server for T s;
 // with --rounds R they alternate R times, T / R s each, and each kind's figures pool its rounds (on a machine
 // shared with other work both kinds then meet the same other load). Exit status 0 when every call succeeded.
+//
+// Over 600 lines on purpose: it is one program's single flow (set-up of the server and its skill and task, the
+// closed-loop clients, the paired rounds, the report), each part used once and only here; split into files it
+// would spread one measurement's definition over several places without making any part reusable.
 #include <signal.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
