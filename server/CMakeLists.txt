@@ -4,7 +4,7 @@ add_library(skill_server_core STATIC config.cc model_cache.cc request_checks.cc 
             executions.cc administration.cc)
 add_library(skill::server_core ALIAS skill_server_core)
 target_include_directories(skill_server_core PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(skill_server_core PUBLIC skill::service_proto skill::storage skill::learning skill::vision skill::arm_check skill::proto_codec
+target_link_libraries(skill_server_core PUBLIC skill::service_proto skill::storage skill::learning skill::vision skill::arm_check skill::planning skill::proto_codec
                       skill::plan_codec skill::task_codec spdlog::spdlog yaml-cpp opencv_videoio PRIVATE skill::options)
 
 add_executable(skill-server main.cc)

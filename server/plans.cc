@@ -10,6 +10,7 @@
 
 #include "codec/plan_codec.h"
 #include "codec/task_codec.h"
+#include "planning/task_planner.h"
 #include "robot/arm_check.h"
 #include "core/error.h"
 #include "server/call_reactors.h"
@@ -36,8 +37,9 @@ constexpr int kPlanPointsPerMessage = 16384;
 constexpr double kInlinePlanMinDt = 0.002;
 
 // Plans `request`: the stream's messages, the header with the first points in one message, the rest (a plan of
-// more than kPlanPointsPerMessage points) after it.
-// The header is made on `arena`.
+// more than kPlanPointsPerMessage points) after it. The handler's part: the request's fields checked and
+// converted, the models and the image fetched, planning::PlanTask called, its result encoded. The header is made
+// on `arena`.
 std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::PlanTaskRequest& request,
                                        google::protobuf::Arena* arena) {
   if (!std::isfinite(request.dt()) || request.dt() < 1e-4 || request.dt() > 1.0) {
@@ -47,16 +49,8 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
   const auto task = service.Task(request.task(), request.task_version(), &task_served);
   ServedVersion skill_served;
   const auto skill = service.Skill(request.skill(), request.skill_version(), &skill_served);
-  const learning::GoalLearningParams& p = task->task().params;
-  learning::TaskPoints points;
-  points.initial = p.initial_point;
-  points.final_point = p.final_point;
-  points.approach_clearance_m = p.approach_clearance_m;
-  points.chain_operations = p.chain_operations;  // paper Algorithm 2 line 12 unless the task chains
-  std::vector<learning::OperationYaw> yaws;
-  std::vector<std::uint32_t> operation_numbers;  // the task's number of each planned operation
-  v1::GeneralizedGoals found_goals;              // from the image
   const Limits& limits = service.config().limits;
+  planning::PlanGoals goals;
   if (request.has_explicit_goals()) {
     const auto& ops = request.explicit_goals().operations();
     if (ops.empty()) InvalidArgument("explicit_goals.operations: empty");
@@ -65,122 +59,56 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
                                                ", over max_plan_operations = " +
                                                std::to_string(limits.max_plan_operations));
     }
+    goals.given.reserve(static_cast<std::size_t>(ops.size()));
     for (int i = 0; i < ops.size(); ++i) {
       const std::string f = "explicit_goals.operations[" + std::to_string(i) + "]";
       if (!ops[i].has_pick()) InvalidArgument(f + ".pick: missing");
       if (!ops[i].has_place()) InvalidArgument(f + ".place: missing");
-      const Eigen::Vector3d pick = BoundedPoint(ops[i].pick(), f + ".pick", limits);
-      const Eigen::Vector3d place = BoundedPoint(ops[i].place(), f + ".place", limits);
-      points.operations.emplace_back(pick, place);
-      const double pick_yaw = ops[i].pick_yaw_rad(), turn = ops[i].gripper_rotation_rad();
-      if (!std::isfinite(pick_yaw)) InvalidArgument(f + ".pick_yaw_rad: " + std::to_string(pick_yaw) + " is not finite");
-      if (!std::isfinite(turn)) InvalidArgument(f + ".gripper_rotation_rad: " + std::to_string(turn) + " is not finite");
-      yaws.push_back({pick_yaw, pick_yaw + turn});
-      operation_numbers.push_back(static_cast<std::uint32_t>(i + 1));
-    }
-  } else if (request.goals_case() == v1::PlanTaskRequest::kImage) {
-    const learning::CameraCalibration calibration = codec::DecodeCalibration(
-        service.library().calibrations().Get(request.calibration().empty() ? "default" : request.calibration()));
-    const cv::Mat image = DecodeRequestImage(request.image(), service.config().limits, calibration);
-    const std::vector<learning::OperationGoals> found = task->Generalise(image, calibration);
-    found_goals = codec::EncodeGoals(found);
-    for (const learning::OperationGoals& g : found) {
-      if (!g.pick.found || !g.place.found) {
-        if (request.skip_unfound()) continue;
-        Fail(StatusCode::FAILED_PRECONDITION,
-             "operation " + std::to_string(g.operation) + ": " + (g.pick.found ? "place" : "pick") +
-                 " not found in the image: " + (g.pick.found ? g.place.rejection : g.pick.rejection));
+      planning::GivenOperation& op = goals.given.emplace_back();
+      op.pick = BoundedPoint(ops[i].pick(), f + ".pick", limits);
+      op.place = BoundedPoint(ops[i].place(), f + ".place", limits);
+      op.pick_yaw_rad = ops[i].pick_yaw_rad();
+      op.gripper_rotation_rad = ops[i].gripper_rotation_rad();
+      if (!std::isfinite(op.pick_yaw_rad)) {
+        InvalidArgument(f + ".pick_yaw_rad: " + std::to_string(op.pick_yaw_rad) + " is not finite");
       }
-      points.operations.emplace_back(g.pick.point, g.place.point);
-      yaws.push_back(GripperYaws(g));
-      operation_numbers.push_back(static_cast<std::uint32_t>(g.operation));
+      if (!std::isfinite(op.gripper_rotation_rad)) {
+        InvalidArgument(f + ".gripper_rotation_rad: " + std::to_string(op.gripper_rotation_rad) + " is not finite");
+      }
     }
-    if (points.operations.empty()) {
-      Fail(StatusCode::FAILED_PRECONDITION, "no operation's goals were found in the image (skip_unfound): " +
-                                                 (found.empty() ? std::string("the task has none")
-                                                                : "operation 1: " + (found[0].pick.found
-                                                                                         ? found[0].place.rejection
-                                                                                         : found[0].pick.rejection)));
-    }
-  } else {
+  } else if (request.goals_case() != v1::PlanTaskRequest::kImage) {
     InvalidArgument("goals: give an image or explicit_goals");
   }
-  for (std::size_t i = 0; i < points.operations.size(); ++i) {
-    if ((points.operations[i].first - points.operations[i].second).norm() < 1e-6) {
-      InvalidArgument("operation " + std::to_string(i + 1) + ": pick == place");
-    }
+  goals.skip_unfound = request.skip_unfound();
+  learning::CameraCalibration calibration;
+  cv::Mat image;
+  if (request.goals_case() == v1::PlanTaskRequest::kImage) {
+    calibration = codec::DecodeCalibration(
+        service.library().calibrations().Get(request.calibration().empty() ? "default" : request.calibration()));
+    image = DecodeRequestImage(request.image(), limits, calibration);
+    goals.generaliser = task.get();
+    goals.image = &image;
+    goals.calibration = &calibration;
   }
-  // The plan's size before it is made: per operation each phase lasts its DMP's tau, plus four vertical moves with
-  // an approach clearance.
-  double seconds_per_operation = 0.0;
-  for (learning::Phase phase : {learning::Phase::kApproachPick, learning::Phase::kArrivePlace, learning::Phase::kWithdraw}) {
-    seconds_per_operation += skill->primitive(phase).dmp.tau + request.dt();
-  }
-  if (points.approach_clearance_m > 0.0) seconds_per_operation += 4.0 * (points.vertical_move_s + request.dt());
-  CheckPoints(static_cast<double>(points.operations.size()) * seconds_per_operation / request.dt(), "plan", limits);
-  // Issue 14: the arm is part of the plan. An operation whose pick or place the cell's robot cannot reach is
-  // refused before planning, with its reason; every other one is checked in joint space, shaped if need be.
+  const auto rollouts = service.Rollouts(skill, request.dt());
   const learning::RobotProfile& robot = service.config().robot;
-  std::vector<v1::OperationArmCheck> arm_checks;
-  {
-    learning::TaskPoints reachable = points;
-    reachable.operations.clear();
-    std::vector<learning::OperationYaw> reachable_yaws;
-    std::vector<std::uint32_t> reachable_numbers;
-    const Eigen::Vector3d up(0.0, 0.0, points.approach_clearance_m);
-    std::string first_reason;
-    for (std::size_t i = 0; i < points.operations.size(); ++i) {
-      const auto& [pick, place] = points.operations[i];
-      std::string why;
-      for (const auto& [what, point] : {std::pair<const char*, Eigen::Vector3d>{"pick", pick}, {"place", place},
-                                        {"above the pick", pick + up}, {"above the place", place + up}}) {
-        const std::string r = learning::PointOutOfReach(point, robot);
-        if (!r.empty() && why.empty()) why = std::string(what) + " " + r;
-      }
-      if (why.empty()) {
-        reachable.operations.push_back(points.operations[i]);
-        reachable_yaws.push_back(yaws[i]);
-        reachable_numbers.push_back(operation_numbers[i]);
-        continue;
-      }
-      v1::OperationArmCheck c;
-      c.set_operation(operation_numbers[i]);
-      c.add_violations(why);
-      arm_checks.push_back(c);
-      if (first_reason.empty()) first_reason = "operation " + std::to_string(operation_numbers[i]) + ": " + why;
-    }
-    if (reachable.operations.empty()) {
-      Fail(StatusCode::FAILED_PRECONDITION, "no operation is within the reach of the robot (" + robot.model + "): " +
-                                                first_reason);
-    }
-    points = std::move(reachable);
-    yaws = std::move(reachable_yaws);
-    operation_numbers = std::move(reachable_numbers);
+  planning::PlanInputs inputs;
+  inputs.skill = skill.get();
+  inputs.rollouts = rollouts.get();
+  inputs.task = &task->task().params;
+  inputs.robot = &robot;
+  inputs.dt = request.dt();
+  inputs.max_points = limits.max_points_per_request;
+  planning::TaskPlan plan;
+  try {
+    plan = planning::PlanTask(inputs, goals);
+  } catch (const planning::PlanRefused& e) {
+    Fail(e.kind() == planning::PlanRefused::Kind::kLimit ? StatusCode::RESOURCE_EXHAUSTED
+                                                         : StatusCode::FAILED_PRECONDITION,
+         e.what());
   }
-  learning::TaskTrajectory plan = learning::GenerateTask(*skill, points, *service.Rollouts(skill, request.dt()));
-  const Eigen::VectorXd yaw = learning::ToolYawProfile(plan, yaws);
-  const Eigen::Index n = plan.trajectory.size();
-  for (const learning::OperationArmCheck& check : learning::PlanTaskOnArm(&plan, yaw, robot)) {
-    v1::OperationArmCheck c;
-    c.set_operation(operation_numbers[static_cast<std::size_t>(check.operation - 1)]);
-    c.set_planned(true);
-    c.set_feasible(check.feasible);
-    if (check.feasible) {
-      c.set_elbow(learning::ElbowName(check.elbow));
-      c.set_quarter_turns(check.quarter_turns);
-      c.set_slowdown(check.slowdown);
-    }
-    c.set_shaped(check.shaped);
-    if (check.shaped) {
-      for (double s : check.similarity) c.add_similarity(s);
-      c.set_max_shift_m(check.max_shift_m);
-    }
-    for (const std::string& v : check.violations) c.add_violations(v);
-    arm_checks.push_back(std::move(c));
-  }
-  std::sort(arm_checks.begin(), arm_checks.end(), [](const v1::OperationArmCheck& a, const v1::OperationArmCheck& b) {
-    return a.operation() < b.operation();
-  });
+  const std::vector<std::uint32_t>& operation_numbers = plan.operation_numbers;
+  const Eigen::Index n = plan.trajectory.trajectory.size();
 
   v1::PlanHeader* h = google::protobuf::Arena::CreateMessage<v1::PlanHeader>(arena);
   h->set_task(task_served.name);
@@ -188,30 +116,56 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
   h->set_skill(skill_served.name);
   h->set_skill_version(skill_served.version);
   if (request.has_explicit_goals()) {
+    // The goals as given, with the yaws the plan used (the image's goals carry theirs from EncodeGoals).
     const auto& ops = request.explicit_goals().operations();
     for (int i = 0; i < ops.size(); ++i) {
+      const learning::OperationGoals& used = plan.goals[static_cast<std::size_t>(i)];
       v1::OperationGoals* g = h->mutable_goals()->add_operations();
       g->set_operation(static_cast<std::uint32_t>(i + 1));
       g->mutable_pick()->set_found(true);
       *g->mutable_pick()->mutable_point() = ops[i].pick();
       g->mutable_place()->set_found(true);
       *g->mutable_place()->mutable_point() = ops[i].place();
-      g->set_gripper_rotation_rad(ops[i].gripper_rotation_rad());
+      g->set_gripper_rotation_rad(used.gripper_rotation_rad);
+      g->set_pick_yaw_rad(used.pick_yaw_rad);
+      g->set_place_yaw_rad(used.place_yaw_rad);
     }
   } else {
-    *h->mutable_goals() = found_goals;
+    *h->mutable_goals() = codec::EncodeGoals(plan.goals);
   }
   h->set_points(static_cast<std::uint32_t>(n));
   h->set_dt(request.dt());
-  for (const learning::GripperEvent& e : plan.gripper) {
+  for (const learning::GripperEvent& e : plan.trajectory.gripper) {
     v1::GripperEvent* g = h->add_gripper_events();
     g->set_t(e.t);
     g->set_action(e.action == learning::GripperAction::kClose ? v1::GRIPPER_CLOSE : v1::GRIPPER_OPEN);
     g->set_operation(operation_numbers[static_cast<std::size_t>(e.operation - 1)]);
   }
-  AddSegments(plan.segments, operation_numbers, h->mutable_segments());
+  AddSegments(plan.trajectory.segments, operation_numbers, h->mutable_segments());
   h->set_robot_model(robot.model);
-  for (v1::OperationArmCheck& c : arm_checks) *h->add_arm_checks() = std::move(c);
+  for (const learning::OperationArmCheck& check : plan.arm_checks) {
+    v1::OperationArmCheck* c = h->add_arm_checks();
+    c->set_operation(static_cast<std::uint32_t>(check.operation));
+    // Planned: every checked operation (an operation out of reach has its reason and no branch tried).
+    const bool planned = std::find(operation_numbers.begin(), operation_numbers.end(),
+                                   static_cast<std::uint32_t>(check.operation)) != operation_numbers.end();
+    c->set_planned(planned);
+    if (planned) {
+      c->set_feasible(check.feasible);
+      if (check.feasible) {
+        c->set_elbow(learning::ElbowName(check.elbow));
+        c->set_quarter_turns(check.quarter_turns);
+        c->set_slowdown(check.slowdown);
+      }
+      c->set_shaped(check.shaped);
+      if (check.shaped) {
+        for (double s : check.similarity) c->add_similarity(s);
+        c->set_max_shift_m(check.max_shift_m);
+      }
+    }
+    for (const std::string& v : check.violations) c->add_violations(v);
+  }
+  const learning::Trajectory& tr = plan.trajectory.trajectory;
   if (request.store()) {
     v1::Plan stored;
     stored.set_id(std::to_string(std::chrono::system_clock::now().time_since_epoch().count()) + "-" +
@@ -222,7 +176,7 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
     stored.set_skill_version(h->skill_version());
     *stored.mutable_goals() = h->goals();
     stored.set_dt(request.dt());
-    StreamPoints(plan.trajectory, yaw, kPlanPointsPerMessage, [&](const v1::TrajectoryChunk& c) {
+    StreamPoints(tr, plan.yaw, kPlanPointsPerMessage, [&](const v1::TrajectoryChunk& c) {
       codec::AppendPoints(c, h->segments(), stored.mutable_points());
     });
     *stored.mutable_gripper_events() = h->gripper_events();
@@ -232,7 +186,7 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
   }
   std::vector<grpc::ByteBuffer> messages;
   for (Eigen::Index begin = 0; begin < n; begin += kPlanPointsPerMessage) {
-    messages.push_back(EncodePlanChunk(begin == 0 ? h : nullptr, plan.trajectory, yaw, begin,
+    messages.push_back(EncodePlanChunk(begin == 0 ? h : nullptr, tr, plan.yaw, begin,
                                        std::min<Eigen::Index>(n, begin + kPlanPointsPerMessage)));
   }
   return messages;

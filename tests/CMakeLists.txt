@@ -33,6 +33,7 @@ skill_add_test_program(learning_tests learning TIMEOUT 180 skill::learning skill
 skill_add_test_program(vision_tests vision IMAGE_FILES skill::vision skill::sim)
 skill_add_test_program(robot_tests robot skill::robot skill::arm_check skill::vision skill::sim)
 skill_add_test_program(codec_tests codec skill::plan_codec skill::learning)
+skill_add_test_program(planning_tests planning skill::planning skill::sim)
 # A streaming client for the test that SIGKILLs one mid-motion (a process of its own: gRPC does not survive fork).
 add_executable(scara-stream-probe tools/scara_stream_probe.cc)
 target_link_libraries(scara-stream-probe PRIVATE skill::scara_proto skill::options)
@@ -130,7 +131,7 @@ endif()
 # The dependency rule (README, "Architecture"): every library's and program's link closure, the programs' NEEDED
 # entries and the static libraries' undefined symbols against what the design forbids (tests/deps).
 include(${CMAKE_CURRENT_SOURCE_DIR}/deps/link_closure.cmake)
-set(skill_checked_targets skill_core skill_learning skill_robot skill_arm_check skill_vision skill_sim
+set(skill_checked_targets skill_core skill_learning skill_robot skill_arm_check skill_planning skill_vision skill_sim
     skill_robot_agent_core robot-agent skillctl skill-server core_tests learning_tests)
 skill_write_link_closures(${CMAKE_CURRENT_BINARY_DIR}/link_closures.txt ${skill_checked_targets})
 add_test(NAME dependency_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deps/dependency_test.py
@@ -138,5 +139,6 @@ add_test(NAME dependency_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR
          robot-agent=$<TARGET_FILE:robot-agent> skillctl=$<TARGET_FILE:skillctl> skill-server=$<TARGET_FILE:skill-server>
          core_tests=$<TARGET_FILE:core_tests> learning_tests=$<TARGET_FILE:learning_tests>
          skill_core=$<TARGET_FILE:skill_core> skill_learning=$<TARGET_FILE:skill_learning>
-         skill_robot=$<TARGET_FILE:skill_robot> skill_sim=$<TARGET_FILE:skill_sim>)
+         skill_robot=$<TARGET_FILE:skill_robot> skill_sim=$<TARGET_FILE:skill_sim>
+         skill_planning=$<TARGET_FILE:skill_planning>)
 set_tests_properties(dependency_test PROPERTIES TIMEOUT 60 LABELS unit)

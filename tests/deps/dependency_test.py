@@ -32,6 +32,9 @@ CLOSURE_RULES = {
                     (MUJOCO, "robot links no MuJoCo"), (r"skill_(learning|vision|sim)\b", "robot is on core only")],
     "skill_arm_check": [(OPENCV, "the arm check links no OpenCV"), (GRPC, "the arm check links no gRPC"),
                         (r"skill_(vision|sim)\b", "the arm check is on robot and learning")],
+    "skill_planning": [(GRPC, "planning links no gRPC"), (SQLITE, "planning links no SQLite"),
+                       (PROTOBUF, "planning links no protobuf"), (MUJOCO, "planning links no MuJoCo"),
+                       (r"skill_(sim|storage|server_core)\b", "planning is on learning, vision and the arm check")],
     "skill_vision": [(GRPC, "vision links no gRPC"), (SQLITE, "vision links no SQLite"), (MUJOCO, "vision links no MuJoCo"),
                      (r"opencv_(imgcodecs|videoio)", "image and video files only through the media module"),
                      (r"skill_(learning|robot|sim)\b", "vision is on core only")],
@@ -63,6 +66,7 @@ SYMBOL_RULES = {
     "skill_core": [(r"\bcv::", "core calls no OpenCV"), (r"\bgrpc|\bsqlite3_|\bmj_|\bgoogle::protobuf", "core calls no gRPC, SQLite, MuJoCo or protobuf")],
     "skill_learning": [(r"\bcv::", "learning calls no OpenCV"), (r"\bgrpc|\bsqlite3_|\bmj_|\bgoogle::protobuf", "learning calls no gRPC, SQLite, MuJoCo or protobuf")],
     "skill_robot": [(r"\bcv::", "robot calls no OpenCV"), (r"\bgrpc|\bsqlite3_|\bmj_", "robot calls no gRPC, SQLite or MuJoCo")],
+    "skill_planning": [(r"\bgrpc|\bsqlite3_|\bmj_|\bgoogle::protobuf", "planning calls no gRPC, SQLite, MuJoCo or protobuf")],
     "skill_sim": [(r"\bmj_|\bmjv_|\bmjr_", "MuJoCo only in sim/physics")],
 }
 

@@ -96,6 +96,25 @@ PlanResult Plan(v1::SkillService::Stub& stub, const std::string& token, const st
   return out;
 }
 
+// PlanTask with `req` as given.
+PlanResult PlanWith(v1::SkillService::Stub& stub, const std::string& token, const v1::PlanTaskRequest& req) {
+  auto ctx = Authorized(token);
+  auto reader = stub.PlanTask(ctx.get(), req);
+  PlanResult out;
+  codec::PlanAssembler assembler;
+  v1::PlanChunk chunk;
+  while (reader->Read(&chunk)) {
+    if (chunk.has_header()) out.header = chunk.header();
+    assembler.Add(chunk);
+  }
+  const grpc::Status status = reader->Finish();
+  EXPECT_TRUE(status.ok()) << status.error_message();
+  if (!status.ok()) return out;
+  const v1::Plan plan = assembler.Finish();
+  out.points.assign(plan.points().begin(), plan.points().end());
+  return out;
+}
+
 // PlanTask with explicit goals (planned on the RPC thread, written from one arena).
 PlanResult PlanExplicit(v1::SkillService::Stub& stub, const std::string& token, const learning::TaskPoints& points,
                         double dt) {
@@ -276,6 +295,40 @@ TEST_F(EndToEndTest, PlansThroughTheServerEqualTheLibrarysAndSurviveExportAndImp
         ASSERT_EQ(static_cast<int>(p.phase()), static_cast<int>(s.phase) + 1) << "experiment " << e << ", point " << row;
       }
     }
+  }
+
+  // Issue 16: experiment 1's image, stored, through planning::PlanTask; and explicit goals' header carries the
+  // yaws the plan used.
+  {
+    const std::string image = Png(camera.Render(sim::ExperimentScene(1, 1)));
+    v1::PlanTaskRequest req;
+    req.set_task("pegs");
+    req.set_skill("peg-in-hole");
+    req.set_image(image);
+    req.set_dt(dt);
+    req.set_store(true);
+    const PlanResult plan = PlanWith(*stub, token, req);
+    const auto goals = generaliser.Generalise(
+        learning::DecodeImage(std::vector<std::uint8_t>(image.begin(), image.end()), "i"), calibration);
+    ASSERT_EQ(goals.size(), 4u);
+    EXPECT_EQ(plan.header.arm_checks_size(), 4);
+    EXPECT_FALSE(plan.header.plan_id().empty());
+
+    // Explicit goals: the header's goals carry the yaws the plan used (pick, and pick + the carrying turn).
+    v1::PlanTaskRequest given;
+    given.set_task("pegs");
+    given.set_skill("peg-in-hole");
+    given.set_dt(dt);
+    v1::ExplicitGoal* g = given.mutable_explicit_goals()->add_operations();
+    *g->mutable_pick() = codec::ToVector3(goals[0].pick.point);
+    *g->mutable_place() = codec::ToVector3(goals[0].place.point);
+    g->set_pick_yaw_rad(0.3);
+    g->set_gripper_rotation_rad(0.2);
+    const PlanResult yawed = PlanWith(*stub, token, given);
+    ASSERT_EQ(yawed.header.goals().operations_size(), 1);
+    EXPECT_DOUBLE_EQ(yawed.header.goals().operations(0).pick_yaw_rad(), 0.3);
+    EXPECT_DOUBLE_EQ(yawed.header.goals().operations(0).place_yaw_rad(), 0.5);
+    EXPECT_DOUBLE_EQ(yawed.header.goals().operations(0).gripper_rotation_rad(), 0.2);
   }
 
   // Explicit goals: experiment 6's eight picks and places, twice over, at 400 Hz (more points than one
