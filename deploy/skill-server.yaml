@@ -72,6 +72,11 @@ storage:
   engine: sqlite            # sqlite | postgres (also --storage-engine)
   dsn: ""                   # e.g. "host=db.example port=5432 dbname=skills user=skill sslmode=verify-full"
 
+# The Prometheus metrics endpoint (GET http://HOST:PORT/metrics, text format 0.0.4): calls by method and status,
+# latency histograms, queue depths, model cache bytes, library size, resident memory. Off unless listen is set;
+# loopback only (plain HTTP, no token) unless allow_insecure_remote.
+metrics:
+  listen: ""                # e.g. 127.0.0.1:9464; empty: off
 log:
   level: info               # trace, debug, info, warn, error; one line per call at info
   file: ""                  # empty: stderr

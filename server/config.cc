@@ -118,6 +118,10 @@ void ServerConfig::Check() const {
   }
   static const std::set<std::string> levels{"trace", "debug", "info", "warn", "error"};
   if (!levels.count(log_level)) throw ConfigError("log.level: '" + log_level + "' is not one of trace debug info warn error");
+  if (!metrics_listen.empty() && !IsLoopback(metrics_listen) && !allow_insecure_remote) {
+    throw ConfigError("metrics.listen: '" + metrics_listen + "' is not a loopback address; the metrics endpoint is "
+                      "plain HTTP without authentication (use 127.0.0.1:PORT, or set allow_insecure_remote)");
+  }
 }
 
 ServerConfig LoadConfig(const std::string& path) {
@@ -133,7 +137,7 @@ ServerConfig LoadConfig(const std::string& path) {
   if (root.IsNull()) return c;
   const std::string w = path + ": ";
   RefuseUnknown(root, {"listen", "data_dir", "allow_insecure_remote", "tls", "limits", "learning", "compute", "log",
-                       "robot", "storage"},
+                       "robot", "storage", "metrics"},
                 path);
   Read(root, "listen", w, &c.listen);
   Read(root, "data_dir", w, &c.data_dir);
@@ -184,6 +188,10 @@ ServerConfig LoadConfig(const std::string& path) {
     RefuseUnknown(l, {"engine", "dsn"}, w + "storage");
     Read(l, "engine", w + "storage.", &c.storage.engine);
     Read(l, "dsn", w + "storage.", &c.storage.dsn);
+  }
+  if (const YAML::Node l = root["metrics"]) {
+    RefuseUnknown(l, {"listen"}, w + "metrics");
+    Read(l, "listen", w + "metrics.", &c.metrics_listen);
   }
   if (const YAML::Node l = root["log"]) {
     RefuseUnknown(l, {"level", "file"}, w + "log");

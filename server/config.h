@@ -105,6 +105,9 @@ struct ServerConfig {
   /// server serves one cell's arm; `robot:` in the YAML: model, limit_fraction, max_slowdown).
   learning::RobotProfile robot;
   StorageConfig storage;
+  /// `metrics: listen:` (or --metrics-listen): HOST:PORT of the Prometheus metrics endpoint (GET /metrics, plain
+  /// HTTP); empty, the default: no endpoint. Loopback only, unless allow_insecure_remote.
+  std::string metrics_listen;
 
   /// Throws ConfigError unless every value is in range and the listen address is allowed (loopback, TLS, or
   /// allow_insecure_remote).

@@ -40,6 +40,9 @@
 #include "core/allocator_tuning.h"
 #include "vision/media/media.h"
 #include "server/config.h"
+#include "server/metrics.h"
+#include "server/metrics_endpoint.h"
+#include "server/restore.h"
 #include "server/sd_notify.h"
 #include "server/service.h"
 #include "storage/error.h"
@@ -269,6 +272,56 @@ void CheckStartable(const ServerConfig& config) {
   if (!error.empty()) throw ConfigError(error);
 }
 
+// The gauges of the metrics endpoint, read at each scrape.
+void RegisterGauges(skill::server::SkillServiceImpl& service, skill::storage::SkillLibrary& library,
+                    const ServerConfig& config) {
+  skill::server::Metrics& m = skill::server::Metrics::Global();
+  for (skill::server::WorkerPool* pool : {&service.learning_pool(), &service.compute_pool()}) {
+    const std::string labels = std::string("queue=\"") + pool->name() + "\"";
+    m.AddGauge("skill_server_queue_depth", "Jobs waiting in a worker pool's queue (not yet running).", labels,
+               [pool] { return static_cast<double>(pool->queued()); });
+    m.AddGauge("skill_server_queue_capacity", "Jobs a worker pool's queue holds before it refuses (0: unbounded).",
+               labels, [pool] { return static_cast<double>(pool->max_queued()); });
+    m.AddGauge("skill_server_queue_workers", "Threads of a worker pool.", labels,
+               [pool] { return static_cast<double>(pool->threads()); });
+  }
+  skill::server::ModelCache& models = service.models();
+  m.AddGauge("skill_server_model_cache_bytes", "Bytes charged by the decoded skills, tasks and rollouts kept.", "",
+             [&models] { return static_cast<double>(models.stats().bytes); });
+  m.AddGauge("skill_server_model_cache_budget_bytes", "The model cache's budget (limits.model_cache_mb).", "",
+             [&models] { return static_cast<double>(models.stats().budget_bytes); });
+  m.AddGauge("skill_server_model_cache_entries", "Models kept in the cache, by kind.", "kind=\"skill\"",
+             [&models] { return static_cast<double>(models.stats().skills); });
+  m.AddGauge("skill_server_model_cache_entries", "Models kept in the cache, by kind.", "kind=\"task\"",
+             [&models] { return static_cast<double>(models.stats().tasks); });
+  m.AddGauge("skill_server_model_cache_entries", "Models kept in the cache, by kind.", "kind=\"rollouts\"",
+             [&models] { return static_cast<double>(models.stats().rollouts); });
+  m.AddGauge("skill_server_model_cache_hits", "Model cache hits since start (a counter, read as a gauge).", "",
+             [&models] { return static_cast<double>(models.stats().hits); });
+  m.AddGauge("skill_server_model_cache_misses", "Model cache misses since start (a counter, read as a gauge).", "",
+             [&models] { return static_cast<double>(models.stats().misses); });
+  if (library.engine() == skill::storage::Engine::kSqlite) {
+    const std::string db = library.path();
+    m.AddGauge("skill_server_library_bytes", "Bytes of the SQLite library on disk: the file and its write-ahead log.", "",
+               [db] {
+                 std::error_code ec;
+                 double bytes = 0.0;
+                 for (const char* suffix : {"", "-wal"}) {
+                   const auto size = std::filesystem::file_size(db + suffix, ec);
+                   if (!ec) bytes += static_cast<double>(size);
+                 }
+                 return bytes;
+               });
+  }
+  m.AddGauge("process_resident_memory_bytes", "Resident memory size in bytes.", "",
+             [] { return skill::server::ResidentBytes(); });
+  const double start = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+  m.AddGauge("process_start_time_seconds", "Start time of the process since the Unix epoch, seconds.", "",
+             [start] { return start; });
+  m.AddGauge("skill_server_max_message_bytes", "The largest gRPC message received (limits.max_message_mb).", "",
+             [&config] { return static_cast<double>(config.limits.max_message_bytes); });
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -299,7 +352,13 @@ int main(int argc, char** argv) {
   app.add_option("--storage-engine", storage_engine,
                  "sqlite (default: DATA_DIR/skill_library.sqlite3) or postgres (storage.dsn in the config, or the "
                  "environment variable SKILL_STORAGE_DSN)");
+  std::string metrics_listen;
+  app.add_option("--metrics-listen", metrics_listen,
+                 "HOST:PORT of the Prometheus metrics endpoint (GET /metrics; loopback; default: off, or metrics.listen "
+                 "in the config)");
   skill::cli::AddLogOptions(app, log_options);
+  skill::server::RestoreOptions restore_options;
+  CLI::App* restore = skill::server::AddRestoreCommand(app, restore_options);
   if (const std::optional<int> code = skill::cli::Parse(app, argc, argv)) return *code;
 
   ServerConfig config;
@@ -311,11 +370,25 @@ int main(int argc, char** argv) {
     if (!storage_engine.empty()) config.storage.engine = storage_engine;
     config.storage.ApplyEnvironment();
     if (!log_options.level.empty()) config.log_level = log_options.level;
+    if (!metrics_listen.empty()) config.metrics_listen = metrics_listen;
+    if (restore->parsed()) return skill::server::RunRestore(restore_options, config.data_dir);
     config.Check();
     CheckStartable(config);
   } catch (const ConfigError& e) {
     std::fprintf(stderr, "skill-server: error: %s\n", e.what());
     return 2;
+  }
+  // The metrics endpoint's port is bound now, before anything is created, so that a busy one is refused as the
+  // listen address is.
+  std::unique_ptr<skill::server::MetricsEndpoint> metrics_endpoint;
+  if (!config.metrics_listen.empty()) {
+    try {
+      metrics_endpoint =
+          std::make_unique<skill::server::MetricsEndpoint>(config.metrics_listen, skill::server::Metrics::Global());
+    } catch (const ConfigError& e) {
+      std::fprintf(stderr, "skill-server: error: %s\n", e.what());
+      return 2;
+    }
   }
 
   // One line per call: buffered, flushed at once from warnings up and otherwise every second (so an info line of
@@ -345,6 +418,7 @@ int main(int argc, char** argv) {
     ::umask(077);  // every file and directory the server makes is its user's alone
     const std::string db = skill::storage::SkillLibrary::PathIn(config.data_dir);
     PrepareDataDir(config.data_dir, config.storage.engine == "sqlite" ? db : std::string(), *log);
+    skill::server::HoldDataDirLock(config.data_dir);  // skill-server restore refuses to run under a server
     // The library: the SQLite file in the data directory, or the PostgreSQL database the replicas share (its
     // location is logged without the password).
     std::unique_ptr<skill::storage::SkillLibrary> owned_library =
@@ -413,6 +487,12 @@ int main(int argc, char** argv) {
     log->flush();  // the start-up facts at once
     // The actual port, for tests and scripts that asked for port 0.
     std::printf("listening on %s:%d\n", host.c_str(), port);
+    if (metrics_endpoint) {
+      RegisterGauges(service, library, config);
+      metrics_endpoint->Start();
+      log->info("metrics on http://{}:{}/metrics", metrics_endpoint->host(), metrics_endpoint->port());
+      std::printf("metrics on %s:%d\n", metrics_endpoint->host().c_str(), metrics_endpoint->port());
+    }
     std::fflush(stdout);
     // Readiness for systemd (Type=notify): the port is bound and the library open.
     skill::server::NotifyServiceManager("READY=1\nSTATUS=listening on " + host + ":" + std::to_string(port));
@@ -495,6 +575,10 @@ int main(int argc, char** argv) {
     watchdog.join();
     if (listener_dead) pthread_kill(waiter.native_handle(), SIGUSR2);
     waiter.join();
+    if (metrics_endpoint) {
+      metrics_endpoint->Stop();  // before the service and the library its gauges read
+      skill::server::Metrics::Global().ClearGauges();
+    }
     log->info("stopped");
     log->flush();
     if (listener_dead) return 3;

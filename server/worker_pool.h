@@ -44,6 +44,11 @@ class WorkerPool {
     return true;
   }
   std::size_t max_queued() const { return max_queued_; }
+  /// Jobs waiting now (not yet taken by a worker): the metrics endpoint's queue depth.
+  std::size_t queued() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return jobs_.size();
+  }
   const char* name() const { return name_; }
   int threads() const { return thread_count_; }
 
@@ -65,7 +70,7 @@ class WorkerPool {
   const char* const name_;
   const int thread_count_;
   const std::size_t max_queued_;
-  std::mutex mutex_;
+  mutable std::mutex mutex_;
   std::condition_variable wake_;
   std::deque<std::function<void()>> jobs_;
   bool stopping_ = false;

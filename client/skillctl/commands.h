@@ -16,8 +16,11 @@ struct ExitStatus {
 void AddSimulateCommands(CLI::App& app);
 /// `simulate scenes`: the top camera's demonstration keyframes, video, six experiments and truth.
 void AddSimulateScenesCommand(CLI::App& simulate);
-/// `segment`, `split`, `learn`, `rollout`, `task`: the offline trajectory side of the paper.
+/// `segment`, `split`, `learn`, `rollout`, `task`: the offline trajectory side of the paper (trajectory.cc; it calls
+/// AddGenerationCommands for the last two).
 void AddTrajectoryCommands(CLI::App& app);
+/// `rollout`, `task`: trajectories generated from a learned skill file (generate.cc).
+void AddGenerationCommands(CLI::App& app);
 /// `goals learn`, `goals generalize`: goal configurations (paper 2.5, Algorithm 2).
 void AddGoalsCommands(CLI::App& app);
 /// `calibrate camera`, `calibrate hand-eye`: the cell calibration file from chessboard photos and robot poses.

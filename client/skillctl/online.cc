@@ -9,6 +9,8 @@
 #include <fstream>
 #include <sstream>
 
+#include <nlohmann/json.hpp>
+
 #include "client/skillctl/commands.h"
 #include "client/trajectory_io.h"
 #include "codec/skill_codec.h"
@@ -98,8 +100,32 @@ void EndProgress() {
   std::fflush(stderr);
 }
 
+void NormaliseJson(nlohmann::json& j) {
+  if (j.is_object()) {
+    // A Vector3: exactly the three numbers x, y, z.
+    if (j.size() == 3 && j.contains("x") && j.contains("y") && j.contains("z") && j["x"].is_number() &&
+        j["y"].is_number() && j["z"].is_number()) {
+      j = nlohmann::json::array({j["x"], j["y"], j["z"]});
+      return;
+    }
+    for (auto& [key, value] : j.items()) {
+      if (key == "phase" && value.is_string()) {
+        for (int p : {v1::PHASE_APPROACH_PICK, v1::PHASE_ARRIVE_PLACE, v1::PHASE_WITHDRAW}) {
+          if (value.get<std::string>() == v1::Phase_Name(static_cast<v1::Phase>(p))) value = PhaseName(p);
+        }
+      } else {
+        NormaliseJson(value);
+      }
+    }
+  } else if (j.is_array()) {
+    for (auto& value : j) NormaliseJson(value);
+  }
+}
+
 void PrintJson(const google::protobuf::Message& message) {
-  std::printf("%s\n", codec::ToJson(message).c_str());
+  nlohmann::json j = nlohmann::json::parse(codec::ToJson(message));
+  NormaliseJson(j);
+  std::printf("%s\n", j.dump(2).c_str());
 }
 
 std::string ReadBytes(const std::string& path, const std::string& what) {
@@ -117,6 +143,16 @@ const char* PhaseName(int phase) {
     case v1::PHASE_ARRIVE_PLACE: return "arrive-place";
     case v1::PHASE_WITHDRAW: return "withdraw";
     default: return "?";
+  }
+}
+
+const char* OutcomeName(v1::Outcome outcome) {
+  switch (outcome) {
+    case v1::OUTCOME_SUCCEEDED: return "succeeded";
+    case v1::OUTCOME_FAILED: return "failed";
+    case v1::OUTCOME_ABORTED: return "aborted";
+    case v1::OUTCOME_SKIPPED: return "skipped";
+    default: return "unspecified";
   }
 }
 

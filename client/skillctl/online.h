@@ -8,6 +8,7 @@
 #include <string>
 
 #include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
 #include <google/protobuf/message.h>
 
 #include "client/skill_client.h"
@@ -80,14 +81,24 @@ void ShowProgress(const std::string& line);
 /// Ends the progress line (terminal only).
 void EndProgress();
 
-/// Prints `message` as protobuf JSON (codec::ToJson: field names as in the .proto, defaults included).
+/// Prints `message` as JSON in the one shape every printed --json of skillctl has (README, "JSON output"): the
+/// field names of the .proto, defaults included (codec::ToJson), with every point (a Vector3) as [x, y, z] in
+/// metres and every phase as approach-pick, arrive-place or withdraw; times are seconds, `t` from the start.
+/// (Files for import, skill export and task export, stay protobuf JSON.)
 void PrintJson(const google::protobuf::Message& message);
+
+/// The rewrite PrintJson applies to protobuf JSON: {"x","y","z"} objects to [x, y, z], "PHASE_..." phases to
+/// "approach-pick", "arrive-place", "withdraw".
+void NormaliseJson(nlohmann::json& j);
 
 /// The whole file as bytes; throws client::InputError naming `what` (the flag) and the file.
 std::string ReadBytes(const std::string& path, const std::string& what);
 
 /// "approach-pick", "arrive-place", "withdraw" (the offline commands' names), or "?".
 const char* PhaseName(int phase);
+
+/// "succeeded", "failed", "aborted", "skipped" or "unspecified".
+const char* OutcomeName(v1::Outcome outcome);
 
 /// A size in human units: "812 B", "3.4 MiB".
 std::string Bytes(double bytes);

@@ -182,13 +182,14 @@ const char* GripperName(v1::GripperAction a) {
   }
 }
 
-void PrintPointsCsv(const google::protobuf::RepeatedPtrField<v1::TrajectoryPoint>& points, bool task_columns) {
-  std::printf(task_columns ? "t,x,y,z,vx,vy,vz,r,operation,phase\n" : "t,x,y,z,vx,vy,vz\n");
+// The one CSV of planned points (plan, generate): t,x,y,z,vx,vy,vz,r,operation,phase.
+void PrintPointsCsv(const google::protobuf::RepeatedPtrField<v1::TrajectoryPoint>& points) {
+  std::printf("t,x,y,z,vx,vy,vz,r,operation,phase\n");
   for (const v1::TrajectoryPoint& p : points) {
     std::printf("%.6f,%.9f,%.9f,%.9f,%.9f,%.9f,%.9f", p.t(), p.position().x(), p.position().y(), p.position().z(),
                 p.velocity().x(), p.velocity().y(), p.velocity().z());
     // + 0.0 prints a zero turn as 0, not -0.
-    if (task_columns) std::printf(",%.9f,%u,%s", p.r() + 0.0, p.operation(), PhaseName(p.phase()));
+    std::printf(",%.9f,%u,%s", p.r() + 0.0, p.operation(), PhaseName(p.phase()));
     std::printf("\n");
   }
 }
@@ -229,7 +230,7 @@ int RunPlan(Client& c, const PlanOptions& o) {
     return kExitOk;
   }
   if (o.csv) {
-    PrintPointsCsv(plan.points(), true);
+    PrintPointsCsv(plan.points());
     return kExitOk;
   }
   const double duration = plan.points_size() > 0 ? plan.points(plan.points_size() - 1).t() : 0.0;
@@ -259,7 +260,7 @@ struct GenerateOptions {
   std::uint32_t version = 0;
   std::string phase;
   std::string start, goal;
-  double dt = 0.0;
+  double dt = 1.0 / 15.0;
   bool json = false;
   bool csv = false;
 };
@@ -301,12 +302,14 @@ int RunGenerate(Client& c, const GenerateOptions& o) {
   client::CheckStatus(reader->Finish());
   if (!malformed.empty()) client::CheckStatus(grpc::Status(grpc::StatusCode::DATA_LOSS, malformed));
   if (o.json) {
-    // {"points": [...]}, each point with every field, as before the stream carried columns.
+    // {"points": [...]}, each point as plan --json has it.
     nlohmann::json points = nlohmann::json::array();
     for (const v1::TrajectoryPoint& p : all.points()) points.push_back(nlohmann::json::parse(codec::ToJson(p)));
-    std::printf("%s\n", nlohmann::json{{"points", points}}.dump(2).c_str());
+    nlohmann::json out{{"points", points}};
+    NormaliseJson(out);
+    std::printf("%s\n", out.dump(2).c_str());
   } else if (o.csv) {
-    PrintPointsCsv(all.points(), false);
+    PrintPointsCsv(all.points());
   } else {
     const double duration = all.points_size() > 0 ? all.points(all.points_size() - 1).t() : 0.0;
     std::printf("skill %s %s from (%s) to (%s): %d points over %.3f s\n", o.skill.c_str(), o.phase.c_str(),
@@ -339,7 +342,9 @@ void AddMotionCommands(CLI::App& app, const Options& g) {
   plan->add_flag("--store", p->store, "keep the plan on the server (for execution reports); prints its id");
   plan->add_flag("--skip-unfound", p->skip_unfound, "with --image: plan the operations whose goals were found and "
                                                     "leave out the others (default: fail naming the first)");
-  CLI::Option* json = plan->add_flag("--json", p->json, "print the skill.v1.Plan as JSON (goals, gripper events, points)");
+  CLI::Option* json = plan->add_flag("--json", p->json, "print the skill.v1.Plan as JSON (goals, gripper events, points: "
+                                                   "{\"t\", \"position\": [x, y, z], \"velocity\", \"r\", \"operation\", "
+                                                   "\"phase\": \"approach-pick\"})");
   plan->add_flag("--csv", p->csv, "print the points as CSV t,x,y,z,vx,vy,vz,r,operation,phase")->excludes(json);
   plan->callback(Online(g, [p](Client& c) { return RunPlan(c, *p); }));
 
@@ -352,8 +357,9 @@ void AddMotionCommands(CLI::App& app, const Options& g) {
   gen->add_option("--start", o->start, "start X,Y,Z in m")->required();
   gen->add_option("--goal", o->goal, "goal X,Y,Z in m")->required();
   gen->add_option("--dt", o->dt, "seconds between points (0: the skill's own 100 steps)")->capture_default_str();
-  CLI::Option* gjson = gen->add_flag("--json", o->json, "print {\"points\": [...]}");
-  gen->add_flag("--csv", o->csv, "print CSV t,x,y,z,vx,vy,vz")->excludes(gjson);
+  CLI::Option* gjson = gen->add_flag("--json", o->json, "print {\"points\": [{\"t\", \"position\": [x, y, z], \"velocity\", "
+                                                        "\"r\", \"operation\", \"phase\"}]}, as plan --json");
+  gen->add_flag("--csv", o->csv, "print CSV t,x,y,z,vx,vy,vz,r,operation,phase, as plan --csv")->excludes(gjson);
   gen->callback(Online(g, [o](Client& c) { return RunGenerate(c, *o); }));
 }
 

@@ -316,15 +316,6 @@ int RunTaskReport(Client& c, const ReportOnlineOptions& o, const std::string& ou
 
 // ---- executions -----------------------------------------------------------------------------------------------
 
-const char* OutcomeName(v1::Outcome outcome) {
-  switch (outcome) {
-    case v1::OUTCOME_SUCCEEDED: return "succeeded";
-    case v1::OUTCOME_FAILED: return "failed";
-    case v1::OUTCOME_ABORTED: return "aborted";
-    case v1::OUTCOME_SKIPPED: return "skipped";
-    default: return "unspecified";
-  }
-}
 
 int RunExecutionReport(Client& c, const ReportOnlineOptions& o, const std::string& out) {
   v1::ListExecutionsRequest req;

@@ -178,14 +178,17 @@ TEST_F(SkillctlOnlineTest, UploadsListsLearnsGeneratesExportsAndImports) {
   ASSERT_EQ(gen.exit_code, 0) << gen.err;
   const std::vector<std::string> rows = Lines(gen.out);
   ASSERT_GE(rows.size(), 20u);
-  EXPECT_EQ(rows[0], "t,x,y,z,vx,vy,vz");
-  const std::vector<double> first = CsvRow(rows[1]), last = CsvRow(rows.back());
-  ASSERT_EQ(first.size(), 7u);
+  // The columns of plan --csv (README, "JSON output"): one operation, one phase.
+  EXPECT_EQ(rows[0], "t,x,y,z,vx,vy,vz,r,operation,phase");
+  EXPECT_NE(rows[1].find(",1,approach-pick"), std::string::npos) << rows[1];
+  const auto numbers = [](const std::string& row) { return CsvRow(row.substr(0, row.rfind(','))); };
+  const std::vector<double> first = numbers(rows[1]), last = numbers(rows.back());
+  ASSERT_EQ(first.size(), 9u);
   EXPECT_NEAR(first[0], 0.0, 1e-12);
   EXPECT_NEAR(first[1], 0.15, 1e-9);
   EXPECT_NEAR(first[2], -0.30, 1e-9);
   EXPECT_NEAR(first[3], 0.15, 1e-9);
-  EXPECT_NEAR(CsvRow(rows[2])[0], 0.02, 1e-6);
+  EXPECT_NEAR(numbers(rows[2])[0], 0.02, 1e-6);
   EXPECT_NEAR(last[1], 0.30, 2e-3);
   EXPECT_NEAR(last[2], 0.0, 2e-3);
   EXPECT_NEAR(last[3], 0.05, 2e-3);
@@ -313,8 +316,7 @@ TEST_F(SkillctlOnlineTest, LearnsATaskFromKeyframesAndPlansIt) {
   EXPECT_NEAR(p["points"][1]["t"].get<double>(), 0.05, 1e-9);
   for (std::size_t i = 0; i < 4; ++i) {
     for (int k = 0; k < 3; ++k) {
-      const char* axis[3] = {"x", "y", "z"};
-      EXPECT_DOUBLE_EQ(p["goals"]["operations"][i]["pick"]["point"][axis[k]].get<double>(),
+      EXPECT_DOUBLE_EQ(p["goals"]["operations"][i]["pick"]["point"][k].get<double>(),
                        a["operations"][i]["pick_m"][k].get<double>());
     }
   }

@@ -2,7 +2,7 @@
 
 Installed by the skill-server package (``/usr/lib/python3/dist-packages/skill_server``) or built into
 ``build/<preset>/python/skill_server`` (with the generated stubs); it runs on Debian's ``python3-grpcio`` and
-``python3-protobuf``, i.e. ``/usr/bin/python3``::
+``python3-protobuf`` (and ``python3-numpy`` for trajectories as arrays), i.e. ``/usr/bin/python3``::
 
     import skill_server
     client = skill_server.connect("127.0.0.1:50051", open("var/operator.token").read().strip())
@@ -20,7 +20,8 @@ _GENERATED = _os.path.join(_os.path.dirname(_os.path.abspath(__file__)), "_gener
 if _os.path.isdir(_GENERATED) and _GENERATED not in _sys.path:
     _sys.path.append(_GENERATED)
 
-_CLIENT_NAMES = ("SkillClient", "SkillServerError", "connect", "service_pb2", "skill_pb2")
+_CLIENT_NAMES = ("SkillClient", "SkillServerError", "Trajectory", "connect", "trajectory_arrays", "service_pb2",
+                 "skill_pb2")
 
 
 def __getattr__(name):
@@ -36,4 +37,5 @@ try:
     from ._version import __version__  # written by the build (client/python/CMakeLists.txt)
 except ImportError:  # the source tree itself
     __version__ = "0+source"
-__all__ = ["SkillClient", "SkillServerError", "connect", "service_pb2", "skill_pb2", "__version__"]
+__all__ = ["SkillClient", "SkillServerError", "Trajectory", "connect", "trajectory_arrays", "service_pb2", "skill_pb2",
+           "__version__"]

@@ -15,6 +15,12 @@ Example::
     info = client.upload_demonstration("peg-in-hole", t, x, y, z)
     skill = client.learn_skill("peg-in-hole", on_progress=print)
     header, points = client.plan_task("pegs", "peg-in-hole", image_bytes=open("scene.png", "rb").read())
+    header, plan = client.plan_task_arrays("pegs", "peg-in-hole", goals=[((0.3, -0.05, 0.03), (0.25, -0.1, 0.035))])
+    plan.position[:, 2].max()       # numpy: the highest point of the plan, m
+
+Trajectories come back as numpy arrays with the ``*_arrays`` calls and :func:`trajectory_arrays` (Debian's
+``python3-numpy``): ``t`` (n,), ``position`` (n, 3), ``velocity`` (n, 3), ``r`` (n,), ``operation`` (n,),
+``phase`` (n,) of strings "approach-pick", "arrive-place", "withdraw" (as skillctl prints them).
 
 Every returned value is the protobuf message of ``proto/skill/v1/service.proto`` (``skill.v1``), so every
 field the server sends is there; see that file for what each one means.
@@ -22,15 +28,18 @@ field the server sends is there; see that file for what each one means.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable, Iterable, Iterator, List, Optional, Sequence, Tuple, TypeVar
 
 import grpc
+import numpy as np
 
 import health_pb2
 import health_pb2_grpc
 from skill.v1 import service_pb2, service_pb2_grpc, skill_pb2
 
-__all__ = ["SkillClient", "SkillServerError", "connect", "service_pb2", "skill_pb2"]
+__all__ = ["SkillClient", "SkillServerError", "Trajectory", "connect", "trajectory_arrays", "service_pb2",
+           "skill_pb2"]
 
 # The server's default limit on a received message is 64 MiB; gRPC's client default of 4 MiB would refuse a
 # 1080p PNG of a busy scene.
@@ -42,6 +51,56 @@ _T = TypeVar("_T")
 
 Point = Tuple[float, float, float]
 """A position (x, y, z) in the robot base frame, metres."""
+
+
+# The phases by their skillctl names (README, "JSON output").
+_PHASE_NAMES = {skill_pb2.PHASE_APPROACH_PICK: "approach-pick", skill_pb2.PHASE_ARRIVE_PLACE: "arrive-place",
+                skill_pb2.PHASE_WITHDRAW: "withdraw"}
+
+
+@dataclass
+class Trajectory:
+    """A trajectory as numpy arrays, one row per point: what a plan, a generated phase or a demonstration holds.
+
+    Attributes:
+        t: (n,) seconds from the trajectory's start (a demonstration: its recorded times).
+        position: (n, 3) x, y, z in the robot base frame, metres.
+        velocity: (n, 3) m/s (the central differences of the positions, as the server defines them); zeros for
+            a demonstration.
+        r: (n,) the tool yaw (the SCARA's j1 + j2 + r), rad; zeros where the trajectory carries none.
+        operation: (n,) the 1-based operation each point belongs to (1 for one phase or a demonstration).
+        phase: (n,) "approach-pick", "arrive-place" or "withdraw" ("" for a demonstration).
+    """
+    t: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    r: np.ndarray
+    operation: np.ndarray
+    phase: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+
+def trajectory_arrays(points: Sequence[skill_pb2.TrajectoryPoint]) -> Trajectory:
+    """The points (as plan_task returns them, or a stored Plan's) as a :class:`Trajectory` of numpy arrays."""
+    n = len(points)
+    return Trajectory(
+        t=np.fromiter((p.t for p in points), dtype=float, count=n),
+        position=np.array([(p.position.x, p.position.y, p.position.z) for p in points], dtype=float).reshape(n, 3),
+        velocity=np.array([(p.velocity.x, p.velocity.y, p.velocity.z) for p in points], dtype=float).reshape(n, 3),
+        r=np.fromiter((p.r for p in points), dtype=float, count=n),
+        operation=np.fromiter((p.operation for p in points), dtype=np.int64, count=n),
+        phase=np.array([_PHASE_NAMES.get(p.phase, "") for p in points], dtype=object))
+
+
+def _samples_arrays(samples: skill_pb2.Samples) -> Trajectory:
+    n = len(samples.t)
+    return Trajectory(t=np.asarray(samples.t, dtype=float),
+                      position=np.column_stack([np.asarray(samples.x, dtype=float), np.asarray(samples.y, dtype=float),
+                                                np.asarray(samples.z, dtype=float)]).reshape(n, 3),
+                      velocity=np.zeros((n, 3)), r=np.zeros(n), operation=np.ones(n, dtype=np.int64),
+                      phase=np.full(n, "", dtype=object))
 
 
 class SkillServerError(Exception):
@@ -150,6 +209,8 @@ class SkillClient:
         ``duplicate`` set (so a retried upload is idempotent).
         The server checks every sample (finite, time increasing) and names the first bad one.
         """
+        # Lists or numpy arrays alike (an (n, 3) array of positions: upload_demonstration_array).
+        t, x, y, z = (np.asarray(v, dtype=float).ravel().tolist() for v in (t, x, y, z))
         n = len(t)
         if not (len(x) == len(y) == len(z) == n):
             raise ValueError(f"t, x, y, z: {n}, {len(x)}, {len(y)}, {len(z)} values; they must be as many")
@@ -166,6 +227,22 @@ class SkillClient:
                     t=t[start:end], x=x[start:end], y=y[start:end], z=z[start:end]))
 
         return self._call("UploadDemonstration", self._stub.UploadDemonstration, requests())
+
+    def upload_demonstration_array(self, skill: str, t: np.ndarray, positions: np.ndarray, rate_hz: float = 15.0,
+                                   **options: object) -> skill_pb2.DemonstrationInfo:
+        """upload_demonstration with numpy arrays: ``t`` (n,) seconds and ``positions`` (n, 3) metres; the other
+        arguments as upload_demonstration's."""
+        positions = np.asarray(positions, dtype=float)
+        if positions.ndim != 2 or positions.shape[1] != 3:
+            raise ValueError(f"positions: shape {positions.shape}, expected (n, 3)")
+        return self.upload_demonstration(skill, t, positions[:, 0], positions[:, 1], positions[:, 2], rate_hz,
+                                         **options)
+
+    def get_demonstration(self, demonstration_id: int) -> Tuple[skill_pb2.DemonstrationInfo, Trajectory]:
+        """A stored demonstration: its info and its samples as a :class:`Trajectory` (t, position)."""
+        d = self._call("GetDemonstration", self._stub.GetDemonstration,
+                       service_pb2.GetDemonstrationRequest(id=demonstration_id))
+        return d.info, _samples_arrays(d.samples)
 
     def list_demonstrations(self, skill: str) -> List[skill_pb2.DemonstrationInfo]:
         """The stored demonstrations of ``skill`` (without their samples)."""
@@ -208,6 +285,33 @@ class SkillClient:
         """A stored skill; version 0: the pinned version, else the latest."""
         return self._call("GetSkill", self._stub.GetSkill, service_pb2.GetSkillRequest(skill=skill, version=version))
 
+    def list_skills(self) -> List[service_pb2.SkillSummary]:
+        """Every stored skill: name, latest and pinned version, versions, demonstrations."""
+        return list(self._call("ListSkills", self._stub.ListSkills, service_pb2.ListSkillsRequest()).skills)
+
+    def skill_history(self, skill: str) -> List[skill_pb2.Skill]:
+        """Every version of ``skill``, oldest first, each with its learning report (``skillctl skill history``)."""
+        summary = next((s for s in self.list_skills() if s.name == skill), None)
+        if summary is None:
+            self.get_skill(skill)  # the server's NOT_FOUND
+            raise SkillServerError("NOT_FOUND", f"skill '{skill}' not found", "ListSkills")
+        return [self.get_skill(skill, v) for v in range(1, summary.latest_version + 1)]
+
+    def generate_trajectory_arrays(self, skill: str, phase: str, start: Point, goal: Point, *, dt: float = 1.0 / 15.0,
+                                   version: int = 0) -> Trajectory:
+        """One phase of ``skill`` ("approach-pick", "arrive-place" or "withdraw") from ``start`` to ``goal`` (base
+        frame, m), every ``dt`` seconds (0: the skill's own 100 steps), as a :class:`Trajectory`."""
+        codes = {name: code for code, name in _PHASE_NAMES.items()}
+        if phase not in codes:
+            raise ValueError(f"phase: '{phase}', expected approach-pick, arrive-place or withdraw")
+        request = service_pb2.GenerateTrajectoryRequest(skill=skill, skill_version=version, phase=codes[phase],
+                                                        start=_vector(start), goal=_vector(goal), dt=dt)
+        segment = service_pb2.TrajectorySegment(operation=1, phase=codes[phase], first=0, last=2**32 - 1)
+        points: List[skill_pb2.TrajectoryPoint] = []
+        for chunk in self._stream("GenerateTrajectory", self._stub.GenerateTrajectory, request):
+            _append_points(chunk, [segment], points)
+        return trajectory_arrays(points)
+
     # ---- tasks -------------------------------------------------------------------------------------------------
 
     def import_task(self, json_text: str, rename: str = "") -> skill_pb2.Task:
@@ -249,7 +353,26 @@ class SkillClient:
         """The stored calibration ``name``."""
         return self._call("GetCalibration", self._stub.GetCalibration, service_pb2.GetCalibrationRequest(name=name))
 
+    def list_calibrations(self) -> List[skill_pb2.Calibration]:
+        """Every stored calibration (each camera name's latest)."""
+        return list(self._call("ListCalibrations", self._stub.ListCalibrations,
+                               service_pb2.ListCalibrationsRequest()).calibrations)
+
+    # ---- executions --------------------------------------------------------------------------------------------
+
+    def list_executions(self, plan_id: str = "") -> List[skill_pb2.ExecutionReport]:
+        """The execution reports of the stored plan ``plan_id`` ("" = of every plan, where the server lists
+        them all)."""
+        return list(self._call("ListExecutions", self._stub.ListExecutions,
+                               service_pb2.ListExecutionsRequest(plan_id=plan_id)).executions)
+
     # ---- planning ----------------------------------------------------------------------------------------------
+
+    def plan_task_arrays(self, task: str, skill: str, **options: object) -> Tuple[service_pb2.PlanHeader, Trajectory]:
+        """plan_task with the points as a :class:`Trajectory` of numpy arrays (the same arguments)."""
+        header, points = self.plan_task(task, skill, **options)
+        return header, trajectory_arrays(points)
+
 
     def plan_task(self, task: str, skill: str, *, image_bytes: Optional[bytes] = None,
                   goals: Optional[Sequence[Tuple[Point, Point]]] = None,
