@@ -8,12 +8,12 @@ target_link_libraries(skill_server_core PUBLIC skill::service_proto skill::stora
 add_executable(skill-server main.cc)
 target_link_libraries(skill-server PRIVATE skill::server_core skill::media skill::cli skill::cli_logging gRPC::grpc++_reflection CLI11::CLI11 skill::options ${CMAKE_DL_LIBS})
 
-# The metrics registry (the call log writes into it) and its HTTP endpoint (cpp-httplib, only in skill-server).
+# The metrics registry, its call interceptor and its HTTP endpoint (cpp-httplib), only in skill-server.
 add_library(skill_server_metrics STATIC metrics.cc)
 target_include_directories(skill_server_metrics PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(skill_server_metrics PRIVATE gRPC::grpc++ skill::options)
-target_link_libraries(skill_server_core PUBLIC skill_server_metrics)
+target_link_libraries(skill-server PRIVATE skill_server_metrics)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CPP_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
-target_sources(skill-server PRIVATE metrics_endpoint.cc restore.cc)
+target_sources(skill-server PRIVATE metrics_endpoint.cc metrics_interceptor.cc restore.cc)
 target_link_libraries(skill-server PRIVATE PkgConfig::CPP_HTTPLIB)

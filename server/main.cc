@@ -42,6 +42,7 @@
 #include "server/config.h"
 #include "server/metrics.h"
 #include "server/metrics_endpoint.h"
+#include "server/metrics_interceptor.h"
 #include "server/restore.h"
 #include "server/sd_notify.h"
 #include "server/service.h"
@@ -472,6 +473,8 @@ int main(int argc, char** argv) {
     builder.SetMaxReceiveMessageSize(static_cast<int>(config.limits.max_message_bytes));
     builder.SetMaxSendMessageSize(static_cast<int>(config.limits.max_message_bytes));
     builder.RegisterService(&service);
+    // Every call counted for the metrics endpoint (only when it is on: otherwise no interceptor runs).
+    if (metrics_endpoint) builder.experimental().SetInterceptorCreators(skill::server::CallMetricsInterceptors());
     std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
     if (!server || port == 0) {
       log->error("cannot listen on {} (address in use, or not an address of this machine)", config.listen);

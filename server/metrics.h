@@ -3,7 +3,7 @@
 // the process's resident memory). Served over plain HTTP by MetricsEndpoint (metrics_endpoint.h) when the
 // configuration asks for it (`metrics: listen:`, or --metrics-listen); off by default.
 //
-//   Metrics::Global().RecordCall("PlanTask", grpc::StatusCode::OK, 0.0012);   // where a call's log line is written
+//   Metrics::Global().RecordCall("PlanTask", grpc::StatusCode::OK, 0.0012);   // metrics_interceptor.cc, per call
 //   Metrics::Global().AddGauge("skill_server_queue_depth", "Jobs waiting", "queue=\"compute\"", [&] { ... });
 #pragma once
 
@@ -28,7 +28,8 @@ class Metrics {
                                                        0.01,   0.025,   0.05,   0.1,   0.25,   0.5,
                                                        1.0,    2.5,     5.0,    10.0,  60.0,   300.0};
 
-  /// The process's registry (the call log of service.cc writes into it; main registers the gauges).
+  /// The process's registry (the call interceptor of metrics_interceptor.cc writes into it; main registers the
+  /// gauges).
   static Metrics& Global();
 
   /// One call ended: `method` (the short name, e.g. "PlanTask"), its status code (grpc::StatusCode's value) and

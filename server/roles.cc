@@ -17,7 +17,7 @@ constexpr std::array<std::string_view, 8> kReads = {"ListDemonstrations", "GetDe
                                                      "ListSkills",         "ExportSkill",      "GetTask",
                                                      "ListTasks",          "ExportTask"};
 // Reading the cell's side of the library (its camera calibration, the executions reported): cells and operators.
-constexpr std::array<std::string_view, 2> kCellReads = {"GetCalibration", "ListExecutions"};
+constexpr std::array<std::string_view, 3> kCellReads = {"GetCalibration", "ListCalibrations", "ListExecutions"};
 
 template <std::size_t N>
 bool Contains(const std::array<std::string_view, N>& names, std::string_view name) {

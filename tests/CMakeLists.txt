@@ -109,6 +109,19 @@ endif()
 add_test(NAME cli_conventions_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/cli_test.py)
 set_tests_properties(cli_conventions_test PROPERTIES TIMEOUT 120 LABELS integration ENVIRONMENT "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR}")
 
+# What an operator reads back (demo show, skill history, executions, calibrations), restore, the metrics endpoint
+# (issue 18).
+if(TARGET python_stubs)
+  add_test(NAME operator_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/operator_test.py)
+  set_tests_properties(operator_test PROPERTIES TIMEOUT 120 LABELS integration ENVIRONMENT
+    "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR};PYTHONPATH=${PROJECT_BINARY_DIR}/python")
+endif()
+
+# The README's offline commands exactly as written, in order, in a scratch directory; the others listed with the
+# reason they are not run there (issue 18, acceptance 1).
+add_test(NAME readme_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/readme_test.py)
+set_tests_properties(readme_test PROPERTIES TIMEOUT 120 LABELS integration ENVIRONMENT "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR}")
+
 # examples/ as written, with the build tree's programs on PATH (issue 18).
 if(TARGET python_stubs)
   add_test(NAME examples_test COMMAND bash ${PROJECT_SOURCE_DIR}/examples/run-all.sh)

@@ -252,7 +252,17 @@ int RunCalibrationGet(Client& c, const CalibrationOptions& o) {
 
 int RunCalibrationList(Client& c, bool json) {
   v1::ListCalibrationsResponse resp;
-  client::CheckStatus(c.stub().ListCalibrations(c.Call().get(), v1::ListCalibrationsRequest(), &resp));
+  const grpc::Status status = c.stub().ListCalibrations(c.Call().get(), v1::ListCalibrationsRequest(), &resp);
+  if (status.error_code() == grpc::StatusCode::UNIMPLEMENTED) {
+    // A server from before ListCalibrations: the one calibration every command uses by default.
+    std::fprintf(stderr, "skillctl: note: this server cannot list its calibrations (ListCalibrations: UNIMPLEMENTED); "
+                         "showing 'default' (calibration get --name N for another)\n");
+    v1::GetCalibrationRequest req;
+    req.set_name("default");
+    client::CheckStatus(c.stub().GetCalibration(c.Call().get(), req, resp.add_calibrations()));
+  } else {
+    client::CheckStatus(status);
+  }
   if (json) {
     PrintJson(resp);
     return kExitOk;
