@@ -1,9 +1,10 @@
-// Errors of the skill library: one exception type with a small code enum that the server maps to gRPC
-// statuses with an exhaustive switch. The message always names the record or the file at fault.
+// Errors of the skill library: one exception type with a small code enum, finer than the project's error kinds
+// (core/error.h) that the server maps to gRPC statuses. The message always names the record or the file at fault.
 #pragma once
 
-#include <stdexcept>
 #include <string>
+
+#include "core/error.h"
 
 namespace skill::storage {
 
@@ -23,10 +24,27 @@ enum class ErrorCode {
 /// The code's enumerator name without the k ("NotFound"), for logs and messages.
 const char* ErrorCodeName(ErrorCode code);
 
-/// The one exception type of storage/. what() names the record: "skill 'peg' version 7 not found".
-class StorageError : public std::runtime_error {
+/// The project-wide kind of a storage code: kBusy and kIo are kUnavailable (retryable), kCorrupt is kDataLoss.
+constexpr core::ErrorKind KindOf(ErrorCode code) {
+  switch (code) {
+    case ErrorCode::kNotFound: return core::ErrorKind::kNotFound;
+    case ErrorCode::kAlreadyExists: return core::ErrorKind::kAlreadyExists;
+    case ErrorCode::kInvalidArgument: return core::ErrorKind::kInvalidArgument;
+    case ErrorCode::kFailedPrecondition: return core::ErrorKind::kFailedPrecondition;
+    case ErrorCode::kBusy: return core::ErrorKind::kUnavailable;
+    case ErrorCode::kCorrupt: return core::ErrorKind::kDataLoss;
+    case ErrorCode::kIo: return core::ErrorKind::kUnavailable;
+    case ErrorCode::kUnavailable: return core::ErrorKind::kUnavailable;
+    case ErrorCode::kInternal: return core::ErrorKind::kInternal;
+  }
+  return core::ErrorKind::kInternal;
+}
+
+/// The one exception type of storage/. what() names the record: "skill 'peg' version 7 not found". Its kind is
+/// KindOf(code()).
+class StorageError : public core::Error {
  public:
-  StorageError(ErrorCode code, const std::string& message) : std::runtime_error(message), code_(code) {}
+  StorageError(ErrorCode code, const std::string& message) : core::Error(KindOf(code), message), code_(code) {}
 
   ErrorCode code() const { return code_; }
 
