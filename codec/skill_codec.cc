@@ -136,7 +136,7 @@ learning::DmpParams FromDmpParameters(const v1::DmpParameters& p, const std::str
   try {
     learning::ValidateDmpParams(out);
   } catch (const LearningError& e) {
-    SKILL_THROW_UNLESS(false, field << ": " << e.what());
+    throw LearningError(e.kind(), field + ": " + e.what());
   }
   return out;
 }

@@ -105,7 +105,7 @@ learning::GoalLearningParams DecodeGoalParameters(const v1::GoalParameters& m) {
   try {
     p.CheckInvariants();
   } catch (const learning::LearningError& e) {
-    SKILL_THROW_UNLESS(false, "parameters." << e.what());
+    throw learning::LearningError(e.kind(), std::string("parameters.") + e.what());
   }
   return p;
 }

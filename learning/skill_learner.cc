@@ -281,7 +281,11 @@ SkillModel LearnSkill(const std::vector<Trajectory>& demonstrations, const Skill
       skill.warnings.push_back(w.str());
     }
   }
-  skill.CheckInvariants();
+  try {
+    skill.CheckInvariants();
+  } catch (const LearningError& e) {  // the learner's own output: a bug, not the demonstrations' fault
+    throw LearningError(core::ErrorKind::kInternal, std::string("the learnt skill fails its checks: ") + e.what());
+  }
   return skill;
 }
 
@@ -437,7 +441,7 @@ TaskTrajectory AssembleTask(const SkillModel& skill, const TaskPoints& points, d
     }
     current = points.chain_operations ? points.final_point : points.initial;
   }
-  SKILL_THROW_UNLESS(row == rows, "task: assembled " << row << " rows of " << rows << " counted");
+  SKILL_INTERNAL_UNLESS(row == rows, "task: assembled " << row << " rows of " << rows << " counted");
   return task;
 }
 

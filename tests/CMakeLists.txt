@@ -32,7 +32,7 @@ skill_add_test_program(core_tests core skill::core)
 skill_add_test_program(learning_tests learning TIMEOUT 180 skill::learning skill::sim skill::proto_codec)
 skill_add_test_program(vision_tests vision IMAGE_FILES skill::vision skill::sim)
 skill_add_test_program(robot_tests robot skill::robot skill::arm_check skill::vision skill::sim)
-skill_add_test_program(codec_tests codec skill::plan_codec skill::learning)
+skill_add_test_program(codec_tests codec skill::plan_codec skill::proto_codec skill::learning)
 # A streaming client for the test that SIGKILLs one mid-motion (a process of its own: gRPC does not survive fork).
 add_executable(scara-stream-probe tools/scara_stream_probe.cc)
 target_link_libraries(scara-stream-probe PRIVATE skill::scara_proto skill::options)

@@ -76,8 +76,9 @@ bool PeekImageSize(const std::vector<std::uint8_t>& b, int* width, int* height) 
 cv::Mat DecodeImage(const std::vector<std::uint8_t>& bytes, const std::string& what, const ImageLimits& limits) {
   if (bytes.empty()) SKILL_THROW_UNLESS(false, what + ": empty (0 bytes), expected a PNG or JPEG image");
   if (static_cast<std::int64_t>(bytes.size()) > limits.max_bytes) {
-    SKILL_THROW_UNLESS(false, what + ": " + std::to_string(bytes.size()) + " bytes, over the limit of " +
-                     std::to_string(limits.max_bytes));
+    SKILL_THROW_KIND_UNLESS(core::ErrorKind::kResourceExhausted, false,
+                            what + ": " + std::to_string(bytes.size()) + " bytes, over the limit of " +
+                                std::to_string(limits.max_bytes));
   }
   const bool png = IsPng(bytes);
   if (!png && !IsJpeg(bytes)) SKILL_THROW_UNLESS(false, what + ": not a PNG or JPEG image (unrecognised signature)");
@@ -86,9 +87,13 @@ cv::Mat DecodeImage(const std::vector<std::uint8_t>& bytes, const std::string& w
     SKILL_THROW_UNLESS(false, what + ": truncated or malformed " + (png ? "PNG" : "JPEG") + " header");
   }
   if (width <= 0 || height <= 0 || width > limits.max_width || height > limits.max_height) {
-    SKILL_THROW_UNLESS(false, what + ": declared size " + std::to_string(width) + "x" + std::to_string(height) +
-                     " outside 1x1 .. " + std::to_string(limits.max_width) + "x" + std::to_string(limits.max_height) +
-                     " (refused before decoding)");
+    // Over the limits is a refused resource (a decompression bomb), an empty declared size a malformed image.
+    SKILL_THROW_KIND_UNLESS(width <= 0 || height <= 0 ? core::ErrorKind::kInvalidArgument
+                                                      : core::ErrorKind::kResourceExhausted,
+                            false,
+                            what + ": declared size " + std::to_string(width) + "x" + std::to_string(height) +
+                                " outside 1x1 .. " + std::to_string(limits.max_width) + "x" +
+                                std::to_string(limits.max_height) + " (refused before decoding)");
   }
   if (png ? !PngComplete(bytes) : !JpegComplete(bytes)) {
     SKILL_THROW_UNLESS(false, what + ": truncated " + std::string(png ? "PNG (no IEND chunk at the end)" : "JPEG (no end marker)"));

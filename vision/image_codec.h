@@ -22,8 +22,9 @@ struct ImageLimits {
 /// or the header is cut short.
 bool PeekImageSize(const std::vector<std::uint8_t>& bytes, int* width, int* height);
 
-/// Decodes PNG or JPEG `bytes` to 8-bit BGR. Throws LearningError naming `what`: empty data, a format that is
-/// not PNG or JPEG, a size over the limits (from the header), a truncated file (no PNG IEND chunk or JPEG end
+/// Decodes PNG or JPEG `bytes` to 8-bit BGR. Throws LearningError naming `what`: of kind kResourceExhausted for
+/// more bytes than the limit or a size over the limits (from the header, before any pixel is decoded), else
+/// invalid input: empty data, a format that is not PNG or JPEG, a truncated file (no PNG IEND chunk or JPEG end
 /// marker), or data OpenCV cannot decode.
 cv::Mat DecodeImage(const std::vector<std::uint8_t>& bytes, const std::string& what, const ImageLimits& limits = {});
 
