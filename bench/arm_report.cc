@@ -19,6 +19,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include "core/angles.h"
 #include "client/robot_agent/execution.h"
 #include "client/robot_agent/plan.h"
 #include "robot/arm_check.h"
@@ -33,7 +34,7 @@ namespace {
 
 using namespace skill;
 
-constexpr double kQuarter = 0.5 * 3.14159265358979323846;
+constexpr double kQuarter = 0.5 * core::kPi;
 
 double ThreadCpuSeconds() {
   timespec ts{};

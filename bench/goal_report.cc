@@ -15,6 +15,7 @@
 #include <CLI/CLI.hpp>
 
 #include "core/allocator_tuning.h"
+#include "core/angles.h"
 #include "vision/goal_generalisation.h"
 #include "vision/vsl.h"
 #include "sim/cell.h"
@@ -127,7 +128,7 @@ void Check(const learning::GoalGeneraliser& g, const Setup& s, const sim::CellSc
       // A plain square's turn is known modulo a quarter turn only (its colour and outline look the same).
       const double turn_error = r[k]->method == "colour" ? learning::FoldQuarterTurn(r[k]->rotation_rad - tyaw[k])
                                                          : sim::WrapAngle(r[k]->rotation_rad - tyaw[k]);
-      into->deg.push_back(std::abs(turn_error) * 180.0 / 3.14159265358979323846);
+      into->deg.push_back(std::abs(turn_error) * 180.0 / core::kPi);
       into->min_inliers = std::min(into->min_inliers, r[k]->inliers);
     }
   }

@@ -20,6 +20,7 @@
 #include <CLI/CLI.hpp>
 #include <Eigen/Geometry>
 
+#include "core/angles.h"
 #include "learning/operations.h"
 #include "sim/demonstrator.h"
 
@@ -60,7 +61,7 @@ CameraRecording Simulate(int operations, std::uint64_t seed) {
     }
   }
   // camera_T_base: the camera's y axis points down (image rows), z into the scene, tilted 20-60 deg down.
-  const double tilt = (20.0 + 40.0 * unit(rng)) * 3.14159265358979323846 / 180.0;
+  const double tilt = (20.0 + 40.0 * unit(rng)) * core::kPi / 180.0;
   const double yaw = (unit(rng) - 0.5) * 0.6;
   Eigen::Matrix3d camera_R_base;
   camera_R_base << 1, 0, 0, 0, 0, -1, 0, 1, 0;  // base z up -> camera -y; base y -> camera z (forward)

@@ -6,6 +6,7 @@
 
 #include <Eigen/Eigenvalues>
 
+#include "core/angles.h"
 #include "core/error.h"
 #include "learning/preprocess.h"
 
@@ -184,7 +185,7 @@ std::string CheckUp(const Trajectory& recording, const Eigen::Vector3d& given, c
   if (!(given.norm() > 0.0)) return "";
   const GravityEstimate g = EstimateUp(recording, params);
   if (g.movements < 2 || g.bulge_m < 0.01) return "";  // too few movements, or too flat to tell
-  const double angle = std::acos(std::clamp(g.up.dot(given.normalized()), -1.0, 1.0)) * 180.0 / 3.14159265358979323846;
+  const double angle = std::acos(std::clamp(g.up.dot(given.normalized()), -1.0, 1.0)) * 180.0 / core::kPi;
   if (angle <= max_angle_deg) return "";
   std::ostringstream w;
   w.precision(3);
@@ -230,7 +231,7 @@ ResolvedUp ResolveUp(const Trajectory& recording, const Eigen::Vector3d& given, 
       if (!(spread(1) > 16.0 * spread(0))) break;      // not a plane: the pauses lie along a line
       Eigen::Vector3d normal = eig.eigenvectors().col(0);
       if (normal.dot(up) < 0.0) normal = -normal;
-      if (normal.dot(g.up) < std::cos(30.0 * 3.14159265358979323846 / 180.0)) break;  // not the lifts' up
+      if (normal.dot(g.up) < std::cos(30.0 * core::kPi / 180.0)) break;  // not the lifts' up
       up = normal;
     }
     g.up = up;

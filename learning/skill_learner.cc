@@ -6,6 +6,7 @@
 #include <memory>
 #include <sstream>
 
+#include "core/angles.h"
 #include "core/error.h"
 
 namespace skill::learning {
@@ -490,7 +491,7 @@ Eigen::VectorXd ToolYawProfile(const TaskTrajectory& task, const std::vector<Ope
                        "operation " << i + 1 << ": yaw (pick " << yaws[i].pick << ", place " << yaws[i].place
                                     << ") is not finite");
   }
-  constexpr double kQuarter = 0.5 * 3.14159265358979323846;
+  constexpr double kQuarter = 0.5 * core::kPi;
   const auto nearest = [&](double target, double from) {
     return target + kQuarter * std::round((from - target) / kQuarter);
   };

@@ -11,12 +11,13 @@
 #include <opencv2/core/eigen.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/angles.h"
 #include "core/error.h"
 
 namespace skill::learning {
 namespace {
 
-constexpr double kRadToDeg = 180.0 / M_PI;
+constexpr double kRadToDeg = 180.0 / core::kPi;
 
 // Input rotations are accepted to this orthonormality error: robot controllers and hand-written files print
 // poses with ~6 decimals.
@@ -512,7 +513,7 @@ HandEyeResult CalibrateEyeToHandScara(const std::vector<HandEyePose>& poses, dou
   Eigen::Vector3d u_sum = Eigen::Vector3d::Zero();
   for (std::size_t i = 0; i < n; ++i) {
     for (std::size_t j = i + 1; j < n; ++j) {
-      const double dtheta = std::remainder(theta[j] - theta[i], 2.0 * M_PI);
+      const double dtheta = std::remainder(theta[j] - theta[i], 2.0 * core::kPi);
       out.largest_motion_deg = std::max(out.largest_motion_deg, std::abs(dtheta) * kRadToDeg);
       out.motion_angle_mismatch_max_deg =
           std::max(out.motion_angle_mismatch_max_deg, MotionAngleMismatchDeg(poses[i], poses[j]));

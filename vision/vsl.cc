@@ -7,6 +7,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/tracking.hpp>
 
+#include "core/angles.h"
 #include "core/error.h"
 #include "vision/goal_generalisation.h"
 #include "vision/goal_matching.h"
@@ -57,7 +58,7 @@ bool AlignObject(const cv::Mat& before, const ChangeRegion& pick, const cv::Mat&
   cv::Point2d best_centre;
   for (int k = 0; k < 4; ++k) {
     // Image angles turn from +x towards +y (down the screen).
-    const double a = place_turn - turn + k * 3.14159265358979323846 / 2.0;
+    const double a = place_turn - turn + k * core::kPi / 2.0;
     const double ca = std::cos(a), sa = std::sin(a);
     const cv::Point2d target = place.centre - cv::Point2d(window.tl());
     cv::Mat warp = (cv::Mat_<float>(2, 3) << ca, -sa, target.x - (ca * c - sa * c), sa, ca, target.y - (sa * c + ca * c));

@@ -30,6 +30,7 @@
 #include <grpcpp/grpcpp.h>
 #include <nlohmann/json.hpp>
 
+#include "core/angles.h"
 #include "cli/conventions.h"
 #include "client/process.h"
 #include "learning/evaluation.h"
@@ -347,7 +348,7 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
         if (static_cast<int>(peg.peg()) == i) {
           char b[160];
           std::snprintf(b, sizeof b, "jammed or dropped: peg top at (%.4f, %.4f, %.4f), tilted %.1f deg%s", peg.x(),
-                        peg.y(), peg.z(), peg.tilt_rad() * 180.0 / 3.14159265358979323846,
+                        peg.y(), peg.z(), peg.tilt_rad() * 180.0 / core::kPi,
                         peg.held() ? ", still held" : "");
           reason = b;
         }
@@ -362,7 +363,7 @@ nlohmann::json Demo::RunScene(const scara::v1::LoadScenarioRequest& load, const 
         if (static_cast<int>(peg.peg()) != i) continue;
         char b[200];
         std::snprintf(b, sizeof b, "; peg top at (%.4f, %.4f, %.4f), tilted %.1f deg%s", peg.x(), peg.y(), peg.z(),
-                      peg.tilt_rad() * 180.0 / 3.14159265358979323846, peg.held() ? ", still held" : "");
+                      peg.tilt_rad() * 180.0 / core::kPi, peg.held() ? ", still held" : "");
         reason += b;
       }
     }

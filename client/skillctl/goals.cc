@@ -16,6 +16,7 @@
 #include "client/skillctl/goal_options.h"
 #include "client/skillctl/text_files.h"
 #include "client/trajectory_io.h"
+#include "core/angles.h"
 #include "core/error.h"
 #include "vision/goal_drawing.h"
 #include "vision/goal_generalisation.h"
@@ -149,7 +150,7 @@ void RunLearn(const LearnOptions& o) {
   for (const learning::LearnedOperation& op : model.operations) {
     std::printf("  operation %d: pick (%.2f, %.2f) px, place (%.2f, %.2f) px, turn while carrying %.1f deg\n",
                 op.operation, op.pick_px.x, op.pick_px.y, op.place_px.x, op.place_px.y,
-                op.transport_rotation_rad * 180.0 / 3.14159265358979323846);
+                op.transport_rotation_rad * 180.0 / core::kPi);
   }
 }
 
@@ -223,7 +224,7 @@ void RunGeneralize(const GeneralizeOptions& o) {
         if (r.found) {
           std::printf("  operation %d %s: (%8.2f, %8.2f) px -> (%.4f, %.4f, %.4f) m, %d inliers of %d, turn %.1f deg\n",
                       g.operation, names[k], r.pixel.x, r.pixel.y, r.point.x(), r.point.y(), r.point.z(), r.inliers,
-                      r.matches, r.rotation_rad * 180.0 / 3.14159265358979323846);
+                      r.matches, r.rotation_rad * 180.0 / core::kPi);
         } else {
           std::printf("  operation %d %s: NOT FOUND: %s\n", g.operation, names[k], r.rejection.c_str());
         }

@@ -19,6 +19,7 @@
 #include <string>
 #include <vector>
 
+#include "core/angles.h"
 #include "client/figure_data.h"
 #include "client/skillctl/online.h"
 #include "client/skillctl/report_page.h"
@@ -33,7 +34,7 @@ namespace {
 namespace fs = std::filesystem;
 using report::Escape;
 
-constexpr double kPi = 3.14159265358979323846;
+using core::kPi;
 
 struct ReportOnlineOptions {
   std::string skill;

@@ -22,6 +22,7 @@
 
 #include "client/calibration_io.h"
 #include "client/image_io.h"
+#include "core/angles.h"
 #include "tests/test_util.h"
 
 namespace {
@@ -29,7 +30,7 @@ namespace {
 namespace fs = std::filesystem;
 using skill::testing::MatrixNear;
 
-constexpr double kDeg = M_PI / 180.0;
+constexpr double kDeg = skill::core::kPi / 180.0;
 
 struct Result {
   int exit_code;
@@ -104,7 +105,7 @@ Scene MakeScene(int count, bool scara, std::uint64_t seed) {
   s.camera.width = 640;
   s.camera.height = 480;
   s.camera.camera_matrix << 520.0, 0.0, 319.5, 0.0, 520.0, 239.5, 0.0, 0.0, 1.0;
-  s.camera.base_T_camera = Pose(Eigen::Vector3d(M_PI, 0.0, 0.0), Eigen::Vector3d(0.3, 0.0, 1.0)) *
+  s.camera.base_T_camera = Pose(Eigen::Vector3d(skill::core::kPi, 0.0, 0.0), Eigen::Vector3d(0.3, 0.0, 1.0)) *
                            Pose(Eigen::Vector3d(0.03, -0.02, 0.4), Eigen::Vector3d::Zero());
   s.camera.table_z = 0.01;
   // The board's z (into the board) is the gripper's z, which points down, so the printed side faces the camera;
@@ -118,7 +119,7 @@ Scene MakeScene(int count, bool scara, std::uint64_t seed) {
     const Eigen::Vector3d tilt = scara ? Eigen::Vector3d::Zero() : Eigen::Vector3d(utilt(rng), utilt(rng), 0.0);
     const Eigen::Isometry3d g = Pose(Eigen::Vector3d(0.0, 0.0, uyaw(rng)), Eigen::Vector3d(ux(rng), uy(rng), uz(rng))) *
                                 Pose(tilt, Eigen::Vector3d::Zero()) *
-                                Pose(Eigen::Vector3d(M_PI, 0.0, 0.0), Eigen::Vector3d::Zero());
+                                Pose(Eigen::Vector3d(skill::core::kPi, 0.0, 0.0), Eigen::Vector3d::Zero());
     s.base_T_gripper.push_back(g);
     s.camera_T_target.push_back(s.camera.base_T_camera.inverse() * g * s.gripper_T_target);
   }
@@ -275,7 +276,7 @@ TEST_F(CalibrateTest, HandEyeFromImages) {
   const double thickness = 0.003;
   const Eigen::Isometry3d base_T_table_board =
       Pose(Eigen::Vector3d::Zero(), Eigen::Vector3d(0.22, 0.02, s.camera.table_z + thickness)) *
-      Pose(Eigen::Vector3d(M_PI, 0.0, 0.0), Eigen::Vector3d::Zero()) *
+      Pose(Eigen::Vector3d(skill::core::kPi, 0.0, 0.0), Eigen::Vector3d::Zero()) *
       Pose(Eigen::Vector3d(0.0, 0.0, 0.5), Eigen::Vector3d::Zero());
   skill::client::WritePng(Path("table.png"),
                           RenderBoard(s.camera.camera_matrix, s.camera.base_T_camera.inverse() * base_T_table_board,

@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include "core/angles.h"
 #include "core/error.h"
 #include "tests/test_util.h"
 
@@ -23,7 +24,7 @@ Trajectory Line(int n) {
 // through its inverse.
 TEST(TrajectoryTest, TransformsBetweenFrames) {
   RigidTransform base_camera;
-  base_camera.to_from = Eigen::Translation3d(0.3, -0.1, 0.9) * Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX());
+  base_camera.to_from = Eigen::Translation3d(0.3, -0.1, 0.9) * Eigen::AngleAxisd(core::kPi, Eigen::Vector3d::UnitX());
   const Trajectory camera = Line(5);
   const Trajectory base = Transformed(camera, base_camera);
   for (int i = 0; i < 5; ++i) {

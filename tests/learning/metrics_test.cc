@@ -6,6 +6,7 @@
 
 #include <gtest/gtest.h>
 
+#include "core/angles.h"
 #include "tests/test_util.h"
 
 #include "core/error.h"
@@ -19,7 +20,7 @@ Positions Curve(Eigen::Index n) {
   Positions x(n, 3);
   for (Eigen::Index i = 0; i < n; ++i) {
     const double s = static_cast<double>(i) / static_cast<double>(n - 1);
-    x.row(i) << 0.3 * s, 0.1 * std::sin(M_PI * s), 0.05 * s * s;
+    x.row(i) << 0.3 * s, 0.1 * std::sin(core::kPi * s), 0.05 * s * s;
   }
   return x;
 }

@@ -5,6 +5,7 @@
 #include <Eigen/Geometry>
 #include <gtest/gtest.h>
 
+#include "core/angles.h"
 #include "core/error.h"
 #include "learning/operations.h"
 #include "learning/segment.h"
@@ -105,7 +106,7 @@ TEST(RecordingsTest, GravityAxisOfTheData) {
 TEST(RecordingsTest, UpNotKnownIsEstimatedFromTheData) {
   const sim::SimulatedRecording rec = sim::SimulateRecording(6, 43);
   const Eigen::Matrix3d camera_R_base =
-      Eigen::AngleAxisd(35.0 * 3.14159265358979 / 180.0, Eigen::Vector3d::UnitX()).toRotationMatrix() *
+      Eigen::AngleAxisd(35.0 * core::kPi / 180.0, Eigen::Vector3d::UnitX()).toRotationMatrix() *
       (Eigen::Matrix3d() << 1, 0, 0, 0, 0, -1, 0, 1, 0).finished();
   Eigen::Isometry3d camera_T_base = Eigen::Isometry3d::Identity();
   camera_T_base.linear() = camera_R_base;
@@ -117,7 +118,7 @@ TEST(RecordingsTest, UpNotKnownIsEstimatedFromTheData) {
   EXPECT_EQ(given.warning, "");
   const ResolvedUp found = ResolveUp(camera, Eigen::Vector3d::Zero());
   ASSERT_TRUE(found.estimated) << found.warning;
-  EXPECT_GT(found.up.normalized().dot(truth), std::cos(10.0 * 3.14159265358979 / 180.0)) << found.up.transpose();
+  EXPECT_GT(found.up.normalized().dot(truth), std::cos(10.0 * core::kPi / 180.0)) << found.up.transpose();
   EXPECT_NE(found.warning.find("estimated from the data"), std::string::npos) << found.warning;
   OperationSplitParams by;
   by.up = found.up;
@@ -159,7 +160,7 @@ TEST(RecordingsTest, QualityGatesLeaveOutWithReasons) {
   for (Eigen::Index i = 0; i < 50; ++i) still.x(i, 0) += 1e-4 * std::sin(0.7 * static_cast<double>(i));
   Trajectory outlier = demos[3];
   for (Eigen::Index i = 0; i < outlier.size(); ++i) {
-    outlier.x(i, 2) += 0.25 * std::sin(3.14159 * (outlier.t(i) - outlier.t(0)) / outlier.duration());
+    outlier.x(i, 2) += 0.25 * std::sin(core::kPi * (outlier.t(i) - outlier.t(0)) / outlier.duration());
   }
   for (auto [tr, name] : {std::pair{jump, "jump"}, {frozen, "frozen"}, {short_one, "short"}, {still, "still"},
                           {outlier, "outlier"}}) {

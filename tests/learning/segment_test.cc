@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include "core/angles.h"
 #include "core/error.h"
 #include "learning/operations.h"
 #include "sim/demonstrator.h"
@@ -191,7 +192,7 @@ TEST(SegmentTest, AShallowDipInsideACarryIsNoPause) {
   const auto bump = [&](double centre, double half, double height) {
     for (Eigen::Index i = 0; i < m; ++i) {
       const double u = (static_cast<double>(i) - centre) / half;
-      if (std::abs(u) < 1.0) v(i) += height * std::pow(std::cos(0.5 * 3.14159265358979 * u), 2);
+      if (std::abs(u) < 1.0) v(i) += height * std::pow(std::cos(0.5 * core::kPi * u), 2);
     }
   };
   bump(12, 10, 0.5);   // approach, ends at 22

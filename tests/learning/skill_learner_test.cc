@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include "core/angles.h"
 #include "core/error.h"
 #include "learning/evaluation.h"
 #include "learning/metrics.h"
@@ -83,7 +84,7 @@ TEST(SkillLearnerTest, ToolYawTurnsToEachPickAndPlaceAndHolds) {
   pts.operations.emplace_back(Eigen::Vector3d(0.30, -0.14, 0.05), Eigen::Vector3d(0.25, 0.0, 0.055));
   pts.operations.emplace_back(Eigen::Vector3d(0.32, -0.10, 0.05), Eigen::Vector3d(0.25, 0.08, 0.055));
   const TaskTrajectory task = GenerateTask(Learned(), pts, 0.02);
-  constexpr double kDeg = 3.14159265358979323846 / 180.0;
+  constexpr double kDeg = core::kPi / 180.0;
   // Operation 2's pick yaw 80 deg is the same square as -10 deg: the gripper turns the short way.
   const std::vector<OperationYaw> yaws = {{10 * kDeg, 2 * kDeg}, {80 * kDeg, -3 * kDeg}};
   const Eigen::VectorXd yaw = ToolYawProfile(task, yaws);

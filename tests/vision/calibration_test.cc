@@ -12,6 +12,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/angles.h"
 #include "core/error.h"
 #include "tests/test_util.h"
 
@@ -21,7 +22,7 @@ namespace {
 using skill::testing::ExpectThrowNaming;
 using skill::testing::MatrixNear;
 
-constexpr double kDeg = M_PI / 180.0;
+constexpr double kDeg = core::kPi / 180.0;
 
 const std::vector<std::string>& ChessboardFiles() {
   static const std::vector<std::string> files = [] {
@@ -281,7 +282,7 @@ struct HandEyeScene {
 // Gaussian noise of sigma_mm per axis and sigma_deg about a random axis.
 HandEyeScene MakeHandEyeScene(int count, std::uint64_t seed, double sigma_mm, double sigma_deg) {
   HandEyeScene s;
-  s.base_T_camera = Pose(Eigen::Vector3d(M_PI, 0.0, 0.0), Eigen::Vector3d(0.28, 0.03, 1.0)) *
+  s.base_T_camera = Pose(Eigen::Vector3d(core::kPi, 0.0, 0.0), Eigen::Vector3d(0.28, 0.03, 1.0)) *
                     Pose(Eigen::Vector3d(0.05, -0.03, 1.2), Eigen::Vector3d::Zero());
   s.gripper_T_target = Pose(Eigen::Vector3d(0.1, 0.2, -0.4), Eigen::Vector3d(0.01, -0.02, 0.12));
   std::mt19937_64 rng(seed);
@@ -408,7 +409,7 @@ TEST(CalibrateEyeToHandTest, DegenerateInputsThrow) {
 // hangs 9 cm below the gripper origin, tilted by 20 deg so that it is not parallel to anything.
 HandEyeScene MakeScaraScene(int count, std::uint64_t seed, double sigma_mm, double sigma_deg) {
   HandEyeScene s;
-  s.base_T_camera = Pose(Eigen::Vector3d(M_PI, 0.0, 0.0), Eigen::Vector3d(0.26, -0.02, 0.95)) *
+  s.base_T_camera = Pose(Eigen::Vector3d(core::kPi, 0.0, 0.0), Eigen::Vector3d(0.26, -0.02, 0.95)) *
                     Pose(Eigen::Vector3d(0.04, 0.06, -0.5), Eigen::Vector3d::Zero());
   // Under the flipped gripper, +z of the gripper is down: the board origin 9 cm below is at gripper z = +0.09.
   s.gripper_T_target = Pose(Eigen::Vector3d(0.35, 0.0, 0.3), Eigen::Vector3d(0.02, 0.01, 0.09));
@@ -418,7 +419,7 @@ HandEyeScene MakeScaraScene(int count, std::uint64_t seed, double sigma_mm, doub
   for (int i = 0; i < count; ++i) {
     HandEyePose p;
     p.base_T_gripper = Pose(Eigen::Vector3d(0.0, 0.0, ut(rng)), Eigen::Vector3d(ux(rng), uy(rng), uz(rng))) *
-                       Pose(Eigen::Vector3d(M_PI, 0.0, 0.0), Eigen::Vector3d::Zero());
+                       Pose(Eigen::Vector3d(core::kPi, 0.0, 0.0), Eigen::Vector3d::Zero());
     p.camera_T_target = s.base_T_camera.inverse() * p.base_T_gripper * s.gripper_T_target;
     if (sigma_mm > 0.0 || sigma_deg > 0.0) {
       const Eigen::Vector3d axis = Eigen::Vector3d(noise(rng), noise(rng), noise(rng)).normalized();
@@ -480,7 +481,7 @@ TEST(CalibrateEyeToHandScaraTest, RefusesNonScaraOrDegenerateInput) {
   std::vector<HandEyePose> still;
   for (int i = 0; i < 5; ++i) {
     HandEyePose p;
-    p.base_T_gripper = Pose(Eigen::Vector3d(M_PI, 0.0, 0.0), Eigen::Vector3d(0.2 + 0.03 * i, 0.01 * i, 0.1));
+    p.base_T_gripper = Pose(Eigen::Vector3d(core::kPi, 0.0, 0.0), Eigen::Vector3d(0.2 + 0.03 * i, 0.01 * i, 0.1));
     p.camera_T_target = s.base_T_camera.inverse() * p.base_T_gripper * s.gripper_T_target;
     still.push_back(p);
   }
@@ -503,13 +504,13 @@ TEST(CalibrateEyeToHandTest, MethodNames) {
 TEST(EstimateTablePlaneTest, RecoversTableHeight) {
   CameraCalibration c = SyntheticCamera();
   // 0.9 m above a table at z = -0.02, looking down with a 10 deg tilt.
-  c.base_T_camera = Pose(Eigen::Vector3d(M_PI, 0.0, 0.0), Eigen::Vector3d(0.3, 0.0, 0.88)) *
+  c.base_T_camera = Pose(Eigen::Vector3d(core::kPi, 0.0, 0.0), Eigen::Vector3d(0.3, 0.0, 0.88)) *
                     Pose(Eigen::Vector3d(0.17, 0.0, 0.0), Eigen::Vector3d::Zero());
   const double table_z = -0.02, thickness = 0.004;
   const ChessboardPattern p{9, 6, 0.025};
   // The board lies printed side up: its z (into the board) points down the base z.
   Eigen::Isometry3d base_T_target =
-      Pose(Eigen::Vector3d(M_PI, 0.0, 0.0), Eigen::Vector3d(0.35, 0.05, table_z + thickness));
+      Pose(Eigen::Vector3d(core::kPi, 0.0, 0.0), Eigen::Vector3d(0.35, 0.05, table_z + thickness));
   base_T_target = base_T_target * Pose(Eigen::Vector3d(0.0, 0.0, 0.7), Eigen::Vector3d::Zero());
   const Eigen::Isometry3d camera_T_target = c.base_T_camera.inverse() * base_T_target;
   const cv::Mat image = RenderBoard(c.camera_matrix, camera_T_target, p, cv::Size(640, 480));

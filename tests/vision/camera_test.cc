@@ -6,6 +6,7 @@
 
 #include <gtest/gtest.h>
 
+#include "core/angles.h"
 #include "core/error.h"
 #include "sim/cell.h"
 #include "tests/test_util.h"
@@ -17,7 +18,7 @@ using skill::testing::ExpectThrowNaming;
 using skill::testing::MatrixNear;
 using skill::sim::TopDownKinectCalibration;
 
-constexpr double kDeg = M_PI / 180.0;
+constexpr double kDeg = core::kPi / 180.0;
 
 Eigen::Matrix<double, 5, 1> RealisticDistortion() {
   Eigen::Matrix<double, 5, 1> d;
