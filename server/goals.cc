@@ -4,6 +4,7 @@
 #include <chrono>
 #include <string>
 
+#include "codec/stored_record.h"
 #include "codec/task_codec.h"
 #include "core/error.h"
 #include "server/call_reactors.h"
@@ -41,8 +42,10 @@ grpc::ServerUnaryReactor* SkillServiceImpl::GeneralizeGoals(grpc::CallbackServer
                                                             const v1::GeneralizeGoalsRequest* req,
                                                             v1::GeneralizedGoals* resp) {
   return UnaryOnPool(this, compute_pool_, ctx, "GeneralizeGoals", [this, req, resp](const Caller&) {
-    const learning::CameraCalibration calibration =
-        codec::DecodeCalibration(library_.calibrations().Get(req->calibration().empty() ? "default" : req->calibration()));
+    const std::string calibration_name = req->calibration().empty() ? "default" : req->calibration();
+    const learning::CameraCalibration calibration = codec::DecodeStored(
+        "calibration '" + calibration_name + "'",
+        [&] { return codec::DecodeCalibration(library_.calibrations().Get(calibration_name)); });
     const auto task = Task(req->task(), req->task_version(), nullptr);
     const cv::Mat image = DecodeRequestImage(req->image(), config_.limits, calibration);
     const auto start = Clock::now();

@@ -4,6 +4,7 @@
 #include <utility>
 
 #include "codec/skill_codec.h"
+#include "codec/stored_record.h"
 #include "codec/task_codec.h"
 
 namespace skill::server {
@@ -78,7 +79,9 @@ std::shared_ptr<const learning::SkillModel> ModelCache::Skill(const std::string&
   return Find<learning::SkillModel>(
       Kind::kSkill, library_.skills(), name, version,
       [](const v1::Skill& m) {
-        auto model = std::make_shared<const learning::SkillModel>(codec::DecodeSkill(m));
+        auto model = codec::DecodeStored("skill '" + m.name() + "' version " + std::to_string(m.version()), [&m] {
+          return std::make_shared<const learning::SkillModel>(codec::DecodeSkill(m));
+        });
         return std::make_pair(model, EstimateBytes(*model));
       },
       served);
@@ -89,7 +92,9 @@ std::shared_ptr<const learning::GoalGeneraliser> ModelCache::Task(const std::str
   return Find<learning::GoalGeneraliser>(
       Kind::kTask, library_.tasks(), name, version,
       [](const v1::Task& m) {
-        auto model = std::make_shared<const learning::GoalGeneraliser>(codec::DecodeTask(m));
+        auto model = codec::DecodeStored("task '" + m.name() + "' version " + std::to_string(m.version()), [&m] {
+          return std::make_shared<const learning::GoalGeneraliser>(codec::DecodeTask(m));
+        });
         return std::make_pair(model, model->MemoryBytes());
       },
       served);

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "codec/plan_codec.h"
+#include "codec/stored_record.h"
 #include "codec/task_codec.h"
 #include "robot/arm_check.h"
 #include "core/error.h"
@@ -79,8 +80,10 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
       operation_numbers.push_back(static_cast<std::uint32_t>(i + 1));
     }
   } else if (request.goals_case() == v1::PlanTaskRequest::kImage) {
-    const learning::CameraCalibration calibration = codec::DecodeCalibration(
-        service.library().calibrations().Get(request.calibration().empty() ? "default" : request.calibration()));
+    const std::string calibration_name = request.calibration().empty() ? "default" : request.calibration();
+    const learning::CameraCalibration calibration = codec::DecodeStored(
+        "calibration '" + calibration_name + "'",
+        [&] { return codec::DecodeCalibration(service.library().calibrations().Get(calibration_name)); });
     const cv::Mat image = DecodeRequestImage(request.image(), service.config().limits, calibration);
     const std::vector<learning::OperationGoals> found = task->Generalise(image, calibration);
     found_goals = codec::EncodeGoals(found);

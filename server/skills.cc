@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "codec/skill_codec.h"
+#include "codec/stored_record.h"
 #include "codec/task_codec.h"
 #include "learning/operations.h"
 #include "learning/segment.h"
@@ -68,7 +69,9 @@ grpc::ServerWriteReactor<v1::LearnSkillEvent>* SkillServiceImpl::LearnSkill(grpc
           if (d.info().frame() == v1::FRAME_CAMERA) {
             if (!base_T_camera) {
               try {
-                base_T_camera = codec::DecodeCalibration(library_.calibrations().Get("default")).base_T_camera;
+                base_T_camera = codec::DecodeStored("calibration 'default'", [&] {
+                                  return codec::DecodeCalibration(library_.calibrations().Get("default"));
+                                }).base_T_camera;
               } catch (const storage::StorageError& e) {
                 if (e.code() != storage::ErrorCode::kNotFound) throw;
                 Fail(StatusCode::FAILED_PRECONDITION, "demonstration " + std::to_string(d.info().id()) +

@@ -1,5 +1,6 @@
-// Domain errors -> gRPC statuses: the one place that decides, with an exhaustive switch over the storage codes.
-// Every status message names the field and the value (the domain's messages already do).
+// Domain errors -> gRPC statuses: the one place that decides, with an exhaustive switch over the error kinds
+// (core/error.h) that every kinded exception carries. Every status message names the field and the value (the
+// domain's messages already do).
 #pragma once
 
 #include <exception>
@@ -8,6 +9,7 @@
 
 #include <grpcpp/support/status.h>
 
+#include "core/error.h"
 #include "storage/error.h"
 
 namespace skill::server {
@@ -22,11 +24,11 @@ class ServiceError : public std::runtime_error {
   grpc::StatusCode code_;
 };
 
-/// The status for a storage error code.
-grpc::StatusCode ToStatusCode(storage::ErrorCode code);
+/// The status for an error kind.
+grpc::StatusCode ToStatusCode(core::ErrorKind kind);
 
-/// The status for whatever a handler caught: ServiceError as given; storage::StorageError by its code;
-/// learning::LearningError and client-side input errors as INVALID_ARGUMENT; anything else INTERNAL.
+/// The status for whatever a handler caught: ServiceError as given; any core::Error (learning::LearningError,
+/// storage::StorageError, ...) by its kind; anything else INTERNAL.
 grpc::Status ToStatus(const std::exception& e);
 
 /// Shorthands for handlers.

@@ -10,6 +10,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "codec/skill_codec.h"
+#include "codec/stored_record.h"
 #include "codec/task_codec.h"
 #include "vision/image_codec.h"
 #include "vision/keyframes.h"
@@ -115,8 +116,9 @@ class LearnTaskReactor final : public grpc::ServerReadReactor<v1::LearnTaskReque
       }
       if (ctx_->IsCancelled()) Fail(StatusCode::CANCELLED, "cancelled");
       const std::string calibration_name = header_.calibration().empty() ? "default" : header_.calibration();
-      const learning::CameraCalibration calibration =
-          codec::DecodeCalibration(service_->library().calibrations().Get(calibration_name));
+      const learning::CameraCalibration calibration = codec::DecodeStored(
+          "calibration '" + calibration_name + "'",
+          [&] { return codec::DecodeCalibration(service_->library().calibrations().Get(calibration_name)); });
       learning::GoalLearningParams params;
       if (header_.has_parameters()) params = codec::DecodeGoalParameters(header_.parameters());
       const Limits& limits = service_->config().limits;
