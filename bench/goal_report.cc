@@ -16,6 +16,7 @@
 #include <CLI/CLI.hpp>
 
 #include "core/allocator_tuning.h"
+#include "core/angles.h"
 #include "vision/goal_generalisation.h"
 #include "vision/vsl.h"
 #include "sim/cell.h"
@@ -129,17 +130,17 @@ void Check(const learning::GoalGeneraliser& g, const Setup& s, const sim::CellSc
       // A plain square's turn is known modulo a quarter turn only (its colour and outline look the same).
       const double turn_error = r[k]->method == "colour" ? learning::FoldQuarterTurn(r[k]->rotation_rad - tyaw[k])
                                                          : sim::WrapAngle(r[k]->rotation_rad - tyaw[k]);
-      into->deg.push_back(std::abs(turn_error) * 180.0 / 3.14159265358979323846);
+      into->deg.push_back(std::abs(turn_error) * 180.0 / core::kPi);
       // The yaw the gripper aligns with (modulo a quarter turn): what a 2 mm clearance is sensitive to.
       const double yaw = k == 0 ? goals[i].pick_yaw_rad : goals[i].place_yaw_rad;
       const double true_yaw = k == 0 ? t.pick_yaw : t.place_yaw;
       if (verbose && std::isfinite(yaw)) {
         std::printf("    operation %zu %s yaw %.3f deg (truth %.3f, folded error %.3f) via %s\n", i + 1, k ? "place" : "pick",
-                    yaw * 180.0 / 3.14159265358979323846, true_yaw * 180.0 / 3.14159265358979323846,
-                    learning::FoldQuarterTurn(yaw - true_yaw) * 180.0 / 3.14159265358979323846, r[k]->method.c_str());
+                    yaw * 180.0 / core::kPi, true_yaw * 180.0 / core::kPi,
+                    learning::FoldQuarterTurn(yaw - true_yaw) * 180.0 / core::kPi, r[k]->method.c_str());
       }
       if (std::isfinite(yaw)) {
-        into->yaw.push_back(std::abs(learning::FoldQuarterTurn(yaw - true_yaw)) * 180.0 / 3.14159265358979323846);
+        into->yaw.push_back(std::abs(learning::FoldQuarterTurn(yaw - true_yaw)) * 180.0 / core::kPi);
       }
       into->min_inliers = std::min(into->min_inliers, r[k]->inliers);
     }

@@ -6,6 +6,7 @@
 #include <memory>
 #include <sstream>
 
+#include "core/angles.h"
 #include "core/error.h"
 
 namespace skill::learning {
@@ -286,7 +287,11 @@ SkillModel LearnSkill(const std::vector<Trajectory>& demonstrations, const Skill
       skill.warnings.push_back(w.str());
     }
   }
-  skill.CheckInvariants();
+  try {
+    skill.CheckInvariants();
+  } catch (const LearningError& e) {  // the learner's own output: a bug, not the demonstrations' fault
+    throw LearningError(core::ErrorKind::kInternal, std::string("the learnt skill fails its checks: ") + e.what());
+  }
   return skill;
 }
 
@@ -442,7 +447,7 @@ TaskTrajectory AssembleTask(const SkillModel& skill, const TaskPoints& points, d
     }
     current = points.chain_operations ? points.final_point : points.initial;
   }
-  SKILL_THROW_UNLESS(row == rows, "task: assembled " << row << " rows of " << rows << " counted");
+  SKILL_INTERNAL_UNLESS(row == rows, "task: assembled " << row << " rows of " << rows << " counted");
   return task;
 }
 
@@ -491,7 +496,7 @@ Eigen::VectorXd ToolYawProfile(const TaskTrajectory& task, const std::vector<Ope
                        "operation " << i + 1 << ": yaw (pick " << yaws[i].pick << ", place " << yaws[i].place
                                     << ") is not finite");
   }
-  constexpr double kQuarter = 0.5 * 3.14159265358979323846;
+  constexpr double kQuarter = 0.5 * core::kPi;
   const auto nearest = [&](double target, double from) {
     return target + kQuarter * std::round((from - target) / kQuarter);
   };

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "codec/plan_codec.h"
+#include "codec/stored_record.h"
 #include "codec/task_codec.h"
 #include "planning/task_planner.h"
 #include "robot/arm_check.h"
@@ -83,8 +84,10 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
   learning::CameraCalibration calibration;
   cv::Mat image;
   if (request.goals_case() == v1::PlanTaskRequest::kImage) {
-    calibration = codec::DecodeCalibration(
-        service.library().calibrations().Get(request.calibration().empty() ? "default" : request.calibration()));
+    const std::string calibration_name = request.calibration().empty() ? "default" : request.calibration();
+    calibration = codec::DecodeStored("calibration '" + calibration_name + "'", [&] {
+      return codec::DecodeCalibration(service.library().calibrations().Get(calibration_name));
+    });
     image = DecodeRequestImage(request.image(), limits, calibration);
     goals.generaliser = task.get();
     goals.image = &image;

@@ -7,6 +7,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/tracking.hpp>
 
+#include "core/angles.h"
 #include "core/error.h"
 #include "vision/ecc_alignment.h"
 #include "vision/goal_generalisation.h"
@@ -58,7 +59,7 @@ bool AlignObject(const cv::Mat& before, const ChangeRegion& pick, const cv::Mat&
   std::optional<EuclideanAlignment> best;
   for (int k = 0; k < 4; ++k) {
     // Image angles turn from +x towards +y (down the screen).
-    const double a = place_turn - turn + k * 3.14159265358979323846 / 2.0;
+    const double a = place_turn - turn + k * core::kPi / 2.0;
     const std::optional<EuclideanAlignment> aligned =
         AlignEuclidean(templ, input, a, place.centre - cv::Point2d(window.tl()));
     if (aligned && (!best || aligned->rho > best->rho)) best = aligned;

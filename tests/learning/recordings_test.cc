@@ -5,6 +5,7 @@
 #include <Eigen/Geometry>
 #include <gtest/gtest.h>
 
+#include "core/angles.h"
 #include "core/error.h"
 #include "learning/operations.h"
 #include "learning/segment.h"
@@ -105,7 +106,7 @@ TEST(RecordingsTest, GravityAxisOfTheData) {
 TEST(RecordingsTest, UpNotKnownIsEstimatedFromTheData) {
   const sim::SimulatedRecording rec = sim::SimulateRecording(6, 43);
   const Eigen::Matrix3d camera_R_base =
-      Eigen::AngleAxisd(35.0 * 3.14159265358979 / 180.0, Eigen::Vector3d::UnitX()).toRotationMatrix() *
+      Eigen::AngleAxisd(35.0 * core::kPi / 180.0, Eigen::Vector3d::UnitX()).toRotationMatrix() *
       (Eigen::Matrix3d() << 1, 0, 0, 0, 0, -1, 0, 1, 0).finished();
   Eigen::Isometry3d camera_T_base = Eigen::Isometry3d::Identity();
   camera_T_base.linear() = camera_R_base;
@@ -117,7 +118,7 @@ TEST(RecordingsTest, UpNotKnownIsEstimatedFromTheData) {
   EXPECT_EQ(given.warning, "");
   const ResolvedUp found = ResolveUp(camera, Eigen::Vector3d::Zero());
   ASSERT_TRUE(found.estimated) << found.warning;
-  EXPECT_GT(found.up.normalized().dot(truth), std::cos(10.0 * 3.14159265358979 / 180.0)) << found.up.transpose();
+  EXPECT_GT(found.up.normalized().dot(truth), std::cos(10.0 * core::kPi / 180.0)) << found.up.transpose();
   EXPECT_NE(found.warning.find("estimated from the data"), std::string::npos) << found.warning;
   OperationSplitParams by;
   by.up = found.up;
@@ -165,7 +166,7 @@ TEST(RecordingsTest, QualityGatesLeaveOutWithReasons) {
   const double lift_to = truth3.boundaries_s[sim::DemoTruth::kArrivePlaceEnd];
   for (Eigen::Index i = 0; i < outlier.size(); ++i) {
     const double u = (outlier.t(i) - lift_from) / (lift_to - lift_from);
-    if (u > 0.0 && u < 1.0) outlier.x(i, 2) += 0.25 * std::sin(3.14159 * u);
+    if (u > 0.0 && u < 1.0) outlier.x(i, 2) += 0.25 * std::sin(core::kPi * u);
   }
   for (auto [tr, name] : {std::pair{jump, "jump"}, {frozen, "frozen"}, {short_one, "short"}, {still, "still"},
                           {outlier, "outlier"}}) {
