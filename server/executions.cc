@@ -35,8 +35,11 @@ grpc::ServerUnaryReactor* SkillServiceImpl::ListExecutions(grpc::CallbackServerC
                                                            const v1::ListExecutionsRequest* req,
                                                            v1::ListExecutionsResponse* resp) {
   return Unary(this, ctx, "ListExecutions", [&](const Caller&) {
-    if (req->plan_id().empty()) InvalidArgument("plan_id: empty (listing every execution is not supported yet)");
-    for (auto& r : library_.executions().ListForPlan(req->plan_id())) *resp->add_executions() = std::move(r);
+    // "" = every plan's reports (service.proto).
+    for (auto& r : req->plan_id().empty() ? library_.executions().ListAll()
+                                          : library_.executions().ListForPlan(req->plan_id())) {
+      *resp->add_executions() = std::move(r);
+    }
   });
 }
 

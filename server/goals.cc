@@ -38,6 +38,14 @@ grpc::ServerUnaryReactor* SkillServiceImpl::GetCalibration(grpc::CallbackServerC
   });
 }
 
+grpc::ServerUnaryReactor* SkillServiceImpl::ListCalibrations(grpc::CallbackServerContext* ctx,
+                                                             const v1::ListCalibrationsRequest*,
+                                                             v1::ListCalibrationsResponse* resp) {
+  return Unary(this, ctx, "ListCalibrations", [&](const Caller&) {
+    for (v1::Calibration& c : library_.calibrations().List()) *resp->add_calibrations() = std::move(c);
+  });
+}
+
 grpc::ServerUnaryReactor* SkillServiceImpl::GeneralizeGoals(grpc::CallbackServerContext* ctx,
                                                             const v1::GeneralizeGoalsRequest* req,
                                                             v1::GeneralizedGoals* resp) {

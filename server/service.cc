@@ -195,6 +195,7 @@ SkillServiceImpl::SkillServiceImpl(storage::SkillLibrary& library, const ServerC
   ReadAfterAuthorizing("PinTask", &SkillServiceImpl::PinTask);
   ReadAfterAuthorizing("PutCalibration", &SkillServiceImpl::PutCalibration);
   ReadAfterAuthorizing("GetCalibration", &SkillServiceImpl::GetCalibration);
+  ReadAfterAuthorizing("ListCalibrations", &SkillServiceImpl::ListCalibrations);
   ReadAfterAuthorizing("GeneralizeGoals", &SkillServiceImpl::GeneralizeGoals);
   ReadAfterAuthorizing("ReportExecution", &SkillServiceImpl::ReportExecution);
   ReadAfterAuthorizing("ListExecutions", &SkillServiceImpl::ListExecutions);

@@ -92,6 +92,8 @@ class SkillServiceImpl final : public SkillServiceBase {
                                            v1::Calibration* resp) override;
   grpc::ServerUnaryReactor* GetCalibration(grpc::CallbackServerContext* ctx, const v1::GetCalibrationRequest* req,
                                            v1::Calibration* resp) override;
+  grpc::ServerUnaryReactor* ListCalibrations(grpc::CallbackServerContext* ctx, const v1::ListCalibrationsRequest* req,
+                                             v1::ListCalibrationsResponse* resp) override;
   // Generalisation and planning.
   grpc::ServerUnaryReactor* GeneralizeGoals(grpc::CallbackServerContext* ctx, const v1::GeneralizeGoalsRequest* req,
                                             v1::GeneralizedGoals* resp) override;

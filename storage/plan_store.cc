@@ -104,4 +104,16 @@ std::vector<v1::ExecutionReport> ExecutionStore::ListForPlan(const std::string& 
   return reports;
 }
 
+std::vector<v1::ExecutionReport> ExecutionStore::ListAll() const {
+  std::vector<v1::ExecutionReport> reports;
+  database_.Read([&](Session& c) {
+    Query select(c, "SELECT id, record FROM execution_reports ORDER BY id");
+    while (select.Step()) {
+      internal::ParseRecord(select.Blob(1), reports.emplace_back(),
+                            "execution report " + std::to_string(select.Int(0)));
+    }
+  });
+  return reports;
+}
+
 }  // namespace skill::storage

@@ -45,6 +45,9 @@ class ExecutionStore {
   /// The reports of plan `plan_id`, oldest first; kNotFound if the plan does not exist.
   std::vector<v1::ExecutionReport> ListForPlan(const std::string& plan_id) const;
 
+  /// Every report of every plan, oldest first.
+  std::vector<v1::ExecutionReport> ListAll() const;
+
  private:
   Database& database_;
 };

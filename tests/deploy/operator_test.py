@@ -176,6 +176,9 @@ class OperatorTest(unittest.TestCase):
         self.assertEqual(r.returncode, 0, r.stderr)
         self.assertIn(f"1 execution report(s) of plan {header.plan_id}", r.stdout)
         self.assertRegex(r.stdout, rf"\s{stored.id} {re.escape(header.plan_id)}\s+cell-7 .* {n - 1} of {n}")
+        r = self.server.ctl("execution", "list")  # every plan's reports (ListExecutions with plan_id "")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertRegex(r.stdout, rf"\s{stored.id} {re.escape(header.plan_id)}\s+cell-7 ")
         r = self.server.ctl("execution", "show", stored.id, "--plan", header.plan_id)
         self.assertEqual(r.returncode, 0, r.stderr)
         self.assertIn(f"execution {stored.id} of plan {header.plan_id} by cell cell-7", r.stdout)
@@ -186,6 +189,23 @@ class OperatorTest(unittest.TestCase):
         r = self.server.ctl("execution", "show", stored.id + 100, "--plan", header.plan_id)
         self.assertEqual(r.returncode, 2)
         self.assertIn(f"NOT_FOUND: execution {stored.id + 100} not found", r.stderr)
+
+    def test_calibration_list_shows_every_camera(self) -> None:
+        """Verifies `calibration list` (ListCalibrations): each stored camera's latest calibration, by name."""
+        yaml = self.work / "default-calibration.yaml"
+        r = self.server.ctl("calibration", "get", "--out", yaml)
+        self.assertEqual(r.returncode, 0, r.stderr)
+        for name in ("line-2-top", "line-2-top", "bench"):
+            r = self.server.ctl("calibration", "put", yaml, "--name", name)
+            self.assertEqual(r.returncode, 0, r.stderr)
+        r = self.server.ctl("calibration", "list")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertNotIn("UNIMPLEMENTED", r.stderr)
+        names = json.loads(self.server.ctl("calibration", "list", "--json").stdout)
+        listed = [c["name"] for c in names.get("calibrations", [])]
+        self.assertEqual(sorted(set(listed)), sorted(listed), "one entry per camera (its latest)")
+        self.assertTrue({"bench", "line-2-top"} <= set(listed), listed)
+        self.assertIn(f"{len(listed)} calibration(s)", r.stdout)
 
     def test_metrics_count_the_calls_made(self) -> None:
         """Verifies calls by method and status against the calls this test makes, the histogram, the gauges."""

@@ -378,6 +378,14 @@ TEST_F(RecordsTest, PlansAndExecutionReports) {
   ASSERT_EQ(listed.size(), 2u);
   EXPECT_TRUE(SameBytes(listed[0], r1));
   EXPECT_TRUE(SameBytes(listed[1], r2));
+  plans.Add(MakePlan("plan-2"));
+  report.set_plan_id("plan-2");
+  const v1::ExecutionReport r3 = executions.Add(report);
+  const std::vector<v1::ExecutionReport> all = executions.ListAll();  // ListExecutions with plan_id "" (all plans)
+  ASSERT_EQ(all.size(), 3u);
+  EXPECT_TRUE(SameBytes(all[0], r1));
+  EXPECT_TRUE(SameBytes(all[2], r3));
+  EXPECT_EQ(executions.ListForPlan("plan-2").size(), 1u);
 
   report.set_plan_id("plan-9");
   ExpectStorageError([&] { executions.Add(report); }, ErrorCode::kNotFound, "plan 'plan-9' not found");
