@@ -53,8 +53,10 @@ struct SegmentationParams {
   /// Beyond the paper: ... nor when the hand moves on across it: its net speed from one end of the stretch to the
   /// other (from the positions, smoothed like the first window) above `max_pause_travel` times the slower
   /// neighbouring movement's peak speed. A hand at rest stays within millimetres; at the top of a carry's arc it
-  /// slows only vertically. 0 turns it off.
-  double max_pause_travel = 0.15;
+  /// slows only vertically. 0 turns it off, the default: on the real human-assembly recordings (tests/data) a
+  /// tracked hand drifts across its pauses, and 0.15 left 99 of 280 operations segmented instead of 258; on the
+  /// simulated recordings it gains 1.6 points (93.4% -> 95.0% at 30 Hz, recording-report --count 200).
+  double max_pause_travel = 0.0;
   /// Beyond the paper: Algorithm 1 puts each boundary on a local speed minimum, but during a pause the
   /// speed is hand quiver and tracker noise, so where its minima fall is chance (a pause may hold one
   /// minimum, which then ends one phase and starts the next). With refinement each boundary moves to

@@ -192,9 +192,8 @@ class OperatorTest(unittest.TestCase):
 
     def test_calibration_list_shows_every_camera(self) -> None:
         """Verifies `calibration list` (ListCalibrations): each stored camera's latest calibration, by name."""
-        yaml = self.work / "default-calibration.yaml"
-        r = self.server.ctl("calibration", "get", "--out", yaml)
-        self.assertEqual(r.returncode, 0, r.stderr)
+        # The simulated top camera's calibration YAML (as `skillctl simulate scenes` writes it).
+        yaml = Path(__file__).resolve().parent.parent / "data/fuzz/corpus/fuzz_calibration_yaml/simulated-camera.yaml"
         for name in ("line-2-top", "line-2-top", "bench"):
             r = self.server.ctl("calibration", "put", yaml, "--name", name)
             self.assertEqual(r.returncode, 0, r.stderr)

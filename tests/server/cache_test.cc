@@ -130,8 +130,9 @@ class CacheTest : public ::testing::Test {
   }
 
   // Plans the task with the explicit goals as `token` (the cell's by default), skill version `skill_version`.
-  Planned Plan(std::uint32_t skill_version = 0, const std::string& token = "") {
+  Planned Plan(std::uint32_t skill_version = 0, const std::string& token = "", bool store = false) {
     v1::PlanTaskRequest req;
+    req.set_store(store);
     req.set_task("pegs");
     req.set_skill("peg");
     req.set_skill_version(skill_version);
@@ -273,7 +274,7 @@ TEST_F(CacheTest, VerifiesThatSkillImportPinUnpinAndDeleteCountOnTheVeryNextPlan
 // whole, well-formed plan or NOT_FOUND; never a torn stream or another status), and that a plan stored before the
 // deletion stays usable: execution reports against it are accepted and listed, naming the deleted version.
 TEST_F(CacheTest, VerifiesThatDeleteSkillWhilePlanningEndsEveryPlanCleanly) {
-  const Planned stored = Plan();
+  const Planned stored = Plan(0, "", /*store=*/true);
   ASSERT_TRUE(stored.status.ok()) << stored.status.error_message();
   ASSERT_FALSE(stored.plan.id().empty());
   constexpr int kPlanners = 4;

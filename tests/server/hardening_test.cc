@@ -16,6 +16,7 @@
 
 #include <gtest/gtest.h>
 
+#include "codec/skill_codec.h"
 #include "sim/demonstrator.h"
 #include "tests/server/requests.h"
 #include "tests/server/server_harness.h"
@@ -307,6 +308,8 @@ TEST(HardeningTest, LearningStopsAtTheClientsDeadline) {
   }
   v1::LearnSkillRequest heavy;
   heavy.set_skill("peg");
+  // The defaults first (a message's unset fields are zeros, which are not valid parameters), then the heavy ones.
+  *heavy.mutable_parameters() = codec::EncodeLearningParameters(learning::SkillLearningParams{});
   heavy.mutable_parameters()->set_steps(1000);
   heavy.mutable_parameters()->set_k_min(1);
   heavy.mutable_parameters()->set_k_max(20);

@@ -47,7 +47,7 @@ constexpr int kMaxTau = 30;
 constexpr int kMaxKnots = 5000;
 constexpr int kMaxObservation = 512;
 constexpr int kMaxVideoFrames = 10;
-constexpr int kMaxVideoMb = 1;
+constexpr int kMaxVideoMb = 8;  // above the fixture's demonstration video, so that its frames are what is refused
 
 v1::Vector3 Vec(double x, double y, double z) {
   v1::Vector3 v;

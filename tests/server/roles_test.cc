@@ -141,6 +141,7 @@ std::vector<Call> Calls() {
             })));
   add("GetCalibration", "calibration", {kC, kO},
       Unary(&Stub::GetCalibration, With<v1::GetCalibrationRequest>([](auto* r) { r->set_name("no-such-camera"); })));
+  add("ListCalibrations", "calibration", {kC, kO}, Unary(&Stub::ListCalibrations, With<v1::ListCalibrationsRequest>([](auto*) {})));
   // ---- generalisation and planning ----
   add("GeneralizeGoals", "planning", {kC, kO},
       Unary(&Stub::GeneralizeGoals, With<v1::GeneralizeGoalsRequest>([](auto* r) { r->set_task("no-such-task"); })));

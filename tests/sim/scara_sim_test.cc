@@ -424,9 +424,9 @@ TEST(ScaraSimPhotoTest, VerifiesThatThePhotographicCameraShowsTheLoadedSceneAsTh
   ASSERT_FALSE(first.empty());
   EXPECT_EQ(cv::norm(first, expected(ExperimentScene(2, 3), ExperimentShotSeed(2, 3)), cv::NORM_INF), 0.0);
   // Another scene: its own exposure (a random layout within the photographic base turn).
-  v1::LoadScenarioRequest req;
+  simv1::LoadScenarioRequest req;
   req.set_random_seed(77);
-  v1::WorldState world;
+  simv1::WorldState world;
   auto ctx = Context();
   ASSERT_TRUE(sim.Scenario()->LoadScenario(ctx.get(), req, &world).ok());
   const CellScene layout = PhotoRandomLayout(77);
