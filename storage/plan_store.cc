@@ -18,6 +18,14 @@ bool PlanExists(Session& c, const std::string& id) {
   select.BindText(1, id);
   return select.Step();
 }
+
+// The rows of a `SELECT id, record FROM execution_reports ...`, in their order.
+void ReadReports(Query& select, std::vector<v1::ExecutionReport>& reports) {
+  while (select.Step()) {
+    internal::ParseRecord(select.Blob(1), reports.emplace_back(), "execution report " + std::to_string(select.Int(0)));
+  }
+}
+
 }  // namespace
 
 v1::Plan PlanStore::Add(v1::Plan plan) {
@@ -96,10 +104,7 @@ std::vector<v1::ExecutionReport> ExecutionStore::ListForPlan(const std::string& 
     if (!PlanExists(c, plan_id)) throw StorageError(ErrorCode::kNotFound, Named(plan_id) + " not found");
     Query select(c, "SELECT id, record FROM execution_reports WHERE plan_id = ?1 ORDER BY id");
     select.BindText(1, plan_id);
-    while (select.Step()) {
-      internal::ParseRecord(select.Blob(1), reports.emplace_back(),
-                            "execution report " + std::to_string(select.Int(0)));
-    }
+    ReadReports(select, reports);
   });
   return reports;
 }
@@ -108,10 +113,7 @@ std::vector<v1::ExecutionReport> ExecutionStore::ListAll() const {
   std::vector<v1::ExecutionReport> reports;
   database_.Read([&](Session& c) {
     Query select(c, "SELECT id, record FROM execution_reports ORDER BY id");
-    while (select.Step()) {
-      internal::ParseRecord(select.Blob(1), reports.emplace_back(),
-                            "execution report " + std::to_string(select.Int(0)));
-    }
+    ReadReports(select, reports);
   });
   return reports;
 }
