@@ -16,6 +16,7 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev nlohmann-json3-dev libyaml-cpp-dev
   help2man dpkg-dev
+  curl jq                       # the README's commands (the metrics endpoint, robot-agent's JSON); readme_test runs them
   python3-grpcio python3-protobuf python3-numpy  # the Python client (trajectories as numpy arrays)
   libcpp-httplib-dev            # skill-server's metrics endpoint (Prometheus text over HTTP)
   python3-matplotlib chromium fonts-dejavu-core  # skill-paper's figures; the report's headless-browser test

@@ -118,10 +118,11 @@ if(TARGET python_stubs)
     "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR};PYTHONPATH=${PROJECT_BINARY_DIR}/python")
 endif()
 
-# The README's offline commands exactly as written, in order, in a scratch directory; the others listed with the
-# reason they are not run there (issue 18, acceptance 1).
+# The README's commands exactly as written, in order, in a scratch directory, the online ones against a real
+# skill-server and scara-sim on free ports; the others listed with the reason they are not run there (issue 18,
+# acceptance 1). About 60 s of CPU, most of it `simulate scenes` and learning goals from its video.
 add_test(NAME readme_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/readme_test.py)
-set_tests_properties(readme_test PROPERTIES TIMEOUT 120 LABELS integration ENVIRONMENT "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR}")
+set_tests_properties(readme_test PROPERTIES TIMEOUT 600 LABELS e2e ENVIRONMENT "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR}")
 
 # examples/ as written, with the build tree's programs on PATH (issue 18).
 if(TARGET python_stubs)
