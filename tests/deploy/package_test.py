@@ -67,6 +67,9 @@ class PackageTest(unittest.TestCase):
         conffiles = subprocess.run(["dpkg-deb", "--ctrl-tarfile", str(self.deb)], capture_output=True, check=True)
         self.assertIn(b"/etc/skill-server/skill-server.yaml", subprocess.run(
             ["tar", "-xO", "./conffiles"], input=conffiles.stdout, capture_output=True).stdout)
+        scripts = subprocess.run(["tar", "-t"], input=conffiles.stdout, capture_output=True).stdout.decode().split()
+        for script in ("./postinst", "./prerm", "./postrm"):  # the user; py3clean; purge removes the state
+            self.assertIn(script, scripts)
         unit = (self.root / "usr/lib/systemd/system/skill-server.service").read_text()
         for line in ("Type=notify", "User=skill-server", "StateDirectory=skill-server", "ProtectSystem=strict",
                      "NoNewPrivileges=yes"):
@@ -118,30 +121,11 @@ assert skill_server.__file__.startswith({str(root)!r}), skill_server.__file__
 c = skill_server.connect("127.0.0.1:{port}", {token!r})
 print(json.dumps({{"health": c.health(), "version": skill_server.__version__}}))
 from google.protobuf import json_format
-t = skill_server.skill_pb2.Task(name="{TASK}", image_width=64, image_height=48, source="keyframes")
-p = t.parameters
-p.pick_frame_px, p.place_frame_px = 120, 300
-for f, v in (("initial_point", (0.15, -0.30, 0.15)), ("final_point", (0.15, 0.30, 0.15)),
-             ("pick_offset", (0, 0, -0.02)), ("peg_offset", (0, 0, -0.02))):
-    getattr(p, f).CopyFrom(skill_server.skill_pb2.Vector3(x=v[0], y=v[1], z=v[2]))
-p.pick_surface_m, p.place_surface_m, p.base_surface_m = 0.05, 0.055, 0.03
-p.change_threshold, p.min_change_area_px = 30.0, 200
-op = t.operations.add(operation=1, pick_area_px=900.0, place_area_px=900.0)
-import struct, zlib
-def png(side):
-    raw = b"".join(b"\\x00" + bytes(v for x in range(side) for v in ((x * 37 + y * 11) % 256,) * 3 + (255,))
-                   for y in range(side))
-    ch = lambda k, d: struct.pack(">I", len(d)) + k + d + struct.pack(">I", zlib.crc32(k + d) & 0xFFFFFFFF)
-    return b"\\x89PNG\\r\\n\\x1a\\n" + ch(b"IHDR", struct.pack(">IIBBBBB", side, side, 8, 6, 0, 0, 0)) + \\
-        ch(b"IDAT", zlib.compress(raw)) + ch(b"IEND", b"")
-for o, side, k in ((op.pre_pick, 32, 0), (op.peg_in_hole, 48, 2)):
-    o.png, o.width, o.height, o.keyframe = png(side), side, side, k
-    o.centre.u = o.centre.v = side / 2
-    o.origin.u, o.origin.v = 8.0, 0.0
-op.pick_px.u, op.pick_px.v = 24.0, 16.0
-op.place_px.u, op.place_px.v = 32.0, 24.0
+sys.path.insert(0, {str(Path(__file__).resolve().parent)!r})
+import synthetic_task  # the task of one operation (tests/deploy/synthetic_task.py; the package's own skill_pb2)
+t = synthetic_task.task(skill_server.skill_pb2)
 c.import_task(json_format.MessageToJson(t))
-header, points = c.plan_task("{TASK}", "{SKILL}", goals=[((0.30, -0.05, 0.03), (0.25, -0.10, 0.035))], dt=0.02)
+header, points = c.plan_task("{TASK}", "{SKILL}", goals=synthetic_task.GOALS, dt=0.02)
 print(json.dumps({{"points": len(points), "last": [points[-1].position.x, points[-1].position.y]}}))
 """
             py_env = {"PATH": "/usr/bin:/bin", "PYTHONPATH": str(root / "usr/lib/python3/dist-packages")}
