@@ -145,8 +145,11 @@ void RunLearn(const LearnOptions& o) {
   t->set_seconds(learn_s);
   WriteFile(o.out, codec::ToJson(task));
 
-  std::printf("task %s: %zu operations learned in %.3f s, written to %s\n", name.c_str(), model.operations.size(),
-              learn_s, o.out.c_str());
+  // The whole command's time with its parts: reading (a video's decoding and keyframe extraction is most of it)
+  // and learning (issue 18: "goals learn --video says 0.269 s after a 5.3 s run").
+  std::printf("task %s: %zu operations learned in %.3f s (%s %.3f s, learn goals %.3f s), written to %s\n",
+              name.c_str(), model.operations.size(), Seconds(start),
+              o.video.empty() ? "read keyframes" : "read video and extract keyframes", read_s, learn_s, o.out.c_str());
   for (const learning::LearnedOperation& op : model.operations) {
     std::printf("  operation %d: pick (%.2f, %.2f) px, place (%.2f, %.2f) px, turn while carrying %.1f deg\n",
                 op.operation, op.pick_px.x, op.pick_px.y, op.place_px.x, op.place_px.y,

@@ -215,6 +215,21 @@ class ServerRefusesTest(unittest.TestCase):
             self.assertEqual(set(record), {"time", "level", "logger", "message"})
         self.assertTrue(any("UNAUTHENTICATED" in json.loads(l)["message"] for l in lines), lines)
 
+    def test_server_log_level_filters(self) -> None:
+        """Verifies skill-server's --log-level (the issue: it had none): at warn, a call's info line is not written,
+        the first start's warning about the token is; the default (info) writes the call line."""
+        for level, call_logged in (("warn", False), ("info", True)):
+            data = self.dir / f"level-{level}"
+            server, address = start_server(data, "--log-level", level)
+            r = run([SKILLCTL, "--server", address, "--token-file", data / "operator.token", "skill", "list"])
+            server.terminate()
+            server.wait(timeout=20)
+            self.assertEqual(r.returncode, 0, r.stderr)
+            log = Path(str(data) + ".log").read_text()
+            self.assertIn("[warning] created the first operator token", log)
+            self.assertEqual("method=ListSkills" in log, call_logged, log)
+            self.assertEqual("[info]" in log, call_logged, log)
+
     def test_robot_agent_log_level_and_json(self) -> None:
         # Nothing listens at the controller: robot-agent says so as an error, in the format and at the level asked.
         agent = PROGRAMS["robot-agent"]

@@ -154,6 +154,47 @@ class OperatorTest(unittest.TestCase):
         self.assertEqual(r.stdout.splitlines()[0], "t,x,y,z,vx,vy,vz,r,operation,phase")
         self.assertTrue(r.stdout.splitlines()[1].endswith(",1,withdraw"), r.stdout.splitlines()[1])
 
+    def test_offline_and_online_commands_print_one_shape(self) -> None:
+        """Verifies the issue's "the same things print differently" (issue 18, acceptance 4) on the README's terms:
+        positions [x, y, z] and phase names alike in offline `task --json` and online `plan --json`, the default
+        dt 1/15 s in rollout, task, plan and generate, recording-shaped CSV offline and the planned columns online."""
+        import skill_server
+        token = (self.work / "var" / "operator.token").read_text().strip()
+        with skill_server.connect(self.server.address, token) as client:
+            try:
+                client.import_task(harness.synthetic_task_json())
+            except skill_server.SkillServerError as e:  # test_executions_list_and_show imported it first
+                self.assertIn("ALREADY_EXISTS", str(e))
+        skill = self.work / "one_shape_peg.json"
+        self.assertEqual(self.server.ctl("skill", "export", "peg", "--out", skill).returncode, 0)
+        phases = {"approach-pick", "arrive-place", "withdraw"}
+        pick, place = (",".join(map(str, v)) for v in harness.GOALS[0])
+        goals = [a for p, q in harness.GOALS for a in ("--pick", ",".join(map(str, p)), "--place", ",".join(map(str, q)))]
+
+        offline = run([SKILLCTL, "task", skill, "--initial", "0.15,-0.3,0.15", *goals, "--final", "0.15,0.3,0.15",
+                       "--json"])
+        self.assertEqual(offline.returncode, 0, offline.stderr)
+        offline = json.loads(offline.stdout)
+        online = self.server.ctl("plan", harness.TASK, "--skill", "peg", *goals, "--json")
+        self.assertEqual(online.returncode, 0, online.stderr)
+        online = json.loads(online.stdout)
+        for name, points in (("task --json", offline["points"]), ("plan --json", online["points"])):
+            self.assertIsInstance(points[0]["position"], list, name)
+            self.assertEqual(len(points[0]["position"]), 3, name)
+            self.assertAlmostEqual(points[1]["t"] - points[0]["t"], 1.0 / 15.0, places=9, msg=name)
+        self.assertEqual({s["phase"] for s in offline["segments"]}, phases)  # offline: phases by row range
+        self.assertEqual({p["phase"] for p in online["points"]}, phases)     # online: on every point
+        self.assertEqual([s["operation"] for s in offline["segments"]], [o for o in range(1, 5) for _ in range(3)])
+
+        rollout = run([SKILLCTL, "rollout", skill, "--phase", "arrive-place", "--start", pick, "--goal", place, "--csv"])
+        self.assertEqual(rollout.returncode, 0, rollout.stderr)
+        rows = rollout.stdout.splitlines()
+        self.assertEqual(rows[0], "t,x,y,z")  # reads back as a recording
+        self.assertAlmostEqual(float(rows[2].split(",")[0]), 1.0 / 15.0, places=5)
+        csv = self.server.ctl("plan", harness.TASK, "--skill", "peg", *goals, "--csv").stdout.splitlines()
+        self.assertEqual(csv[0], "t,x,y,z,vx,vy,vz,r,operation,phase")
+        self.assertEqual(len(csv) - 1, len(online["points"]))
+
     def test_executions_list_and_show(self) -> None:
         """Verifies a cell's execution report of a stored plan, listed for its plan and shown per operation."""
         import skill_server

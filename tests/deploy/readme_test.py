@@ -68,6 +68,11 @@ REASONS: List[Tuple[str, str, str]] = [
     ("", r"^cmake --preset release && .*ctest", "builds and runs the whole suite, this test included"),
 ]
 
+# Commands that print how long they took, and the pattern of that figure: it must account for the command's own
+# time as this test measures it (the issue: "goals learn --video says 0.269 s after a 5.3 s run").
+TIMED = {r"^skillctl goals learn --video": r"learned in ([0-9.]+) s",
+         r"^skillctl goals learn --keyframes": r"learned in ([0-9.]+) s",
+         r"^skillctl simulate scenes": r"\(([0-9.]+) s in all\)"}
 ADDRESSES = ("SKILL_SERVER", "CONTROLLER", "METRICS")  # the README's address variables, set here to free ports
 COMMAND_TIMEOUT_S = 240.0
 
@@ -176,8 +181,8 @@ class Shell:
             if line.startswith(marker):
                 return line[len(marker):].strip()
 
-    def run(self, n: int, command: str) -> Tuple[int, List[str], str]:
-        """(status, the simple commands that failed, stderr) of one README command, as written."""
+    def run(self, n: int, command: str) -> Tuple[int, List[str], str, str]:
+        """(status, the simple commands that failed, stdout, stderr) of one README command, as written."""
         out, err, failed = (self.logs / f"{n}.{k}" for k in ("out", "err", "failed"))
         background = command.endswith("&") and not command.endswith("&&")
         # The ERR trap names any simple command of a list (`a ; b`) that failed, not only the last one's status.
@@ -186,7 +191,7 @@ class Shell:
         self.send(f"echo __STATUS__ $__status" + (" $!" if background else ""))
         status = self.reply("__STATUS__ ", COMMAND_TIMEOUT_S).split()
         errors = failed.read_text().splitlines() if failed.exists() else []
-        return int(status[0]), errors, err.read_text() if err.exists() else ""
+        return int(status[0]), errors, out.read_text(), err.read_text() if err.exists() else ""
 
     def alive(self, pid: int) -> bool:
         try:
@@ -236,9 +241,11 @@ class ReadmeTest(unittest.TestCase):
                     skipped.append((command, reason))
                     continue
                 t0 = time.monotonic()
-                status, failed, stderr = shell.run(n, command.text)
+                status, failed, stdout, stderr = shell.run(n, command.text)
+                wall = time.monotonic() - t0
                 where = f"README.md:{command.line}: {command.text}\n{stderr[-2000:]}"
                 self.assertEqual((status, failed), (0, []), where)
+                self.check_printed_time(command, stdout, wall)
                 if command.text.endswith("&"):  # a server: up once its addresses accept
                     self.wait_for(shell, command, addresses, where)
                 ran.append((command, time.monotonic() - t0))
@@ -250,6 +257,15 @@ class ReadmeTest(unittest.TestCase):
         print(f"ran {len(ran)} README commands as written ({sum(1 for c, _ in ran if c.section in ONLINE_SECTIONS)} "
               f"online) in {time.monotonic() - started:.0f} s; {len(skipped)} not run here, each with its reason")
         self.assertGreaterEqual(len(ran), 40)
+
+    def check_printed_time(self, command: Command, stdout: str, wall: float) -> None:
+        """The time a command prints covers its run (1 s allowed for the process start and the shell's round trip)."""
+        for program, figure in TIMED.items():
+            if re.search(program, command.text):
+                printed = re.search(figure, stdout)
+                self.assertIsNotNone(printed, f"README.md:{command.line}: no time printed: {stdout[-500:]}")
+                self.assertGreaterEqual(float(printed.group(1)), 0.8 * wall - 1.0,
+                                        f"README.md:{command.line}: prints {printed.group(0)} after {wall:.1f} s")
 
     def wait_for(self, shell: Shell, command: Command, addresses: dict, where: str) -> None:
         wanted = [a for name, a in addresses.items() if "$" + name in command.text]
