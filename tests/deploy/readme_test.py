@@ -1,4 +1,5 @@
-"""The README's commands as written (issue 18, acceptance 1): every ```sh block of README.md is parsed into commands
+"""The README's commands as written (issue 18, acceptance 1): every ```sh block of README.md (then of
+examples/README.md and client/python/README.md, READMES) is parsed into commands
 (backslash continuations joined, comments dropped) and run exactly as written, one after the other, in one bash
 (so what a line exports or starts in the background, e.g. `B=...`, `export SKILL_SERVER=...`, `skill-server ... &`,
 holds for the lines after it), in a scratch directory that has the clone's `examples`, `tests` and `deploy` and the
@@ -66,6 +67,10 @@ REASONS: List[Tuple[str, str, str]] = [
     ("", r"bench/skill-soak ", "10 minutes (skill_soak_smoke runs 12 s with a kill)"),
     ("", r"bench/skill-churn ", "1000 rounds (skill_churn_smoke runs 50)"),
     ("", r"^cmake --preset release && .*ctest", "builds and runs the whole suite, this test included"),
+    ("", r"^cmake --preset release && cmake --build build/release --target", "a build (the one this test runs in)"),
+    ("", r"^ctest --test-dir build/release -R python_client_test", "ctest runs python_client_test itself (a ctest "
+     "inside this one would overwrite the running ctest's log)"),
+    ("", r"^examples/run-all\.sh$", "examples_test runs this very command (about 30 s; not twice)"),
 ]
 
 # Commands that print how long they took, and the pattern of that figure: it must account for the command's own
@@ -77,13 +82,21 @@ ADDRESSES = ("SKILL_SERVER", "CONTROLLER", "METRICS")  # the README's address va
 COMMAND_TIMEOUT_S = 240.0
 
 
+# The READMEs whose commands run, in this order: the project's, then the examples' and the Python client's.
+READMES = ("README.md", "examples/README.md", "client/python/README.md")
+
+
 class Command(NamedTuple):
     line: int
     section: str
     text: str
+    file: str = "README.md"
+
+    def where(self) -> str:
+        return f"{self.file}:{self.line}"
 
 
-def commands(markdown: str) -> List[Command]:
+def commands(markdown: str, file: str = "README.md") -> List[Command]:
     """Every command of every ```sh block, with its line number and the heading it is under."""
     out = []
     fenced, inside, pending, start, section = False, False, "", 0, ""
@@ -105,15 +118,17 @@ def commands(markdown: str) -> List[Command]:
         full = (pending + text).strip()
         pending = ""
         if full:
-            out.append(Command(start, section, full))
+            out.append(Command(start, section, full, file))
     return out
 
 
 def in_run_order(all_commands: List[Command]) -> List[Command]:
-    offline = [c for c in all_commands if c.section not in ONLINE_SECTIONS]
-    online = sorted((c for c in all_commands if c.section in ONLINE_SECTIONS),
-                    key=lambda c: (ONLINE_SECTIONS.index(c.section), c.line))
-    return offline + online
+    def online(c: Command) -> bool:
+        return c.file == "README.md" and c.section in ONLINE_SECTIONS
+    main = [c for c in all_commands if c.file == "README.md"]
+    return ([c for c in main if not online(c)] +
+            sorted((c for c in main if online(c)), key=lambda c: (ONLINE_SECTIONS.index(c.section), c.line)) +
+            [c for c in all_commands if c.file != "README.md"])
 
 
 def why_not_run(command: Command, workdir: Path) -> str:
@@ -128,10 +143,10 @@ def why_not_run(command: Command, workdir: Path) -> str:
     for w in words[1:]:
         is_output = previous in ("--out", "-o", ">")
         previous = w
-        if is_output or w.startswith("-") or "$" in w or not re.search(r"\.(yaml|yml|png|jpg|csv|txt|json|avi)$", w):
+        if is_output or w.startswith("-") or "$" in w or not re.search(r"\.(yaml|yml|png|jpg|csv|txt|json|avi|py)$", w):
             continue
         if not (glob.glob(str(workdir / w)) if any(ch in w for ch in "*?[") else (workdir / w).exists()):
-            return f"needs {w}: your own files (photos, recordings), not in the repository"
+            return f"needs {w}: your own files (photos, recordings, scripts), not in the repository"
     return ""
 
 
@@ -219,7 +234,7 @@ class Shell:
 class ReadmeTest(unittest.TestCase):
     def test_commands_run_as_written(self) -> None:
         """Verifies that every README command not excluded with its reason exits 0, offline and online, in order."""
-        readme = (ROOT / "README.md").read_text()
+        all_commands = [c for name in READMES for c in commands((ROOT / name).read_text(), name)]
         ran, skipped = [], []
         started = time.monotonic()
         with tempfile.TemporaryDirectory(prefix="readme_test.") as work:
@@ -234,16 +249,16 @@ class ReadmeTest(unittest.TestCase):
             env.update(addresses)
             shell = Shell(work, env)
             self.addCleanup(shell.close)
-            for n, command in enumerate(in_run_order(commands(readme))):
+            for n, command in enumerate(in_run_order(all_commands)):
                 reason = why_not_run(command, work)
                 if reason:
-                    self.assertNotEqual(reason, "a template", f"README.md:{command.line}: {command.text}")
+                    self.assertNotEqual(reason, "a template", f"{command.where()}: {command.text}")
                     skipped.append((command, reason))
                     continue
                 t0 = time.monotonic()
                 status, failed, stdout, stderr = shell.run(n, command.text)
                 wall = time.monotonic() - t0
-                where = f"README.md:{command.line}: {command.text}\n{stderr[-2000:]}"
+                where = f"{command.where()}: {command.text}\n{stderr[-2000:]}"
                 self.assertEqual((status, failed), (0, []), where)
                 self.check_printed_time(command, stdout, wall)
                 if command.text.endswith("&"):  # a server: up once its addresses accept
@@ -251,9 +266,9 @@ class ReadmeTest(unittest.TestCase):
                 ran.append((command, time.monotonic() - t0))
             self.check_what_was_made(work)
         for command, reason in skipped:
-            print(f"  not run: README.md:{command.line}: {command.text[:70]}  ({reason})")
+            print(f"  not run: {command.where()}: {command.text[:70]}  ({reason})")
         slow = sorted(ran, key=lambda r: -r[1])[:6]
-        print("slowest: " + "; ".join(f"README.md:{c.line} {s:.1f} s" for c, s in slow))
+        print("slowest: " + "; ".join(f"{c.where()} {s:.1f} s" for c, s in slow))
         print(f"ran {len(ran)} README commands as written ({sum(1 for c, _ in ran if c.section in ONLINE_SECTIONS)} "
               f"online) in {time.monotonic() - started:.0f} s; {len(skipped)} not run here, each with its reason")
         self.assertGreaterEqual(len(ran), 40)
@@ -263,9 +278,9 @@ class ReadmeTest(unittest.TestCase):
         for program, figure in TIMED.items():
             if re.search(program, command.text):
                 printed = re.search(figure, stdout)
-                self.assertIsNotNone(printed, f"README.md:{command.line}: no time printed: {stdout[-500:]}")
+                self.assertIsNotNone(printed, f"{command.where()}: no time printed: {stdout[-500:]}")
                 self.assertGreaterEqual(float(printed.group(1)), 0.8 * wall - 1.0,
-                                        f"README.md:{command.line}: prints {printed.group(0)} after {wall:.1f} s")
+                                        f"{command.where()}: prints {printed.group(0)} after {wall:.1f} s")
 
     def wait_for(self, shell: Shell, command: Command, addresses: dict, where: str) -> None:
         wanted = [a for name, a in addresses.items() if "$" + name in command.text]
