@@ -11,6 +11,8 @@
 #include <string>
 #include <vector>
 
+#include <unistd.h>
+
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
@@ -167,6 +169,12 @@ void RunSimulateScenes(const ScenesOptions& o) {
         "height (its calibration file), flicker, gradient, noise, blur, JPEG quality and a distractor block";
   }
 
+  // Progress on a terminal (issue 18: it was silent for half a minute): what is being drawn, item i of n.
+  const bool terminal = isatty(fileno(stderr)) != 0;
+  auto progress = [&](const char* what, int i, int n) {
+    if (terminal) std::fprintf(stderr, "\rsimulate scenes: %s %d of %d\x1b[K", what, i + 1, n);
+  };
+
   // The demonstration: keyframes k0..k(2n) and the video.
   nlohmann::json d_faults;
   sim::DemonstrationOptions demo_options;
@@ -185,6 +193,7 @@ void RunSimulateScenes(const ScenesOptions& o) {
   d["lighting"] = Json(initial.lighting);
   d["keyframes"] = nlohmann::json::array();
   for (int k = 0; k < demo.keyframe_count(); ++k) {
+    progress("keyframe", k, demo.keyframe_count());
     const std::string name = "k" + std::to_string(k) + ".png";
     client::WritePng(Join(o.out, name), demo.Keyframe(k));
     std::string shows = "initial scene";
@@ -213,6 +222,7 @@ void RunSimulateScenes(const ScenesOptions& o) {
   double render_s = 0.0;
   nlohmann::json frames = nlohmann::json::array();
   for (int i = 0; i < demo.frame_count(); ++i) {
+    if (i % 10 == 0) progress("demo.avi frame", i, demo.frame_count());
     const auto t0 = std::chrono::steady_clock::now();
     const cv::Mat frame = demo.Frame(i);
     render_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -255,6 +265,7 @@ void RunSimulateScenes(const ScenesOptions& o) {
   };
   truth["experiments"] = nlohmann::json::array();
   for (int e = 1; e <= 6; ++e) {
+    progress("experiment", e - 1, 6);
     nlohmann::json j = write_scene(sim::ExperimentScene(e, o.seed), "exp" + std::to_string(e) + ".png",
                                    sim::ExperimentShotSeed(e, o.seed));
     j["experiment"] = e;
@@ -263,6 +274,7 @@ void RunSimulateScenes(const ScenesOptions& o) {
   }
   truth["random"] = nlohmann::json::array();
   for (int r = 0; r < o.random; ++r) {
+    progress("random scene", r, o.random);
     char name[32];
     std::snprintf(name, sizeof name, "random_%03d.png", r);
     const std::uint64_t seed = o.seed * 1000003ULL + static_cast<std::uint64_t>(r);
@@ -271,6 +283,7 @@ void RunSimulateScenes(const ScenesOptions& o) {
     truth["random"].push_back(j);
   }
 
+  if (terminal) std::fprintf(stderr, "\r\x1b[K");
   const std::string truth_path = Join(o.out, "truth.json");
   std::ofstream f(truth_path);
   f << truth.dump(2) << '\n';
