@@ -478,6 +478,42 @@ FastElbowResult FastElbow(const TaskTrajectory& task, const Eigen::VectorXd& yaw
   return out;
 }
 
+// The branches of `allowed` that reach `point` within J1's and J2's ranges.
+std::vector<Elbow> BranchesReaching(const Eigen::Vector3d& point, const std::vector<Elbow>& allowed,
+                                    const ScaraLimits& limits) {
+  std::vector<Elbow> out;
+  for (Elbow e : allowed) {
+    const IkSolution ik = InverseKinematics(ToolPose{point.x(), point.y(), point.z(), 0.0}, e, limits);
+    if (ik.ok() || (ik.failure == IkFailure::kJointLimit && ik.joint != Joint::kJ1 && ik.joint != Joint::kJ2)) {
+      out.push_back(e);
+    }
+  }
+  return out;
+}
+
+// Why an operation refused on every branch would have needed a branch switch while holding the object: its pick
+// reachable only on one branch and its place only on the other ("" otherwise). A switch passes through the
+// stretched arm, which is done only at rest between operations (robot_agent::PrepareOperations), never carrying.
+std::string SwitchWhileHolding(const TaskTrajectory& task, const OperationSpan& op, const RobotProfile& profile) {
+  Eigen::Index pick = -1, place = -1;
+  for (const TaskSegment& s : task.segments) {
+    if (s.operation != op.operation) continue;
+    if (s.phase == Phase::kApproachPick) pick = s.last_row;
+    if (s.phase == Phase::kArrivePlace) place = s.last_row;
+  }
+  if (pick < 0 || place < 0) return "";
+  const std::vector<Elbow> allowed = Allowed(profile);
+  const Eigen::Vector3d p = task.trajectory.x.row(pick).transpose(), q = task.trajectory.x.row(place).transpose();
+  const std::vector<Elbow> at_pick = BranchesReaching(p, allowed, profile.limits);
+  const std::vector<Elbow> at_place = BranchesReaching(q, allowed, profile.limits);
+  if (at_pick.size() != 1 || at_place.size() != 1 || at_pick[0] == at_place[0]) return "";
+  return std::string("the pick (") + Num(p.x()) + ", " + Num(p.y()) + ", " + Num(p.z()) + ") m is reachable only on the " +
+         ElbowName(at_pick[0]) + " elbow and the place (" + Num(q.x()) + ", " + Num(q.y()) + ", " + Num(q.z()) +
+         ") m only on the " + ElbowName(at_place[0]) +
+         " one: the operation would need an elbow switch while holding the object (a switch passes through the "
+         "stretched arm and is made only at rest between operations)";
+}
+
 // The reference check of one operation, every allowed branch (the explanation of a refusal).
 OperationArmCheck ReferenceOperation(const TaskTrajectory& task, const Eigen::VectorXd& yaw, const OperationSpan& op,
                                      const RobotProfile& profile) {
@@ -488,6 +524,10 @@ OperationArmCheck ReferenceOperation(const TaskTrajectory& task, const Eigen::Ve
       check.violations.clear();
       break;
     }
+  }
+  if (!check.feasible) {
+    const std::string why = SwitchWhileHolding(task, op, profile);
+    if (!why.empty()) check.violations.insert(check.violations.begin(), why);
   }
   return check;
 }

@@ -64,6 +64,26 @@ struct OperationArmCheck {
 /// branches, below or above Z's stroke). R is not considered (any yaw is a quarter turn from one within it).
 std::string PointOutOfReach(const Eigen::Vector3d& point, const RobotProfile& profile);
 
+/// How close to the arm's limits a home point may lie before CheckHomePoint warns.
+struct HomeMargins {
+  double joint_rad = 5.0 * kScaraRadPerDeg;  ///< J1 and J2 from their range's ends
+  double z_m = 0.01;                         ///< Z from its stroke's ends
+  double reach_m = 0.01;                     ///< the distance from the base from the reach (the stretched arm)
+};
+
+/// A task's home point (P_initial or P_final) checked against the arm when the task is learned (issue 14).
+struct HomePointCheck {
+  std::string error;                  ///< not "": the arm cannot reach it at all (why, as PointOutOfReach says)
+  std::vector<std::string> warnings;  ///< reachable, but within `margins` of a limit on every branch reaching it
+};
+
+/// Checks the home point `name` ("parameters.initial_point") at `point` (base frame, m): an error when
+/// PointOutOfReach refuses it; otherwise a warning when no allowed branch reaches it with every joint (J1, J2, Z)
+/// and the distance from the base at least `margins` inside their limits, naming each branch's nearest limit.
+/// Throws LearningError if the profile is invalid.
+HomePointCheck CheckHomePoint(const std::string& name, const Eigen::Vector3d& point, const RobotProfile& profile,
+                              const HomeMargins& margins = {});
+
 /// How CheckTaskOnArm decided, per (operation, branch) tried: by its one-pass check (passed, failed), or by the
 /// reference (a quantity within round-off of a limit, an unusual case, or a stretch near the slow-down allowance).
 struct ArmCheckCounts {

@@ -147,6 +147,81 @@ TEST(CheckTaskOnArmTest, VerifiesThatAFeasibleOperationPassesAndOneBeyondJ1IsNam
   EXPECT_THROW(CheckTaskOnArm(ok, Eigen::VectorXd::Zero(3), profile), LearningError);
 }
 
+// Issue 14: an operation whose pick only the right branch reaches (J1 beyond +90 deg on the left) and whose place
+// only the left one reaches would need a branch switch while holding the peg. Each goal alone is reachable, so it
+// is no reach refusal; the operation is refused with both branches' reasons and the switch named.
+TEST(CheckTaskOnArmTest, VerifiesThatAnOperationNeedingAnElbowSwitchWhileHoldingIsRefusedWithBothBranchesReasons) {
+  const RobotProfile profile;
+  const Eigen::Vector3d pick(0.10, 0.30, 0.05), place(0.10, -0.30, 0.055);
+  ASSERT_EQ(PointOutOfReach(pick, profile), "");
+  ASSERT_EQ(PointOutOfReach(place, profile), "");
+  ASSERT_FALSE(InverseKinematics({pick.x(), pick.y(), pick.z(), 0.0}, Elbow::kLeft, profile.limits).ok());
+  ASSERT_FALSE(InverseKinematics({place.x(), place.y(), place.z(), 0.0}, Elbow::kRight, profile.limits).ok());
+  TaskTrajectory task = OneOperation({0.30, 0.0, 0.15}, pick, place);
+  const Eigen::VectorXd yaw = Eigen::VectorXd::Zero(task.trajectory.size());
+  for (const std::vector<OperationArmCheck>& c :
+       {CheckTaskOnArm(task, yaw, profile), CheckTaskOnArmReference(task, yaw, profile), PlanTaskOnArm(&task, yaw, profile)}) {
+    ASSERT_EQ(c.size(), 1u);
+    EXPECT_FALSE(c[0].feasible);
+    EXPECT_NE(c[0].reason().find("reachable only on the right elbow and the place (0.1, -0.3, 0.055) m only on the "
+                                 "left one: the operation would need an elbow switch while holding the object"),
+              std::string::npos)
+        << c[0].reason();
+    std::string right, left;
+    for (const std::string& v : c[0].violations) {
+      if (v.rfind("right elbow: ", 0) == 0 && right.empty()) right = v;
+      if (v.rfind("left elbow: ", 0) == 0 && left.empty()) left = v;
+    }
+    // The right branch fails toward the place, the left one at the pick: J1 beyond its range on each.
+    EXPECT_NE(right.find("J1 = "), std::string::npos) << right;
+    EXPECT_NE(left.find("J1 = "), std::string::npos) << left;
+  }
+  // A plain J1 refusal (beyond the range on both branches all along) names no switch.
+  TaskTrajectory back = OneOperation({0.0, 0.3, 0.15}, {-0.2, 0.1, 0.05}, {0.0, -0.3, 0.055});
+  const std::vector<OperationArmCheck> b =
+      CheckTaskOnArm(back, Eigen::VectorXd::Zero(back.trajectory.size()), profile);
+  ASSERT_EQ(b.size(), 1u);
+  for (const std::string& v : b[0].violations) EXPECT_EQ(v.find("elbow switch"), std::string::npos) << v;
+}
+
+// Issue 14: the task's home points checked against the arm at learning time: unreachable ones refused with the
+// reason, ones near a limit on every branch reaching them warned, the cell's defaults silent.
+TEST(HomePointTest, VerifiesThatUnreachableHomesAreRefusedAndHomesNearALimitWarned) {
+  const RobotProfile profile;
+  const GoalLearningParams defaults;
+  for (const Eigen::Vector3d& home : {defaults.initial_point, defaults.final_point}) {
+    const HomePointCheck c = CheckHomePoint("parameters.initial_point", home, profile);
+    EXPECT_EQ(c.error, "");
+    EXPECT_TRUE(c.warnings.empty()) << c.warnings.front();
+  }
+  // Unreachable: beyond the reach; behind the base (J1 on both branches); above the stroke.
+  HomePointCheck c = CheckHomePoint("parameters.final_point", {0.405, 0.0, 0.15}, profile);
+  EXPECT_EQ(c.error.rfind("parameters.final_point (0.405, 0, 0.15) m: ", 0), 0u) << c.error;
+  EXPECT_NE(c.error.find("beyond the arm's reach 0.4 m"), std::string::npos) << c.error;
+  c = CheckHomePoint("parameters.initial_point", {-0.25, -0.05, 0.15}, profile);
+  EXPECT_NE(c.error.find("no elbow branch reaches it"), std::string::npos) << c.error;
+  EXPECT_NE(CheckHomePoint("P", {0.25, 0.0, 0.25}, profile).error.find("stroke"), std::string::npos);
+  // Near a limit: J1 at 87 deg on the right branch, the only one reaching it (the left needs J1 = 147 deg).
+  const JointState q{87.0 * kScaraRadPerDeg, 60.0 * kScaraRadPerDeg, 0.15, 0.0};
+  const ToolPose pose = ForwardKinematics(q, profile.limits);
+  c = CheckHomePoint("parameters.initial_point", {pose.x, pose.y, pose.z}, profile);
+  EXPECT_EQ(c.error, "");
+  ASSERT_EQ(c.warnings.size(), 1u);
+  EXPECT_NE(c.warnings[0].find("within 5 deg of a joint limit on every elbow branch"), std::string::npos) << c.warnings[0];
+  EXPECT_NE(c.warnings[0].find("right elbow: J1 = 87 deg, 3 deg inside its range +-90 deg"), std::string::npos)
+      << c.warnings[0];
+  EXPECT_NE(c.warnings[0].find("left elbow: "), std::string::npos) << c.warnings[0];
+  // The same J1 with the other branch comfortable: no warning.
+  EXPECT_TRUE(CheckHomePoint("P", {0.3, -0.1, 0.15}, profile).warnings.empty());
+  // Near Z's stroke end, and 5 mm from the reach (near the stretched arm).
+  c = CheckHomePoint("P", {0.25, -0.25, 0.205}, profile);
+  ASSERT_EQ(c.warnings.size(), 1u);
+  EXPECT_NE(c.warnings[0].find("of the stroke's end"), std::string::npos) << c.warnings[0];
+  c = CheckHomePoint("P", {0.395, 0.0, 0.15}, profile);
+  ASSERT_EQ(c.warnings.size(), 1u);
+  EXPECT_NE(c.warnings[0].find("near the singular stretched arm"), std::string::npos) << c.warnings[0];
+}
+
 TEST(ShapeOperationTest, VerifiesThatALegBulgingPastTheReachIsPulledInsideWithItsEndsKept) {
   // Pick and place near the edge of the reach, the leg between them an arc that bulges past 0.4 m.
   TaskTrajectory task = OneOperation({0.25, 0.0, 0.15}, {0.36, -0.10, 0.05}, {0.36, 0.10, 0.05});
