@@ -7,6 +7,9 @@
 // controller's 500 Hz with --limit-fraction) of every operation alone, on the elbow branches and quarter turns
 // the agent tries. Prints per seed how many operations pass, the reasons of those that do not (by kind: joint
 // range, slow-down, ...), and with --verbose each failing operation's message. No physics: seconds, not hours.
+// The agent's checks (at 500 Hz, every stream built) take ~90% of the time, ~45 ms of CPU per scene against
+// ~0.3 ms for the planner's: --agent-every N runs them on every Nth scene only (the planner's on every scene),
+// for the 2000-scene runs of acceptance 3.
 #include <algorithm>
 #include <array>
 #include <chrono>
@@ -102,12 +105,17 @@ Attempt Check(const robot_agent::TaskPlan& plan, const robot_agent::ExecutionOpt
 int main(int argc, char** argv) {
   CLI::App app{"arm-report: the agent's pre-motion checks of learned skills' plans over random scenes"};
   std::vector<std::uint64_t> seeds{1, 77};
-  std::uint64_t scenes = 100, first_scene = 5000;
+  std::uint64_t scenes = 100, first_scene = 5000, agent_every = 1;
   double limit_fraction = 0.5, max_slowdown = 5.0, dt = 0.02;
   bool verbose = false, whole = false, uniform = false, raw = false;
   app.add_option("--seeds", seeds, "skill seeds (demonstrations of sim::SimulateDemonstrations(10, seed))")->delimiter(',');
   app.add_option("--scenes", scenes, "random scenes per seed")->capture_default_str();
   app.add_option("--first-scene", first_scene, "the first scene's seed")->capture_default_str();
+  app.add_option("--agent-every", agent_every,
+                 "run the agent's checks (at the controller's rate, ~90% of the time) on every Nth scene only; the "
+                 "planner's check runs on every scene")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   app.add_option("--limit-fraction", limit_fraction, "the agent's --limit-fraction (0.5 physics, 1 kinematic)")
       ->capture_default_str();
   app.add_option("--max-slowdown", max_slowdown, "the agent's --max-slowdown")->capture_default_str();
@@ -133,7 +141,7 @@ int main(int argc, char** argv) {
     for (const auto& d : sim::SimulateDemonstrations(10, seed)) demos.push_back(d.trajectory);
     const learning::SkillModel skill = learning::LearnSkill(demos);
     const learning::TaskRollouts rollouts = learning::PrepareTaskRollouts(skill, dt);  // once per skill, as the server
-    int ops = 0, ok = 0, whole_ok = 0, left = 0, switches = 0, planner_ok = 0, shaped = 0;
+    int ops = 0, ok = 0, whole_ok = 0, left = 0, switches = 0, planner_ops = 0, planner_ok = 0, shaped = 0;
     double max_shift = 0.0;
     std::array<std::vector<double>, 3> similarity;
     std::vector<double> plan_seconds;
@@ -159,13 +167,19 @@ int main(int argc, char** argv) {
         const std::vector<learning::OperationArmCheck> checks = learning::PlanTaskOnArm(&task, yaw, profile);
         plan_seconds.push_back(ThreadCpuSeconds() - start);
         for (const learning::OperationArmCheck& c : checks) {
+          ++planner_ops;
           planner_ok += c.feasible;
+          if (!c.feasible && verbose) {
+            std::printf("  seed %llu scene %llu op %d: the planner: %s\n", static_cast<unsigned long long>(seed),
+                        static_cast<unsigned long long>(k), c.operation, c.reason().c_str());
+          }
           if (!c.shaped) continue;
           ++shaped;
           max_shift = std::max(max_shift, c.max_shift_m);
           for (int ph = 0; ph < 3; ++ph) similarity[ph].push_back(c.similarity[static_cast<std::size_t>(ph)]);
         }
       }
+      if ((k - first_scene) % agent_every != 0) continue;
       const robot_agent::TaskPlan plan = robot_agent::TaskPlanFromTask(task, yaw, "scene-" + std::to_string(k));
       if (whole) whole_ok += Check(plan, eo, {learning::Elbow::kRight, learning::Elbow::kLeft}).ok;
       // As robot-agent runs it: from the controller's home (the arm stretched along +x at Z = 0.15 m), each
@@ -188,12 +202,13 @@ int main(int argc, char** argv) {
     }
     std::printf("seed %llu: %d of %d operations pass the agent's checks (%d on the left elbow), worst slow-down "
                 "%.2fx, %d elbow switches", static_cast<unsigned long long>(seed), ok, ops, left, worst_slowdown, switches);
+    if (agent_every > 1) std::printf(" (every %llu. scene)", static_cast<unsigned long long>(agent_every));
     if (whole) std::printf("; whole plans on one elbow: %d of %llu", whole_ok, static_cast<unsigned long long>(scenes));
     std::printf("\n");
     for (const auto& [kind, count] : kinds) std::printf("  refused: %s: %d\n", kind.c_str(), count);
     if (!raw) {
       std::printf("  planner: %d of %d operations feasible on the arm, %d shaped (largest shift %.1f mm); check and "
-                  "shaping per plan (CPU): median %.3f ms, worst %.3f ms\n", planner_ok, ops, shaped, 1000.0 * max_shift,
+                  "shaping per plan (CPU): median %.3f ms, worst %.3f ms\n", planner_ok, planner_ops, shaped, 1000.0 * max_shift,
                   1000.0 * Quantile(plan_seconds, 0.5), 1000.0 * Quantile(plan_seconds, 1.0));
       for (int ph = 0; ph < 3; ++ph) {
         if (similarity[ph].empty()) continue;
@@ -202,9 +217,9 @@ int main(int argc, char** argv) {
                     Quantile(similarity[ph], 0.0));
       }
     }
-    total_ops += ops;
-    total_ok += ok;
+    total_ops += ops + planner_ops;
+    total_ok += ok + planner_ok;
   }
-  std::printf("all: %d of %d operations pass\n", total_ok, total_ops);
+  std::printf("all: %d of %d operation checks pass (the agent's and the planner's)\n", total_ok, total_ops);
   return total_ok == total_ops ? 0 : 1;
 }
