@@ -5,6 +5,7 @@
 #include <fstream>
 #include <random>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <opencv2/videoio.hpp>
@@ -16,6 +17,7 @@
 #include "vision/keyframes.h"
 #include "vision/vsl.h"
 #include "core/error.h"
+#include "robot/arm_check.h"
 #include "server/call_reactors.h"
 #include "server/conversions.h"
 #include "server/request_fields.h"
@@ -115,12 +117,21 @@ class LearnTaskReactor final : public grpc::ServerReadReactor<v1::LearnTaskReque
         if (!complete_[i]) InvalidArgument("file " + std::to_string(i) + ": truncated (no chunk with last = true)");
       }
       if (ctx_->IsCancelled()) Fail(StatusCode::CANCELLED, "cancelled");
+      learning::GoalLearningParams params;
+      if (header_.has_parameters()) params = codec::DecodeGoalParameters(header_.parameters());
+      // Issue 14: the home points against the cell's arm, before any image is decoded: one the arm cannot reach
+      // refuses the task (before the calibration is read); one near a limit is a warning in the answer.
+      std::vector<std::string> home_warnings;
+      for (const auto& [field, point] : {std::pair{"parameters.initial_point", params.initial_point},
+                                         std::pair{"parameters.final_point", params.final_point}}) {
+        learning::HomePointCheck home = learning::CheckHomePoint(field, point, service_->config().robot);
+        if (!home.error.empty()) InvalidArgument(home.error + " (robot " + service_->config().robot.model + ")");
+        home_warnings.insert(home_warnings.end(), home.warnings.begin(), home.warnings.end());
+      }
       const std::string calibration_name = header_.calibration().empty() ? "default" : header_.calibration();
       const learning::CameraCalibration calibration = codec::DecodeStored(
           "calibration '" + calibration_name + "'",
           [&] { return codec::DecodeCalibration(service_->library().calibrations().Get(calibration_name)); });
-      learning::GoalLearningParams params;
-      if (header_.has_parameters()) params = codec::DecodeGoalParameters(header_.parameters());
       const Limits& limits = service_->config().limits;
       learning::ImageLimits image_limits{limits.max_image_width, limits.max_image_height, limits.max_image_bytes};
       std::vector<cv::Mat> frames;
@@ -193,6 +204,9 @@ class LearnTaskReactor final : public grpc::ServerReadReactor<v1::LearnTaskReque
       if (ctx_->IsCancelled()) Fail(StatusCode::CANCELLED, "cancelled before the task was stored");
       *response_ = service_->library().tasks().Add(std::move(encoded));
       service_->models().StoredTask(response_->name(), response_->version());
+      // The warnings ride in the answer's trailing metadata ("skill-warning", one value each; the Task message
+      // is the stored record and has no field for them); skillctl prints them.
+      for (const std::string& w : home_warnings) ctx_->AddTrailingMetadata("skill-warning", w);
       Finish(grpc::Status::OK);
     } catch (const std::exception& e) {
       Finish(ToStatus(e));

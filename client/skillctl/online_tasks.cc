@@ -112,6 +112,10 @@ int RunTaskLearn(Client& c, const TaskLearnOptions& o) {
   const grpc::Status status = writer->Finish();
   EndProgress();
   client::CheckStatus(status);
+  // Issue 14: a home point near the arm's limits (trailing metadata "skill-warning", one value each).
+  for (auto [it, end] = ctx->GetServerTrailingMetadata().equal_range("skill-warning"); it != end; ++it) {
+    std::fprintf(stderr, "WARNING: %.*s\n", static_cast<int>(it->second.size()), it->second.data());
+  }
   if (o.json) {
     PrintJson(task);
   } else {
