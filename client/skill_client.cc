@@ -20,6 +20,8 @@
 #include <utility>
 #include <vector>
 
+#include <google/protobuf/descriptor.h>
+
 #include "client/trajectory_io.h"
 #include "core/error.h"
 #include "codec/plan_codec.h"
@@ -152,22 +154,32 @@ std::vector<std::string> ServerAddresses(const std::string& address) {
   return out;
 }
 
+std::vector<std::string> RetriedMethods() {
+  // The service's own list (issue 20): the methods service.proto marks with an idempotency_level, NO_SIDE_EFFECTS
+  // (reads, plans and goals computed from what is stored, Backup) or IDEMPOTENT (uploads, stored once by content;
+  // pins; PlanTask, whose retry may leave the first attempt's plan record unreferenced, never a second answer).
+  // The Python client reads the same options, so the two cannot drift apart.
+  const auto* service =
+      google::protobuf::DescriptorPool::generated_pool()->FindServiceByName(v1::SkillService::service_full_name());
+  SKILL_INTERNAL_UNLESS(service != nullptr, "skill.v1.SkillService is not in the generated descriptor pool");
+  std::vector<std::string> names;
+  for (int i = 0; i < service->method_count(); ++i) {
+    const auto* method = service->method(i);
+    if (method->options().idempotency_level() != google::protobuf::MethodOptions::IDEMPOTENCY_UNKNOWN) {
+      names.push_back(method->name());
+    }
+  }
+  return names;
+}
+
 const std::string& ServiceConfigJson() {
-  // Idempotent calls only: reads, plans and goals (computed from what is stored; a retried PlanTask may leave the
-  // first attempt's plan record unreferenced, never a second answer), uploads (idempotent by content: the server
-  // answers a duplicate with the stored demonstration) and pins (they set a value). Not retried: learning,
-  // imports, task learning, calibration, reports, deletes and tokens, which would store or change something twice.
   // gRPC retries at most 5 attempts; UNAVAILABLE is the only code retried: nothing listens, the replica died during
   // the call, or the replica's database is away (storage's kUnavailable).
   static const std::string json = [] {
-    static const char* const kIdempotent[] = {
-        "UploadDemonstration", "ListDemonstrations", "GetDemonstration", "GetSkill", "ListSkills", "ExportSkill",
-        "PinSkill", "GetTask", "ListTasks", "ExportTask", "PinTask", "GetCalibration", "GeneralizeGoals",
-        "GenerateTrajectory", "PlanTask", "ListExecutions", "ListTokens", "Backup"};
     std::string names;
-    for (const char* method : kIdempotent) {
+    for (const std::string& method : RetriedMethods()) {
       if (!names.empty()) names += ",";
-      names += std::string(R"({"service":"skill.v1.SkillService","method":")") + method + "\"}";
+      names += R"({"service":"skill.v1.SkillService","method":")" + method + "\"}";
     }
     names += R"(,{"service":"grpc.health.v1.Health","method":"Check"})";
     return std::string(R"({"loadBalancingConfig":[{"round_robin":{}}],)") +

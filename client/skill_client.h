@@ -53,9 +53,12 @@ Connection ResolveConnection(const ConnectionFlags& flags);
 /// The entries of a comma-separated address list, surrounding whitespace dropped ("a:1, b:2" -> {"a:1", "b:2"}).
 std::vector<std::string> ServerAddresses(const std::string& address);
 
+/// The SkillService methods a client may send again after UNAVAILABLE: those service.proto marks with an
+/// idempotency_level (the reads, GeneralizeGoals, GenerateTrajectory, PlanTask, UploadDemonstration, the pins, Backup).
+std::vector<std::string> RetriedMethods();
+
 /// The channels' gRPC service config: round_robin over every address, and a retry policy (up to 5 attempts,
-/// backoff 0.05 s doubling to 1 s, on UNAVAILABLE only) for the idempotent calls: the reads, GeneralizeGoals,
-/// GenerateTrajectory, PlanTask, UploadDemonstration (idempotent by content), the pins, Backup and Health/Check.
+/// backoff 0.05 s doubling to 1 s, on UNAVAILABLE only) for RetriedMethods() and Health/Check.
 const std::string& ServiceConfigJson();
 
 /// A channel to `c.address` (TLS when c.tls_ca_file is set), accepting messages up to 256 MiB (exports of tasks

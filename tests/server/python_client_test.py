@@ -10,6 +10,7 @@ Run by ctest (tests/CMakeLists.txt), or by hand from the repository root:
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import select
@@ -270,6 +271,20 @@ class SpreadTest(unittest.TestCase):
     """Several servers in one address (issue 20): round-robin over them, and the idempotent calls retried on
     another when one is down. The two servers have libraries of their own, so that which one answered shows: the
     first server's token is unknown to the second (UNAUTHENTICATED)."""
+
+    def test_retried_methods_are_the_services_idempotent_ones(self) -> None:
+        """Verifies that the retry policy names service.proto's idempotent methods (the list the C++ clients read
+        too): the reads, plans, uploads and pins, and none of the calls that store or change something each time."""
+        retried = set(skill_client.RETRIED_METHODS)
+        for name in ("ListCalibrations", "GetSkill", "ListSkills", "PlanTask", "UploadDemonstration", "PinTask",
+                     "Backup", "GenerateTrajectory", "GeneralizeGoals"):
+            self.assertIn(name, retried)
+        for name in ("LearnSkill", "LearnTask", "ImportSkill", "DeleteSkill", "ReportExecution", "CreateToken",
+                     "RevokeToken", "PutCalibration"):
+            self.assertNotIn(name, retried)
+        config = json.loads(skill_client.SERVICE_CONFIG_JSON)
+        named = {n["method"] for n in config["methodConfig"][0]["name"] if n["service"] == "skill.v1.SkillService"}
+        self.assertEqual(named, retried)
 
     def test_calls_go_to_both_servers_and_survive_one_stopping(self) -> None:
         """Verifies that calls through "A,B" reach both servers, and all succeed on A once B is stopped."""

@@ -6,7 +6,9 @@
 #include <filesystem>
 #include <set>
 #include <string>
+#include <vector>
 
+#include <google/protobuf/descriptor.h>
 #include <gtest/gtest.h>
 
 #include "client/skill_client.h"
@@ -32,6 +34,32 @@ int CountDemonstrations(v1::SkillService::Stub& stub, const std::string& token) 
   if (status.error_code() == grpc::StatusCode::NOT_FOUND) return 0;
   if (!status.ok()) return -1;
   return resp.demonstrations_size();
+}
+
+// Verifies that the retried methods are exactly the ones that change nothing more when sent again: every read
+// (Get, List, Export), the computed answers, the pins and uploads; never a method that stores or changes something
+// each time (learning, imports, reports, deletes, tokens, calibrations). The list comes from service.proto's
+// idempotency_level options, so a method added without one is not retried.
+TEST(SpreadTest, RetriedMethodsAreTheIdempotentOnesOfTheService) {
+  const std::vector<std::string> retried = client::RetriedMethods();
+  const std::set<std::string> got(retried.begin(), retried.end());
+  for (const char* name : {"ListDemonstrations", "GetDemonstration", "GetSkill", "ListSkills", "ExportSkill",
+                           "GetTask", "ListTasks", "ExportTask", "GetCalibration", "ListCalibrations",
+                           "GeneralizeGoals", "GenerateTrajectory", "PlanTask", "ListExecutions", "ListTokens",
+                           "Backup", "UploadDemonstration", "PinSkill", "PinTask"}) {
+    EXPECT_EQ(got.count(name), 1u) << name << " is not retried";
+  }
+  for (const char* name : {"LearnSkill", "LearnTask", "ImportSkill", "ImportTask", "DeleteDemonstration",
+                           "DeleteSkill", "DeleteTask", "PutCalibration", "ReportExecution", "CreateToken",
+                           "RevokeToken"}) {
+    EXPECT_EQ(got.count(name), 0u) << name << " would be retried";
+  }
+  // Every method of the service is one or the other: a new method fails here until it is classified.
+  const auto* service = google::protobuf::DescriptorPool::generated_pool()->FindServiceByName(
+      v1::SkillService::service_full_name());
+  ASSERT_NE(service, nullptr);
+  EXPECT_EQ(service->method_count(), 30);
+  EXPECT_NE(client::ServiceConfigJson().find(R"("method":"ListCalibrations")"), std::string::npos);
 }
 
 // Verifies that an address list is parsed entry by entry: spaces dropped, and an empty entry or one without a port

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from typing import Callable, Iterable, Iterator, List, Optional, Sequence, Tuple, TypeVar
 
 import grpc
+from google.protobuf import descriptor_pb2
 import numpy as np
 
 import health_pb2
@@ -161,15 +162,20 @@ def connect(address: str, token: str, *, root_certificates: Optional[bytes] = No
 
 
 # Spread and retry (issue 20), the same policy as the C++ clients' (client/skill_client.cc, ServiceConfigJson):
-# round-robin over every address, and the idempotent calls retried on UNAVAILABLE, up to 5 attempts.
-_IDEMPOTENT = ("UploadDemonstration", "ListDemonstrations", "GetDemonstration", "GetSkill", "ListSkills",
-               "ExportSkill", "PinSkill", "GetTask", "ListTasks", "ExportTask", "PinTask", "GetCalibration",
-               "GeneralizeGoals", "GenerateTrajectory", "PlanTask", "ListExecutions", "ListTokens", "Backup")
+# round-robin over every address, and the idempotent calls retried on UNAVAILABLE, up to 5 attempts. Which calls
+# are idempotent is service.proto's own list, its methods' idempotency_level options (read by both clients).
+def _retried_methods() -> Tuple[str, ...]:
+    service = service_pb2.DESCRIPTOR.services_by_name["SkillService"]
+    unknown = descriptor_pb2.MethodOptions.IDEMPOTENCY_UNKNOWN
+    return tuple(m.name for m in service.methods if m.GetOptions().idempotency_level != unknown)
+
+
+RETRIED_METHODS = _retried_methods()
 SERVICE_CONFIG_JSON = json.dumps({
     "loadBalancingConfig": [{"round_robin": {}}],
     "retryThrottling": {"maxTokens": 20, "tokenRatio": 0.2},
     "methodConfig": [{
-        "name": [{"service": "skill.v1.SkillService", "method": m} for m in _IDEMPOTENT] +
+        "name": [{"service": "skill.v1.SkillService", "method": m} for m in RETRIED_METHODS] +
                 [{"service": "grpc.health.v1.Health", "method": "Check"}],
         "retryPolicy": {"maxAttempts": 5, "initialBackoff": "0.05s", "maxBackoff": "1s", "backoffMultiplier": 2,
                         "retryableStatusCodes": ["UNAVAILABLE"]},
