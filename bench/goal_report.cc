@@ -179,11 +179,10 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--plain-pegs", plain_pegs, "photo style: pegs with a plain top (counted apart)")->capture_default_str();
   app.add_flag("--verbose", verbose, "print every rejection");
-  app.add_option("--change-threshold", learning_params.change_threshold, "goal learning's change threshold")
+  app.add_option("--change-threshold", learning_params.change_threshold,
+                 "goal learning's change threshold, grey levels (0: automatic, per keyframe pair)")
       ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
-  // The photographic camera's threshold (GoalLearningParams::change_threshold), unless one was given.
-  if (style == "photo" && app.count("--change-threshold") == 0) learning_params.change_threshold = 22.0;
 
   Setup s;
   s.photo = style == "photo";
@@ -219,6 +218,11 @@ int main(int argc, char** argv) {
 
   std::printf("Style %s; demonstration (seed %llu): change centres against the truth, px\n", style.c_str(),
               static_cast<unsigned long long>(seed));
+  std::printf("  change thresholds per keyframe pair, grey levels%s:", learning_params.change_threshold > 0.0 ? "" : " (automatic)");
+  for (std::size_t k = 1; k < keyframes.size(); ++k) {
+    std::printf(" %.1f", learning::ChangeThresholdFor(keyframes[k - 1], keyframes[k], learning_params));
+  }
+  std::printf("\n");
   for (std::size_t i = 0; i < task.operations.size(); ++i) {
     const auto& op = task.operations[i];
     const auto naive = learning::FindChanges(keyframes[2 * i], keyframes[2 * i + 1], task.params).front().naive_centroid;

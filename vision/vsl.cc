@@ -2,7 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <sstream>
+#include <vector>
 
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/tracking.hpp>
@@ -218,8 +220,8 @@ void GoalLearningParams::CheckInvariants() const {
                      "base_surface_m must be finite and under 1 m, got " << base_surface_m);
   SKILL_THROW_UNLESS(std::isfinite(approach_clearance_m) && approach_clearance_m >= 0.0 && approach_clearance_m <= 0.2,
                      "approach_clearance_m must be in [0, 0.2] m, got " << approach_clearance_m);
-  SKILL_THROW_UNLESS(change_threshold > 0.0 && change_threshold < 255.0,
-                     "change_threshold must be in (0, 255) grey levels, got " << change_threshold);
+  SKILL_THROW_UNLESS(change_threshold >= 0.0 && change_threshold < 255.0,
+                     "change_threshold must be in [0, 255) grey levels (0: automatic), got " << change_threshold);
   SKILL_THROW_UNLESS(min_change_area_px >= 1, "min_change_area_px must be >= 1, got " << min_change_area_px);
   SKILL_THROW_UNLESS(close_radius_px >= 0 && close_radius_px <= 50,
                      "close_radius_px must be in [0, 50], got " << close_radius_px);
@@ -227,16 +229,18 @@ void GoalLearningParams::CheckInvariants() const {
                      "mask_margin_px must be in [0, 100], got " << mask_margin_px);
 }
 
-std::vector<ChangeRegion> FindChanges(const cv::Mat& before, const cv::Mat& after, const GoalLearningParams& params) {
+namespace {
+
+// |after * gain - before| in quarter grey levels (CV_16S, one channel), the largest over the channels, after a
+// light blur against sensor noise. 16-bit integer arithmetic throughout (a fifth of the float pipeline's time on
+// a 1080p frame).
+cv::Mat ChangeDifference(const cv::Mat& before, const cv::Mat& after, const GoalLearningParams& params) {
   CheckImage(before, "before");
   CheckImage(after, "after");
   SKILL_THROW_UNLESS(before.size() == after.size() && before.channels() == after.channels(),
                      "before and after must have the same size and channels, got " << before.cols << "x" << before.rows
                          << " and " << after.cols << "x" << after.rows);
   params.CheckInvariants();
-
-  // |after * gain - before|, the largest over the channels, after a light blur against sensor noise. 16-bit
-  // integer arithmetic throughout (a fifth of the float pipeline's time on a 1080p frame).
   const cv::Scalar gain = PhotometricGain(before, after);
   cv::Mat b, a;
   cv::GaussianBlur(before, b, cv::Size(5, 5), 1.0);
@@ -252,8 +256,43 @@ std::vector<ChangeRegion> FindChanges(const cv::Mat& before, const cv::Mat& afte
     diff16 = planes[0];
     for (std::size_t c = 1; c < planes.size(); ++c) cv::max(diff16, planes[c], diff16);
   }
+  return diff16;
+}
+
+// GoalLearningParams::change_threshold, or the automatic threshold of `diff16` (AutomaticChangeThreshold's rule)
+// when it is 0: the 99th percentile from a histogram of the quarter grey levels.
+double EffectiveThreshold(const cv::Mat& diff16, const GoalLearningParams& params) {
+  if (params.change_threshold > 0.0) return params.change_threshold;
+  constexpr int kBins = 4 * 256;
+  std::vector<std::int64_t> histogram(kBins, 0);
+  for (int v = 0; v < diff16.rows; ++v) {
+    const short* d = diff16.ptr<short>(v);
+    for (int u = 0; u < diff16.cols; ++u) ++histogram[std::clamp<int>(d[u], 0, kBins - 1)];
+  }
+  const auto target = static_cast<std::int64_t>(std::ceil(0.99 * static_cast<double>(diff16.total())));
+  std::int64_t count = 0;
+  int p99 = kBins - 1;
+  for (int b = 0; b < kBins; ++b) {
+    count += histogram[b];
+    if (count >= target) {
+      p99 = b;
+      break;
+    }
+  }
+  return std::clamp(kAutoThresholdNoiseFactor * p99 / 4.0, kAutoThresholdMin, kAutoThresholdMax);
+}
+
+}  // namespace
+
+double ChangeThresholdFor(const cv::Mat& before, const cv::Mat& after, const GoalLearningParams& params) {
+  return EffectiveThreshold(ChangeDifference(before, after, params), params);
+}
+
+std::vector<ChangeRegion> FindChanges(const cv::Mat& before, const cv::Mat& after, const GoalLearningParams& params) {
+  const cv::Mat diff16 = ChangeDifference(before, after, params);
+  const double threshold = EffectiveThreshold(diff16, params);
   cv::Mat binary;
-  cv::compare(diff16, params.change_threshold * 4.0, binary, cv::CMP_GT);
+  cv::compare(diff16, threshold * 4.0, binary, cv::CMP_GT);
 
   // Erosion then dilation removes isolated noise; dilation then erosion joins one object's parts.
   cv::morphologyEx(binary, binary, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(3, 3)));
@@ -411,7 +450,9 @@ TaskModel LearnGoals(const std::vector<cv::Mat>& keyframes, const std::vector<st
     const std::string pair = Label(names, i - 1) + " -> " + Label(names, i);
     SKILL_THROW_UNLESS(!found.empty(), "keyframes " << pair << ": no change found (no region of at least "
                                                      << params.min_change_area_px << " px differs by more than "
-                                                     << params.change_threshold << " grey levels); expected the "
+                                                     << ChangeThresholdFor(frames[i - 1], frames[i], params)
+                                                     << (params.change_threshold > 0.0 ? "" : " (automatic)")
+                                                     << " grey levels); expected the "
                                                      << (i % 2 == 1 ? "pick" : "place") << " of one object");
     if (found.size() > 1) {
       std::ostringstream areas;

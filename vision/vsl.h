@@ -45,10 +45,12 @@ struct GoalLearningParams {
   /// default): paper Algorithm 2 line 12, every operation from P_initial, with a transfer move P_final ->
   /// P_initial between operations (learning::TaskPoints::chain_operations).
   bool chain_operations = false;
-  /// Grey levels of |after - before| (after photometric matching) that change. Set for the camera: on the
-  /// photographic scenes 22 keeps the parts of a photographed top close to the table's colour (a pick centre
-  /// 1.1-2.4 px off at 30, 0.3-0.5 px at 22); the rendered scenes and the synthetic tests are measured at 30.
-  double change_threshold = 30.0;
+  /// Grey levels of |after - before| (after photometric matching) that change; 0 (the default): automatic, for
+  /// each pair of images from its own difference distribution (AutomaticChangeThreshold), so one default suits
+  /// cameras of different noise and contrast. A fixed threshold must suit the camera: on the photographic scenes
+  /// 30 loses the parts of a photographed top close to the table's colour (a pick centre 2.4 px off at 30,
+  /// 0.3 px at 22), and 12.5 takes in its blurred edge.
+  double change_threshold = 0.0;
   int min_change_area_px = 150;    ///< change regions smaller than this are noise
   int close_radius_px = 4;         ///< dilation then erosion that joins the parts of one object's change
   int mask_margin_px = 6;          ///< the feature masks' margin around change regions
@@ -71,6 +73,25 @@ struct ChangeRegion {
   /// The outline points the four side lines were fitted to (empty when the region is not rectangular).
   std::array<std::vector<cv::Point2f>, 4> sides;
 };
+
+/// The automatic change threshold (GoalLearningParams::change_threshold = 0), grey levels, from the difference
+/// |after * gain - before| of a pair of images (as FindChanges computes it: blurred, the largest over the
+/// channels): kAutoThresholdNoiseFactor times its 99th percentile, clamped to [kAutoThresholdMin,
+/// kAutoThresholdMax]. An object covers well under 1% of a frame, so the 99th percentile is the unchanged
+/// pixels' noise tail (sensor noise, compression, a residual lighting change); 4 times it (about 10 sigma of
+/// Gaussian noise) leaves no noise blob. Measured on both simulated styles' keyframes: a tail of 3-8 grey levels.
+/// The floor is set by what the threshold must not take in: at 12.5 a photographed object's change region grew
+/// into its blurred edge and table, and its pick observation kept too few features (photo seed 2, experiment 6:
+/// 5 matches of the orange slice, against 8 needed; 48 of 48 at 22), while at 30 part of a photographed top
+/// close to the table's colour was lost (a pick centre 2.4 px off, seed 1). The rendered style's centres are
+/// within 0.5 px anywhere from 12 to 30; the ceiling is the old fixed default.
+constexpr double kAutoThresholdNoiseFactor = 4.0;
+constexpr double kAutoThresholdMin = 22.0;
+constexpr double kAutoThresholdMax = 30.0;
+
+/// The threshold FindChanges uses for this pair: params.change_threshold, or the automatic one when it is 0.
+/// Throws LearningError like FindChanges.
+double ChangeThresholdFor(const cv::Mat& before, const cv::Mat& after, const GoalLearningParams& params);
 
 /// Every significant change between `before` and `after` (8-bit BGR or grey, the same size), largest first.
 /// The after image is first matched to the before image photometrically (a robust per-channel gain), so a

@@ -125,6 +125,42 @@ TEST(VslTest, FindsSeveralChangesLargestFirstAndIgnoresALightingDrift) {
   EXPECT_TRUE(FindChanges(before, before * 1.1, GoalLearningParams{}).empty());
 }
 
+// A plain table with sensor noise of `sigma` grey levels.
+cv::Mat NoisyTable(std::uint64_t seed, double sigma) {
+  cv::Mat noise(kHeight, kWidth, CV_16SC3);
+  cv::RNG rng(seed);
+  rng.fill(noise, cv::RNG::NORMAL, 0, sigma);
+  cv::Mat out(kHeight, kWidth, CV_16SC3, kTable);
+  out += noise;
+  cv::Mat image;
+  out.convertTo(image, CV_8UC3);
+  return image;
+}
+
+TEST(VslTest, TheAutomaticChangeThresholdRisesWithTheNoiseBetweenItsBounds) {
+  // Verifies the automatic threshold (change_threshold 0, the default): the floor for a quiet camera, higher for a
+  // noisy one (4 times the difference's 99th percentile), the ceiling for a very noisy one, and a fixed threshold
+  // used as given. The quiet pair's object is still found with the default.
+  const GoalLearningParams automatic;
+  ASSERT_EQ(automatic.change_threshold, 0.0);
+  cv::Mat before = Table(1);
+  const cv::Mat after = Table(2);
+  EXPECT_EQ(ChangeThresholdFor(before, after, automatic), kAutoThresholdMin);
+  DrawObject(&before, {300.0, 200.0}, 56.0, 10.0, 3, false);
+  EXPECT_EQ(FindChanges(before, after, automatic).size(), 1u);
+
+  const double noisy = ChangeThresholdFor(NoisyTable(3, 5.0), NoisyTable(4, 5.0), automatic);
+  EXPECT_GT(noisy, kAutoThresholdMin);
+  EXPECT_LT(noisy, kAutoThresholdMax);
+  EXPECT_EQ(ChangeThresholdFor(NoisyTable(5, 20.0), NoisyTable(6, 20.0), automatic), kAutoThresholdMax);
+
+  GoalLearningParams fixed;
+  fixed.change_threshold = 17.0;
+  EXPECT_EQ(ChangeThresholdFor(NoisyTable(5, 20.0), NoisyTable(6, 20.0), fixed), 17.0);
+  fixed.change_threshold = -1.0;
+  EXPECT_THROW(fixed.CheckInvariants(), LearningError);
+}
+
 // k0..k4 of a two-operation demonstration: object A at a, B at b; hole h1, h2 on a textured base.
 struct Demo {
   std::vector<cv::Mat> keyframes;
