@@ -2,6 +2,7 @@
 // task learned from the rendered demonstration, generalised to experiment 6 (pegs and base moved). The bar is
 // <= 300 ms median on this project's 2-core machine, scene features included.
 #include <cstdlib>
+#include <ctime>
 #include <memory>
 
 #include <benchmark/benchmark.h>
@@ -40,7 +41,7 @@ Fixture& Shared() {
   return f;
 }
 
-// The photographic style: the task learned from its demonstration (change threshold 22, as goal-report), the
+// The photographic style: the task learned from its demonstration (the automatic change threshold), the
 // image of experiment 6 with every fault (its own camera height, flicker, blur, JPEG, a distractor).
 struct PhotoFixture {
   learning::CameraCalibration nominal, calibration;
@@ -58,9 +59,7 @@ struct PhotoFixture {
     const sim::Demonstration demonstration(camera, demo.scene, sim::DefaultTask(), o);
     std::vector<cv::Mat> keyframes;
     for (int k = 0; k < demonstration.keyframe_count(); ++k) keyframes.push_back(demonstration.Keyframe(k));
-    learning::GoalLearningParams params;
-    params.change_threshold = 22.0;
-    generaliser = std::make_unique<learning::GoalGeneraliser>(learning::LearnGoals(keyframes, {}, nominal, params));
+    generaliser = std::make_unique<learning::GoalGeneraliser>(learning::LearnGoals(keyframes, {}, nominal));
     const sim::PhotoShot shot = sim::PhotoShotOf(sim::ExperimentScene(6, 1), 1000003ULL + 900006ULL, nominal);
     calibration = shot.calibration;
     image = sim::TopCamera(shot.calibration, look).Render(shot.scene, shot.faults);
@@ -72,16 +71,34 @@ PhotoFixture& SharedPhoto() {
   return f;
 }
 
-void BM_GeneraliseFourOperations1080pPhoto(benchmark::State& state) {
-  PhotoFixture& f = SharedPhoto();
+// CPU seconds of the whole process (every thread: the scene SIFT runs on two). Benchmark's "CPU" column is the
+// main thread's only; on a loaded machine the wall time measures the scheduler, so this is the figure that
+// says what a quiet 2-core machine would take (wall >= process CPU / 2).
+double ProcessCpuSeconds() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
+// Runs the generalisation timed loop, with the process CPU per iteration as a counter (ms).
+void TimeGeneralise(benchmark::State& state, const learning::GoalGeneraliser& g, const cv::Mat& image,
+                    const learning::CameraCalibration& calibration) {
   int found = 0;
+  const double cpu0 = ProcessCpuSeconds();
   for (auto _ : state) {
-    const auto goals = f.generaliser->Generalise(f.image, f.calibration);
+    const auto goals = g.Generalise(image, calibration);
     found = 0;
-    for (const auto& g : goals) found += g.pick.found + g.place.found;
+    for (const auto& goal : goals) found += goal.pick.found + goal.place.found;
     benchmark::DoNotOptimize(goals);
   }
+  const double cpu = ProcessCpuSeconds() - cpu0;
   state.counters["goals_found"] = found;
+  state.counters["process_cpu_ms"] = state.iterations() ? 1000.0 * cpu / static_cast<double>(state.iterations()) : 0.0;
+}
+
+void BM_GeneraliseFourOperations1080pPhoto(benchmark::State& state) {
+  PhotoFixture& f = SharedPhoto();
+  TimeGeneralise(state, *f.generaliser, f.image, f.calibration);
 }
 BENCHMARK(BM_GeneraliseFourOperations1080pPhoto)->Unit(benchmark::kMillisecond)->UseRealTime();
 
@@ -89,14 +106,7 @@ BENCHMARK(BM_GeneraliseFourOperations1080pPhoto)->Unit(benchmark::kMillisecond)-
 // refinement, back-projection.
 void BM_GeneraliseFourOperations1080p(benchmark::State& state) {
   Fixture& f = Shared();
-  int found = 0;
-  for (auto _ : state) {
-    const auto goals = f.generaliser->Generalise(f.image, f.calibration);
-    found = 0;
-    for (const auto& g : goals) found += g.pick.found + g.place.found;
-    benchmark::DoNotOptimize(goals);
-  }
-  state.counters["goals_found"] = found;
+  TimeGeneralise(state, *f.generaliser, f.image, f.calibration);
 }
 BENCHMARK(BM_GeneraliseFourOperations1080p)->Unit(benchmark::kMillisecond)->UseRealTime();
 

@@ -411,6 +411,8 @@ void MatchParams::CheckInvariants() const {
   SKILL_THROW_UNLESS(flann_checks >= 1, "MatchParams.flann_checks must be >= 1, got " << flann_checks);
   SKILL_THROW_UNLESS(min_inliers >= 4, "MatchParams.min_inliers must be >= 4 (a homography needs 4), got "
                                            << min_inliers);
+  SKILL_THROW_UNLESS(min_weak_matches == 0 || min_weak_matches >= 4,
+                     "MatchParams.min_weak_matches must be 0 or >= 4 (a homography needs 4), got " << min_weak_matches);
   SKILL_THROW_UNLESS(std::isfinite(reprojection_threshold_px) && reprojection_threshold_px > 0.0,
                      "MatchParams.reprojection_threshold_px must be finite and > 0, got " << reprojection_threshold_px);
   SKILL_THROW_UNLESS(std::isfinite(confidence) && confidence > 0.0 && confidence < 1.0,
@@ -639,9 +641,9 @@ ObservationMatch MatchObservation(const ObservationFeatures& o, const SceneFeatu
   }
   std::sort(candidates.begin(), candidates.end(), [](const Candidate& a, const Candidate& b) { return a.obs < b.obs; });
   m.matches = static_cast<int>(candidates.size());
-  if (m.matches < p.min_inliers) {
-    return Reject(m, "too few matches: " + std::to_string(m.matches) + " < " + std::to_string(p.min_inliers));
-  }
+  const bool too_few_matches = m.matches < p.min_inliers;
+  const std::string too_few = "too few matches: " + std::to_string(m.matches) + " < " + std::to_string(p.min_inliers);
+  if (too_few_matches && (p.min_weak_matches == 0 || m.matches < p.min_weak_matches)) return Reject(m, too_few);
 
   std::vector<cv::Point2f> src;
   std::vector<cv::Point2f> dst;
@@ -654,7 +656,7 @@ ObservationMatch MatchObservation(const ObservationFeatures& o, const SceneFeatu
   std::vector<char> in;
   std::string failure;
   if (!EstimateHomography(src, dst, p, h, in, failure)) {
-    return Reject(m, failure + " on " + std::to_string(m.matches) + " matches");
+    return Reject(m, too_few_matches ? too_few : failure + " on " + std::to_string(m.matches) + " matches");
   }
   m.homography = h;
   m.inliers = Count(in);
@@ -668,6 +670,7 @@ ObservationMatch MatchObservation(const ObservationFeatures& o, const SceneFeatu
     m.inlier_points.push_back(dst[i]);
   }
   m.inlier_rms_px = m.inliers > 0 ? std::sqrt(sum2 / m.inliers) : 0.0;
+  if (too_few_matches) return Reject(m, too_few);  // the weak homography kept for a refinement
   if (m.inliers < p.min_inliers) {
     return Reject(m, "too few inliers: " + std::to_string(m.inliers) + " < " + std::to_string(p.min_inliers));
   }

@@ -153,6 +153,10 @@ struct MatchParams {
   /// several orientations at one location, which would count one point several times).
   bool unique_scene_keypoints = true;
   int min_inliers = 8;                     ///< fewer MSAC inliers than this is a rejection
+  /// Fewer matches than min_inliers is a rejection ("too few matches"); with at least this many (>= 4), the
+  /// homography is still fitted and kept in the refused match, as for "too few inliers", so that a refinement
+  /// can start from it (GoalGeneraliser's ECC alignment of a weak pick, with its own bars). 0: not fitted.
+  int min_weak_matches = 5;
   double reprojection_threshold_px = 3.0;  ///< MSAC inlier threshold, scene pixels
   double confidence = 0.999;               ///< MSAC stopping confidence
   int max_iterations = 2000;               ///< MSAC iteration cap (handles inlier ratios down to ~25%)

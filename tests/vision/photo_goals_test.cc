@@ -39,9 +39,8 @@ PhotoTask LearnPhotoTask(std::uint64_t seed) {
   const sim::Demonstration demonstration(camera, demo_shot.scene, sim::DefaultTask(), options);
   std::vector<cv::Mat> keyframes;
   for (int k = 0; k < demonstration.keyframe_count(); ++k) keyframes.push_back(demonstration.Keyframe(k));
-  GoalLearningParams params;
-  params.change_threshold = 22.0;  // the photographic camera's (GoalLearningParams::change_threshold)
-  return {LearnGoals(keyframes, {}, nominal, params), demonstration.Truth()};
+  // The default change threshold: automatic (GoalLearningParams::change_threshold).
+  return {LearnGoals(keyframes, {}, nominal), demonstration.Truth()};
 }
 
 // Verifies that every object's yaw, where it stood and where it was seated, is learned from the photographic
@@ -94,6 +93,34 @@ TEST(PhotoGoalsTest, AWeakPickMatchTurnedMoreThanAQuarterTurnIsRefinedToTheTruth
     EXPECT_TRUE(g.pick.found) << "operation " << g.operation << " pick: " << g.pick.rejection;
     EXPECT_TRUE(g.place.found) << "operation " << g.operation << " place: " << g.place.rejection;
   }
+}
+
+// Verifies that a pick with too few feature matches for a homography of its own (fewer than min_inliers) is still
+// refined from the weak homography of those matches and found at the truth. Photo seed 7, experiment 2: the orange
+// slice's pick has 7 matches (< 8); before MatchParams::min_weak_matches no homography was fitted to them, so the
+// ECC refinement had no start and the pick was refused ("too few matches: 7 < 8"), the one goal of 48 missing.
+TEST(PhotoGoalsTest, APickWithTooFewMatchesIsRefinedFromTheirWeakHomography) {
+  constexpr std::uint64_t kSeed = 7;
+  const CameraCalibration nominal = sim::SimulatedCameraCalibration();
+  const PhotoTask learned = LearnPhotoTask(kSeed);
+  const sim::PhotoShot shot = sim::PhotoShotOf(sim::ExperimentScene(2, kSeed), sim::ExperimentShotSeed(2, kSeed), nominal);
+  const cv::Mat image = sim::TopCamera(shot.calibration, PhotoLook()).Render(shot.scene, shot.faults);
+  const sim::SceneTruth truth = sim::ComputeTruth(shot.scene, shot.calibration);
+  const std::vector<OperationGoals> goals = GoalGeneraliser(learned.task).Generalise(image, shot.calibration);
+  ASSERT_EQ(goals.size(), 4u);
+
+  const GoalResult& pick = goals[1].pick;  // operation 2: the orange slice
+  ASSERT_TRUE(pick.found) << pick.rejection;
+  EXPECT_EQ(pick.method, "features+ecc");
+  EXPECT_LT(pick.matches, 8);  // still the case this test is about: too few matches for min_inliers
+  EXPECT_LE((Eigen::Vector2d(pick.pixel.x, pick.pixel.y) - truth.operations[1].pick_pixel).norm(), 0.5);
+
+  // Without the weak homography it is the old refusal.
+  GeneralisationParams no_weak;
+  no_weak.match.min_weak_matches = 0;
+  const std::vector<OperationGoals> refused = GoalGeneraliser(learned.task, no_weak).Generalise(image, shot.calibration);
+  EXPECT_FALSE(refused[1].pick.found);
+  EXPECT_NE(refused[1].pick.rejection.find("too few matches"), std::string::npos) << refused[1].pick.rejection;
 }
 
 }  // namespace
