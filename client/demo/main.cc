@@ -458,10 +458,7 @@ int Demo::Run() {
   Skillctl("calibration-put", {"calibration", "put", (work_ / "scenes/calibration.yaml").string()});
   std::vector<std::string> task_learn = {"task", "learn", kTask, "--video", (work_ / "scenes/demo.avi").string()};
   if (o_.chain_operations) task_learn.push_back("--chain-operations");
-  if (o_.scenes == "photo") {  // the photographic camera's threshold (GoalLearningParams::change_threshold)
-    task_learn.push_back("--change-threshold");
-    task_learn.push_back("22");
-  }
+  // Both styles with the default, automatic change threshold (GoalLearningParams::change_threshold).
   Skillctl("task-learn", task_learn);
   const auto t_task = Clock::now();
   std::printf("  learned task '%s' from the demonstration video in %.1f s\n", kTask, Seconds(t_learn1, t_task));

@@ -30,7 +30,8 @@ void GoalParameterOptions::Add(CLI::App* c) {
                                 "default: paper Algorithm 2, every operation from P_initial with a transfer move "
                                 "P_final -> P_initial between operations)"));
   options.push_back(
-      c->add_option("--change-threshold", change_threshold, "grey levels that count as a change")->capture_default_str());
+      c->add_option("--change-threshold", change_threshold,
+                    "grey levels that count as a change (0: automatic, from each keyframe pair's noise)")->capture_default_str());
 }
 
 bool GoalParameterOptions::AnyGiven() const {
