@@ -93,6 +93,38 @@ std::vector<std::pair<Eigen::Index, Eigen::Index>> MergeShallowPauses(const Eige
     }
     ++i;
   }
+  // Then, while more than two stretches between movements remain (an operation needs only its pick and its place
+  // pause), the shallowest of them, when its lowest squared speed is above kExtraPauseDepth of the lower
+  // neighbouring peak: a slow-down inside a movement (the top of a carry's arc) that the test above let through.
+  // Where a hand really stops, the squared speed falls to well under 1% of the movements' peaks (simulated pauses
+  // 0.1-0.4%), while the carry's arcs that split an operation wrongly dipped to 6-55%; 0.05 is about 22% of the
+  // peak speed. Applied only to a surplus, it never takes an operation's last two pauses: on the real
+  // human-assembly recordings, where a tracked hand's pauses are often shallow, no operation loses its
+  // segmentation (HumanAssemblyTest), while recording-report --count 200 gains 16 operations at 30 Hz and 25 at
+  // 15 Hz (93.4% -> 94.8%, 75.4% -> 77.5%). With max_pause_depth 0 (the paper's rule) it is off too.
+  constexpr double kExtraPauseDepth = 0.05;
+  while (depth > 0.0) {
+    std::size_t shallowest = c.size();
+    double ratio = 0.0;
+    int stretches = 0;
+    for (std::size_t i = 0; i + 1 < c.size(); ++i) {
+      if (c[i].rising || !c[i + 1].rising) continue;
+      ++stretches;
+      const Eigen::Index lo = c[i].index, hi = c[i + 1].index;
+      const Eigen::Index before = i > 0 ? c[i - 1].index : 0;
+      const Eigen::Index after = i + 2 < c.size() ? c[i + 2].index : m - 1;
+      const double lower_peak =
+          std::min(v.segment(before, lo - before + 1).maxCoeff(), v.segment(hi, after - hi + 1).maxCoeff());
+      const double r = v.segment(lo, hi - lo + 1).minCoeff() / lower_peak;
+      if (r > ratio) {
+        ratio = r;
+        shallowest = i;
+      }
+    }
+    if (stretches <= 2 || shallowest == c.size() || !(ratio > kExtraPauseDepth)) break;
+    merged.emplace_back(c[shallowest].index, c[shallowest + 1].index);
+    c.erase(c.begin() + static_cast<std::ptrdiff_t>(shallowest), c.begin() + static_cast<std::ptrdiff_t>(shallowest) + 2);
+  }
   return merged;
 }
 

@@ -216,6 +216,55 @@ TEST(SegmentTest, AShallowDipInsideACarryIsNoPause) {
   EXPECT_LT(literal.phases[1].end_index, 52);  // the carry cut at its top
 }
 
+// Verifies the surplus-pause rule (segment.cc, kExtraPauseDepth): a carry whose arc dips deeper, to 12% of the
+// lower neighbouring peak (under max_pause_depth), in an operation that holds a third stretch below theta (a rest
+// before the next operation's approach, as an operation cut from a long recording does): the dip, the shallowest of
+// the three, is no pause, and the phases end at the place pause. A shallow place pause that is the only stretch
+// besides the pick pause (no surplus) stays a switch: the rule never takes an operation's last two.
+TEST(SegmentTest, ASurplusShallowDipInsideACarryIsNoPause) {
+  const Eigen::Index m = 120;
+  const auto profile = [&](bool with_rest_after) {
+    Eigen::VectorXd v = Eigen::VectorXd::Zero(m);
+    const auto bump = [&](double centre, double half, double height) {
+      for (Eigen::Index i = 0; i < m; ++i) {
+        const double u = (static_cast<double>(i) - centre) / half;
+        if (std::abs(u) < 1.0) v(i) += height * std::pow(std::cos(0.5 * core::kPi * u), 2);
+      }
+    };
+    bump(12, 10, 0.5);   // approach, ends at 22
+    if (!with_rest_after) {  // the shallow place: a carry to 51 and a withdraw from 47, dipping to 19% at 49
+      bump(41, 10, 0.2);
+      bump(57, 10, 0.2);
+      v.array() += 1e-4;
+      return v;
+    }
+    bump(39, 8, 0.2);    // carry, lift, from 31
+    bump(53, 8, 0.2);    // carry, lower, to 61: between them the speed dips to 0.024, 12% of 0.2
+    bump(80, 10, 1.0);   // withdraw from 70 to 90
+    bump(110, 8, 0.6);   // the next operation's approach sets off at 102
+    v.array() += 1e-4;
+    return v;
+  };
+  const Segmentation s = SegmentSpeed(profile(true), 12.0);
+  ASSERT_TRUE(s.ok) << s.problem;
+  EXPECT_NEAR(s.phases[0].end_index, 21.5, 1);
+  EXPECT_NEAR(s.phases[1].start_index, 31.5, 1);
+  EXPECT_NEAR(s.phases[1].end_index, 60.5, 1);
+  EXPECT_NEAR(s.phases[2].start_index, 70.5, 1);
+  EXPECT_NEAR(s.phases[2].end_index, 89.5, 1);
+  // The paper's rule (max_pause_depth 0) keeps the dip as the place pause.
+  SegmentationParams paper;
+  paper.max_pause_depth = 0.0;
+  const Segmentation literal = SegmentSpeed(profile(true), 12.0, paper);
+  ASSERT_TRUE(literal.ok) << literal.problem;
+  EXPECT_LT(literal.phases[1].end_index, 48);
+  // No surplus: besides the pick pause the shallow place is the only stretch below theta, and it stays a switch.
+  const Segmentation alone = SegmentSpeed(profile(false), 12.0);
+  ASSERT_TRUE(alone.ok) << alone.problem;
+  EXPECT_NEAR(alone.phases[1].end_index, 49, 2);
+  EXPECT_NEAR(alone.phases[2].start_index, 49, 2);
+}
+
 // Verifies the fitted boundaries (fit_boundaries) against the rest band's edge: on noisy simulated demonstrations
 // the fit puts the four switches nearer the truth on average, and the paper's rule (refine_boundaries off) and
 // fit_boundaries off are unchanged by it.
