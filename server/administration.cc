@@ -102,9 +102,9 @@ grpc::ServerUnaryReactor* SkillServiceImpl::RevokeToken(grpc::CallbackServerCont
   });
 }
 
-grpc::ServerWriteReactor<v1::FileChunk>* SkillServiceImpl::Backup(grpc::CallbackServerContext* ctx,
-                                                                  const v1::BackupRequest*) {
-  return Stream<v1::FileChunk>(this, learning_pool_, ctx, "Backup", [this](const Caller&, QueueWriter<v1::FileChunk>* out) {
+void SkillServiceImpl::Backup(grpc::CallbackServerContext* ctx, const v1::BackupRequest*,
+                              std::shared_ptr<QueueWriter<v1::FileChunk>> writer) {
+  Stream(learning_pool_, ctx, std::move(writer), [this](const Caller&, QueueWriter<v1::FileChunk>* out) {
     const std::filesystem::path path = std::filesystem::path(config_.data_dir) /
                                        ("backup-" + std::to_string(std::random_device{}()) + ".sqlite3");
     const RemoveOnExit remove{path};

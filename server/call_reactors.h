@@ -1,6 +1,6 @@
 // The reactors every SkillServiceImpl handler is served through (internal to the server): the per-call log line,
-// unary calls inline or on a worker pool, server streams fed from a worker (QueueWriter) or made up front
-// (PresetStream). Shared by the per-noun handler files (demonstrations.cc, skills.cc, tasks.cc, goals.cc,
+// unary calls inline or on a worker pool, server streams whose request is read after the token (ReadThenStream)
+// written at once or from a worker (QueueWriter, Stream). Shared by the per-noun handler files (demonstrations.cc, skills.cc, tasks.cc, goals.cc,
 // plans.cc, executions.cc, administration.cc).
 #pragma once
 
@@ -16,6 +16,7 @@
 #include <utility>
 #include <vector>
 
+#include <grpcpp/generic/async_generic_service.h>
 #include <spdlog/spdlog.h>
 
 #include "codec/status_names.h"
@@ -158,42 +159,39 @@ grpc::ServerUnaryReactor* UnaryOnPool(SkillServiceImpl* service, WorkerPool& poo
   return reactor;
 }
 
-// A server stream fed from any thread: Push messages, then Close with the status. Writes one at a time.
-// Owned jointly by gRPC (self_, dropped in OnDone) and the producer (a shared_ptr in its job): Close() calls
-// Finish() from the producer's thread, and gRPC may run OnDone on another thread before Close() has released
-// mutex_, so OnDone alone must not free the object. The call finishes only once the producer has closed it (even
-// when the client went away), so the producer may use the call's context until then.
+// A server stream fed from any thread: Push messages, then Close with the status; one write at a time. Served on
+// the generic API (read_after_authorizing.h): each message is serialized by protobuf when it is pushed, on the
+// producer's thread, and written as a byte buffer. Owned jointly by gRPC (self_, dropped in OnDone) and the
+// producer (a shared_ptr in its job): Close() calls Finish() from the producer's thread, and gRPC may run OnDone on
+// another thread before Close() has released mutex_, so OnDone alone must not free the object. The call finishes
+// only once the producer has closed it (even when the client went away), so the producer may use the call's
+// context until then. ReadThenStream, below, is the one kind there is: it reads the request first.
 template <typename T>
-class QueueWriter final : public grpc::ServerWriteReactor<T> {
+class QueueWriter : public grpc::ServerGenericBidiReactor, public std::enable_shared_from_this<QueueWriter<T>> {
  public:
-  QueueWriter(SkillServiceImpl* service, grpc::CallbackServerContext* ctx, const char* method)
-      : log_(service->log(), method, ctx) {}
-
-  /// Makes a writer that gRPC holds until OnDone.
-  static std::shared_ptr<QueueWriter> Create(SkillServiceImpl* service, grpc::CallbackServerContext* ctx,
-                                             const char* method) {
-    auto writer = std::make_shared<QueueWriter>(service, ctx, method);
-    writer->self_ = writer;
-    return writer;
-  }
-
   void set_role(v1::Role role) { log_.set_role(role); }
   Caller* caller() { return log_.caller(); }
 
-  void Push(T message) {
+  void Push(const T& message) {
+    grpc::ByteBuffer wire;
+    if (!Serialize(message, &wire)) return;
     std::lock_guard<std::mutex> lock(mutex_);
     if (closed_ || client_gone_) return;
-    queue_.push_back(std::move(message));
+    queue_.push_back(std::move(wire));
     Pump();
   }
 
   /// Push every message, then Close with OK, in one step: the last message goes out with the status
   /// (StartWriteAndFinish), one write fewer than Push and Close.
-  void PushAllAndClose(std::vector<T> messages) {
+  void PushAllAndClose(const std::vector<T>& messages) {
+    std::vector<grpc::ByteBuffer> wire(messages.size());
+    for (std::size_t i = 0; i < messages.size(); ++i) {
+      if (!Serialize(messages[i], &wire[i])) return;
+    }
     std::lock_guard<std::mutex> lock(mutex_);
     if (closed_) return;
     if (!client_gone_) {
-      for (T& m : messages) queue_.push_back(std::move(m));
+      for (grpc::ByteBuffer& m : wire) queue_.push_back(std::move(m));
     }
     closed_ = true;
     Pump();
@@ -227,7 +225,22 @@ class QueueWriter final : public grpc::ServerWriteReactor<T> {
     const std::shared_ptr<QueueWriter> last = std::move(self_);  // frees this unless the producer still holds it
   }
 
+ protected:
+  QueueWriter(SkillServiceImpl* service, grpc::CallbackServerContext* ctx, const char* method)
+      : log_(service->log(), method, ctx) {}
+  ~QueueWriter() override = default;
+
+  std::shared_ptr<QueueWriter> self_;  // gRPC's share, from the call's start to OnDone
+
  private:
+  // A message on the wire; a message protobuf cannot serialize (over 2 GiB) ends the call INTERNAL.
+  bool Serialize(const T& message, grpc::ByteBuffer* wire) {
+    bool own = false;
+    if (grpc::SerializationTraits<T>::Serialize(message, wire, &own).ok()) return true;
+    Close(grpc::Status(StatusCode::INTERNAL, std::string("cannot serialize a ") + T::descriptor()->full_name()));
+    return false;
+  }
+
   // Called with mutex_ held.
   void Pump() {
     if (writing_ || finished_) return;
@@ -251,87 +264,76 @@ class QueueWriter final : public grpc::ServerWriteReactor<T> {
 
   CallLog log_;
   std::mutex mutex_;
-  std::deque<T> queue_;
-  T current_;
+  std::deque<grpc::ByteBuffer> queue_;
+  grpc::ByteBuffer current_;
   bool writing_ = false;
   bool closed_ = false;
   bool client_gone_ = false;
   bool finished_ = false;
   std::atomic<bool> cancelled_{false};
   grpc::Status final_;
-  std::shared_ptr<QueueWriter> self_;
 };
 
-// A server stream whose messages are all made before it starts (a plan with explicit goals, made on the RPC
-// thread): it writes them in order, the last with the status, and frees itself in OnDone. Its reactions run one
-// at a time (each write starts from the end of the one before), so it needs no lock.
-template <typename T>
-class PresetStream final : public grpc::ServerWriteReactor<T> {
+// One call of a server-streaming method: the token is checked from the call's metadata when it starts; a refused
+// call ends with nothing of its message read. Otherwise the message is read (the one StartRead), parsed as
+// `Request` and handed to the method's handler with this stream, which it writes (Push, PushAllAndClose) and ends
+// (Close), at once or from a worker (Stream). A handler's exception ends the call with its status.
+template <typename Request, typename Response>
+class ReadThenStream final : public QueueWriter<Response> {
  public:
-  PresetStream(SkillServiceImpl* service, grpc::CallbackServerContext* ctx, const char* method)
-      : log_(service->log(), method, ctx) {}
+  using Handler = void (SkillServiceImpl::*)(grpc::CallbackServerContext*, const Request*,
+                                             std::shared_ptr<QueueWriter<Response>>);
 
-  void set_role(v1::Role role) { log_.set_role(role); }
-  Caller* caller() { return log_.caller(); }
-
-  /// Writes `messages` and ends the call with OK. Call once.
-  void Start(std::vector<T> messages) {
-    messages_ = std::move(messages);
-    WriteNext();
+  /// The reactor of a new call of `method` (gRPC owns it until OnDone).
+  static grpc::ServerGenericBidiReactor* Start(SkillServiceImpl* service, grpc::CallbackServerContext* ctx,
+                                               const char* method, Handler handler) {
+    std::shared_ptr<ReadThenStream> call(new ReadThenStream(service, ctx, method, handler));
+    call->self_ = call;
+    try {
+      service->Authorize(ctx, method, call->caller());
+    } catch (const std::exception& e) {
+      call->Close(ToStatus(e));  // nothing of the message was read
+      return call.get();
+    }
+    call->StartRead(&call->wire_);
+    return call.get();
   }
-  /// Ends the call with `status` (not OK), writing nothing. Call once, instead of Start.
-  void Fail(const grpc::Status& status) {
-    final_ = status;
-    this->Finish(final_);
-  }
 
-  void OnWriteDone(bool ok) override {
-    if (!ok) {  // the client went away
-      final_ = grpc::Status(StatusCode::CANCELLED, "the client stopped reading");
-      this->Finish(final_);
+  void OnReadDone(bool ok) override {
+    if (!ok) {
+      this->Close(grpc::Status(StatusCode::INVALID_ARGUMENT, "request: no message before the end of the stream"));
       return;
     }
-    WriteNext();
-  }
-  void OnCancel() override {}
-  void OnDone() override {
-    log_.Done(final_);
-    delete this;
+    Request request;
+    if (!grpc::SerializationTraits<Request>::Deserialize(&wire_, &request).ok()) {
+      this->Close(grpc::Status(StatusCode::INVALID_ARGUMENT,
+                               std::string("request: not a ") + Request::descriptor()->full_name()));
+      return;
+    }
+    try {
+      (service_->*handler_)(ctx_, &request, this->shared_from_this());
+    } catch (const std::exception& e) {
+      this->Close(ToStatus(e));
+    }
   }
 
  private:
-  void WriteNext() {
-    if (next_ == messages_.size()) {
-      this->Finish(final_);
-      return;
-    }
-    const T* message = &messages_[next_++];
-    if (next_ == messages_.size()) {
-      this->StartWriteAndFinish(message, grpc::WriteOptions(), final_);  // the last message carries the status
-    } else {
-      this->StartWrite(message);
-    }
-  }
+  ReadThenStream(SkillServiceImpl* service, grpc::CallbackServerContext* ctx, const char* method, Handler handler)
+      : QueueWriter<Response>(service, ctx, method), service_(service), ctx_(ctx), handler_(handler) {}
 
-  CallLog log_;
-  std::vector<T> messages_;
-  std::size_t next_ = 0;
-  grpc::Status final_;
+  SkillServiceImpl* service_;
+  grpc::CallbackServerContext* ctx_;
+  Handler handler_;
+  grpc::ByteBuffer wire_;
 };
 
-// Starts a server stream whose messages `produce` computes on `pool` (pushing as it goes).
+// Runs `produce` for the stream `writer` on `pool` (it pushes as it goes); the stream is closed with its outcome.
 template <typename T, typename Produce>
-grpc::ServerWriteReactor<T>* Stream(SkillServiceImpl* service, WorkerPool& pool, grpc::CallbackServerContext* ctx,
-                                    const char* method, Produce produce) {
-  const std::shared_ptr<QueueWriter<T>> writer = QueueWriter<T>::Create(service, ctx, method);
-  Caller caller;
-  try {
-    caller = service->Authorize(ctx, method, writer->caller());
-  } catch (const std::exception& e) {
-    writer->Close(ToStatus(e));
-    return writer.get();
-  }
-  const bool queued = pool.TryPost([writer, caller, ctx, produce = std::move(produce)]() mutable {
+void Stream(WorkerPool& pool, grpc::CallbackServerContext* ctx, std::shared_ptr<QueueWriter<T>> writer,
+            Produce produce) {
+  const Caller caller = *writer->caller();
+  QueueWriter<T>* const raw = writer.get();
+  const bool queued = pool.TryPost([writer = std::move(writer), caller, ctx, produce = std::move(produce)]() mutable {
     grpc::Status status;
     try {
       if (ctx->IsCancelled()) Fail(StatusCode::CANCELLED, "cancelled before the work started");
@@ -341,8 +343,7 @@ grpc::ServerWriteReactor<T>* Stream(SkillServiceImpl* service, WorkerPool& pool,
     }
     writer->Close(status);
   });
-  if (!queued) writer->Close(QueueFull(pool));
-  return writer.get();
+  if (!queued) raw->Close(QueueFull(pool));
 }
 
 }  // namespace skill::server

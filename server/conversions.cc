@@ -57,61 +57,6 @@ void FillPoints(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, Eige
   WriteColumns(tr, yaw, begin, end, columns);
 }
 
-namespace {
-
-static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "the wire's doubles are little-endian, as this host's");
-
-std::size_t VarintSize(std::uint64_t v) {
-  std::size_t n = 1;
-  for (; v >= 0x80; v >>= 7) ++n;
-  return n;
-}
-char* PutVarint(char* p, std::uint64_t v) {
-  for (; v >= 0x80; v >>= 7) *p++ = static_cast<char>(v | 0x80);
-  *p++ = static_cast<char>(v);
-  return p;
-}
-
-}  // namespace
-
-grpc::ByteBuffer EncodePlanChunk(const v1::PlanHeader* header, const learning::Trajectory& tr,
-                                 const Eigen::VectorXd& yaw, Eigen::Index begin, Eigen::Index end) {
-  const std::size_t column = static_cast<std::size_t>(end - begin) * sizeof(double);
-  const std::size_t points_size = kColumns * (1 + VarintSize(column) + column);
-  const std::size_t header_size = header != nullptr ? header->ByteSizeLong() : 0;
-  const std::size_t total =
-      (header != nullptr ? 1 + VarintSize(header_size) + header_size : 0) + 1 + VarintSize(points_size) + points_size;
-  grpc_slice slice = grpc_slice_malloc(total);
-  char* const start = reinterpret_cast<char*>(GRPC_SLICE_START_PTR(slice));
-  char* p = start;
-  if (header != nullptr) {
-    *p++ = 0x0a;  // field 1, length-delimited
-    p = PutVarint(p, header_size);
-    header->SerializeWithCachedSizesToArray(reinterpret_cast<std::uint8_t*>(p));
-    p += header_size;
-  }
-  *p++ = 0x12;  // field 2, length-delimited
-  p = PutVarint(p, points_size);
-  constexpr int kFields[kColumns] = {v1::TrajectoryChunk::kTFieldNumber, v1::TrajectoryChunk::kXFieldNumber,
-                                     v1::TrajectoryChunk::kYFieldNumber, v1::TrajectoryChunk::kZFieldNumber,
-                                     v1::TrajectoryChunk::kRFieldNumber};
-  char* columns[kColumns];
-  for (int c = 0; c < kColumns; ++c) {
-    *p++ = static_cast<char>((kFields[c] << 3) | 2);  // packed
-    p = PutVarint(p, column);
-    columns[c] = p;
-    p += column;
-  }
-  WriteColumns(tr, yaw, begin, end, columns);
-  if (p != start + total) {
-    grpc_slice_unref(slice);
-    Fail(StatusCode::INTERNAL, "plan encoding: wrote " + std::to_string(p - start) + " of " + std::to_string(total) +
-                                   " bytes");
-  }
-  grpc::Slice owned(slice, grpc::Slice::STEAL_REF);
-  return grpc::ByteBuffer(&owned, 1);
-}
-
 void AddSegments(const std::vector<learning::TaskSegment>& segments, const std::vector<std::uint32_t>& operation_numbers,
                  google::protobuf::RepeatedPtrField<v1::TrajectorySegment>* out) {
   Eigen::Index next = 0;

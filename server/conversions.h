@@ -1,6 +1,5 @@
 // Conversions between the wire's messages and the domain's values (internal to the server): phases, gripper yaws,
-// trajectory columns, the hand-written PlanChunk encoding, plan segments, uploaded samples; and the listing row
-// after a pin.
+// trajectory columns, plan segments, uploaded samples; and the listing row after a pin.
 #pragma once
 
 #include <algorithm>
@@ -9,7 +8,6 @@
 #include <vector>
 
 #include <Eigen/Core>
-#include <grpcpp/support/byte_buffer.h>
 
 #include "learning/skill_learner.h"
 #include "server/status.h"
@@ -38,12 +36,6 @@ void WriteColumns(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, Ei
 // Points begin..end-1 of a trajectory into the columns of `chunk` (empty); `yaw` (empty, or one per row) fills r.
 void FillPoints(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, Eigen::Index begin, Eigen::Index end,
                 v1::TrajectoryChunk* chunk);
-
-// One skill.v1.PlanChunk on the wire, written straight from the plan into one buffer: `header` (null: none) as
-// field 1, then points begin..end-1 (end > begin) as field 2, a TrajectoryChunk whose packed columns are fields
-// t = 2, x, y, z = 5 and r = 9, exactly as protobuf would serialize the message FillPoints fills.
-grpc::ByteBuffer EncodePlanChunk(const v1::PlanHeader* header, const learning::Trajectory& tr,
-                                 const Eigen::VectorXd& yaw, Eigen::Index begin, Eigen::Index end);
 
 // The points of a trajectory as column chunks of at most `points_per_chunk` (FillPoints), each handed to `push`.
 template <typename Push>

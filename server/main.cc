@@ -512,6 +512,8 @@ int main(int argc, char** argv) {
     builder.SetMaxReceiveMessageSize(static_cast<int>(config.limits.max_message_bytes));
     builder.SetMaxSendMessageSize(static_cast<int>(config.limits.max_message_bytes));
     builder.RegisterService(&service);
+    // The methods read after their token (server/read_after_authorizing.h).
+    builder.RegisterCallbackGenericService(service.token_first_service());
     // Every call counted for the metrics endpoint (only when it is on: otherwise no interceptor runs).
     if (metrics_endpoint) builder.experimental().SetInterceptorCreators(skill::server::CallMetricsInterceptors());
     std::unique_ptr<grpc::Server> server = builder.BuildAndStart();

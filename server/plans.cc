@@ -39,10 +39,8 @@ constexpr double kInlinePlanMinDt = 0.002;
 
 // Plans `request`: the stream's messages, the header with the first points in one message, the rest (a plan of
 // more than kPlanPointsPerMessage points) after it. The handler's part: the request's fields checked and
-// converted, the models and the image fetched, planning::PlanTask called, its result encoded. The header is made
-// on `arena`.
-std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::PlanTaskRequest& request,
-                                       google::protobuf::Arena* arena) {
+// converted, the models and the image fetched, planning::PlanTask called, its result encoded.
+std::vector<v1::PlanChunk> MakePlan(SkillServiceImpl& service, const v1::PlanTaskRequest& request) {
   if (!std::isfinite(request.dt()) || request.dt() < 1e-4 || request.dt() > 1.0) {
     InvalidArgument("dt: " + std::to_string(request.dt()) + " s, expected in [0.0001, 1]");
   }
@@ -113,7 +111,10 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
   const std::vector<std::uint32_t>& operation_numbers = plan.operation_numbers;
   const Eigen::Index n = plan.trajectory.trajectory.size();
 
-  v1::PlanHeader* h = google::protobuf::Arena::CreateMessage<v1::PlanHeader>(arena);
+  // One message per kPlanPointsPerMessage points (at least one: the header's).
+  std::vector<v1::PlanChunk> messages(static_cast<std::size_t>(std::max<Eigen::Index>(
+      1, (n + kPlanPointsPerMessage - 1) / kPlanPointsPerMessage)));
+  v1::PlanHeader* h = messages.front().mutable_header();
   h->set_task(task_served.name);
   h->set_task_version(task_served.version);
   h->set_skill(skill_served.name);
@@ -187,21 +188,19 @@ std::vector<grpc::ByteBuffer> MakePlan(SkillServiceImpl& service, const v1::Plan
     *stored.mutable_arm_checks() = h->arm_checks();
     h->set_plan_id(service.library().plans().Add(std::move(stored)).id());
   }
-  std::vector<grpc::ByteBuffer> messages;
   for (Eigen::Index begin = 0; begin < n; begin += kPlanPointsPerMessage) {
-    messages.push_back(EncodePlanChunk(begin == 0 ? h : nullptr, tr, plan.yaw, begin,
-                                       std::min<Eigen::Index>(n, begin + kPlanPointsPerMessage)));
+    FillPoints(tr, plan.yaw, begin, std::min<Eigen::Index>(n, begin + kPlanPointsPerMessage),
+               messages[static_cast<std::size_t>(begin / kPlanPointsPerMessage)].mutable_points());
   }
   return messages;
 }
 
 }  // namespace
 
-grpc::ServerWriteReactor<v1::TrajectoryChunk>* SkillServiceImpl::GenerateTrajectory(
-    grpc::CallbackServerContext* ctx, const v1::GenerateTrajectoryRequest* req) {
+void SkillServiceImpl::GenerateTrajectory(grpc::CallbackServerContext* ctx, const v1::GenerateTrajectoryRequest* req,
+                                          std::shared_ptr<QueueWriter<v1::TrajectoryChunk>> writer) {
   const v1::GenerateTrajectoryRequest request = *req;
-  return Stream<v1::TrajectoryChunk>(
-      this, compute_pool_, ctx, "GenerateTrajectory",
+  Stream(compute_pool_, ctx, std::move(writer),
       [this, request](const Caller&, QueueWriter<v1::TrajectoryChunk>* out) {
         const learning::Phase phase = PhaseFromProto(request.phase());
         if (!request.has_start()) InvalidArgument("start: missing");
@@ -227,52 +226,19 @@ grpc::ServerWriteReactor<v1::TrajectoryChunk>* SkillServiceImpl::GenerateTraject
       });
 }
 
-grpc::ServerWriteReactor<grpc::ByteBuffer>* SkillServiceImpl::PlanTask(grpc::CallbackServerContext* ctx,
-                                                                      const grpc::ByteBuffer* req) {
-  // The request and the plan's header live on this thread's arena, reset per call: a plan's ~50 small messages
-  // cost no allocation (the arena's first block is the thread's own; a plan made here never outlives the call).
-  thread_local std::vector<char> block(64 << 10);
-  thread_local google::protobuf::Arena arena([] {
-    google::protobuf::ArenaOptions options;
-    options.initial_block = block.data();
-    options.initial_block_size = block.size();
-    return options;
-  }());
-  struct ResetOnExit {
-    google::protobuf::Arena& arena;
-    ~ResetOnExit() { arena.Reset(); }  // also after a large request (an image): its blocks are freed at once
-  } reset{arena};
-  // The token before the message is parsed (it was parsed first: up to max_message_mb of work for anyone).
-  Caller caller;
-  try {
-    Authorize(ctx, "PlanTask", &caller);
-  } catch (const std::exception& e) {
-    auto* stream = new PresetStream<grpc::ByteBuffer>(this, ctx, "PlanTask");
-    *stream->caller() = caller;
-    stream->Fail(ToStatus(e));
-    return stream;
+void SkillServiceImpl::PlanTask(grpc::CallbackServerContext* ctx, const v1::PlanTaskRequest* req,
+                                std::shared_ptr<QueueWriter<v1::PlanChunk>> writer) {
+  // A plan with explicit goals is tens of microseconds of work: made here, on the thread that read the request, it
+  // saves the two thread switches of the pool's hand-off (bench_server_load: a higher plan rate on 2 cores). A
+  // refusal (an exception) ends the call with its status (ReadThenStream).
+  if (req->has_explicit_goals() && !req->store() && req->dt() >= kInlinePlanMinDt) {
+    writer->PushAllAndClose(MakePlan(*this, *req));
+    return;
   }
-  v1::PlanTaskRequest& request = *google::protobuf::Arena::CreateMessage<v1::PlanTaskRequest>(&arena);
-  grpc::ByteBuffer wire(*req);  // Deserialize consumes its buffer; this copy shares the slices
-  const bool parsed = grpc::SerializationTraits<v1::PlanTaskRequest>::Deserialize(&wire, &request).ok();
-  // A plan with explicit goals is tens of microseconds of work: made here, on the RPC thread, it saves the two
-  // thread switches of the pool's hand-off (bench_server_load: a higher plan rate on 2 cores).
-  if (!parsed || (request.has_explicit_goals() && !request.store() && request.dt() >= kInlinePlanMinDt)) {
-    auto* stream = new PresetStream<grpc::ByteBuffer>(this, ctx, "PlanTask");
-    *stream->caller() = caller;
-    try {
-      if (!parsed) InvalidArgument("request: not a skill.v1.PlanTaskRequest (" + std::to_string(req->Length()) + " bytes)");
-      stream->Start(MakePlan(*this, request, &arena));
-    } catch (const std::exception& e) {
-      stream->Fail(ToStatus(e));
-    }
-    return stream;
-  }
-  return Stream<grpc::ByteBuffer>(this, compute_pool_, ctx, "PlanTask",
-                                  [this, request](const Caller&, QueueWriter<grpc::ByteBuffer>* out) {
-                                    google::protobuf::Arena arena;
-                                    out->PushAllAndClose(MakePlan(*this, request, &arena));
-                                  });
+  const v1::PlanTaskRequest request = *req;
+  Stream(compute_pool_, ctx, std::move(writer), [this, request](const Caller&, QueueWriter<v1::PlanChunk>* out) {
+    out->PushAllAndClose(MakePlan(*this, request));
+  });
 }
 
 }  // namespace skill::server

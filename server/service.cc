@@ -11,7 +11,6 @@
 #include <google/protobuf/descriptor.h>
 
 #include "server/call_reactors.h"
-#include "server/read_after_authorizing.h"
 #include "server/roles.h"
 #include "server/status.h"
 #include "storage/sha256.h"
@@ -25,13 +24,11 @@
 namespace skill::server {
 namespace {
 
-// A unary method served as a bidirectional stream: gRPC reads the request message of a unary (or server-streaming)
-// method before the application sees the call, so a 60 MiB call without a token was received and parsed before it
-// was refused. Here the token is checked from the metadata first; only then is the message read (StartRead),
-// parsed and handed to the unary handler, which ends the call through End (t_unary_end). The client sees a unary
-// call: one request, one response or a status.
+// One call of a unary method, served on the generic API (read_after_authorizing.h): the token is checked from the
+// metadata first; only then is the message read (StartRead), parsed and handed to the unary handler, which ends
+// the call through End (t_unary_end). The client sees a unary call: one request, one response or a status.
 template <typename Request, typename Response>
-class AuthorizedFirst final : public grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>, public UnaryEnd {
+class AuthorizedFirst final : public grpc::ServerGenericBidiReactor, public UnaryEnd {
  public:
   using Handler = grpc::ServerUnaryReactor* (SkillServiceImpl::*)(grpc::CallbackServerContext*, const Request*,
                                                                   Response*);
@@ -102,63 +99,49 @@ class AuthorizedFirst final : public grpc::ServerBidiReactor<grpc::ByteBuffer, g
 
 }  // namespace
 
+namespace {
+
+// The descriptor of the method `method` of skill.v1.SkillService, which must be unary (`streaming` false) or
+// server-streaming (true). The method's index in the generated service is its order in proto/skill/v1/service.proto:
+// looked up by name, so that a method added or moved there cannot leave another method's handler in its place.
+const google::protobuf::MethodDescriptor& SingleRequestMethod(const char* method, bool streaming) {
+  const google::protobuf::ServiceDescriptor* service =
+      google::protobuf::DescriptorPool::generated_pool()->FindServiceByName("skill.v1.SkillService");
+  const google::protobuf::MethodDescriptor* found = service == nullptr ? nullptr : service->FindMethodByName(method);
+  if (found == nullptr || found->client_streaming() || found->server_streaming() != streaming) {
+    std::fprintf(stderr, "skill-server: internal error: skill.v1.SkillService has no %s method %s\n",
+                 streaming ? "server-streaming" : "unary", method);
+    std::abort();  // a build whose handlers and service.proto disagree: no call could be served right
+  }
+  return *found;
+}
+
+}  // namespace
+
 template <typename Request, typename Response>
 void SkillServiceImpl::ReadAfterAuthorizing(
     const char* method,
     grpc::ServerUnaryReactor* (SkillServiceImpl::*handler)(grpc::CallbackServerContext*, const Request*, Response*)) {
-  // The method's index in the generated service is its order in proto/skill/v1/service.proto: looked up by name,
-  // so that a method added or moved there cannot leave another method's handler in its place.
-  const google::protobuf::ServiceDescriptor* service =
-      google::protobuf::DescriptorPool::generated_pool()->FindServiceByName("skill.v1.SkillService");
-  const google::protobuf::MethodDescriptor* found = service == nullptr ? nullptr : service->FindMethodByName(method);
-  if (found == nullptr || found->client_streaming() || found->server_streaming()) {
-    std::fprintf(stderr, "skill-server: internal error: skill.v1.SkillService has no unary method %s\n", method);
-    std::abort();  // a build whose handlers and service.proto disagree: no call could be served right
-  }
-  const int index = found->index();
-  const auto make = [this, method, handler](grpc::CallbackServerContext* ctx) {
-    return new AuthorizedFirst<Request, Response>(this, ctx, method, handler);
-  };
-  using Bidi = grpc::internal::CallbackBidiHandler<grpc::ByteBuffer, grpc::ByteBuffer>;
-  // Raw callback (ByteBuffer messages), then streamed: the method's type becomes BIDI_STREAMING, for which gRPC
-  // reads no message before the handler asks for it.
-  MarkMethodRawCallback(index, new Bidi(make));
-  MarkMethodStreamed(index, new Bidi(make));
+  const google::protobuf::MethodDescriptor& found = SingleRequestMethod(method, false);
+  // Generic: gRPC hands the call to TokenFirstService with nothing read (read_after_authorizing.h).
+  MarkMethodGeneric(found.index());
+  token_first_.Add("/" + found.service()->full_name() + "/" + found.name(),
+                   [this, method, handler](grpc::GenericCallbackServerContext* ctx) {
+                     return new AuthorizedFirst<Request, Response>(this, ctx, method, handler);
+                   });
 }
 
 template <typename Request, typename Response>
 void SkillServiceImpl::ReadAfterAuthorizing(
     const char* method,
-    grpc::ServerWriteReactor<Response>* (SkillServiceImpl::*handler)(grpc::CallbackServerContext*, const Request*)) {
-  const google::protobuf::ServiceDescriptor* service =
-      google::protobuf::DescriptorPool::generated_pool()->FindServiceByName("skill.v1.SkillService");
-  const google::protobuf::MethodDescriptor* found = service == nullptr ? nullptr : service->FindMethodByName(method);
-  if (found == nullptr || found->client_streaming() || !found->server_streaming()) {
-    std::fprintf(stderr, "skill-server: internal error: skill.v1.SkillService has no server-streaming method %s\n",
-                 method);
-    std::abort();  // as for the unary methods above
-  }
-  const int index = found->index();
-  const std::string request_name = found->input_type()->full_name();
-  const auto make = [this, method, handler, request_name](grpc::CallbackServerContext* ctx) {
-    grpc::Status authorized;
-    auto caller = std::make_shared<Caller>();
-    try {
-      Authorize(ctx, method, caller.get());
-    } catch (const std::exception& e) {
-      authorized = ToStatus(e);
-    }
-    return new ReadThenStream<Request, Response>(
-        authorized, request_name, [this, ctx, handler](const Request* request) { return (this->*handler)(ctx, request); },
-        [this, ctx, method, caller](const grpc::Status& status) {
-          CallLog line(log(), method, ctx);
-          *line.caller() = *caller;
-          line.Done(status);
-        });
-  };
-  using Bidi = grpc::internal::CallbackBidiHandler<grpc::ByteBuffer, grpc::ByteBuffer>;
-  MarkMethodRawCallback(index, new Bidi(make));
-  MarkMethodStreamed(index, new Bidi(make));
+    void (SkillServiceImpl::*handler)(grpc::CallbackServerContext*, const Request*,
+                                      std::shared_ptr<QueueWriter<Response>>)) {
+  const google::protobuf::MethodDescriptor& found = SingleRequestMethod(method, true);
+  MarkMethodGeneric(found.index());
+  token_first_.Add("/" + found.service()->full_name() + "/" + found.name(),
+                   [this, method, handler](grpc::GenericCallbackServerContext* ctx) {
+                     return ReadThenStream<Request, Response>::Start(this, ctx, method, handler);
+                   });
 }
 
 std::string NewTokenSecret() {
@@ -205,8 +188,7 @@ SkillServiceImpl::SkillServiceImpl(storage::SkillLibrary& library, const ServerC
   // Every server-streaming method too (ReadThenStream).
   ReadAfterAuthorizing("LearnSkill", &SkillServiceImpl::LearnSkill);
   ReadAfterAuthorizing("GenerateTrajectory", &SkillServiceImpl::GenerateTrajectory);
-  // Not yet PlanTask: served through ReadThenStream its refusals (PresetStream::Fail) crashed the server (under
-  // investigation); its message is received, but parsed only after the token (PlanTask itself).
+  ReadAfterAuthorizing("PlanTask", &SkillServiceImpl::PlanTask);
   ReadAfterAuthorizing("Backup", &SkillServiceImpl::Backup);
 }
 

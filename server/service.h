@@ -19,6 +19,7 @@
 #include "server/config.h"
 #include "server/generation_cache.h"
 #include "server/model_cache.h"
+#include "server/read_after_authorizing.h"
 #include "server/worker_pool.h"
 #include "skill/v1/service.grpc.pb.h"
 #include "storage/skill_library.h"
@@ -38,10 +39,13 @@ std::uint64_t CallsDone();
 /// A new access token's secret: 40 characters from [A-Za-z0-9] drawn from std::random_device (~238 bits).
 std::string NewTokenSecret();
 
-// PlanTask is registered raw (its messages are ByteBuffers): a plan's stream is encoded straight from the planned
-// trajectory into one buffer per message (no message objects, one copy of the points fewer); the wire format is
-// skill.v1.PlanChunk exactly, and the request is parsed as skill.v1.PlanTaskRequest.
-using SkillServiceBase = v1::SkillService::WithRawCallbackMethod_PlanTask<v1::SkillService::CallbackService>;
+template <typename T>
+class QueueWriter;
+
+// The typed service: every method whose request is one message is marked generic on it and served by
+// TokenFirstService (read_after_authorizing.h) so that its token is checked before its message is read; the
+// client-streaming methods stay on it.
+using SkillServiceBase = v1::SkillService::CallbackService;
 
 class SkillServiceImpl final : public SkillServiceBase {
  public:
@@ -59,8 +63,11 @@ class SkillServiceImpl final : public SkillServiceBase {
                                                 const v1::DeleteDemonstrationRequest* req,
                                                 v1::DeleteResponse* resp) override;
   // Skills.
-  grpc::ServerWriteReactor<v1::LearnSkillEvent>* LearnSkill(grpc::CallbackServerContext* ctx,
-                                                            const v1::LearnSkillRequest* req) override;
+  // The server-streaming handlers (LearnSkill, GenerateTrajectory, PlanTask, Backup) are called once the token was
+  // checked and the request read (ReadThenStream); each writes its answers to `out` and closes it, at once or from
+  // a worker pool (Stream).
+  void LearnSkill(grpc::CallbackServerContext* ctx, const v1::LearnSkillRequest* req,
+                  std::shared_ptr<QueueWriter<v1::LearnSkillEvent>> out);
   grpc::ServerUnaryReactor* GetSkill(grpc::CallbackServerContext* ctx, const v1::GetSkillRequest* req,
                                      v1::Skill* resp) override;
   grpc::ServerUnaryReactor* ListSkills(grpc::CallbackServerContext* ctx, const v1::ListSkillsRequest* req,
@@ -97,10 +104,10 @@ class SkillServiceImpl final : public SkillServiceBase {
   // Generalisation and planning.
   grpc::ServerUnaryReactor* GeneralizeGoals(grpc::CallbackServerContext* ctx, const v1::GeneralizeGoalsRequest* req,
                                             v1::GeneralizedGoals* resp) override;
-  grpc::ServerWriteReactor<v1::TrajectoryChunk>* GenerateTrajectory(grpc::CallbackServerContext* ctx,
-                                                                    const v1::GenerateTrajectoryRequest* req) override;
-  grpc::ServerWriteReactor<grpc::ByteBuffer>* PlanTask(grpc::CallbackServerContext* ctx,
-                                                      const grpc::ByteBuffer* req) override;
+  void GenerateTrajectory(grpc::CallbackServerContext* ctx, const v1::GenerateTrajectoryRequest* req,
+                          std::shared_ptr<QueueWriter<v1::TrajectoryChunk>> out);
+  void PlanTask(grpc::CallbackServerContext* ctx, const v1::PlanTaskRequest* req,
+                std::shared_ptr<QueueWriter<v1::PlanChunk>> out);
   // Executions.
   grpc::ServerUnaryReactor* ReportExecution(grpc::CallbackServerContext* ctx, const v1::ExecutionReport* req,
                                             v1::ExecutionReport* resp) override;
@@ -113,8 +120,8 @@ class SkillServiceImpl final : public SkillServiceBase {
                                        v1::ListTokensResponse* resp) override;
   grpc::ServerUnaryReactor* RevokeToken(grpc::CallbackServerContext* ctx, const v1::RevokeTokenRequest* req,
                                         v1::TokenInfo* resp) override;
-  grpc::ServerWriteReactor<v1::FileChunk>* Backup(grpc::CallbackServerContext* ctx,
-                                                  const v1::BackupRequest* req) override;
+  void Backup(grpc::CallbackServerContext* ctx, const v1::BackupRequest* req,
+              std::shared_ptr<QueueWriter<v1::FileChunk>> out);
 
   /// Authenticates the call's bearer token and checks the role may call `method` (the short name, e.g.
   /// "PlanTask"). Known tokens are cached (GenerationCache): a token created or revoked counts from the next
@@ -145,6 +152,9 @@ class SkillServiceImpl final : public SkillServiceBase {
     return models_.Task(name, version, served);
   }
   ModelCache& models() { return models_; }
+  /// The generic service that serves every method read after its token: registered with the server beside this
+  /// one (ServerBuilder::RegisterCallbackGenericService), else those methods are UNIMPLEMENTED.
+  grpc::CallbackGenericService* token_first_service() { return &token_first_; }
 
  private:
   /// Serves the unary method named `method` (found in service.proto's descriptor) as a stream whose message is read only once
@@ -154,11 +164,11 @@ class SkillServiceImpl final : public SkillServiceBase {
                             grpc::ServerUnaryReactor* (SkillServiceImpl::*handler)(grpc::CallbackServerContext*,
                                                                                    const Request*, Response*));
   /// The same for the server-streaming method `method`: its message is read once the token was checked, then
-  /// handed to `handler`, whose write reactor is driven through the stream (read_after_authorizing.h).
+  /// handed to `handler` with the stream it answers on (ReadThenStream).
   template <typename Request, typename Response>
   void ReadAfterAuthorizing(const char* method,
-                            grpc::ServerWriteReactor<Response>* (SkillServiceImpl::*handler)(grpc::CallbackServerContext*,
-                                                                                              const Request*));
+                            void (SkillServiceImpl::*handler)(grpc::CallbackServerContext*, const Request*,
+                                                              std::shared_ptr<QueueWriter<Response>>));
 
   storage::SkillLibrary& library_;
   ServerConfig config_;
@@ -174,6 +184,7 @@ class SkillServiceImpl final : public SkillServiceBase {
   ModelCache models_;  // before the pools: they join before the models die
   WorkerPool learning_pool_;
   WorkerPool compute_pool_;
+  TokenFirstService token_first_;
 };
 
 }  // namespace skill::server

@@ -21,11 +21,11 @@ namespace skill::server {
 
 // ---- skills ----------------------------------------------------------------------------------------------------
 
-grpc::ServerWriteReactor<v1::LearnSkillEvent>* SkillServiceImpl::LearnSkill(grpc::CallbackServerContext* ctx,
-                                                                            const v1::LearnSkillRequest* req) {
+void SkillServiceImpl::LearnSkill(grpc::CallbackServerContext* ctx, const v1::LearnSkillRequest* req,
+                                  std::shared_ptr<QueueWriter<v1::LearnSkillEvent>> writer) {
   const v1::LearnSkillRequest request = *req;
-  return Stream<v1::LearnSkillEvent>(
-      this, learning_pool_, ctx, "LearnSkill", [this, request, ctx](const Caller&, QueueWriter<v1::LearnSkillEvent>* out) {
+  Stream(
+      learning_pool_, ctx, std::move(writer), [this, request, ctx](const Caller&, QueueWriter<v1::LearnSkillEvent>* out) {
         CheckName(request.skill(), "skill", config_.limits.max_name_length);
         if (request.has_parameters()) CheckLearningParameters(request.parameters(), config_.limits);
         const auto progress = [out](const char* stage, double fraction) {

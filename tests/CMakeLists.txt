@@ -155,3 +155,8 @@ add_test(NAME dependency_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR
          skill_robot=$<TARGET_FILE:skill_robot> skill_sim=$<TARGET_FILE:skill_sim>
          skill_planning=$<TARGET_FILE:skill_planning>)
 set_tests_properties(dependency_test PROPERTIES TIMEOUT 60 LABELS unit)
+# The server on the supported gRPC and protobuf API only: no gRPC internals, no run-time symbol look-ups, no
+# hand-written wire format in server/ (tests/deps/supported_api_test.py).
+add_test(NAME supported_api_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deps/supported_api_test.py
+         ${PROJECT_SOURCE_DIR})
+set_tests_properties(supported_api_test PROPERTIES TIMEOUT 30 LABELS unit)

@@ -266,7 +266,8 @@ long SixUnauthenticatedStreams(const std::filesystem::path& data, Call call, dou
 }
 
 // Verifies the same for the server-streaming methods (PlanTask, LearnSkill, GenerateTrajectory, Backup): their
-// message was received (and, but for PlanTask's, parsed) before the token was checked, now it is read only after.
+// message was received (and, but for PlanTask's, parsed) before the token was checked, now it is read only after
+// (PlanTask's since it is served on the generic API too: +137 to +187 MiB before).
 TEST(HardeningTest, UnauthenticatedLargeStreamingCallsAreRefusedBeforeTheirMessageIsRead) {
   const std::filesystem::path dir = testing::TempDir("hardening_auth_streams");
   double slowest = 0.0;
@@ -285,9 +286,7 @@ TEST(HardeningTest, UnauthenticatedLargeStreamingCallsAreRefusedBeforeTheirMessa
   // Received first, one 60 MiB message alone is 60 MiB (and its parsed copy as much again); the unary methods'
   // bound (the transport buffers what the client had in flight when the refusal came, never all six).
   const long bound = 96 * 1024;
-  // PlanTask's message is still received before its token is checked (parsed only after): not yet served through
-  // ReadThenStream (issue 19, finding 3), so its figure is printed, not bounded.
-  (void)plan;
+  EXPECT_LT(plan, bound) << "PlanTask's 60 MiB messages were received or parsed";
   EXPECT_LT(learn, bound) << "LearnSkill's 60 MiB messages were received or parsed";
   EXPECT_LT(generate, bound) << "GenerateTrajectory's 60 MiB messages were received or parsed";
   EXPECT_LT(backup, bound) << "Backup's 60 MiB messages were received or parsed";
