@@ -172,7 +172,8 @@ grpc::ServerUnaryReactor* SkillServiceImpl::ExportSkill(grpc::CallbackServerCont
 
 grpc::ServerUnaryReactor* SkillServiceImpl::ImportSkill(grpc::CallbackServerContext* ctx,
                                                         const v1::ImportSkillRequest* req, v1::Skill* resp) {
-  return Unary(this, ctx, "ImportSkill", [&](const Caller&) {
+  // On the compute pool: the skill is decoded and checked (DecodeSkill) and the record written durably.
+  return UnaryOnPool(this, compute_pool_, ctx, "ImportSkill", [this, req, resp](const Caller&) {
     v1::Skill skill;
     codec::ParseJson(req->json(), &skill, "json");
     if (!req->rename().empty()) skill.set_name(req->rename());

@@ -227,7 +227,9 @@ grpc::ServerUnaryReactor* SkillServiceImpl::GetTask(grpc::CallbackServerContext*
 
 grpc::ServerUnaryReactor* SkillServiceImpl::ListTasks(grpc::CallbackServerContext* ctx, const v1::ListTasksRequest*,
                                                       v1::ListTasksResponse* resp) {
-  return Unary(this, ctx, "ListTasks", [&](const Caller&) {
+  // On the compute pool, not the RPC thread: each task's whole record (~1 MB with its observation images) is read
+  // to count its operations (a stored count would need a schema change).
+  return UnaryOnPool(this, compute_pool_, ctx, "ListTasks", [this, resp](const Caller&) {
     for (const storage::VersionSummary& s : library_.tasks().List()) {
       v1::TaskSummary* out = resp->add_tasks();
       out->set_name(s.name);
@@ -249,7 +251,8 @@ grpc::ServerUnaryReactor* SkillServiceImpl::ExportTask(grpc::CallbackServerConte
 
 grpc::ServerUnaryReactor* SkillServiceImpl::ImportTask(grpc::CallbackServerContext* ctx, const v1::ImportTaskRequest* req,
                                                        v1::Task* resp) {
-  return Unary(this, ctx, "ImportTask", [&](const Caller&) {
+  // On the compute pool: the observation images are decoded (DecodeTask) and the record written durably.
+  return UnaryOnPool(this, compute_pool_, ctx, "ImportTask", [this, req, resp](const Caller&) {
     v1::Task task;
     codec::ParseJson(req->json(), &task, "json");
     if (!req->rename().empty()) task.set_name(req->rename());
