@@ -1,6 +1,5 @@
 #include "server/conversions.h"
 
-#include <cmath>
 #include <cstring>
 #include <string>
 
@@ -25,12 +24,6 @@ v1::Phase PhaseToProto(learning::Phase p) {
     case learning::Phase::kWithdraw: return v1::PHASE_WITHDRAW;
   }
   return v1::PHASE_UNSPECIFIED;
-}
-
-learning::OperationYaw GripperYaws(const learning::OperationGoals& g) {
-  const double pick = std::isfinite(g.pick_yaw_rad) ? g.pick_yaw_rad : g.pick.rotation_rad;
-  const double place = std::isfinite(g.place_yaw_rad) ? g.place_yaw_rad : pick + g.gripper_rotation_rad;
-  return {pick, place};
 }
 
 void WriteColumns(const learning::Trajectory& tr, const Eigen::VectorXd& yaw, Eigen::Index begin, Eigen::Index end,

@@ -1,5 +1,5 @@
-// Conversions between the wire's messages and the domain's values (internal to the server): phases, gripper yaws,
-// trajectory columns, plan segments, uploaded samples; and the listing row after a pin.
+// Conversions between the wire's messages and the domain's values (internal to the server): phases, trajectory
+// columns, plan segments, uploaded samples; and the listing row after a pin.
 #pragma once
 
 #include <algorithm>
@@ -20,11 +20,6 @@ namespace skill::server {
 /// A phase on the wire as the learner's (INVALID_ARGUMENT for any other value).
 learning::Phase PhaseFromProto(v1::Phase p);
 v1::Phase PhaseToProto(learning::Phase p);
-
-// The gripper's yaws at one operation found in an image: aligned with the object's faces at the pick and with
-// the hole at the place. Without the demonstration's yaws (a task learned before they were kept), the
-// demonstration's grasp direction turned as the object turned, and the transport's turn.
-learning::OperationYaw GripperYaws(const learning::OperationGoals& g);
 
 // Points begin..end-1 of a trajectory into the columns of a TrajectoryChunk, in field order (t, x, y, z, r), each
 // at columns[c] (by memcpy: a wire buffer's columns need not be aligned); `yaw` (one per row) fills r, or
