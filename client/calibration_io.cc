@@ -1,6 +1,8 @@
 #include "client/calibration_io.h"
 
 #include <fstream>
+#include <new>
+#include <stdexcept>
 
 #include <opencv2/core.hpp>
 #include <opencv2/core/eigen.hpp>
@@ -55,6 +57,12 @@ learning::CameraCalibration ReadCalibration(const std::string& path) {
     if (!fs.open(path, cv::FileStorage::READ)) Fail(path, "cannot open calibration file");
   } catch (const cv::Exception& e) {
     Fail(path, "not a calibration file (OpenCV FileStorage YAML): " + e.msg);
+  } catch (const std::length_error& e) {
+    // OpenCV's parser rethrows what its string handling throws on a crafted file (fuzz/fuzz_calibration_yaml found
+    // it: tests/data/fuzz/calibration_length_error.yaml); it used to end the program.
+    Fail(path, std::string("not a calibration file (OpenCV FileStorage YAML): ") + e.what());
+  } catch (const std::bad_alloc&) {
+    Fail(path, "not a calibration file (OpenCV FileStorage YAML): it asks for more memory than there is");
   }
   // A document whose top level is not a mapping makes every lookup throw (fuzz/fuzz_calibration_yaml found it).
   if (!fs.root().isMap()) Fail(path, "not a calibration file: the top level of the document is not a mapping of keys");

@@ -55,7 +55,7 @@ skill_fuzz_target(fuzz_image_decode
 # skill-server's configuration file (YAML, every key's range).
 skill_fuzz_target(fuzz_server_config
   SOURCES ${PROJECT_SOURCE_DIR}/server/config.cc
-  LIBS yaml-cpp
+  LIBS yaml-cpp skill::arm_check
   REPLAY_LIBS skill::server_core)
 # Request checks without service state: the uploaded video's container check, log escaping.
 skill_fuzz_target(fuzz_request_checks
@@ -72,3 +72,10 @@ skill_fuzz_target(fuzz_task_import
   SOURCES ${PROJECT_SOURCE_DIR}/codec/task_codec.cc ${PROJECT_SOURCE_DIR}/codec/skill_codec.cc
   LIBS skill::proto skill::learning skill::vision skill::media JPEG::JPEG
   REPLAY_LIBS skill::task_codec skill::proto_codec skill::vision)
+# The request-field validators every call runs before its work (names, points, LearningParameters, imported DMPs,
+# request images against the byte, size and calibration limits).
+skill_fuzz_target(fuzz_request_fields
+  SOURCES ${PROJECT_SOURCE_DIR}/server/request_fields.cc ${PROJECT_SOURCE_DIR}/server/status.cc
+          ${PROJECT_SOURCE_DIR}/vision/image_codec.cc
+  LIBS skill::service_proto skill::storage skill::learning opencv_core skill::media JPEG::JPEG
+  REPLAY_LIBS skill::server_core)

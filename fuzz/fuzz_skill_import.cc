@@ -1,8 +1,10 @@
 // Fuzzes ImportSkill's decoding of untrusted JSON: protobuf's JSON parser, then DecodeSkill's checks of every field
 // (phases, matrix shapes, finite values, DMP parameters). Any bytes end in a skill that passes CheckInvariants or in
-// LearningError; a skill that decodes is exported and imported again to the same bytes, and decodes again.
+// LearningError; a skill that decodes is exported and imported again to an equal skill, and decodes again.
 #include <cstdlib>
 #include <string>
+
+#include <google/protobuf/util/message_differencer.h>
 
 #include "codec/skill_codec.h"
 #include "core/error.h"
@@ -24,7 +26,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   }
   skill::v1::Skill again;
   skill::codec::ParseJson(skill::codec::ToJson(skill), &again, "exported json");  // throws: a finding
-  if (again.SerializeAsString() != skill.SerializeAsString()) std::abort();
+  // Equal by value, not byte for byte: protobuf's JSON parser reads the "-0" its printer writes for -0.0 as +0
+  // (tests/data/fuzz/skill_negative_zero_weight.json; the same number in every computation).
+  if (!google::protobuf::util::MessageDifferencer::Equals(again, skill)) std::abort();
   skill::codec::DecodeSkill(again);
   return 0;
 }

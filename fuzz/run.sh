@@ -14,13 +14,13 @@ while [ $# -gt 0 ]; do
     *) break ;;
   esac
 done
-targets=${*:-"fuzz_trajectory_reader fuzz_calibration_yaml fuzz_image_decode fuzz_server_config fuzz_request_checks fuzz_skill_import fuzz_task_import"}
+targets=${*:-"fuzz_trajectory_reader fuzz_calibration_yaml fuzz_image_decode fuzz_server_config fuzz_request_checks fuzz_skill_import fuzz_task_import fuzz_request_fields"}
 cxx=$(command -v clang++-14 || command -v clang++ || true)
 if [ -z "$cxx" ] || ! ls /usr/lib/llvm-*/lib/clang/*/lib/linux/libclang_rt.fuzzer-x86_64.a >/dev/null 2>&1; then
   echo "fuzz: skipped: clang and libclang-rt-14-dev are needed (deploy/setup.sh installs them)"
   exit 77
 fi
-build=$root/build/fuzz
+build=${SKILL_FUZZ_BUILD:-$root/build/fuzz}  # another directory: a second build beside a running campaign
 launcher=""
 command -v ccache >/dev/null && launcher="-DCMAKE_CXX_COMPILER_LAUNCHER=ccache"
 # shellcheck disable=SC2086
