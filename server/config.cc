@@ -53,7 +53,7 @@ const std::vector<LimitSpec>& LimitTable() {
       {"max_dmp_knots", "knots", 100, 100000000, 1, nullptr, &Limits::max_dmp_knots},
       {"max_concurrent_streams", "streams", 1, 100000, 1, &Limits::max_concurrent_streams, nullptr},
       {"max_connection_idle_s", "s", 1, 86400 * 30, 1, &Limits::max_connection_idle_s, nullptr},
-      {"max_connection_age_s", "s", 60, 86400 * 365, 1, &Limits::max_connection_age_s, nullptr},
+      {"max_connection_age_s", "s", 1, 86400 * 365, 1, &Limits::max_connection_age_s, nullptr},
       {"handshake_timeout_s", "s", 1, 3600, 1, &Limits::handshake_timeout_s, nullptr},
       {"keepalive_s", "s", 1, 86400, 1, &Limits::keepalive_s, nullptr},
       {"max_queued_jobs", "jobs", 1, 1000000, 1, &Limits::max_queued_jobs, nullptr},

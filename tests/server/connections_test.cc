@@ -11,9 +11,12 @@
 
 #include <chrono>
 #include <cstdint>
+#include <cstdlib>
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -77,6 +80,74 @@ long long SettingOf(const std::string& bytes, int id) {
     if (key == id) return value;
   }
   return -1;
+}
+
+// A frame's 9-byte header and its payload.
+std::string FrameBytes(int type, int flags, int stream, const std::string& payload) {
+  std::string f;
+  for (int shift : {16, 8, 0}) f += static_cast<char>((payload.size() >> shift) & 0xff);
+  f += static_cast<char>(type);
+  f += static_cast<char>(flags);
+  for (int shift : {24, 16, 8, 0}) f += static_cast<char>((stream >> shift) & 0xff);
+  return f + payload;
+}
+
+// The frames the server sends on `fd` within `timeout` (or until it closes the connection): type, flags and the
+// seconds since `start` at which each was read whole; it stops after the first frame `last` accepts. Every PING
+// is answered, as a client does (gRPC sends no ping while one of its own is unanswered).
+struct Frame {
+  int type;
+  int flags;
+  double at_s;
+};
+std::vector<Frame> ReadFrames(int fd, std::chrono::milliseconds timeout, Clock::time_point start,
+                              const std::function<bool(const Frame&)>& last) {
+  std::vector<Frame> frames;
+  std::string bytes;
+  const auto deadline = Clock::now() + timeout;
+  for (;;) {
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now()).count();
+    if (left <= 0) return frames;
+    pollfd p{fd, POLLIN, 0};
+    if (::poll(&p, 1, static_cast<int>(left)) <= 0) return frames;
+    char buf[4096];
+    const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+    if (n <= 0) return frames;
+    bytes.append(buf, static_cast<std::size_t>(n));
+    while (bytes.size() >= 9) {
+      const std::size_t length = (static_cast<unsigned char>(bytes[0]) << 16) |
+                                 (static_cast<unsigned char>(bytes[1]) << 8) | static_cast<unsigned char>(bytes[2]);
+      if (bytes.size() < 9 + length) break;
+      const Frame frame{bytes[3], static_cast<unsigned char>(bytes[4]),
+                        std::chrono::duration<double>(Clock::now() - start).count()};
+      frames.push_back(frame);
+      if (frame.type == 6 && (frame.flags & 1) == 0) {
+        const std::string ack = FrameBytes(6, 1, 0, bytes.substr(9, length));
+        if (::send(fd, ack.data(), ack.size(), MSG_NOSIGNAL) != static_cast<ssize_t>(ack.size())) return frames;
+      }
+      if (last(frame)) return frames;
+      bytes.erase(0, 9 + length);
+    }
+  }
+}
+
+// Opens stream 1 on a raw HTTP/2 connection (after SendPreface) as a grpc.health.v1.Health/Watch call, which the
+// server keeps open: HEADERS as HPACK literals without indexing, then one empty request message ending the stream.
+void OpenWatchStream(int fd) {
+  std::string block;
+  for (const auto& [name, value] : std::vector<std::pair<std::string, std::string>>{
+           {":method", "POST"}, {":scheme", "http"}, {":path", "/grpc.health.v1.Health/Watch"},
+           {":authority", "localhost"}, {"content-type", "application/grpc"}, {"te", "trailers"}}) {
+    block += '\0';
+    block += static_cast<char>(name.size());
+    block += name;
+    block += static_cast<char>(value.size());
+    block += value;
+  }
+  const std::string frames = FrameBytes(4, 1, 0, "") +                    // SETTINGS ACK of the server's
+                             FrameBytes(1, 4, 1, block) +                 // HEADERS, END_HEADERS
+                             FrameBytes(0, 1, 1, std::string(5, '\0'));  // DATA: an empty message, END_STREAM
+  ASSERT_EQ(::send(fd, frames.data(), frames.size(), MSG_NOSIGNAL), static_cast<ssize_t>(frames.size()));
 }
 
 void RaiseOwnFdLimit() {
@@ -146,11 +217,59 @@ TEST_F(ConnectionsTest, SilentAndHalfSentConnectionsAreClosed) {
   EXPECT_LT(std::chrono::duration<double>(Clock::now() - start).count(), 6.0);
 }
 
-// Verifies health answers throughout 3000 idle connections (well past the 1024 fds a process gets by default: the
-// server raises its soft limit at start), and after they close.
+// Verifies (issue 19, acceptance 4: a limit once "checked at start only") that keepalive_s reaches the transport:
+// on a raw connection with a call open (Health/Watch, which stays open), the server's first keepalive PING comes
+// about keepalive_s after the call began, not before (the ping right at the start is gRPC's flow-control probe).
+TEST_F(ConnectionsTest, KeepalivePingsComeEveryKeepaliveSeconds) {
+  StartServer("  keepalive_s: 2\n");
+  const int fd = Connect(server_->address());
+  ASSERT_GE(fd, 0);
+  fds_.push_back(fd);
+  SendPreface(fd);
+  const auto start = Clock::now();
+  OpenWatchStream(fd);
+  const auto late_ping = [](const Frame& f) { return f.type == 6 && (f.flags & 1) == 0 && f.at_s > 1.0; };
+  const std::vector<Frame> frames = ReadFrames(fd, std::chrono::seconds(7), start, late_ping);
+  double first_late_ping = -1;
+  bool answered = false;
+  for (const Frame& f : frames) {
+    if (f.type == 1 && f.at_s < 1.0) answered = true;  // the call's response HEADERS
+    if (late_ping(f) && first_late_ping < 0) first_late_ping = f.at_s;
+  }
+  std::printf("keepalive_s 2: first keepalive PING %.2f s after the call began\n", first_late_ping);
+  EXPECT_TRUE(answered) << "the Watch call was not answered";
+  EXPECT_GE(first_late_ping, 1.5) << "no keepalive PING within 7 s";
+  EXPECT_LT(first_late_ping, 4.5);
+}
+
+// Verifies (issue 19, acceptance 4: a limit once "checked at start only") that max_connection_age_s reaches the
+// transport: a connection is sent GOAWAY about max_connection_age_s after it was opened (gRPC adds up to +-10%),
+// although it is not idle for as long as max_connection_idle_s.
+TEST_F(ConnectionsTest, ConnectionsAreAskedToGoAwayAtTheirMaximumAge) {
+  StartServer("  max_connection_age_s: 2\n  max_connection_idle_s: 600\n");
+  const int fd = Connect(server_->address());
+  ASSERT_GE(fd, 0);
+  fds_.push_back(fd);
+  const auto start = Clock::now();
+  SendPreface(fd);
+  const std::vector<Frame> frames =
+      ReadFrames(fd, std::chrono::seconds(8), start, [](const Frame& f) { return f.type == 7; });
+  double goaway = -1;
+  for (const Frame& f : frames) {
+    if (f.type == 7 && goaway < 0) goaway = f.at_s;
+  }
+  std::printf("max_connection_age_s 2: GOAWAY %.2f s after the connection opened\n", goaway);
+  EXPECT_GE(goaway, 1.5) << "no GOAWAY within 8 s";
+  EXPECT_LT(goaway, 4.0);
+}
+
+// Verifies health answers throughout 3000 idle connections (SKILL_IDLE_CONNECTIONS=N for more; well past the 1024
+// fds a process gets by default: the server raises its soft limit at start), and after they close.
 TEST_F(ConnectionsTest, HealthAnswersThroughoutThousandsOfIdleConnections) {
   StartServer("  max_connection_idle_s: 600\n");
-  constexpr int kConnections = 3000;
+  // SKILL_IDLE_CONNECTIONS=10000 for the issue's figure (3000 in CI: each costs the server a file and memory).
+  const char* const asked = std::getenv("SKILL_IDLE_CONNECTIONS");
+  const int kConnections = asked != nullptr ? std::atoi(asked) : 3000;
   int slowest_ms = 0;
   for (int i = 0; i < kConnections; ++i) {
     const int fd = Connect(server_->address());

@@ -2,6 +2,7 @@
 // data directory and its files, leftovers of a crash removed, a zero-length library refused, the operator token
 // never overwritten; log lines that a client's strings cannot forge, that name the token; token ids independent of
 // the secret, labels without control characters, the last operator token kept.
+#include <signal.h>
 #include <sys/stat.h>
 
 #include <chrono>
@@ -334,6 +335,45 @@ TEST(HardeningTest, LearningStopsAtTheClientsDeadline) {
   const std::string log = LogAfterStop(server);
   EXPECT_NE(log.find("method=LearnSkill"), std::string::npos);
   EXPECT_NE(log.find("status=CANCELLED"), std::string::npos) << "the abandoned LearnSkill is not logged CANCELLED";
+  std::filesystem::remove_all(dir);
+}
+
+// Verifies (issue 19, finding 10: "SIGTERM during learning did not stop the server within 20 s") that a SIGTERM
+// while a heavy LearnSkill runs (no client deadline) ends the process within its stated grace: calls in flight get
+// 5 s, the process ends within 10 s of the signal (server/main.cc), and the learning client gets an error, not OK.
+TEST(HardeningTest, SigtermDuringLearningEndsTheProcessWithinItsGrace) {
+  const std::filesystem::path dir = testing::TempDir("learn_sigterm");
+  ServerProcess server(dir / "data");
+  auto stub = server.Stub();
+  const std::string op = server.operator_token();
+  for (const auto& d : sim::SimulateDemonstrations(12, 7)) {
+    ASSERT_TRUE(testing::Upload(*stub, op, testing::UploadMessages("peg", testing::ToSamples(d.trajectory))).ok());
+  }
+  v1::LearnSkillRequest heavy;
+  heavy.set_skill("peg");
+  *heavy.mutable_parameters() = codec::EncodeLearningParameters(learning::SkillLearningParams{});
+  heavy.mutable_parameters()->set_steps(1000);
+  heavy.mutable_parameters()->set_k_min(1);
+  heavy.mutable_parameters()->set_k_max(20);
+  heavy.mutable_parameters()->set_em_max_iterations(10000);
+  heavy.mutable_parameters()->set_em_tolerance(1e-300);
+  grpc::Status learned;
+  std::thread learner([&] {
+    auto ctx = Authorized(op, 120);
+    auto reader = stub->LearnSkill(ctx.get(), heavy);
+    learned = testing::ReadAll<v1::LearnSkillEvent>(reader);
+  });
+  std::this_thread::sleep_for(std::chrono::seconds(2));  // the learning run is under way
+  const auto signalled = std::chrono::steady_clock::now();
+  ASSERT_EQ(::kill(server.pid(), SIGTERM), 0);
+  const int status = server.WaitExit(std::chrono::milliseconds(20000));
+  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - signalled).count();
+  learner.join();
+  std::printf("SIGTERM during LearnSkill: the process ended %.2f s later (exit status %d); the call got %s\n", took,
+              status, learned.error_message().c_str());
+  ASSERT_NE(status, -1) << "the server still runs 20 s after SIGTERM";
+  EXPECT_LT(took, 11.0) << "the process outlived its 10 s hard stop";
+  EXPECT_FALSE(learned.ok()) << "a learning run cut by SIGTERM answered OK";
   std::filesystem::remove_all(dir);
 }
 

@@ -443,8 +443,8 @@ std::vector<std::string> ReadmeLimitKeys() {
 
 // Verifies (issue 19, acceptance 4) that the README's limits table and the server's LimitTable() name the same
 // keys, and that every key has a test of this program that enforces it against the real process (looked up in
-// the registry of this binary, so a renamed or deleted test fails here). The settings gRPC itself applies and that
-// no test here exercises (a minute and more, or all connections' memory) are listed apart, checked at start only.
+// the registry of this binary, so a renamed or deleted test fails here). The one gRPC setting no test here
+// reaches (the memory quota of all connections) is listed apart, checked at start only.
 TEST(LimitsTableTest, EveryLimitOfTheReadmeTableIsEnforcedByATest) {
   const std::map<std::string, std::vector<std::string>> enforced_by = {
       {"max_message_mb", {"HardeningTest.UnauthenticatedLargeCallsAreRefusedBeforeTheirMessageIsRead",
@@ -472,12 +472,14 @@ TEST(LimitsTableTest, EveryLimitOfTheReadmeTableIsEnforcedByATest) {
       {"handshake_timeout_s", {"ConnectionsTest.SilentAndHalfSentConnectionsAreClosed"}},
       {"max_open_files", {"ConnectionsTest.FdExhaustionEndsInAnsweringOrExitingForARestart"}},
       {"watchdog_s", {"ConnectionsTest.FdExhaustionEndsInAnsweringOrExitingForARestart"}},
+      {"max_connection_age_s", {"ConnectionsTest.ConnectionsAreAskedToGoAwayAtTheirMaximumAge"}},
+      {"keepalive_s", {"ConnectionsTest.KeepalivePingsComeEveryKeepaliveSeconds"}},
       {"max_queued_jobs", {"QueueTest.AFullComputeQueueAnswersResourceExhausted"}},
       {"model_cache_mb", {"AdaptiveTest.TasksAreEvictedLeastRecentlyUsedWithinTheBudget"}},
   };
-  // gRPC's own settings with time or memory scales no CI test reaches (GOAWAY after >= 60 s; a ping unanswered
-  // for 20 s; the resource quota of all connections): their ranges are checked at start only.
-  const std::set<std::string> range_only = {"max_connection_age_s", "keepalive_s", "max_memory_mb"};
+  // gRPC's resource quota of all connections' buffers (at least 64 MiB of buffers in flight at once to reach it; no
+  // test here establishes what gRPC 1.51 does then): its range is checked at start only.
+  const std::set<std::string> range_only = {"max_memory_mb"};
 
   std::set<std::string> registered_tests;
   const ::testing::UnitTest& unit = *::testing::UnitTest::GetInstance();

@@ -10,6 +10,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <memory>
@@ -578,6 +579,20 @@ TEST_F(ScaraSimTest, VerifiesThatDelayedBatchesCompleteTheMotionAndADroppedOpeni
   EXPECT_NE(r.status.error_message().find("motion: empty in the stream's first batch"), std::string::npos)
       << r.status.error_message();
   EXPECT_NE(sim_->Log().find("fault injection: dropped batch 1 (from seq 1)"), std::string::npos);
+}
+
+// Verifies (issue 19, finding 10: the controller API "not limited to loopback") that a non-loopback --listen is
+// refused at start, naming the address and --allow-remote, before anything listens.
+TEST(ScaraSimRemoteTest, VerifiesThatANonLoopbackListenIsRefusedWithoutAllowRemote) {
+  const std::string err = ::testing::TempDir() + "scara_sim_remote_" + std::to_string(::getpid());
+  const int status = std::system((std::string(SKILL_BINARY_DIR) + "/sim/scara_sim/scara-sim --listen 0.0.0.0:0 " +
+                                  "--mode kinematic >/dev/null 2>" + err).c_str());
+  std::ifstream in(err);
+  const std::string log((std::istreambuf_iterator<char>(in)), {});
+  std::filesystem::remove(err);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) != 0) << "scara-sim served 0.0.0.0: status " << status;
+  EXPECT_NE(log.find("--listen 0.0.0.0:0 is not a loopback address"), std::string::npos) << log;
+  EXPECT_NE(log.find("--allow-remote"), std::string::npos) << log;
 }
 
 }  // namespace
