@@ -184,14 +184,21 @@ class Soak {
     }
     // Nothing acknowledged lost: every acknowledged upload id is in the library.
     std::set<std::uint64_t> present;
+    bool listed = false;
     {
-      auto stub = server_.Stub();
+      // The listing of ~100,000 uploads is over gRPC's 4 MiB default for a received message (10 minutes of 64
+      // clients: 12 MB): this channel takes what the server may send (max_message_mb, 64 by default).
+      grpc::ChannelArguments big;
+      big.SetMaxReceiveMessageSize(64 << 20);
+      auto stub = v1::SkillService::NewStub(
+          grpc::CreateCustomChannel(server_.address(), grpc::InsecureChannelCredentials(), big));
       v1::ListDemonstrationsRequest req;
       req.set_skill("soak-upload");
       v1::ListDemonstrationsResponse resp;
       auto ctx = testing::Authorized(op_);
       const grpc::Status s = stub->ListDemonstrations(ctx.get(), req, &resp);
-      if (!s.ok()) std::printf("ListDemonstrations: %s\n", s.error_message().c_str());
+      if (!s.ok()) std::printf("ListDemonstrations: %s: the acknowledged uploads were NOT checked\n", s.error_message().c_str());
+      listed = s.ok();
       for (const auto& d : resp.demonstrations()) present.insert(d.id());
     }
     long lost = 0;
@@ -204,7 +211,7 @@ class Soak {
                 "most %.0f; acknowledged uploads %zu, lost %ld\n",
                 unexpected, rss_first, rss_max, 100.0 * (rss_max / std::max(rss_first, 1.0) - 1.0),
                 restarted_ ? " (restarted: not judged)" : "", fds_first, fds_max, acked_.size(), lost);
-    const bool ok = unexpected == 0 && rss_ok && fds_max <= fds_first + 16 && lost == 0;
+    const bool ok = unexpected == 0 && rss_ok && fds_max <= fds_first + 16 && listed && lost == 0;
     std::printf("soak: %s\n", ok ? "PASSED" : "FAILED");
     return ok ? 0 : 1;
   }
