@@ -19,6 +19,13 @@ template <int R, int C>
 Eigen::Matrix<double, R, C> ReadMatrix(const cv::FileStorage& fs, const std::string& path, const char* key) {
   const cv::FileNode node = fs[key];
   if (node.empty()) Fail(path, std::string("missing key '") + key + "'");
+  // The declared shape before OpenCV allocates it (fuzz/fuzz_calibration_yaml: rows and cols asking for 48 GiB).
+  if (node.isMap() && node["rows"].isInt() && node["cols"].isInt() &&
+      static_cast<long long>(static_cast<int>(node["rows"])) * static_cast<int>(node["cols"]) != R * C) {
+    Fail(path, std::string("key '") + key + "' is " + std::to_string(static_cast<int>(node["rows"])) + "x" +
+                   std::to_string(static_cast<int>(node["cols"])) + ", expected " + std::to_string(R == 5 ? 1 : R) +
+                   "x" + std::to_string(R == 5 ? 5 : C));
+  }
   cv::Mat m;
   try {
     node >> m;

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <cstdio>
 #include <limits>
 #include <utility>
 
@@ -12,6 +13,19 @@
 namespace skill::server {
 
 using grpc::StatusCode;
+
+namespace {
+
+// An estimated count for a message: a double cast to long long beyond its range (or NaN) is undefined behaviour
+// (fuzz/fuzz_request_fields found an imported DMP needing 2.29e256 knots: tests/data/fuzz/request_fields_*).
+std::string Count(double n) {
+  if (n >= 0.0 && n < 9e18) return std::to_string(static_cast<long long>(n));
+  char text[32];
+  std::snprintf(text, sizeof text, "%.3g", n);
+  return text;
+}
+
+}  // namespace
 
 void CheckName(const std::string& name, const char* field, int max_length) {
   if (name.empty()) InvalidArgument(std::string(field) + ": empty");
@@ -53,7 +67,7 @@ Eigen::Vector3d BoundedPoint(const v1::Vector3& v, const std::string& field, con
 
 void CheckPoints(double points, const std::string& what, const Limits& limits) {
   if (!(points <= static_cast<double>(limits.max_points_per_request))) {
-    Fail(StatusCode::RESOURCE_EXHAUSTED, what + ": about " + std::to_string(static_cast<long long>(points)) +
+    Fail(StatusCode::RESOURCE_EXHAUSTED, what + ": about " + Count(points) +
                                              " points, over max_points_per_request = " +
                                              std::to_string(limits.max_points_per_request));
   }
@@ -91,7 +105,7 @@ void CheckImportedDmps(const v1::Skill& skill, const Limits& limits) {
   for (int i = 0; i < skill.primitives_size(); ++i) {
     const v1::Dmp& d = skill.primitives(i).dmp();
     const std::string f = "json.primitives[" + std::to_string(i) + "].dmp";
-    if (d.tau() > limits.max_dmp_tau_s) {
+    if (!(d.tau() <= limits.max_dmp_tau_s)) {  // NaN too (fuzz_request_fields)
       Fail(StatusCode::RESOURCE_EXHAUSTED, f + ".tau: " + std::to_string(d.tau()) + " s, over max_dmp_tau_s = " +
                                                std::to_string(limits.max_dmp_tau_s) + " s");
     }
@@ -103,7 +117,7 @@ void CheckImportedDmps(const v1::Skill& skill, const Limits& limits) {
     const double knots = d.parameters().knots_per_width() / finest;
     if (knots > static_cast<double>(limits.max_dmp_knots)) {
       Fail(StatusCode::RESOURCE_EXHAUSTED, f + ".widths: the narrowest basis (" + std::to_string(finest) +
-                                               " of the phase) needs about " + std::to_string(static_cast<long long>(knots)) +
+                                               " of the phase) needs about " + Count(knots) +
                                                " integration knots, over max_dmp_knots = " +
                                                std::to_string(limits.max_dmp_knots));
     }
