@@ -20,7 +20,12 @@ Eigen::Matrix<double, R, C> ReadMatrix(const cv::FileStorage& fs, const std::str
   const cv::FileNode node = fs[key];
   if (node.empty()) Fail(path, std::string("missing key '") + key + "'");
   // The declared shape before OpenCV allocates it (fuzz/fuzz_calibration_yaml: rows and cols asking for 48 GiB).
-  if (node.isMap() && node["rows"].isInt() && node["cols"].isInt() &&
+  // A shape that is not two integers is refused too: OpenCV would read one anyway and allocate what it makes of it
+  // (a "rows:$3" key asked for 48 GiB under the fuzzer's ASan build).
+  if (node.isMap() && (!node["rows"].isInt() || !node["cols"].isInt())) {
+    Fail(path, std::string("key '") + key + "': its rows and cols are not both integers");
+  }
+  if (node.isMap() &&
       static_cast<long long>(static_cast<int>(node["rows"])) * static_cast<int>(node["cols"]) != R * C) {
     Fail(path, std::string("key '") + key + "' is " + std::to_string(static_cast<int>(node["rows"])) + "x" +
                    std::to_string(static_cast<int>(node["cols"])) + ", expected " + std::to_string(R == 5 ? 1 : R) +
