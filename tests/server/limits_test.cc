@@ -3,9 +3,12 @@
 // limit's range is checked at start. One server with low limits from a --config file for the request limits.
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -296,6 +299,25 @@ TEST_F(LimitsTest, PointsPerRequest) {
   EXPECT_REFUSED(Plan(Planning(1, 1e-4)), StatusCode::RESOURCE_EXHAUSTED, "over max_points_per_request = 10000");
   EXPECT_TRUE(Generate(Trajectory(0.01)).ok());
   EXPECT_REFUSED(Generate(Trajectory(1e-4)), StatusCode::RESOURCE_EXHAUSTED, "over max_points_per_request = 10000");
+}
+
+// Verifies a plan near the points cap streams whole without stalls (issue 19, finding 4: large plans written from
+// the compute pool took 10-33 s, in steps of about 10 s, while gRPC's default executor was switched inline; the
+// server now uses supported API only, tests/deps/supported_api_test.py). Its messages are larger than HTTP/2's
+// initial flow-control window, so the stream must be resumed from the pool several times.
+TEST_F(LimitsTest, APlanNearThePointsCapStreamsWithoutStalls) {
+  double slowest = 0.0;
+  for (int round = 0; round < 3; ++round) {
+    int points = 0;
+    const auto start = std::chrono::steady_clock::now();
+    ASSERT_TRUE(Plan(Planning(1, 0.002), &points).ok());
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    slowest = std::max(slowest, seconds);
+    EXPECT_GT(points, 1000);
+    std::printf("plan of %d points (%.0f KiB of columns): %.3f s\n", points, points * 7 * 8 / 1024.0, seconds);
+  }
+  EXPECT_LT(slowest, 3.0);
+  RecordProperty("slowest_plan_s", std::to_string(slowest));
 }
 
 // Verifies max_coordinate_m: a goal 1e300 m away (accepted before) and one just past the bound are refused.
