@@ -68,6 +68,11 @@ TEST(CalibrationIoTest, RefusesBadFiles) {
            d + t + "table_z: 0.\n",
        "fx"},
       {"junk.yaml", "this is not yaml: [\n", "junk.yaml"},
+      // The fuzzer's input: "rows:$3" is no integer, and OpenCV would allocate what it read as a shape (48 GiB).
+      {"rows_not_int.yaml",
+       head + "camera_matrix: !!opencv-matrix\n  rows:$3\n  cols: 3\n  dt: d\n  data: [1., 0., 0., 0., 1., 0., 0., 0., 1.]\n" +
+           d + t + "table_z: 0.\n",
+       "rows and cols are not both integers"},
   };
   for (const Case& c : cases) {
     const std::string p = Write(c.name, c.text);
