@@ -22,6 +22,9 @@ void Read(const YAML::Node& node, const std::string& key, const std::string& whe
 void RefuseUnknown(const YAML::Node& node, const std::set<std::string>& known, const std::string& where) {
   if (!node.IsMap()) throw ConfigError(where + ": expected a mapping");
   for (const auto& kv : node) {
+    // A complex key ("? {a: 1}: 2", which fuzz_server_config wrote) is no name; as<std::string> would throw
+    // YAML's BadConversion past ConfigError.
+    if (!kv.first.IsScalar()) throw ConfigError(where + ": a key is not a plain name: '" + YAML::Dump(kv.first) + "'");
     const std::string key = kv.first.as<std::string>();
     if (!known.count(key)) throw ConfigError(where + ": unknown key '" + key + "'");
   }
