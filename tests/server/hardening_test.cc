@@ -294,6 +294,20 @@ TEST(HardeningTest, UnauthenticatedLargeStreamingCallsAreRefusedBeforeTheirMessa
   std::filesystem::remove_all(dir);
 }
 
+// A LearnSkill of "peg" that runs for minutes (em_tolerance 1e-300, 10000 EM iterations, K up to 20, 1000 steps):
+// the defaults first (a message's unset fields are zeros, which are not valid parameters), then the heavy ones.
+v1::LearnSkillRequest HeavyLearning() {
+  v1::LearnSkillRequest heavy;
+  heavy.set_skill("peg");
+  *heavy.mutable_parameters() = codec::EncodeLearningParameters(learning::SkillLearningParams{});
+  heavy.mutable_parameters()->set_steps(1000);
+  heavy.mutable_parameters()->set_k_min(1);
+  heavy.mutable_parameters()->set_k_max(20);
+  heavy.mutable_parameters()->set_em_max_iterations(10000);
+  heavy.mutable_parameters()->set_em_tolerance(1e-300);
+  return heavy;
+}
+
 // Verifies (issue 19, finding 2: "learning ignores the client's deadline and cannot be cancelled") that a
 // LearnSkill whose client deadline passes stops its work there: with one learning worker, a second LearnSkill sent
 // right after the first one's deadline is served at once instead of queueing behind minutes of EM (em_tolerance 0,
@@ -306,15 +320,7 @@ TEST(HardeningTest, LearningStopsAtTheClientsDeadline) {
   for (const auto& d : sim::SimulateDemonstrations(12, 7)) {
     ASSERT_TRUE(testing::Upload(*stub, op, testing::UploadMessages("peg", testing::ToSamples(d.trajectory))).ok());
   }
-  v1::LearnSkillRequest heavy;
-  heavy.set_skill("peg");
-  // The defaults first (a message's unset fields are zeros, which are not valid parameters), then the heavy ones.
-  *heavy.mutable_parameters() = codec::EncodeLearningParameters(learning::SkillLearningParams{});
-  heavy.mutable_parameters()->set_steps(1000);
-  heavy.mutable_parameters()->set_k_min(1);
-  heavy.mutable_parameters()->set_k_max(20);
-  heavy.mutable_parameters()->set_em_max_iterations(10000);
-  heavy.mutable_parameters()->set_em_tolerance(1e-300);
+  const v1::LearnSkillRequest heavy = HeavyLearning();
   const auto start = std::chrono::steady_clock::now();
   {
     auto ctx = Authorized(op, 1);
@@ -348,14 +354,7 @@ TEST(HardeningTest, SigtermDuringLearningEndsTheProcessWithinItsGrace) {
   for (const auto& d : sim::SimulateDemonstrations(12, 7)) {
     ASSERT_TRUE(testing::Upload(*stub, op, testing::UploadMessages("peg", testing::ToSamples(d.trajectory))).ok());
   }
-  v1::LearnSkillRequest heavy;
-  heavy.set_skill("peg");
-  *heavy.mutable_parameters() = codec::EncodeLearningParameters(learning::SkillLearningParams{});
-  heavy.mutable_parameters()->set_steps(1000);
-  heavy.mutable_parameters()->set_k_min(1);
-  heavy.mutable_parameters()->set_k_max(20);
-  heavy.mutable_parameters()->set_em_max_iterations(10000);
-  heavy.mutable_parameters()->set_em_tolerance(1e-300);
+  const v1::LearnSkillRequest heavy = HeavyLearning();
   grpc::Status learned;
   std::thread learner([&] {
     auto ctx = Authorized(op, 120);
