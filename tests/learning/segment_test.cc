@@ -182,19 +182,21 @@ TEST(SegmentTest, WindowsLastAsLongAtAnyRate) {
   }
 }
 
+// Adds one movement's speed bump to a profile: height * cos^2 over centre +- half (samples), zero outside.
+void AddBump(Eigen::VectorXd& v, double centre, double half, double height) {
+  for (Eigen::Index i = 0; i < v.size(); ++i) {
+    const double u = (static_cast<double>(i) - centre) / half;
+    if (std::abs(u) < 1.0) v(i) += height * std::pow(std::cos(0.5 * core::kPi * u), 2);
+  }
+}
+
 // Verifies max_pause_depth on a speed profile (SegmentSpeed): an approach, a rest, a carry whose speed dips to
 // 40% of its peak at the top of its arc (below theta, since a fast withdraw sets the scale), a rest, a withdraw.
 // The dip is no pause: the phases are the approach, the whole carry and the withdraw. With the rule off (the
 // paper), the dip ends the arrive-place phase halfway.
 TEST(SegmentTest, AShallowDipInsideACarryIsNoPause) {
-  const Eigen::Index m = 100;
-  Eigen::VectorXd v = Eigen::VectorXd::Zero(m);
-  const auto bump = [&](double centre, double half, double height) {
-    for (Eigen::Index i = 0; i < m; ++i) {
-      const double u = (static_cast<double>(i) - centre) / half;
-      if (std::abs(u) < 1.0) v(i) += height * std::pow(std::cos(0.5 * core::kPi * u), 2);
-    }
-  };
+  Eigen::VectorXd v = Eigen::VectorXd::Zero(100);
+  const auto bump = [&](double centre, double half, double height) { AddBump(v, centre, half, height); };
   bump(12, 10, 0.5);   // approach, ends at 22
   bump(41, 10, 0.2);   // carry, first half (lift), from 31
   bump(55, 10, 0.2);   // carry, second half (lower), to 65: between them the speed dips to 0.08 (below theta)
@@ -225,12 +227,7 @@ TEST(SegmentTest, ASurplusShallowDipInsideACarryIsNoPause) {
   const Eigen::Index m = 120;
   const auto profile = [&](bool with_rest_after) {
     Eigen::VectorXd v = Eigen::VectorXd::Zero(m);
-    const auto bump = [&](double centre, double half, double height) {
-      for (Eigen::Index i = 0; i < m; ++i) {
-        const double u = (static_cast<double>(i) - centre) / half;
-        if (std::abs(u) < 1.0) v(i) += height * std::pow(std::cos(0.5 * core::kPi * u), 2);
-      }
-    };
+    const auto bump = [&](double centre, double half, double height) { AddBump(v, centre, half, height); };
     bump(12, 10, 0.5);   // approach, ends at 22
     if (!with_rest_after) {  // the shallow place: a carry to 51 and a withdraw from 47, dipping to 19% at 49
       bump(41, 10, 0.2);
