@@ -22,14 +22,15 @@ Eigen::Matrix<double, R, C> ReadMatrix(const cv::FileStorage& fs, const std::str
   // The declared shape before OpenCV allocates it (fuzz/fuzz_calibration_yaml: rows and cols asking for 48 GiB).
   // A shape that is not two integers is refused too: OpenCV would read one anyway and allocate what it makes of it
   // (a "rows:$3" key asked for 48 GiB under the fuzzer's ASan build).
-  if (node.isMap() && (!node["rows"].isInt() || !node["cols"].isInt())) {
-    Fail(path, std::string("key '") + key + "': its rows and cols are not both integers");
-  }
-  if (node.isMap() &&
-      static_cast<long long>(static_cast<int>(node["rows"])) * static_cast<int>(node["cols"]) != R * C) {
-    Fail(path, std::string("key '") + key + "' is " + std::to_string(static_cast<int>(node["rows"])) + "x" +
-                   std::to_string(static_cast<int>(node["cols"])) + ", expected " + std::to_string(R == 5 ? 1 : R) +
-                   "x" + std::to_string(R == 5 ? 5 : C));
+  if (node.isMap()) {
+    if (!node["rows"].isInt() || !node["cols"].isInt()) {
+      Fail(path, std::string("key '") + key + "': its rows and cols are not both integers");
+    }
+    const int rows = static_cast<int>(node["rows"]), cols = static_cast<int>(node["cols"]);
+    if (static_cast<long long>(rows) * cols != R * C) {
+      Fail(path, std::string("key '") + key + "' is " + std::to_string(rows) + "x" + std::to_string(cols) +
+                     ", expected " + std::to_string(R == 5 ? 1 : R) + "x" + std::to_string(R == 5 ? 5 : C));
+    }
   }
   cv::Mat m;
   try {

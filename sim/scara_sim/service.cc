@@ -9,7 +9,6 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/error.h"
-#include "codec/status_names.h"
 #include "sim/cell.h"
 #include "sim/photo_scenes.h"
 #include "sim/scara_sim/call_log.h"
@@ -17,7 +16,6 @@
 namespace skill::sim {
 
 namespace v1 = ::scara::v1;
-namespace simv1 = ::scara::sim::v1;
 using Clock = std::chrono::steady_clock;
 using grpc::Status;
 using grpc::StatusCode;
