@@ -1,6 +1,8 @@
 #include "vision/goal_matching.h"
 
+#include <algorithm>
 #include <cmath>
+#include <iostream>
 #include <limits>
 #include <optional>
 #include <random>
@@ -127,6 +129,7 @@ TEST(GoalMatchingTest, GrafPatchesOf300PxMapWithin2PxOfTheGroundTruthAtEveryLoca
   FeatureParams half;
   half.scene_scale = 0.5;
   const SceneFeatures graf3_half = DetectSceneFeatures(Read("graf3.png"), cv::Rect(), half);
+  double worst = 0, worst_half = 0;
   for (const cv::Point c : {cv::Point(200, 200), cv::Point(400, 320), cv::Point(560, 260), cv::Point(300, 440),
                             cv::Point(480, 460), cv::Point(600, 400)}) {
     SCOPED_TRACE("centre in graf1 " + std::to_string(c.x) + ", " + std::to_string(c.y));
@@ -137,7 +140,12 @@ TEST(GoalMatchingTest, GrafPatchesOf300PxMapWithin2PxOfTheGroundTruthAtEveryLoca
     const GrafResult h = MatchGraf(c, 300, graf3_half, half);
     ASSERT_TRUE(h.match.found) << h.match.rejection;
     EXPECT_LT(h.error_px, 2.0);
+    worst = std::max(worst, r.error_px);
+    worst_half = std::max(worst_half, h.error_px);
   }
+  // The figures, for comparing runs (acceptance 2 of issue 13: no regression).
+  std::cout << "graf 300 px, 6 locations: max error " << worst << " px (half-size detection " << worst_half
+            << " px)\n";
 }
 
 TEST(GoalMatchingTest, GrafPatchesOf120PxMapWithin2PxOfTheGroundTruthAtTexturedLocations) {
@@ -158,12 +166,14 @@ TEST(GoalMatchingTest, GrafPatchesOf120PxAreFoundRightOrRejectedOnAGrid) {
   // location is either within 2 px of H13's mapping or rejected with a reason.
   int found = 0;
   int total = 0;
+  double worst = 0;
   for (int y = 80; y + 60 < 620; y += 120) {
     for (int x = 80; x + 60 < 780; x += 120) {
       const GrafResult r = MatchGraf({x, y}, 120, Graf3(), FeatureParams());
       ++total;
       if (r.match.found) {
         ++found;
+        worst = std::max(worst, r.error_px);
         EXPECT_LT(r.error_px, 2.0) << "at " << x << ", " << y;
       } else {
         EXPECT_FALSE(r.match.rejection.empty());
@@ -171,6 +181,7 @@ TEST(GoalMatchingTest, GrafPatchesOf120PxAreFoundRightOrRejectedOnAGrid) {
     }
   }
   EXPECT_GE(found, total / 3) << found << " of " << total << " found";
+  std::cout << "graf 120 px grid: " << found << " of " << total << " found, max error " << worst << " px\n";
 }
 
 TEST(GoalMatchingTest, BoxIsFoundInTheClutteredScene) {
@@ -203,6 +214,8 @@ TEST(GoalMatchingTest, BoxIsFoundInTheClutteredScene) {
   EXPECT_LT(m.centre.y, 320);
   EXPECT_GT(m.quality, 0.0);
   EXPECT_LE(m.quality, 1.0);
+  std::cout << "box in scene: " << m.inliers << " of " << m.matches << " matches inliers, " << m.inlier_rms_px
+            << " px rms, centre (" << m.centre.x << ", " << m.centre.y << ")\n";
 }
 
 // ---- Synthetic accuracy ----------------------------------------------------------------------------------------
