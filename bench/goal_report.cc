@@ -260,6 +260,15 @@ int main(int argc, char** argv) {
     const std::uint64_t scene_seed = seed * 1000 + r;
     Check(generaliser, s, s.photo ? sim::PhotoRandomLayout(scene_seed) : sim::RandomScene(scene_seed), scene_seed, demo,
           verbose, &randoms, &randoms_plain);
+    // The running totals every 100 scenes: a long run cut short (a loaded machine, a deadline) still reports the
+    // scenes it did.
+    if ((r + 1) % 100 == 0 && r + 1 < random) {
+      char running[32];
+      std::snprintf(running, sizeof running, "first %d random", r + 1);
+      Print(running, randoms);
+      if (randoms_plain.goals > 0) Print("  plain picks", randoms_plain);
+      std::fflush(stdout);
+    }
   }
   char label[32];
   std::snprintf(label, sizeof label, "%d random", random);
