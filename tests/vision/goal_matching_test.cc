@@ -150,8 +150,10 @@ TEST(GoalMatchingTest, GrafPatchesOf300PxMapWithin2PxOfTheGroundTruthAtEveryLoca
 
 TEST(GoalMatchingTest, GrafPatchesOf120PxMapWithin2PxOfTheGroundTruthAtTexturedLocations) {
   // Verifies bar 1 for the pre-pick size: 120 x 120 patches at textured locations of graf1 land within 2 px of
-  // H13's mapping. (On a 60 px grid over graf1, 40 of 88 locations are found, all within 1.5 px; the rest are
-  // rejected, mostly for too few matches, since graf3 is a strong viewpoint change; none is found wrongly.)
+  // H13's mapping. (On a 60 px grid over graf1, 39 of 88 locations are found, all within 1.7 px, measured on
+  // 2026-12-18 with the next test's loop at a 60 px step; the "40 of 88, within 1.5 px" first written here came
+  // from the first version of the matcher. The rest are rejected, mostly for too few matches, since graf3 is a
+  // strong viewpoint change; none is found wrongly.)
   for (const cv::Point c : {cv::Point(260, 200), cv::Point(380, 260), cv::Point(440, 260), cv::Point(80, 320),
                             cv::Point(320, 380), cv::Point(500, 500)}) {
     const GrafResult r = MatchGraf(c, 120, Graf3(), FeatureParams());
