@@ -27,13 +27,40 @@ target_link_libraries(skill_figure_data PUBLIC skill::learning skill::vision nlo
                       skill::client_process skill::options)
 target_compile_definitions(skill_figure_data PRIVATE SKILL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
-file(GLOB skillctl_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/skillctl/*.cc)
-add_executable(skillctl ${skillctl_sources})
+# skillctl is two programs (issue 18, start-up): skillctl, what users run, holds the offline trajectory commands
+# (segment, split, learn, rollout, task) and links neither gRPC nor OpenCV; every other command line it hands to
+# skillctl-full (the whole CLI) by exec, with the same arguments (client/skillctl/front). skillctl-full lives beside
+# it in the build tree and in LIBEXECDIR when installed. tests/deps checks both link lines.
+set(skillctl_offline_sources skillctl/trajectory.cc skillctl/generate.cc skillctl/text_files.cc skillctl/exit.cc)
+add_library(skillctl_offline STATIC ${skillctl_offline_sources})
+target_include_directories(skillctl_offline PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(skillctl_offline PUBLIC CLI11::CLI11 Eigen3::Eigen PRIVATE skill::client_io skill::learning
+                      skill::arm_check skill::proto_codec nlohmann_json::nlohmann_json skill::options)
+
+file(GLOB skillctl_full_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/skillctl/*.cc)
+list(TRANSFORM skillctl_offline_sources PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
+list(REMOVE_ITEM skillctl_full_sources ${skillctl_offline_sources})
+add_executable(skillctl-full ${skillctl_full_sources})
 # skill::sim is the simulator without physics (simulate demos|scenes); skillctl links no MuJoCo (tests/deps).
-target_link_libraries(skillctl PRIVATE skill::client_io skill::client_image_io skill::learning skill::vision
-                      skill::arm_check skill::sim skill::proto_codec skill::plan_codec
+target_link_libraries(skillctl-full PRIVATE skillctl_offline skill::client_io skill::client_image_io skill::learning
+                      skill::vision skill::arm_check skill::sim skill::proto_codec skill::plan_codec
                       skill::task_codec skill::client_rpc skill::service_proto skill::media
                       skill::cli CLI11::CLI11 nlohmann_json::nlohmann_json skill::figure_data skill::options)
+
+# skillctl --help is skillctl-full's root help, captured at build time (front/root_help.cmake).
+set(skillctl_root_help ${CMAKE_CURRENT_BINARY_DIR}/skillctl_front/client/skillctl/front/root_help.inc)
+add_custom_command(OUTPUT ${skillctl_root_help}
+  COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:skillctl-full> -DOUT=${skillctl_root_help}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/skillctl/front/root_help.cmake
+  DEPENDS skillctl-full ${CMAKE_CURRENT_SOURCE_DIR}/skillctl/front/root_help.cmake
+  COMMENT "skillctl-full --help for skillctl's root help"
+  VERBATIM)
+file(RELATIVE_PATH skillctl_full_relative ${CMAKE_INSTALL_FULL_BINDIR} ${CMAKE_INSTALL_FULL_LIBEXECDIR}/skillctl-full)
+add_executable(skillctl skillctl/front/main.cc skillctl/front/handover.cc skillctl/front/camera_frame.cc
+               ${skillctl_root_help})
+target_include_directories(skillctl PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/skillctl_front)
+target_compile_definitions(skillctl PRIVATE SKILLCTL_FULL_RELATIVE_PATH="${skillctl_full_relative}")
+target_link_libraries(skillctl PRIVATE skillctl_offline skill::cli CLI11::CLI11 skill::options)
 
 # The cell controller's client (issue 5).
 add_subdirectory(robot_agent)

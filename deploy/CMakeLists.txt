@@ -1,5 +1,6 @@
 # Installing the product (cmake --install) and packaging it as a Debian package (cpack -G DEB):
 #   BINDIR: skill-server, skillctl, robot-agent, scara-sim
+#   LIBEXECDIR/skillctl-full (what skillctl hands its online and image commands to: client/skillctl/front)
 #   LIBDIR/skill-server/libskill-media.so (vision/media/CMakeLists.txt)
 #   SKILL_PYTHON_INSTALL_DIR/skill_server (the Python client with its generated stubs, client/python)
 #   SYSCONFDIR/skill-server/skill-server.yaml, the systemd unit, the service's sysusers.d entry,
@@ -7,6 +8,15 @@
 # (skill-demo is not installed: it drives the programs of a build tree.)
 set(programs skill-server skillctl robot-agent scara-sim)
 install(TARGETS ${programs} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT runtime)
+install(TARGETS skillctl-full RUNTIME DESTINATION ${CMAKE_INSTALL_LIBEXECDIR} COMPONENT runtime)
+# skillctl-full finds the media module and the Python figures by the paths that hold from BINDIR
+# (vision/media, client/process.h's DefaultBinDir): so LIBEXECDIR must sit beside BINDIR.
+file(RELATIVE_PATH skill_from_bin ${CMAKE_INSTALL_FULL_BINDIR} ${CMAKE_INSTALL_FULL_LIBDIR})
+file(RELATIVE_PATH skill_from_libexec ${CMAKE_INSTALL_FULL_LIBEXECDIR} ${CMAKE_INSTALL_FULL_LIBDIR})
+if(NOT skill_from_bin STREQUAL skill_from_libexec)
+  message(FATAL_ERROR "LIBEXECDIR (${CMAKE_INSTALL_LIBEXECDIR}) must be a sibling of BINDIR (${CMAKE_INSTALL_BINDIR}): "
+                      "skillctl-full finds libskill-media.so from there as the programs in BINDIR do")
+endif()
 
 # The default configuration (the documented file, with the service's data directory) and the systemd unit, made
 # at install time: their paths follow the prefix given then (cmake --install --prefix P, cpack's /usr), with the

@@ -109,6 +109,10 @@ endif()
 # The command-line conventions and the common mistakes' messages and exit statuses (issue 18).
 add_test(NAME cli_conventions_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/cli_test.py)
 set_tests_properties(cli_conventions_test PROPERTIES TIMEOUT 120 LABELS integration ENVIRONMENT "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR}")
+# skillctl and skillctl-full answer every command line alike; skillctl alone runs the offline commands (issue 18).
+add_test(NAME skillctl_front_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/front_test.py)
+set_tests_properties(skillctl_front_test PROPERTIES TIMEOUT 120 LABELS integration ENVIRONMENT
+                     "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR}")
 
 # What an operator reads back (demo show, skill history, executions, calibrations), restore, the metrics endpoint
 # (issue 18).
@@ -146,11 +150,12 @@ endif()
 # entries and the static libraries' undefined symbols against what the design forbids (tests/deps).
 include(${CMAKE_CURRENT_SOURCE_DIR}/deps/link_closure.cmake)
 set(skill_checked_targets skill_core skill_learning skill_robot skill_arm_check skill_planning skill_vision skill_sim
-    skill_robot_agent_core robot-agent skillctl skill-server core_tests learning_tests)
+    skill_robot_agent_core robot-agent skillctl skillctl-full skill-server core_tests learning_tests)
 skill_write_link_closures(${CMAKE_CURRENT_BINARY_DIR}/link_closures.txt ${skill_checked_targets})
 add_test(NAME dependency_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deps/dependency_test.py
          ${CMAKE_CURRENT_BINARY_DIR}/link_closures.txt
-         robot-agent=$<TARGET_FILE:robot-agent> skillctl=$<TARGET_FILE:skillctl> skill-server=$<TARGET_FILE:skill-server>
+         robot-agent=$<TARGET_FILE:robot-agent> skillctl=$<TARGET_FILE:skillctl>
+         skillctl-full=$<TARGET_FILE:skillctl-full> skill-server=$<TARGET_FILE:skill-server>
          core_tests=$<TARGET_FILE:core_tests> learning_tests=$<TARGET_FILE:learning_tests>
          skill_core=$<TARGET_FILE:skill_core> skill_learning=$<TARGET_FILE:skill_learning>
          skill_robot=$<TARGET_FILE:skill_robot> skill_sim=$<TARGET_FILE:skill_sim>

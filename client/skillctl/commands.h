@@ -3,7 +3,11 @@
 // non-zero exit.
 #pragma once
 
+#include <functional>
+#include <string>
+
 #include <CLI/CLI.hpp>
+#include <Eigen/Geometry>
 
 namespace skill::skillctl {
 
@@ -12,6 +16,11 @@ struct ExitStatus {
   int code;
 };
 
+/// Runs `body` (the parse of the command line and its command) as skillctl's mains do and returns the exit status:
+/// body's own, an ExitStatus's code, or 1 after printing "skillctl: error: MESSAGE" for any other exception
+/// (client::InputError, learning::LearningError, ...). exit.cc.
+int RunReportingErrors(const std::function<int()>& body);
+
 /// `simulate demos`: the simulated human demonstrator.
 void AddSimulateCommands(CLI::App& app);
 /// `simulate scenes`: the top camera's demonstration keyframes, video, six experiments and truth.
@@ -19,6 +28,10 @@ void AddSimulateScenesCommand(CLI::App& simulate);
 /// `segment`, `split`, `learn`, `rollout`, `task`: the offline trajectory side of the paper (trajectory.cc; it calls
 /// AddGenerationCommands for the last two).
 void AddTrajectoryCommands(CLI::App& app);
+/// The base_T_camera of a calibration file, for the trajectory commands' `--frame camera --calibration FILE`.
+/// skillctl-full reads the file (camera_frame.cc: client/calibration_io, OpenCV's YAML); the light skillctl links
+/// no OpenCV and hands every command given --calibration to skillctl-full before it runs (light/main.cc).
+Eigen::Isometry3d BaseTCameraOf(const std::string& calibration_file);
 /// `rollout`, `task`: trajectories generated from a learned skill file (generate.cc).
 void AddGenerationCommands(CLI::App& app);
 /// `goals learn`, `goals generalize`: goal configurations (paper 2.5, Algorithm 2).

@@ -1,7 +1,6 @@
-// skillctl: the operator's command line. Offline commands work on files; online ones (online*.cc) talk to the
-// skill server.
-#include <cstdio>
-#include <exception>
+// skillctl-full: the whole of skillctl, the operator's command line. Offline commands work on files; online ones
+// (online*.cc) talk to the skill server. Users run skillctl (front/main.cc), which runs the offline trajectory
+// commands itself and hands every other command line to this program, unchanged.
 #include <optional>
 
 #include <CLI/CLI.hpp>
@@ -9,8 +8,6 @@
 #include "cli/conventions.h"
 #include "core/allocator_tuning.h"
 #include "client/skillctl/commands.h"
-#include "client/trajectory_io.h"
-#include "core/error.h"
 
 int main(int argc, char** argv) {
   skill::learning::TuneAllocatorForVision();  // SIFT's pyramids stay on the heap between images
@@ -23,20 +20,5 @@ int main(int argc, char** argv) {
   skill::skillctl::AddCalibrateCommands(app);
   skill::skillctl::AddReportCommand(app);
   skill::skillctl::AddOnlineCommands(app);
-  try {
-    if (const std::optional<int> code = skill::cli::Parse(app, argc, argv)) return *code;
-  } catch (const skill::skillctl::ExitStatus& e) {
-    std::fflush(stdout);
-    return e.code;
-  } catch (const skill::client::InputError& e) {
-    std::fprintf(stderr, "skillctl: error: %s\n", e.what());
-    return 1;
-  } catch (const skill::learning::LearningError& e) {
-    std::fprintf(stderr, "skillctl: error: %s\n", e.what());
-    return 1;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "skillctl: error: %s\n", e.what());
-    return 1;
-  }
-  return 0;
+  return skill::skillctl::RunReportingErrors([&] { return skill::cli::Parse(app, argc, argv).value_or(0); });
 }

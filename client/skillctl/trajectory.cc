@@ -10,7 +10,6 @@
 
 #include "client/skillctl/commands.h"
 #include "client/skillctl/text_files.h"
-#include "client/calibration_io.h"
 #include "client/trajectory_io.h"
 #include "robot/arm_check.h"
 #include "core/error.h"
@@ -86,7 +85,7 @@ std::vector<Recording> ReadRecordings(const InputOptions& in) {
     throw client::InputError("--calibration " + in.calibration + ": given with --frame base; add --frame camera");
   }
   Eigen::Isometry3d base_T_camera = Eigen::Isometry3d::Identity();
-  if (in.frame == "camera") base_T_camera = client::ReadCalibration(in.calibration).base_T_camera;
+  if (in.frame == "camera") base_T_camera = BaseTCameraOf(in.calibration);
   // --up is in the positions' own frame; mapped positions have the base +z up unless --up says otherwise.
   Eigen::Vector3d up = Eigen::Vector3d::UnitZ();
   const bool estimate_up = in.up == "auto";

@@ -95,6 +95,8 @@ def use_it(work: Path) -> None:
         sys.exit("install_check: FAILED: skillctl is not /usr/bin/skillctl")
     sh("skillctl", "--version", env=env)
     sh("skillctl", "simulate", "demos", "--count", "10", "--seed", "1", "--out", str(work / "demos"), env=env)
+    # skillctl runs segment itself; simulate, demo and skill go to /usr/libexec/skillctl-full (client/skillctl/front).
+    sh("skillctl", "segment", str(work / "demos" / "demo_000.csv"), env=env)
     sh("skillctl", "demo", "upload", "peg", *sorted(str(p) for p in (work / "demos").glob("demo_*.csv")), env=env)
     sh("skillctl", "skill", "learn", "peg", env=env)
     sh("skillctl", "skill", "list", env=env)

@@ -53,7 +53,7 @@ class PackageTest(unittest.TestCase):
         configuration (a conffile), the unit, the service's user, completion, and that its metadata names the
         Debian packages it needs."""
         for path in ("usr/bin/skill-server", "usr/bin/skillctl", "usr/bin/robot-agent", "usr/bin/scara-sim",
-                     "usr/lib/skill-server/libskill-media.so",
+                     "usr/libexec/skillctl-full", "usr/lib/skill-server/libskill-media.so",
                      "usr/lib/python3/dist-packages/skill_server/__init__.py",
                      "usr/lib/python3/dist-packages/skill_server/client.py",
                      "usr/lib/python3/dist-packages/skill_server/_generated/skill/v1/service_pb2_grpc.py",
@@ -111,6 +111,8 @@ class PackageTest(unittest.TestCase):
             self.assertTrue(ctl("--version").startswith("skillctl "))
             demos = self.work / "demos"
             ctl("simulate", "demos", "--count", "6", "--seed", "3", "--out", str(demos))
+            # segment runs in skillctl itself, the rest in usr/libexec/skillctl-full (client/skillctl/front).
+            self.assertIn("approach-pick", ctl("segment", str(demos / "demo_000.csv")))
             ctl("demo", "upload", SKILL, *sorted(str(p) for p in demos.glob("demo_*.csv")))
             ctl("skill", "learn", SKILL)
 

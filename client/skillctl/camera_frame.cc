@@ -1,0 +1,11 @@
+// skillctl-full's reading of --calibration for the trajectory commands (see commands.h).
+#include "client/calibration_io.h"
+#include "client/skillctl/commands.h"
+
+namespace skill::skillctl {
+
+Eigen::Isometry3d BaseTCameraOf(const std::string& calibration_file) {
+  return client::ReadCalibration(calibration_file).base_T_camera;
+}
+
+}  // namespace skill::skillctl
