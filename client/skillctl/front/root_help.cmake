@@ -1,5 +1,7 @@
 # Captures `PROGRAM --help` (skillctl-full's root help) into OUT as the C++ string constant kRootHelp, for the light
 # skillctl's `skillctl --help` (client/skillctl/front/main.cc). Usage: cmake -DPROGRAM=... -DOUT=... -P root_help.cmake
+# The asan preset's skillctl-full: a leak report at exit must not fail the build (the tests run LeakSanitizer).
+set(ENV{ASAN_OPTIONS} "$ENV{ASAN_OPTIONS}:detect_leaks=0")
 execute_process(COMMAND ${PROGRAM} --help OUTPUT_VARIABLE text RESULT_VARIABLE rc)
 if(NOT rc EQUAL 0)
   message(FATAL_ERROR "${PROGRAM} --help exited ${rc}")
