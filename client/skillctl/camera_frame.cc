@@ -1,6 +1,6 @@
-// skillctl-full's reading of --calibration for the trajectory commands (see commands.h).
+// skillctl-full's reading of --calibration for the trajectory commands (see camera_frame.h).
 #include "client/calibration_io.h"
-#include "client/skillctl/commands.h"
+#include "client/skillctl/camera_frame.h"
 
 namespace skill::skillctl {
 

@@ -4,10 +4,8 @@
 #pragma once
 
 #include <functional>
-#include <string>
 
 #include <CLI/CLI.hpp>
-#include <Eigen/Geometry>
 
 namespace skill::skillctl {
 
@@ -28,10 +26,6 @@ void AddSimulateScenesCommand(CLI::App& simulate);
 /// `segment`, `split`, `learn`, `rollout`, `task`: the offline trajectory side of the paper (trajectory.cc; it calls
 /// AddGenerationCommands for the last two).
 void AddTrajectoryCommands(CLI::App& app);
-/// The base_T_camera of a calibration file, for the trajectory commands' `--frame camera --calibration FILE`.
-/// skillctl-full reads the file (camera_frame.cc: client/calibration_io, OpenCV's YAML); the light skillctl links
-/// no OpenCV and hands every command given --calibration to skillctl-full before it runs (light/main.cc).
-Eigen::Isometry3d BaseTCameraOf(const std::string& calibration_file);
 /// `rollout`, `task`: trajectories generated from a learned skill file (generate.cc).
 void AddGenerationCommands(CLI::App& app);
 /// `goals learn`, `goals generalize`: goal configurations (paper 2.5, Algorithm 2).

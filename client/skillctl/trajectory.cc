@@ -8,6 +8,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "client/skillctl/camera_frame.h"
 #include "client/skillctl/commands.h"
 #include "client/skillctl/text_files.h"
 #include "client/trajectory_io.h"

@@ -1,8 +1,8 @@
-// The light skillctl's BaseTCameraOf (see commands.h): never reached, since main.cc hands every command given
+// The light skillctl's BaseTCameraOf (see camera_frame.h): never reached, since main.cc hands every command given
 // --calibration to skillctl-full before it runs; kept as a plain error should that rule ever be broken.
 #include <stdexcept>
 
-#include "client/skillctl/commands.h"
+#include "client/skillctl/camera_frame.h"
 
 namespace skill::skillctl {
 
