@@ -3,6 +3,8 @@
 // non-zero exit.
 #pragma once
 
+#include <functional>
+
 #include <CLI/CLI.hpp>
 
 namespace skill::skillctl {
@@ -11,6 +13,11 @@ namespace skill::skillctl {
 struct ExitStatus {
   int code;
 };
+
+/// Runs `body` (the parse of the command line and its command) as skillctl's mains do and returns the exit status:
+/// body's own, an ExitStatus's code, or 1 after printing "skillctl: error: MESSAGE" for any other exception
+/// (client::InputError, learning::LearningError, ...). exit.cc.
+int RunReportingErrors(const std::function<int()>& body);
 
 /// `simulate demos`: the simulated human demonstrator.
 void AddSimulateCommands(CLI::App& app);
