@@ -8,7 +8,8 @@
 // 100 normalised steps of the truth, on the operation's own timeline.
 // --histogram prints each boundary's signed error distribution, --errors FILE every operation's errors, and each
 // fault can be set or turned off (--glitches, --frozen, --rests, --jitter, --camera, --noise, --quiver; --clean
-// turns off all but the tracker noise and quiver) to see which costs what.
+// turns off all but the tracker noise and quiver) to see which costs what; --dump N prints recording N's pauses,
+// rests and operations against its truth.
 //   recording-report [--count 200] [--seed 1] [--rate 30] [--tolerance 2] [--min-fraction 0] [--histogram]
 #include <algorithm>
 #include <cmath>
@@ -133,6 +134,8 @@ int main(int argc, char** argv) {
   app.add_flag("--estimate-up", estimate_up, "do not give the pipeline the camera's up axis: it estimates it");
   app.add_flag("--histogram", histogram, "print each boundary's error distribution (steps of 100, ours - truth)");
   app.add_option("--errors", errors_csv, "write every operation's boundary errors to this CSV file");
+  int dump = -1;
+  app.add_option("--dump", dump, "print recording N's pauses, rests and operations against its truth (seconds)");
   CLI11_PARSE(app, argc, argv);
   if (clean) {
     g_frozen = g_glitches = g_rests = g_jitter = 0.0;
@@ -167,6 +170,25 @@ int main(int argc, char** argv) {
     }
     const learning::RecordingOperations split = learning::FindOperations(rec.trajectory, params);
     if (!learning::CheckUp(rec.trajectory, rec.up, params).empty()) ++up_warnings;
+    if (r == dump) {
+      const auto& t = rec.trajectory.t;
+      const auto height = [&](Eigen::Index i) { return rec.trajectory.x.row(i).dot(rec.up); };
+      for (const auto& [a, b] : split.details.pauses) {
+        std::printf("  pause %7.3f - %7.3f s, height %.3f m\n", t(a), t(b), height((a + b) / 2));
+      }
+      for (const auto& [a, b] : split.details.rests) {
+        std::printf("  rest  %7.3f - %7.3f s, height %.3f m\n", t(a), t(b), height((a + b) / 2));
+      }
+      for (const learning::Operation& op : split.operations) {
+        std::printf("  operation %7.3f - %7.3f s, %s\n", op.start_s, op.end_s,
+                    op.segmentation.ok ? "segmented" : op.segmentation.problem.c_str());
+      }
+      for (const sim::DemoTruth& truth : rec.truth) {
+        std::printf("  truth: motion %7.3f, pick %7.3f - %7.3f, place %7.3f - %7.3f, end %7.3f s\n",
+                    truth.motion_start_s, truth.boundaries_s[0], truth.boundaries_s[1], truth.boundaries_s[2],
+                    truth.boundaries_s[3], truth.motion_end_s);
+      }
+    }
     if (static_cast<int>(split.operations.size()) == ops) ++recordings_exact;
     int rec_correct = 0;
     const double t0 = rec.trajectory.t(0);

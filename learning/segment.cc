@@ -229,9 +229,46 @@ void CheckSpeedParams(const Trajectory& demonstration, const SegmentationParams&
                      "segmentation: max_fit_shift_s " << params.max_fit_shift_s << ", must be >= 0");
 }
 
-// The positions the speed is computed from: single-frame glitches removed, tracking jumps stitched out.
+// Beyond the paper (SegmentationParams::fill_frozen): a sample repeating the one before it exactly is the tracker's
+// (it lost the hand, or missed a frame, and repeated its last output), since a tracked hand, even at rest, never
+// returns the same position to the last bit. Such samples carry no measurement. Moving, a frozen stretch would read
+// as a stop and a jump (the speed drops, then doubles, and a flank fit sees samples a centimetre or more off the
+// path), and a glitch the tracker froze on would last several frames, beyond what RemoveGlitches takes for one. So
+// the glitches are removed from the measured samples alone, and each frozen sample is then put on the straight line
+// in time between the measured samples around it. The real human-assembly recordings repeat about 1% of their
+// samples.
+Positions FillFrozen(const Eigen::VectorXd& t, const Positions& x, bool remove_glitches) {
+  const Eigen::Index n = x.rows();
+  std::vector<Eigen::Index> measured;
+  measured.reserve(static_cast<std::size_t>(n));
+  for (Eigen::Index i = 0; i < n; ++i) {
+    if (i == 0 || x.row(i) != x.row(i - 1)) measured.push_back(i);
+  }
+  const auto count = static_cast<Eigen::Index>(measured.size());
+  if (count == n) return remove_glitches ? RemoveGlitches(x) : x;
+  Positions own(count, 3);
+  for (Eigen::Index k = 0; k < count; ++k) own.row(k) = x.row(measured[static_cast<std::size_t>(k)]);
+  if (remove_glitches && count >= 4) own = RemoveGlitches(own);
+  Positions out(n, 3);
+  for (Eigen::Index k = 0; k < count; ++k) {
+    const Eigen::Index i = measured[static_cast<std::size_t>(k)];
+    const Eigen::Index next = k + 1 < count ? measured[static_cast<std::size_t>(k + 1)] : n;
+    out.row(i) = own.row(k);
+    for (Eigen::Index j = i + 1; j < next; ++j) {
+      // Frozen to the end: nothing measured after it, the last measurement stands.
+      const double f = next < n ? (t(j) - t(i)) / (t(next) - t(i)) : 0.0;
+      out.row(j) = next < n ? Eigen::RowVector3d((1.0 - f) * own.row(k) + f * own.row(k + 1)) : own.row(k);
+    }
+  }
+  return out;
+}
+
+// The positions the speed is computed from: single-frame glitches removed (from the measured samples, frozen ones
+// filled in), tracking jumps stitched out.
 Positions CleanPositions(const Trajectory& demonstration, const SegmentationParams& params) {
-  Positions x = params.remove_glitches ? RemoveGlitches(demonstration.x) : demonstration.x;
+  Positions x = params.fill_frozen ? FillFrozen(demonstration.t, demonstration.x, params.remove_glitches)
+                : params.remove_glitches ? RemoveGlitches(demonstration.x)
+                                         : demonstration.x;
   if (params.max_speed_mps > 0.0) x = StitchJumps(demonstration.t, x, params.max_speed_mps);
   return x;
 }

@@ -43,6 +43,9 @@ struct SegmentationParams {
   /// normalised steps is not a movement (a glitch the filter missed, or a twitch during a pause).
   bool remove_glitches = true;
   Eigen::Index min_motion_steps = 3;
+  /// Beyond the paper: samples that repeat the one before exactly (a tracker that froze for a frame or a few) are
+  /// replaced by the straight line in time between the samples measured around them (see FillFrozen in segment.cc).
+  bool fill_frozen = true;
   /// Beyond the paper: a hand that lifts an object, carries it a short way and lowers it slows down at the
   /// top of the arc (its vertical speed passes through zero), and when the carry is slow against the
   /// recording's fastest reach that slow-down dips below theta like a pause. A stretch below theta counts as

@@ -293,6 +293,50 @@ TEST(SegmentTest, FittedFlanksFindWhereTheReachComesToRest) {
   EXPECT_LT(fitted_error, 0.5);
 }
 
+// Verifies frozen samples (SegmentationParams::fill_frozen): a tracker that repeats its last output for two frames
+// every 12 samples (a sixth of them frozen, at 15 Hz, where a moving hand covers centimetres a frame) leaves the
+// four boundaries where the demonstration without the repeats has them, while taken as they are (fill_frozen off)
+// the stalls and catch-up jumps move them; and a glitch the tracker froze on for three frames during the pick
+// pause is removed like a single-frame one.
+TEST(SegmentTest, FrozenSamplesAreFilledInNotTakenForStops) {
+  sim::DemonstratorParams p = Quiet();
+  p.rate_hz = 15.0;
+  SegmentationParams raw;
+  raw.fill_frozen = false;
+  double filled_error = 0.0, raw_error = 0.0;
+  int boundaries = 0;
+  for (const sim::SimulatedDemo& d : sim::SimulateDemonstrations(20, 41, p)) {
+    Trajectory frozen = d.trajectory;
+    for (Eigen::Index i = 5; i + 2 < frozen.size(); i += 12) frozen.x.middleRows(i, 2).rowwise() = frozen.x.row(i - 1);
+    const Segmentation truth = Segment(d.trajectory), filled = Segment(frozen), taken = Segment(frozen, raw);
+    ASSERT_TRUE(truth.ok && filled.ok) << truth.problem << filled.problem;
+    for (int k = 0; k < 4; ++k) {
+      filled_error += std::abs(filled.refined[k] - truth.refined[k]);
+      raw_error += taken.ok ? std::abs(taken.refined[k] - truth.refined[k]) : 10.0;
+      ++boundaries;
+    }
+  }
+  filled_error /= boundaries;
+  raw_error /= boundaries;
+  EXPECT_LT(filled_error, 0.25) << "steps";
+  EXPECT_LT(filled_error, 0.5 * raw_error) << "filled " << filled_error << " raw " << raw_error << " steps";
+
+  // A 9 cm glitch at the middle of the pick pause, frozen for three more frames.
+  const sim::SimulatedDemo d = sim::SimulateDemonstrations(1, 43, p).front();
+  Trajectory glitched = d.trajectory;
+  const double pause_s = 0.5 * (d.truth.boundaries_s[0] + d.truth.boundaries_s[1]);
+  Eigen::Index at = 0;
+  while (glitched.t(at) < pause_s) ++at;
+  glitched.x.middleRows(at, 4).rowwise() = glitched.x.row(at) + Eigen::RowVector3d(0.05, -0.05, 0.05);
+  const Segmentation clean = Segment(d.trajectory), s = Segment(glitched);
+  ASSERT_TRUE(clean.ok && s.ok) << clean.problem << s.problem;
+  for (int k = 0; k < 4; ++k) EXPECT_NEAR(s.refined[k], clean.refined[k], 0.25) << "boundary " << k;
+  const Segmentation unfilled = Segment(glitched, raw);
+  EXPECT_FALSE(unfilled.ok && std::abs(unfilled.refined[0] - clean.refined[0]) < 0.25 &&
+               std::abs(unfilled.refined[1] - clean.refined[1]) < 0.25)
+      << "the frozen glitch did not matter without fill_frozen: the test does not test it";
+}
+
 // Verifies that a long simulated recording of several operations is split into exactly those
 // operations, each segmented into three phases close to its truth.
 TEST(OperationsTest, SplitsSimulatedRecording) {
