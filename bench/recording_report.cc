@@ -180,8 +180,12 @@ int main(int argc, char** argv) {
         std::printf("  rest  %7.3f - %7.3f s, height %.3f m\n", t(a), t(b), height((a + b) / 2));
       }
       for (const learning::Operation& op : split.operations) {
-        std::printf("  operation %7.3f - %7.3f s, %s\n", op.start_s, op.end_s,
-                    op.segmentation.ok ? "segmented" : op.segmentation.problem.c_str());
+        std::printf("  operation %7.3f - %7.3f s, %s", op.start_s, op.end_s,
+                    op.segmentation.ok ? "segmented:" : op.segmentation.problem.c_str());
+        for (const learning::PhaseSpan& p : op.segmentation.phases) {
+          if (op.segmentation.ok) std::printf(" %7.3f - %7.3f", op.start_s + p.start_s, op.start_s + p.end_s);
+        }
+        std::printf("\n");
       }
       for (const sim::DemoTruth& truth : rec.truth) {
         std::printf("  truth: motion %7.3f, pick %7.3f - %7.3f, place %7.3f - %7.3f, end %7.3f s\n",
