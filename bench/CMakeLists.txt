@@ -76,8 +76,8 @@ if(SKILL_BUILD_TESTS)
   # (30 Hz: 94.75%, 15 Hz: 77.5% with the surplus shallow dips merged; 93.4% and 75.4% before; 82.6% and 72.2% with
   # the rest band's edge; 33% and 64% before the windows lasted as long at any rate), so that a regression fails.
   # The runs are seeded, so the figures move only with the code.
-  add_test(NAME recording_report_smoke COMMAND recording-report --count 200 --min-fraction 0.96)
-  add_test(NAME recording_report_smoke_15hz COMMAND recording-report --count 200 --rate 15 --min-fraction 0.92)
+  add_test(NAME recording_report_smoke COMMAND recording-report --count 200 --min-fraction 0.97)
+  add_test(NAME recording_report_smoke_15hz COMMAND recording-report --count 200 --rate 15 --min-fraction 0.93)
   set_tests_properties(recording_report_smoke recording_report_smoke_15hz PROPERTIES TIMEOUT 60 LABELS integration)
 endif()
 

@@ -77,19 +77,21 @@ OperationSplit SplitOperations(const Trajectory& recording, const OperationSplit
   // A pause's height is where the hand rests in it: the mean of its slowest quarter of samples. A slow end of a
   // movement below the threshold (a carry slowed down by its descent onto the place) joins the pause it ends in,
   // and the whole stretch's mean would lie above the surface.
+  // The median of those samples' heights, not their mean: the speed is taken from positions cleaned of glitches, so
+  // a glitch (a jump of several centimetres, perhaps frozen for frames) can lie among the slowest samples, and in
+  // a mean it lowered a pause by centimetres, so that the next place pause fell out of the contact band.
   std::vector<double> height;
   for (const auto& [a, b] : pauses) {
     std::vector<double> speeds(v.data() + a, v.data() + b + 1);
     const auto quarter = speeds.begin() + static_cast<std::ptrdiff_t>(speeds.size() / 4);
     std::nth_element(speeds.begin(), quarter, speeds.end());
-    double sum = 0.0;
-    int count = 0;
+    std::vector<double> heights;
     for (Eigen::Index i = a; i <= b; ++i) {
-      if (v(i) > *quarter) continue;
-      sum += recording.x.row(i).dot(up);
-      ++count;
+      if (v(i) <= *quarter) heights.push_back(recording.x.row(i).dot(up));
     }
-    height.push_back(sum / count);
+    const auto middle = heights.begin() + static_cast<std::ptrdiff_t>(heights.size() / 2);
+    std::nth_element(heights.begin(), middle, heights.end());
+    height.push_back(*middle);
   }
   const double lowest = height.empty() ? 0.0 : *std::min_element(height.begin(), height.end());
   for (std::size_t i = 0; i < pauses.size(); ++i) {

@@ -360,5 +360,25 @@ TEST(OperationsTest, SplitsSimulatedRecording) {
   }
 }
 
+// Verifies the splitter's pause heights against a glitch among a pause's slowest samples: a 12 cm downward jump in
+// the middle of the first pick pause, frozen for five more frames (the speed, from the positions cleaned of it, stays
+// at rest there). Taken into a mean, it lowered that pause by centimetres, the band of the lowest pause then left
+// the other pick and place pauses out, and operations were lost; the median of the slowest samples stands.
+TEST(OperationsTest, AGlitchInAPauseDoesNotLowerItsHeight) {
+  sim::DemonstratorParams p;
+  p.rate_hz = 30.0;
+  sim::SimulatedRecording rec = sim::SimulateRecording(4, 104, p);
+  const double pause_s = 0.5 * (rec.operations[0].boundaries_s[0] + rec.operations[0].boundaries_s[1]);
+  Eigen::Index at = 0;
+  while (rec.trajectory.t(at) < pause_s) ++at;
+  rec.trajectory.x.middleRows(at, 6).rowwise() = rec.trajectory.x.row(at) + Eigen::RowVector3d(0.0, 0.0, -0.12);
+  OperationSplitParams params;
+  params.segmentation.rate_hz = 30.0;
+  const OperationSplit split = SplitOperations(rec.trajectory, params);
+  EXPECT_EQ(split.pauses.size(), 8u) << split.rests.size() << " rests";
+  ASSERT_EQ(split.operations.size(), 4u);
+  for (const Operation& op : split.operations) EXPECT_TRUE(op.segmentation.ok) << op.segmentation.problem;
+}
+
 }  // namespace
 }  // namespace skill::learning
