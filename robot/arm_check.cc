@@ -62,13 +62,14 @@ RowsCheck CheckRows(const ToolTrajectory& rows, const std::vector<Eigen::Index>&
   }
   if (!out.violations.empty()) return out;
   // Every stretch within the profile's fraction of the limits, from and to rest: also when the whole operation
-  // is within the full limits (a fraction below 1, and a stretch's rest at a gripper event, can need more).
+  // is within the full limits (a fraction below 1, and a stretch's rest at a gripper event, can need more). Each
+  // stretch timed as the agent runs it: eased to rest at its ends (EaseToRest), then slowed if need be.
   *slowdown = 1.0;
   for (std::size_t s = 0; s + 1 < bounds.size(); ++s) {
     const Eigen::Index a = bounds[s], b = bounds[s + 1];
     if (b - a < 2) continue;
     JointTrajectory stretch;
-    stretch.t = all.joints.t.segment(a, b - a + 1);
+    stretch.t = EaseToRest(all.joints.t.segment(a, b - a + 1), profile.ease_s);
     stretch.q = all.joints.q.middleRows(a, b - a + 1);
     // One uniform factor from the knots' finite differences first (cheap): well within the allowance, the
     // stretch passes (the agent's local re-timing only does better). Near it, the local re-timing decides.
@@ -99,6 +100,8 @@ void RobotProfile::CheckInvariants() const {
                      "robot profile limit_fraction: " << limit_fraction << ", expected in (0, 1]");
   SKILL_THROW_UNLESS(std::isfinite(max_slowdown) && max_slowdown >= 1.0,
                      "robot profile max_slowdown: " << max_slowdown << ", expected >= 1");
+  SKILL_THROW_UNLESS(std::isfinite(ease_s) && ease_s >= 0.0 && ease_s <= 10.0,
+                     "robot profile ease_s: " << ease_s << " s, expected in [0, 10]");
   SKILL_THROW_UNLESS(allow_left || allow_right, "robot profile: no elbow branch allowed");
 }
 
@@ -411,9 +414,10 @@ FastElbowResult FastElbow(const TaskTrajectory& task, const Eigen::VectorXd& yaw
     // R's offset from point 0 along the operation (its range on each quarter turn below).
     PrefixSumRange(d_r.data(), n, &r_min, &r_max);
     // Timing: per stretch between gripper events, its speeds and its accelerations (from and to rest at its
-    // ends) as ScaleTimeToLimits measures them.
+    // ends) as ScaleTimeToLimits measures them, on the stretch's times eased to rest as the agent runs it
+    // (EaseToRest, as CheckRows).
     // Plans come at one dt: then 1 / h, and the interior points' 2 / (t(i + 1) - t(i - 1)), are one value (the
-    // intervals agree within 1e-13, far inside the margins).
+    // intervals agree within 1e-13, far inside the margins) outside the eased ends.
     inv_h = t.tail(n) - t.head(n);
     const double h_min = inv_h.minCoeff(), h_max = inv_h.maxCoeff();
     const bool uniform = h_max - h_min <= 1e-13 * h_min;
@@ -422,11 +426,6 @@ FastElbowResult FastElbow(const TaskTrajectory& task, const Eigen::VectorXd& yaw
     } else {
       inv_h = 1.0 / inv_h;
     }
-    auto v_j1 = col(kVJ1, n), v_j2 = col(kVJ2, n), v_z = col(kVZ, n), v_r = col(kVR, n);
-    v_j1 = d_j1 * inv_h;
-    v_j2 = d_j2 * inv_h;
-    v_z = (z.tail(n) - z.head(n)) * inv_h;
-    v_r = d_r * inv_h;
     auto inv_span = col(kInvSpan, m);
     if (m >= 3) {
       if (uniform) {
@@ -435,6 +434,21 @@ FastElbowResult FastElbow(const TaskTrajectory& task, const Eigen::VectorXd& yaw
         inv_span.segment(1, m - 2) = 2.0 / (t.tail(m - 2) - t.head(m - 2));
       }
     }
+    if (profile.ease_s > 0.0) {
+      // Each timed stretch's intervals (a .. b - 1) and interior points (a + 1 .. b - 1) are its own.
+      for (std::size_t s = 0; s + 1 < op.bounds.size(); ++s) {
+        const Eigen::Index a = op.bounds[s], b = op.bounds[s + 1], k = b - a + 1;
+        if (b - a < 2) continue;
+        const Eigen::VectorXd eased = EaseToRest(t.segment(a, k).matrix(), profile.ease_s);
+        inv_h.segment(a, k - 1) = 1.0 / (eased.tail(k - 1) - eased.head(k - 1)).array();
+        inv_span.segment(a + 1, k - 2) = 2.0 / (eased.tail(k - 2) - eased.head(k - 2)).array();
+      }
+    }
+    auto v_j1 = col(kVJ1, n), v_j2 = col(kVJ2, n), v_z = col(kVZ, n), v_r = col(kVR, n);
+    v_j1 = d_j1 * inv_h;
+    v_j2 = d_j2 * inv_h;
+    v_z = (z.tail(n) - z.head(n)) * inv_h;
+    v_r = d_r * inv_h;
     const double f = profile.limit_fraction;
     const double inv_v[4] = {1.0 / (f * L.max_velocity.j1), 1.0 / (f * L.max_velocity.j2),
                              1.0 / (f * L.max_velocity.z), 1.0 / (f * L.max_velocity.r)};

@@ -5,8 +5,9 @@
 // operation alone, on each elbow branch the profile allows and each quarter turn of the tool yaw (square
 // objects grasp the same turned), inverse kinematics within every joint range and on one branch, continuity,
 // and the operation's joint speeds and accelerations after a local re-timing (RetimeLocally) of no more than
-// the profile's max_slowdown. The agent then re-checks at the controller's rate and may slow a little more (its
-// ease to rest at the gripper events); the planner's figure is the plan's own.
+// the profile's max_slowdown. Each stretch between gripper events is timed first as the agent runs it: eased to
+// rest at both ends (EaseToRest, the one function both use), since a phase may end still moving and over a last
+// interval of a few ms. The agent then re-checks at the controller's rate and may slow a little more.
 #pragma once
 
 #include <array>
@@ -28,11 +29,14 @@ struct RobotProfile {
   double limit_fraction = 1.0;
   /// An operation needing to be slowed down more than this (its duration's ratio) is not the learned motion.
   double max_slowdown = 5.0;
+  /// Each stretch between gripper events eases to rest over this much plan time at each end before it is timed
+  /// (EaseToRest), as robot-agent's --ease does (the same default); 0: the plan's own timing, from and to rest.
+  double ease_s = kDefaultEaseS;
   bool allow_left = true;   ///< the left elbow branch (J2 <= 0) may be used
   bool allow_right = true;  ///< the right one (J2 >= 0)
 
   /// Throws LearningError naming the field unless the limits are valid, limit_fraction in (0, 1],
-  /// max_slowdown >= 1 and some branch allowed.
+  /// max_slowdown >= 1, ease_s in [0, 10] and some branch allowed.
   void CheckInvariants() const;
 };
 

@@ -98,6 +98,26 @@ void HermitePeaks(const Eigen::VectorXd& t, const Eigen::MatrixXd& q, const Eige
   }
 }
 
+// The ramp's fraction x in [0, 1] at which EaseToRest's ramp of duration l has covered plan time tau (0 <= tau
+// <= l / 2): the root of g(x) = x^3 - x^4 / 2 - tau / l (the pace 3x^2 - 2x^3 integrated). g increases and is
+// convex on [0, 1], so from any start Newton's first step lands right of the root (the tangent lies below g) and
+// the next ones descend to it monotonically, quadratically: once a step is below 1e-8 x, the error left is
+// below ~(step / x)^2 = 1e-16 relative. The start, y (1 + y / 6 + y^2 / 12) with y = cbrt(tau / l), is the
+// root's series in y: about two steps (where bisection took 60).
+double RampFraction(double tau, double l) {
+  const double c = tau / l;
+  if (!(c > 0.0)) return 0.0;
+  if (c >= 0.5) return 1.0;
+  const double y = std::cbrt(c);
+  double x = std::min(1.0, y * (1.0 + y * (1.0 / 6.0 + y / 12.0)));
+  for (int k = 0; k < 8; ++k) {
+    const double step = (x * x * x * (1.0 - 0.5 * x) - c) / (x * x * (3.0 - 2.0 * x));
+    x = std::min(1.0, x - step);
+    if (std::abs(step) <= 1e-8 * x) break;
+  }
+  return x;
+}
+
 }  // namespace
 
 Eigen::MatrixXd KnotVelocities(const Eigen::VectorXd& t, const Eigen::MatrixXd& values, bool rest_at_ends) {
@@ -262,6 +282,30 @@ LocalTimeScaling RetimeLocally(const JointTrajectory& joints, const ScaraLimits&
     out.duration_ratio = out.peak_factor = uniform.scale;
   }
   return out;
+}
+
+Eigen::VectorXd EaseToRest(const Eigen::VectorXd& t, double ease_s) {
+  const Eigen::Index n = t.size();
+  if (n < 2 || !(ease_s > 0.0)) return t;
+  const double t0 = t(0), duration = t(n - 1) - t0;
+  const double w = std::min(ease_s, duration / 4.0);  // plan time taken by each end's ramp
+  if (!(w > 0.0)) return t;
+  const double l = 2.0 * w;  // the ramp's own duration: the pace 3x^2 - 2x^3 averages 1/2
+  Eigen::VectorXd u(n);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const double tau = t(i) - t0;
+    if (tau <= w) {
+      u(i) = RampFraction(tau, l) * l;
+    } else if (tau >= duration - w) {
+      u(i) = (duration + 2.0 * w) - RampFraction(duration - tau, l) * l;
+    } else {
+      u(i) = tau + w;
+    }
+    u(i) += t0;
+  }
+  u(0) = t0;
+  for (Eigen::Index i = 1; i < n; ++i) u(i) = std::max(u(i), u(i - 1) + 1e-9);  // strictly increasing
+  return u;
 }
 
 JointTrajectory ResampleToRate(const JointTrajectory& joints, double rate_hz) {

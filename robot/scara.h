@@ -264,6 +264,20 @@ struct LocalTimeScaling {
 LocalTimeScaling RetimeLocally(const JointTrajectory& joints, const ScaraLimits& limits, double fraction = 1.0,
                                bool rest_at_ends = true, double window_s = 0.15, int iterations = 12);
 
+/// The plan time over which each stretch between gripper events eases to rest at each end, by default: robot-agent's
+/// --ease (robot_agent::ExecutionOptions::ease_s) and the planner's RobotProfile::ease_s, so that both time a
+/// stretch alike.
+inline constexpr double kDefaultEaseS = 0.3;
+
+/// The times of a stretch's samples `t` (strictly increasing) re-timed to start and end at rest along the same
+/// path (the path is untouched): a plan's phases end still moving (a DMP has not quite converged at tau, a hand
+/// does not stop to grasp), but the arm starts, stops and works the gripper at rest. The pace ramps 0 -> 1 over the
+/// first w = min(ease_s, duration / 4) of plan time and 1 -> 0 over the last w by a smoothstep 3x^2 - 2x^3
+/// (continuous acceleration); each ramp lasts 2w, so each end adds w to the stretch. The one timing of a stretch
+/// before its joint limits are measured: by the robot agent before it streams the stretch and by the planner's
+/// arm check (CheckTaskOnArm) before it judges it, so that the two agree. `t` unchanged if ease_s <= 0.
+Eigen::VectorXd EaseToRest(const Eigen::VectorXd& t, double ease_s);
+
 /// Resamples at `rate_hz` from the first time by cubic Hermite interpolation of positions with the knot
 /// velocities qd (the C2 cubic spline when qd comes from KnotVelocities, as ConvertToJoints's does), so
 /// positions and velocities at the original times are reproduced where they fall on the grid. The grid is

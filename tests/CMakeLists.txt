@@ -61,7 +61,7 @@ function(skill_discover_on_postgres target)
 endfunction()
 skill_discover_on_postgres(storage_tests)
 skill_add_test_program(client_tests client IMAGE_FILES LABEL integration TIMEOUT 300 skill::client_io skill::client_image_io skill::learning
-                       skill::sim skill::robot_agent_core)
+                       skill::sim skill::robot_agent_core skill::arm_check)
 add_dependencies(client_tests skillctl)
 skill_add_test_program(server_tests server IMAGE_FILES LABEL integration TIMEOUT 300 skill::service_proto skill::learning skill::vision skill::sim
                        skill::proto_codec skill::plan_codec skill::task_codec skill::server_core skill::client_rpc)

@@ -224,39 +224,6 @@ std::vector<Violation> FindJumps(const JointTrajectory& joints, const learning::
   return out;
 }
 
-Eigen::VectorXd EaseToRest(const Eigen::VectorXd& t, double ease_s) {
-  const Eigen::Index n = t.size();
-  if (n < 2 || ease_s <= 0.0) return t;
-  const double t0 = t(0), duration = t(n - 1) - t0;
-  const double w = std::min(ease_s, duration / 4.0);  // plan time taken by each end's ramp
-  if (w <= 0.0) return t;
-  const double l = 2.0 * w;  // the ramp's own duration: the pace 3x^2 - 2x^3 averages 1/2
-  // Plan time covered after ramp time x * l: l * (x^3 - x^4 / 2); inverted by bisection.
-  const auto ramp_time = [&](double plan_time) {
-    double lo = 0.0, hi = 1.0;
-    for (int k = 0; k < 60; ++k) {
-      const double x = 0.5 * (lo + hi);
-      (l * (x * x * x - 0.5 * x * x * x * x) < plan_time ? lo : hi) = x;
-    }
-    return 0.5 * (lo + hi) * l;
-  };
-  Eigen::VectorXd u(n);
-  for (Eigen::Index i = 0; i < n; ++i) {
-    const double tau = t(i) - t0;
-    if (tau <= w) {
-      u(i) = ramp_time(tau);
-    } else if (tau >= duration - w) {
-      u(i) = (duration + 2.0 * w) - ramp_time(duration - tau);
-    } else {
-      u(i) = tau + w;
-    }
-    u(i) += t0;
-  }
-  u(0) = t0;
-  for (Eigen::Index i = 1; i < n; ++i) u(i) = std::max(u(i), u(i - 1) + 1e-9);  // strictly increasing
-  return u;
-}
-
 double Interpolate(const Eigen::VectorXd& x, const Eigen::VectorXd& y, double at) {
   const Eigen::Index n = x.size();
   if (n == 0) return at;

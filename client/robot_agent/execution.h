@@ -33,7 +33,7 @@ struct ExecutionOptions {
   /// phases end still moving (a DMP has not quite converged at tau, a hand does not stop to grasp), but the
   /// gripper acts at rest. The first and last ease_s of plan time get a pace ramping 0 -> 1 -> 0 by a
   /// smoothstep (continuous acceleration); each ramp adds ease_s to the stretch. 0 turns it off.
-  double ease_s = 0.3;
+  double ease_s = learning::kDefaultEaseS;
   /// A plan needing more slow-down than this is refused rather than slowed (it is not the learned motion):
   /// the ratio of a stretch's re-timed duration to its planned one.
   double max_slowdown = 5.0;
@@ -58,8 +58,9 @@ struct ExecutionOptions {
 inline constexpr std::array<int, 5> kQuarterTurns = {0, 1, -1, 2, -2};
 
 /// The times of a stretch's samples `t` re-timed as ExecutionOptions::ease_s says (the path is untouched):
-/// the pace ramps up over the first min(ease_s, duration / 4) of plan time and down over the last.
-Eigen::VectorXd EaseToRest(const Eigen::VectorXd& t, double ease_s);
+/// the pace ramps up over the first min(ease_s, duration / 4) of plan time and down over the last. The one
+/// definition in robot/ (learning::EaseToRest), which the planner's arm check times stretches by too.
+using learning::EaseToRest;
 
 /// Piecewise-linear y(x) at `at` for increasing x, clamped to the ends.
 double Interpolate(const Eigen::VectorXd& x, const Eigen::VectorXd& y, double at);
