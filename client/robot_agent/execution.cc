@@ -158,7 +158,8 @@ JointStream MinimumJerkMove(const JointState& from, const JointState& to, const 
   return out;
 }
 
-std::vector<Violation> FindJumps(const JointTrajectory& joints, const learning::ScaraLimits& limits, double factor) {
+std::vector<Violation> FindJumps(const JointTrajectory& joints, const learning::ScaraLimits& limits, double factor,
+                                 double min_offset_m) {
   std::vector<Violation> out;
   const Eigen::Index n = joints.t.size();
   if (n < 3) return out;
@@ -197,7 +198,19 @@ std::vector<Violation> FindJumps(const JointTrajectory& joints, const learning::
       for (Eigen::Index k = f; k <= l; ++k) {
         if (std::abs(a(k, c)) > std::abs(a(worst, c))) worst = k;
       }
-      if (std::abs(after - before) < 0.5 * swing) {
+      // How far the run lies off the chord of its neighbours, as a move of the tool (J1 by the whole arm, J2 by
+      // link 2, Z itself; R turns the tool in place and is not excused).
+      double offset = 0.0;
+      {
+        const Eigen::Index p = f - 1, q = l + 1;
+        for (Eigen::Index k = f; k <= l; ++k) {
+          const double u = (joints.t(k) - joints.t(p)) / (joints.t(q) - joints.t(p));
+          offset = std::max(offset, std::abs(joints.q(k, c) - (joints.q(p, c) + u * (joints.q(q, c) - joints.q(p, c)))));
+        }
+        offset *= j == Joint::kJ1 ? limits.max_reach_m() : j == Joint::kJ2 ? limits.link2_m : 1.0;
+      }
+      const bool excused = j != Joint::kR && offset < min_offset_m;
+      if (std::abs(after - before) < 0.5 * swing && !excused) {
         const double acc = std::abs(a(worst, c)), level = around[static_cast<std::size_t>(worst)];
         Violation run;
         run.kind = ViolationKind::kDiscontinuity;
@@ -278,16 +291,22 @@ PreparedExecution PrepareExecution(const TaskPlan& plan, const JointState& measu
       if (!IsTiming(v)) fatal.push_back(v);
     }
     if (!fatal.empty()) Refuse("plan " + plan.id + ": ", fatal);
-    const std::vector<Violation> jumps = FindJumps(raw.joints, limits);
-    if (!jumps.empty()) Refuse("plan " + plan.id + ": ", jumps);
   }
 
-  // 2. Stretch by stretch between gripper events, rest to rest.
+  // The stretches between gripper events, each run rest to rest (step 2).
   std::vector<Eigen::Index> bounds{0};
   for (const PlanEvent& e : plan.events) bounds.push_back(e.point);
   bounds.push_back(n - 1);
   std::sort(bounds.begin(), bounds.end());
   bounds.erase(std::unique(bounds.begin(), bounds.end()), bounds.end());
+  {
+    // A kink within the path tolerance (a DMP leg ending 0.3 mm off the point its next move starts from) is no
+    // jump: the stretch's timing takes it.
+    const std::vector<Violation> jumps = FindJumps(raw.joints, limits, 4.0, tol.path_deviation_m);
+    if (!jumps.empty()) Refuse("plan " + plan.id + ": ", jumps);
+  }
+
+  // 2. Stretch by stretch between gripper events, rest to rest.
 
   JointStream& task = out.task;
   task.rate_hz = options.rate_hz;

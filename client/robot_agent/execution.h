@@ -157,8 +157,11 @@ JointStream MinimumJerkMove(const learning::JointState& from, const learning::Jo
 /// away from its neighbours' path (a teleport), which a uniform slow-down would only fix by crawling through
 /// the whole plan -- provided the velocity after the run of such points is back near the one before it (a
 /// velocity step, such as a phase that ends in motion, is left to ScaleTimeToLimits). One violation (kind
-/// kDiscontinuity) per run and joint, naming the run's worst point.
+/// kDiscontinuity) per run and joint, naming the run's worst point -- unless the run lies off the chord of its
+/// neighbours by less than `min_offset_m` as a move of the tool (J1's offset times the reach, J2's times link 2,
+/// Z's itself; never for R): such a kink is on the path within its tolerance (PrepareExecution passes
+/// MotionTolerances::path_deviation_m), and the stretch's timing takes it.
 std::vector<learning::Violation> FindJumps(const learning::JointTrajectory& joints, const learning::ScaraLimits& limits,
-                                           double factor = 4.0);
+                                           double factor = 4.0, double min_offset_m = 0.0);
 
 }  // namespace skill::robot_agent

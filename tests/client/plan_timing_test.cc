@@ -103,6 +103,45 @@ TEST(PlanTimingTest, VerifiesThatThePlannersCheckAndTheAgentAgreeOnAWithdrawEndi
   }
 }
 
+// The agent's jump check on the plan's own points (FindJumps) took a kink of 0.3 mm for a teleport: skill 3's and
+// 4's arrive-place DMP leg ends (16 ms after its last grid point) 0.3 mm from the point above the place that the
+// vertical descent starts from, and J2's acceleration there is over its limit and over 4 times its neighbours'.
+// It is within the path tolerance (5 mm), and the stretch's re-timing takes it, so the operations the planner
+// found feasible are run (arm-report --seeds 3,4 --scenes 2000 --agent-every 10 found 7 such refusals).
+TEST(PlanTimingTest, VerifiesThatAKinkWithinThePathToleranceIsNoJumpForTheAgent) {
+  struct Case {
+    std::uint64_t skill_seed, scene;
+    int operation;  // the one refused before
+  };
+  for (const Case c : {Case{3, 6290, 1}, Case{4, 6830, 1}, Case{4, 5880, 3}}) {
+    std::vector<learning::Trajectory> demos;
+    for (const auto& d : sim::SimulateDemonstrations(10, c.skill_seed)) demos.push_back(d.trajectory);
+    const learning::SkillModel skill = learning::LearnSkill(demos);
+    Scene s = PlanScene(skill, learning::PrepareTaskRollouts(skill, 0.02), c.scene);
+    const std::string where = "skill " + std::to_string(c.skill_seed) + " scene " + std::to_string(c.scene);
+    learning::RobotProfile profile = learning::RobotProfileForModel("zarm-2140");
+    profile.limit_fraction = 0.5;
+    const std::vector<learning::OperationArmCheck> checks = learning::PlanTaskOnArm(&s.task, s.yaw, profile);
+    ExecutionOptions eo;
+    eo.limit_fraction = 0.5;
+    const TaskPlan plan = TaskPlanFromTask(s.task, s.yaw, "scene");
+    const std::vector<OperationExecution> prepared = PrepareOperations(
+        plan, learning::JointState{0.0, 0.0, 0.15, 0.0}, eo, {Elbow::kRight, Elbow::kLeft});
+    ASSERT_EQ(prepared.size(), checks.size());
+    for (std::size_t k = 0; k < prepared.size(); ++k) {
+      EXPECT_TRUE(checks[k].feasible) << where << " operation " << checks[k].operation << ": " << checks[k].reason();
+      EXPECT_TRUE(prepared[k].feasible) << where << " operation " << prepared[k].operation << ": "
+                                        << prepared[k].refusal;
+    }
+    // Without the tolerance the same kink is refused as a jump (the case is the one the report found).
+    const OperationExecution& op = prepared[static_cast<std::size_t>(c.operation - 1)];
+    const learning::JointConversion raw = learning::ConvertToJoints(OperationPlan(plan, c.operation).tool, op.elbow,
+                                                                    eo.limits, op.ex.start, eo.tolerances);
+    ASSERT_FALSE(raw.joints.t.size() == 0) << where << ": " << (raw.ok() ? "" : raw.violations.front().message);
+    EXPECT_FALSE(FindJumps(raw.joints, eo.limits).empty()) << where;
+  }
+}
+
 TEST(PlanTimingTest, VerifiesThatEasingSolvesTheRampExactlyAndKeepsTheStretchsEnds) {
   // The eased time u of plan time tau in the first ramp (w = 0.3 s of plan time, lasting l = 0.6 s) covers
   // tau = l ((u / l)^3 - (u / l)^4 / 2); in the middle u = tau + w; the last ramp mirrors the first.

@@ -234,6 +234,9 @@ TEST(RobotAgentExecution, FindJumpsTellsATeleportFromAVelocityStep) {
   const std::vector<learning::Violation> jumps = FindJumps(spike, limits);
   ASSERT_EQ(jumps.size(), 1u);
   EXPECT_EQ(jumps[0].index, 12);
+  // 0.02 rad of J1 moves the tool 8 mm at the reach: a jump beyond a 5 mm tolerance, a kink within a 1 cm one.
+  EXPECT_EQ(FindJumps(spike, limits, 4.0, 0.005).size(), 1u);
+  EXPECT_TRUE(FindJumps(spike, limits, 4.0, 0.01).empty());
 }
 
 TEST(RobotAgentExecution, MovesToTheStartFirstWhenTheArmIsElsewhere) {
