@@ -158,7 +158,8 @@ JointStream MinimumJerkMove(const JointState& from, const JointState& to, const 
   return out;
 }
 
-std::vector<Violation> FindJumps(const JointTrajectory& joints, const learning::ScaraLimits& limits, double factor) {
+std::vector<Violation> FindJumps(const JointTrajectory& joints, const learning::ScaraLimits& limits, double factor,
+                                 double min_offset_m) {
   std::vector<Violation> out;
   const Eigen::Index n = joints.t.size();
   if (n < 3) return out;
@@ -197,7 +198,19 @@ std::vector<Violation> FindJumps(const JointTrajectory& joints, const learning::
       for (Eigen::Index k = f; k <= l; ++k) {
         if (std::abs(a(k, c)) > std::abs(a(worst, c))) worst = k;
       }
-      if (std::abs(after - before) < 0.5 * swing) {
+      // How far the run lies off the chord of its neighbours, as a move of the tool (J1 by the whole arm, J2 by
+      // link 2, Z itself; R turns the tool in place and is not excused).
+      double offset = 0.0;
+      {
+        const Eigen::Index p = f - 1, q = l + 1;
+        for (Eigen::Index k = f; k <= l; ++k) {
+          const double u = (joints.t(k) - joints.t(p)) / (joints.t(q) - joints.t(p));
+          offset = std::max(offset, std::abs(joints.q(k, c) - (joints.q(p, c) + u * (joints.q(q, c) - joints.q(p, c)))));
+        }
+        offset *= j == Joint::kJ1 ? limits.max_reach_m() : j == Joint::kJ2 ? limits.link2_m : 1.0;
+      }
+      const bool excused = j != Joint::kR && offset < min_offset_m;
+      if (std::abs(after - before) < 0.5 * swing && !excused) {
         const double acc = std::abs(a(worst, c)), level = around[static_cast<std::size_t>(worst)];
         Violation run;
         run.kind = ViolationKind::kDiscontinuity;
@@ -222,39 +235,6 @@ std::vector<Violation> FindJumps(const JointTrajectory& joints, const learning::
   }
   std::sort(out.begin(), out.end(), [](const Violation& x, const Violation& y) { return x.index < y.index; });
   return out;
-}
-
-Eigen::VectorXd EaseToRest(const Eigen::VectorXd& t, double ease_s) {
-  const Eigen::Index n = t.size();
-  if (n < 2 || ease_s <= 0.0) return t;
-  const double t0 = t(0), duration = t(n - 1) - t0;
-  const double w = std::min(ease_s, duration / 4.0);  // plan time taken by each end's ramp
-  if (w <= 0.0) return t;
-  const double l = 2.0 * w;  // the ramp's own duration: the pace 3x^2 - 2x^3 averages 1/2
-  // Plan time covered after ramp time x * l: l * (x^3 - x^4 / 2); inverted by bisection.
-  const auto ramp_time = [&](double plan_time) {
-    double lo = 0.0, hi = 1.0;
-    for (int k = 0; k < 60; ++k) {
-      const double x = 0.5 * (lo + hi);
-      (l * (x * x * x - 0.5 * x * x * x * x) < plan_time ? lo : hi) = x;
-    }
-    return 0.5 * (lo + hi) * l;
-  };
-  Eigen::VectorXd u(n);
-  for (Eigen::Index i = 0; i < n; ++i) {
-    const double tau = t(i) - t0;
-    if (tau <= w) {
-      u(i) = ramp_time(tau);
-    } else if (tau >= duration - w) {
-      u(i) = (duration + 2.0 * w) - ramp_time(duration - tau);
-    } else {
-      u(i) = tau + w;
-    }
-    u(i) += t0;
-  }
-  u(0) = t0;
-  for (Eigen::Index i = 1; i < n; ++i) u(i) = std::max(u(i), u(i - 1) + 1e-9);  // strictly increasing
-  return u;
 }
 
 double Interpolate(const Eigen::VectorXd& x, const Eigen::VectorXd& y, double at) {
@@ -311,16 +291,22 @@ PreparedExecution PrepareExecution(const TaskPlan& plan, const JointState& measu
       if (!IsTiming(v)) fatal.push_back(v);
     }
     if (!fatal.empty()) Refuse("plan " + plan.id + ": ", fatal);
-    const std::vector<Violation> jumps = FindJumps(raw.joints, limits);
-    if (!jumps.empty()) Refuse("plan " + plan.id + ": ", jumps);
   }
 
-  // 2. Stretch by stretch between gripper events, rest to rest.
+  // The stretches between gripper events, each run rest to rest (step 2).
   std::vector<Eigen::Index> bounds{0};
   for (const PlanEvent& e : plan.events) bounds.push_back(e.point);
   bounds.push_back(n - 1);
   std::sort(bounds.begin(), bounds.end());
   bounds.erase(std::unique(bounds.begin(), bounds.end()), bounds.end());
+  {
+    // A kink within the path tolerance (a DMP leg ending 0.3 mm off the point its next move starts from) is no
+    // jump: the stretch's timing takes it.
+    const std::vector<Violation> jumps = FindJumps(raw.joints, limits, 4.0, tol.path_deviation_m);
+    if (!jumps.empty()) Refuse("plan " + plan.id + ": ", jumps);
+  }
+
+  // 2. Stretch by stretch between gripper events, rest to rest.
 
   JointStream& task = out.task;
   task.rate_hz = options.rate_hz;
