@@ -151,7 +151,8 @@ int main(int argc, char** argv) {
         yaws.push_back({op.pick_yaw, op.place_yaw});
       }
       learning::TaskTrajectory task = learning::GenerateTask(skill, points, rollouts);
-      const Eigen::VectorXd yaw = learning::ToolYawProfile(task, yaws);
+      task.yaw = learning::ToolYawProfile(task, yaws);
+      const Eigen::VectorXd& yaw = task.yaw;
       if (!raw) {
         // The planner's step, as skill-server and skillctl take it: each operation checked, shaped if need be.
         // CPU time of this thread: the machine is shared, wall time says more about the neighbours.
@@ -166,7 +167,7 @@ int main(int argc, char** argv) {
           for (int ph = 0; ph < 3; ++ph) similarity[ph].push_back(c.similarity[static_cast<std::size_t>(ph)]);
         }
       }
-      const robot_agent::TaskPlan plan = robot_agent::TaskPlanFromTask(task, yaw, "scene-" + std::to_string(k));
+      const robot_agent::TaskPlan plan = robot_agent::TaskPlanFromTask(task, "scene-" + std::to_string(k));
       if (whole) whole_ok += Check(plan, eo, {learning::Elbow::kRight, learning::Elbow::kLeft}).ok;
       // As robot-agent runs it: from the controller's home (the arm stretched along +x at Z = 0.15 m), each
       // operation on its own branch.

@@ -441,8 +441,9 @@ TaskTrajectory AssembleTask(const SkillModel& skill, const TaskPoints& points, d
       }
       task.segments.push_back({operation, phase, first_row, row - 1});
       clock += end;
-      if (phase == Phase::kApproachPick) task.gripper.push_back({clock, GripperAction::kClose, operation});
-      if (phase == Phase::kArrivePlace) task.gripper.push_back({clock, GripperAction::kOpen, operation});
+      // At the phase's last row, whose time is `clock` (piece_t + clock of its last sample, bit for bit).
+      if (phase == Phase::kApproachPick) task.gripper.push_back({clock, GripperAction::kClose, operation, row - 1});
+      if (phase == Phase::kArrivePlace) task.gripper.push_back({clock, GripperAction::kOpen, operation, row - 1});
       first_piece = false;
     }
     current = points.chain_operations ? points.final_point : points.initial;

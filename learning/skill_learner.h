@@ -155,10 +155,13 @@ std::array<std::pair<Eigen::Vector3d, Eigen::Vector3d>, 3> PhaseLegs(const Eigen
 
 enum class GripperAction { kClose, kOpen };
 
+/// A gripper event of a task, by row: it happens at row `row` of the task's trajectory (its last sample of the
+/// approach-pick, closing, or of the arrive-place, opening), whose time is `t` (the very double t(row)).
 struct GripperEvent {
-  double t;  ///< seconds from the task start
+  double t;  ///< seconds from the task start: trajectory.t(row)
   GripperAction action;
   int operation;  ///< 1-based
+  Eigen::Index row = -1;  ///< the row it happens at (GenerateTask sets it; -1: not known, go by `t`)
 };
 
 /// One phase of one operation inside the concatenated task trajectory.
@@ -169,8 +172,13 @@ struct TaskSegment {
   Eigen::Index last_row;  ///< inclusive
 };
 
+/// A task's trajectory from the planner to the arm (issue 16): per row its time and position, and once planned
+/// (planning::PlanTask) the tool yaw; its phases by rows, and its gripper events by row.
 struct TaskTrajectory {
   Trajectory trajectory;
+  /// The tool yaw (the SCARA's j1 + j2 + r, base frame, rad) of each row (ToolYawProfile), or empty: GenerateTask
+  /// plans positions only.
+  Eigen::VectorXd yaw;
   std::vector<TaskSegment> segments;
   std::vector<GripperEvent> gripper;
 };

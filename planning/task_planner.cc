@@ -57,7 +57,7 @@ TaskPlan PlanTask(const PlanInputs& inputs, const PlanGoals& goals) {
       result.goals.push_back(g);
       if (!Wanted(goals.operations, number)) continue;
       points.operations.emplace_back(op.pick, op.place);
-      yaws.push_back({g.pick_yaw_rad, g.place_yaw_rad});
+      yaws.push_back(GripperYaws(g));
       operation_numbers.push_back(number);
     }
   } else {
@@ -145,8 +145,10 @@ TaskPlan PlanTask(const PlanInputs& inputs, const PlanGoals& goals) {
     operation_numbers = std::move(reachable_numbers);
   }
   result.trajectory = learning::GenerateTask(skill, points, *inputs.rollouts);
-  result.yaw = learning::ToolYawProfile(result.trajectory, yaws);
-  for (learning::OperationArmCheck& check : learning::PlanTaskOnArm(&result.trajectory, result.yaw, robot)) {
+  result.trajectory.yaw = learning::ToolYawProfile(result.trajectory, yaws);
+  result.yaw = result.trajectory.yaw;
+  for (learning::OperationArmCheck& check :
+       learning::PlanTaskOnArm(&result.trajectory, result.trajectory.yaw, robot)) {
     check.operation = static_cast<int>(operation_numbers[static_cast<std::size_t>(check.operation - 1)]);
     result.arm_checks.push_back(std::move(check));
   }

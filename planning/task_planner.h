@@ -66,8 +66,11 @@ struct PlanInputs {
 };
 
 struct TaskPlan {
-  /// The planned operations' trajectory (shaped where the arm needed it) and the tool yaw of each of its rows.
+  /// The planned operations' trajectory (shaped where the arm needed it), with the tool yaw of each of its rows
+  /// (trajectory.yaw) and its gripper events by row.
   learning::TaskTrajectory trajectory;
+  /// A copy of trajectory.yaw for the server's encoder until it reads the trajectory's own (issue 16, step 2 of
+  /// the PlanTask transport); do not use in new code.
   Eigen::VectorXd yaw;
   /// The goals of every operation considered (given: found, with their yaws; from the image: as found), in the
   /// task's order; the filter's and the reach's left-outs included.
@@ -79,9 +82,10 @@ struct TaskPlan {
   std::vector<learning::OperationArmCheck> arm_checks;
 };
 
-/// The gripper's yaws at one operation found in an image: aligned with the object's faces at the pick and with
-/// the hole at the place. Without the demonstration's yaws (a task learned before they were kept), the
-/// demonstration's grasp direction turned as the object turned, and the transport's turn.
+/// The gripper's yaws at one operation's goals (the one yaw fallback of every plan, found or given): aligned
+/// with the object's faces at the pick and with the hole at the place. Without the demonstration's yaws (a task
+/// learned before they were kept; NaN), the demonstration's grasp direction turned as the object turned, and the
+/// transport's turn.
 learning::OperationYaw GripperYaws(const learning::OperationGoals& g);
 
 /// Plans the task: goals (given or found; filtered), a pick different from its place, the size limit, the reach

@@ -95,7 +95,10 @@ std::vector<OperationArmCheck> PlanTaskOnArm(TaskTrajectory* task, const Eigen::
           one.segments.push_back(s);
         }
         for (const GripperEvent& e : task->gripper) {
-          if (e.operation == check.operation) one.gripper.push_back(e);
+          if (e.operation != check.operation) continue;
+          GripperEvent moved = e;
+          if (moved.row >= 0) moved.row -= first;
+          one.gripper.push_back(moved);
         }
         RobotProfile branch = profile;
         branch.allow_left = elbow == Elbow::kLeft;

@@ -95,7 +95,8 @@ TaskPlan TaskPlanFromProto(const v1::Plan& plan) {
   return out;
 }
 
-TaskPlan TaskPlanFromTask(const learning::TaskTrajectory& task, const Eigen::VectorXd& yaw, const std::string& id) {
+TaskPlan TaskPlanFromTask(const learning::TaskTrajectory& task, const std::string& id) {
+  const Eigen::VectorXd& yaw = task.yaw;
   const Eigen::Index n = task.trajectory.size();
   if (n == 0 || yaw.size() != n) {
     throw PlanError("plan " + id + ": " + std::to_string(n) + " points but " + std::to_string(yaw.size()) + " yaws");
@@ -116,9 +117,12 @@ TaskPlan TaskPlanFromTask(const learning::TaskTrajectory& task, const Eigen::Vec
     if (out.operations.empty() || out.operations.back() != s.operation) out.operations.push_back(s.operation);
   }
   for (const learning::GripperEvent& e : task.gripper) {
-    Eigen::Index best = 0;
-    for (Eigen::Index i = 1; i < n; ++i) {
-      if (std::abs(out.tool.t(i) - e.t) < std::abs(out.tool.t(best) - e.t)) best = i;
+    Eigen::Index best = e.row;
+    if (best < 0 || best >= n) {  // not known by row: the row at its time
+      best = 0;
+      for (Eigen::Index i = 1; i < n; ++i) {
+        if (std::abs(out.tool.t(i) - e.t) < std::abs(out.tool.t(best) - e.t)) best = i;
+      }
     }
     if (!(std::abs(out.tool.t(best) - e.t) <= 1e-6)) {
       throw PlanError("plan " + id + ": gripper event at t = " + Num(e.t) + " s falls on no point");

@@ -60,10 +60,11 @@ struct TaskPlan {
 /// max(1 us, dt / 1000)).
 TaskPlan TaskPlanFromProto(const v1::Plan& plan);
 
-/// The plan of a task planned in-process (learning::GenerateTask and its tool yaw, one per row): the same
-/// TaskPlan the agent reads from the server's stream of that plan. For offline checks and reports. Throws
-/// PlanError if `yaw` has another size than the trajectory or a gripper event falls on no row.
-TaskPlan TaskPlanFromTask(const learning::TaskTrajectory& task, const Eigen::VectorXd& yaw, const std::string& id);
+/// The plan of a task planned in-process (learning::GenerateTask with its tool yaw, task.yaw, one per row): the
+/// same TaskPlan the agent reads from the server's stream of that plan. For offline checks and reports. Throws
+/// PlanError if task.yaw has another size than the trajectory or a gripper event falls on no row (by its row, or
+/// when that is not known by its time).
+TaskPlan TaskPlanFromTask(const learning::TaskTrajectory& task, const std::string& id);
 
 /// The part of `plan` that executes operation `operation` alone: its rows (from the point where it starts,
 /// the previous operation's last, to its last), its events re-indexed, times unchanged. Throws PlanError if

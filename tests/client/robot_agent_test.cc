@@ -479,7 +479,8 @@ TEST(RobotAgentFlow, OperationOutcomesFromTheControllerStates) {
 // A task of operations (from, pick, place, to) as learning::GenerateTask lays it out: three minimum-jerk phases
 // of `phase_s` per operation at kDt, each segment's first row the previous one's last, close at each pick and
 // open at each place; the tool yaw 0.
-learning::TaskTrajectory QuinticTask(const std::vector<std::array<Eigen::Vector3d, 4>>& ops, double phase_s = 1.0) {
+learning::TaskTrajectory QuinticTask(const std::vector<std::array<Eigen::Vector3d, 4>>& ops, double phase_s = 1.0,
+                                     double yaw = 0.0) {
   const auto steps = static_cast<Eigen::Index>(std::llround(phase_s / kDt)) + 1;
   const auto rows = static_cast<Eigen::Index>(ops.size()) * 3 * (steps - 1) + 1;
   learning::TaskTrajectory task;
@@ -498,10 +499,11 @@ learning::TaskTrajectory QuinticTask(const std::vector<std::array<Eigen::Vector3
       if (ph < 2) {
         task.gripper.push_back({task.trajectory.t(row - 1),
                                 ph == 0 ? learning::GripperAction::kClose : learning::GripperAction::kOpen,
-                                static_cast<int>(i) + 1});
+                                static_cast<int>(i) + 1, row - 1});
       }
     }
   }
+  task.yaw = Eigen::VectorXd::Constant(rows, yaw);
   return task;
 }
 
@@ -510,7 +512,7 @@ TEST(PrepareOperationsTest, VerifiesThatAnOperationThatCannotBeDoneIsRefusedAndT
   const learning::TaskTrajectory task = QuinticTask({{home, {0.28, 0.08, 0.05}, {0.25, -0.08, 0.055}, home},
                                                      {home, {0.30, 0.05, 0.05}, {0.45, 0.0, 0.055}, home},
                                                      {home, {0.28, -0.02, 0.05}, {0.22, 0.1, 0.055}, home}});
-  const TaskPlan plan = TaskPlanFromTask(task, Eigen::VectorXd::Zero(task.trajectory.size()), "p");
+  const TaskPlan plan = TaskPlanFromTask(task, "p");
   ASSERT_EQ(plan.operations, (std::vector<int>{1, 2, 3}));
   ExecutionOptions eo;
   const std::vector<OperationExecution> ops =
@@ -535,7 +537,7 @@ TEST(PrepareOperationsTest, VerifiesThatEachOperationTakesTheBranchItFitsAndSwit
   const Eigen::Vector3d home(0.30, 0.0, 0.15);
   const learning::TaskTrajectory task = QuinticTask({{home, {0.10, 0.30, 0.05}, {0.02, 0.32, 0.055}, home},
                                                      {home, {0.10, -0.30, 0.05}, {0.02, -0.32, 0.055}, home}});
-  const TaskPlan plan = TaskPlanFromTask(task, Eigen::VectorXd::Zero(task.trajectory.size()), "p");
+  const TaskPlan plan = TaskPlanFromTask(task, "p");
   ExecutionOptions eo;
   // One branch for the whole plan fails either way, as robot-agent's check did before.
   ExpectRefused(plan, StartOf(plan, Elbow::kRight), [&] { ExecutionOptions o = eo; o.elbow = Elbow::kRight; return o; }(),
@@ -576,10 +578,10 @@ TEST(PrepareOperationsTest, VerifiesThatAnOperationWhoseROutOfRangeIsTurnedByAQu
   // The refusal names R's position (typed: ArmRefusal::about_r, not its text): the square grasp turned by a
   // quarter turn fits.
   const Eigen::Vector3d home(0.25, 0.0, 0.15);
-  const learning::TaskTrajectory task = QuinticTask({{home, {0.28, 0.08, 0.05}, {0.25, -0.08, 0.055}, home}});
   const double phi0 = std::acos((0.25 * 0.25 - 0.08) / 0.08) / 2.0;  // j1 + j2 at the home (l1 = l2 = 0.2 m)
   const double yaw = -learning::kScaraRadPerDeg * 180.0 + 0.05 + phi0;
-  const TaskPlan plan = TaskPlanFromTask(task, Eigen::VectorXd::Constant(task.trajectory.size(), yaw), "p");
+  const learning::TaskTrajectory task = QuinticTask({{home, {0.28, 0.08, 0.05}, {0.25, -0.08, 0.055}, home}}, 1.0, yaw);
+  const TaskPlan plan = TaskPlanFromTask(task, "p");
   ExecutionOptions eo;
   ExpectRefused(plan, StartOf(plan), eo, {"R = "});
   const std::vector<OperationExecution> ops = PrepareOperations(plan, StartOf(plan), eo, {Elbow::kRight});

@@ -141,7 +141,13 @@ TEST(SkillLearnerTest, GeneratesWholeTask) {
       EXPECT_NEAR(task.gripper[2 * i].t, task.trajectory.t(approach.last_row), 1e-9);
       EXPECT_EQ(task.gripper[2 * i + 1].action, GripperAction::kOpen);
       EXPECT_NEAR(task.gripper[2 * i + 1].t, task.trajectory.t(transport.last_row), 1e-9);
+      // By row (issue 16): the phase's last row, whose time is the event's to the last bit.
+      EXPECT_EQ(task.gripper[2 * i].row, approach.last_row);
+      EXPECT_EQ(task.gripper[2 * i + 1].row, transport.last_row);
+      EXPECT_EQ(task.trajectory.t(approach.last_row), task.gripper[2 * i].t);
+      EXPECT_EQ(task.trajectory.t(transport.last_row), task.gripper[2 * i + 1].t);
     }
+    EXPECT_EQ(task.yaw.size(), 0) << "GenerateTask plans positions only";
     // No jump anywhere: consecutive samples are closer than the fastest hand moves in one step.
     const double step = dt > 0 ? dt : 0.05;
     for (Eigen::Index i = 1; i < task.trajectory.size(); ++i) {

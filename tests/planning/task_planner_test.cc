@@ -77,7 +77,20 @@ TEST_F(TaskPlannerTest, VerifiesThatAPlanIsTheLibrarysPartsComposedWithTheGivenY
   const auto checks = learning::PlanTaskOnArm(&direct, yaw, robot_);
   ASSERT_EQ(plan.trajectory.trajectory.size(), direct.trajectory.size());
   EXPECT_EQ((plan.trajectory.trajectory.x - direct.trajectory.x).cwiseAbs().maxCoeff(), 0.0);
-  EXPECT_EQ((plan.yaw - yaw).cwiseAbs().maxCoeff(), 0.0);
+  ASSERT_EQ(plan.trajectory.yaw.size(), yaw.size());
+  EXPECT_EQ((plan.trajectory.yaw - yaw).cwiseAbs().maxCoeff(), 0.0);
+  // The gripper events by row: each at its phase's last row (close: the approach-pick's, open: the
+  // arrive-place's), whose time is the event's, bit for bit.
+  ASSERT_EQ(plan.trajectory.gripper.size(), 8u);
+  for (std::size_t k = 0; k < plan.trajectory.gripper.size(); ++k) {
+    const learning::GripperEvent& e = plan.trajectory.gripper[k];
+    const learning::TaskSegment& s = plan.trajectory.segments[3 * (k / 2) + k % 2];
+    EXPECT_EQ(e.row, s.last_row) << "event " << k;
+    EXPECT_EQ(e.operation, s.operation) << "event " << k;
+    ASSERT_GE(e.row, 0);
+    EXPECT_EQ(plan.trajectory.trajectory.t(e.row), e.t) << "event " << k;
+    EXPECT_EQ(e.action, k % 2 == 0 ? learning::GripperAction::kClose : learning::GripperAction::kOpen);
+  }
   ASSERT_EQ(plan.arm_checks.size(), checks.size());
   for (std::size_t i = 0; i < checks.size(); ++i) {
     EXPECT_EQ(plan.arm_checks[i].operation, static_cast<int>(i + 1));
