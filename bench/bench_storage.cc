@@ -76,7 +76,7 @@ void BM_Write(benchmark::State& state) {
   long n = 0;
   for (auto _ : state) {
     v1::Plan plan;
-    plan.set_id("plan-" + std::to_string(++n));
+    plan.mutable_header()->set_plan_id("plan-" + std::to_string(++n));
     benchmark::DoNotOptimize(library->plans().Add(plan));
   }
   state.SetLabel(postgres ? "postgres" : "sqlite");

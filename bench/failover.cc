@@ -165,12 +165,12 @@ v1::PlanTaskRequest PlanRequest(int k) {
 
 // The largest distance between the positions of two plans; infinity if they differ in their number of points.
 double Distance(const v1::Plan& a, const v1::Plan& b) {
-  if (a.points_size() != b.points_size() || a.points_size() == 0) return INFINITY;
+  const v1::TrajectoryChunk& p = a.columns();
+  const v1::TrajectoryChunk& q = b.columns();
+  if (p.t_size() != q.t_size() || p.t_size() == 0) return INFINITY;
   double worst = 0.0;
-  for (int i = 0; i < a.points_size(); ++i) {
-    const auto& p = a.points(i).position();
-    const auto& q = b.points(i).position();
-    worst = std::max(worst, std::hypot(p.x() - q.x(), p.y() - q.y(), p.z() - q.z()));
+  for (int i = 0; i < p.t_size(); ++i) {
+    worst = std::max(worst, std::hypot(p.x(i) - q.x(i), p.y(i) - q.y(i), p.z(i) - q.z(i)));
   }
   return worst;
 }

@@ -1,5 +1,7 @@
 #include "storage/plan_store.h"
 
+#include <algorithm>
+
 #include "storage/blob.h"
 #include "storage/database.h"
 #include "storage/error.h"
@@ -26,28 +28,103 @@ void ReadReports(Query& select, std::vector<v1::ExecutionReport>& reports) {
   }
 }
 
+bool IsLegacy(const v1::Plan& plan) {
+  return !plan.has_header() && !plan.has_columns() &&
+         (!plan.id().empty() || plan.points_size() > 0 || plan.gripper_events_size() > 0);
+}
+
+// A record stored before issue 16 (the header's fields one by one, one TrajectoryPoint per point) in today's form:
+// the header's fields moved into the header, its segments the runs of the points' operation and phase (the old
+// points had theirs from the stream's segments), each gripper event's point the one at its time (the nearest),
+// the points' t, x, y, z and r as columns (their velocities dropped: readers derive them from the positions, the
+// same central differences the old records held).
+void FromLegacy(v1::Plan* plan) {
+  v1::PlanHeader& h = *plan->mutable_header();
+  h.set_plan_id(plan->id());
+  h.set_task(plan->task());
+  h.set_task_version(plan->task_version());
+  h.set_skill(plan->skill());
+  h.set_skill_version(plan->skill_version());
+  h.mutable_goals()->Swap(plan->mutable_goals());
+  h.set_points(static_cast<std::uint32_t>(plan->points_size()));
+  h.mutable_gripper_events()->Swap(plan->mutable_gripper_events());
+  h.set_dt(plan->dt());
+  h.set_robot_model(plan->robot_model());
+  h.mutable_arm_checks()->Swap(plan->mutable_arm_checks());
+  const int n = plan->points_size();
+  v1::TrajectoryChunk& c = *plan->mutable_columns();
+  for (auto* column : {c.mutable_t(), c.mutable_x(), c.mutable_y(), c.mutable_z(), c.mutable_r()}) column->Reserve(n);
+  for (int i = 0; i < n; ++i) {
+    const v1::TrajectoryPoint& p = plan->points(i);
+    c.add_t(p.t());
+    c.add_x(p.position().x());
+    c.add_y(p.position().y());
+    c.add_z(p.position().z());
+    c.add_r(p.r());
+    v1::TrajectorySegment* last = h.segments_size() > 0 ? h.mutable_segments(h.segments_size() - 1) : nullptr;
+    if (last != nullptr && last->operation() == p.operation() && last->phase() == p.phase()) {
+      last->set_last(static_cast<std::uint32_t>(i));
+      continue;
+    }
+    v1::TrajectorySegment* s = h.add_segments();
+    s->set_operation(p.operation());
+    s->set_phase(p.phase());
+    s->set_first(static_cast<std::uint32_t>(i));
+    s->set_last(static_cast<std::uint32_t>(i));
+  }
+  for (v1::GripperEvent& e : *h.mutable_gripper_events()) {
+    if (n == 0) break;
+    const double* t = c.t().data();
+    const double* at = std::lower_bound(t, t + n, e.t());
+    std::ptrdiff_t i = at - t;
+    if (i == n || (i > 0 && e.t() - t[i - 1] <= t[i] - e.t())) --i;
+    e.set_point(static_cast<std::uint32_t>(i));
+  }
+  plan->clear_id();
+  plan->clear_task();
+  plan->clear_task_version();
+  plan->clear_skill();
+  plan->clear_skill_version();
+  plan->clear_goals();
+  plan->clear_dt();
+  plan->clear_points();
+  plan->clear_robot_model();
+}
+
 }  // namespace
 
-v1::Plan PlanStore::Add(v1::Plan plan) {
-  CheckName("plan id", plan.id());
-  CheckTimestamp(Named(plan.id()), plan.created_at());
+v1::Plan PlanStore::Add(v1::Plan given) {
+  // A plan in the old form is stored in today's and returned as given (its created_at set), for a caller that
+  // still writes the old form and reads its id back from it.
+  const bool legacy = IsLegacy(given);
+  v1::Plan converted;
+  if (legacy) {
+    converted = given;
+    FromLegacy(&converted);
+  }
+  v1::Plan& plan = legacy ? converted : given;
+  const std::string& id = plan.header().plan_id();
+  CheckName("plan id", id);
+  CheckTimestamp(Named(id), plan.created_at());
   if (plan.created_at().empty()) plan.set_created_at(NowRfc3339());
-  const std::string blob = internal::SerializeRecord(plan, Named(plan.id()));
+  given.set_created_at(plan.created_at());
+  const std::string blob = internal::SerializeRecord(plan, Named(id));
   database_.Write([&](Session& c) {
-    if (PlanExists(c, plan.id())) throw StorageError(ErrorCode::kAlreadyExists, Named(plan.id()) + " already exists");
+    if (PlanExists(c, id)) throw StorageError(ErrorCode::kAlreadyExists, Named(id) + " already exists");
     Query insert(c,
                  "INSERT INTO plans (id, task, task_version, skill, skill_version, created_at, record) "
                  "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)");
-    insert.BindText(1, plan.id())
-        .BindText(2, plan.task())
-        .BindInt(3, plan.task_version())
-        .BindText(4, plan.skill())
-        .BindInt(5, plan.skill_version())
+    const v1::PlanHeader& h = plan.header();
+    insert.BindText(1, id)
+        .BindText(2, h.task())
+        .BindInt(3, h.task_version())
+        .BindText(4, h.skill())
+        .BindInt(5, h.skill_version())
         .BindText(6, plan.created_at())
         .BindBlob(7, blob)
         .Run();
   });
-  return plan;
+  return given;
 }
 
 v1::Plan PlanStore::Get(const std::string& id) const {
@@ -58,6 +135,7 @@ v1::Plan PlanStore::Get(const std::string& id) const {
     if (!select.Step()) throw StorageError(ErrorCode::kNotFound, Named(id) + " not found");
     internal::ParseRecord(select.Blob(0), plan, Named(id));
   });
+  if (IsLegacy(plan)) FromLegacy(&plan);
   return plan;
 }
 

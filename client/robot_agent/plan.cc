@@ -29,42 +29,63 @@ const char* GripperCommandName(GripperCommand command) {
 }
 
 TaskPlan TaskPlanFromProto(const v1::Plan& plan) {
-  const int n = plan.points_size();
-  if (n == 0) throw PlanError("plan " + plan.id() + ": no points");
+  const v1::PlanHeader& h = plan.header();
+  const v1::TrajectoryChunk& c = plan.columns();
+  const int n = c.t_size();
+  const std::string& id = h.plan_id();
+  if (n == 0) throw PlanError("plan " + id + ": no points");
+  if (c.x_size() != n || c.y_size() != n || c.z_size() != n || (c.r_size() != 0 && c.r_size() != n)) {
+    throw PlanError("plan " + id + ": columns of " + std::to_string(c.x_size()) + ", " + std::to_string(c.y_size()) +
+                    ", " + std::to_string(c.z_size()) + " and " + std::to_string(c.r_size()) +
+                    " values of x, y, z and r for " + std::to_string(n) + " of t");
+  }
   TaskPlan out;
-  out.id = plan.id();
-  out.tool.t.resize(n);
+  out.id = id;
+  // The columns straight into the tool trajectory.
+  out.tool.t = Eigen::Map<const Eigen::VectorXd>(c.t().data(), n);
   out.tool.pose.resize(n, 4);
-  out.operation.resize(static_cast<std::size_t>(n));
-  double previous_yaw = 0.0;
-  for (int i = 0; i < n; ++i) {
-    const v1::TrajectoryPoint& p = plan.points(i);
-    // Unwrap: the tool's yaw matters modulo 2 pi, and the IK keeps R continuous from a continuous yaw. NaN
-    // stays NaN for the checks to name.
-    double yaw = p.r();
-    if (i > 0 && std::isfinite(yaw) && std::isfinite(previous_yaw)) {
-      yaw -= 2.0 * kPi * std::round((yaw - previous_yaw) / (2.0 * kPi));
+  out.tool.pose.col(0) = Eigen::Map<const Eigen::VectorXd>(c.x().data(), n);
+  out.tool.pose.col(1) = Eigen::Map<const Eigen::VectorXd>(c.y().data(), n);
+  out.tool.pose.col(2) = Eigen::Map<const Eigen::VectorXd>(c.z().data(), n);
+  if (c.r_size() == n) {
+    // Unwrap: the tool's yaw matters modulo 2 pi, and the IK keeps R continuous from a continuous yaw. NaN stays
+    // NaN for the checks to name.
+    double previous_yaw = 0.0;
+    for (int i = 0; i < n; ++i) {
+      double yaw = c.r(i);
+      if (i > 0 && std::isfinite(yaw) && std::isfinite(previous_yaw)) {
+        yaw -= 2.0 * kPi * std::round((yaw - previous_yaw) / (2.0 * kPi));
+      }
+      previous_yaw = yaw;
+      out.tool.pose(i, 3) = yaw;
     }
-    previous_yaw = yaw;
-    out.tool.t(i) = p.t();
-    out.tool.pose.row(i) << p.position().x(), p.position().y(), p.position().z(), yaw;
-    if (p.operation() == 0) {
-      throw PlanError("plan " + plan.id() + ": point " + std::to_string(i) + " (t = " + Num(p.t()) +
+  } else {
+    out.tool.pose.col(3).setZero();
+  }
+  // Each point's operation from the header's segments (in order, each point in one).
+  out.operation.assign(static_cast<std::size_t>(n), 0);
+  for (const v1::TrajectorySegment& s : h.segments()) {
+    for (std::uint64_t i = s.first(); i <= s.last() && i < static_cast<std::uint64_t>(n); ++i) {
+      out.operation[static_cast<std::size_t>(i)] = static_cast<int>(s.operation());
+    }
+  }
+  for (int i = 0; i < n; ++i) {
+    const int op = out.operation[static_cast<std::size_t>(i)];
+    if (op == 0) {
+      throw PlanError("plan " + id + ": point " + std::to_string(i) + " (t = " + Num(c.t(i)) +
                       " s) belongs to no operation (operation 0)");
     }
-    const int op = static_cast<int>(p.operation());
-    out.operation[static_cast<std::size_t>(i)] = op;
     if (out.operations.empty() || out.operations.back() != op) {
       if (std::find(out.operations.begin(), out.operations.end(), op) != out.operations.end()) {
-        throw PlanError("plan " + plan.id() + ": point " + std::to_string(i) + " (t = " + Num(p.t()) +
+        throw PlanError("plan " + id + ": point " + std::to_string(i) + " (t = " + Num(c.t(i)) +
                         " s) returns to operation " + std::to_string(op) + " after another one");
       }
       out.operations.push_back(op);
     }
   }
-  const double dt = plan.dt() > 0.0 ? plan.dt() : (n > 1 ? (plan.points(n - 1).t() - plan.points(0).t()) / (n - 1) : 0.0);
-  for (int k = 0; k < plan.gripper_events_size(); ++k) {
-    const v1::GripperEvent& e = plan.gripper_events(k);
+  const double dt = h.dt() > 0.0 ? h.dt() : (n > 1 ? (c.t(n - 1) - c.t(0)) / (n - 1) : 0.0);
+  for (int k = 0; k < h.gripper_events_size(); ++k) {
+    const v1::GripperEvent& e = h.gripper_events(k);
     PlanEvent event;
     event.t = e.t();
     event.operation = static_cast<int>(e.operation());
@@ -72,19 +93,23 @@ TaskPlan TaskPlanFromProto(const v1::Plan& plan) {
       case v1::GRIPPER_CLOSE: event.command = GripperCommand::kClose; break;
       case v1::GRIPPER_OPEN: event.command = GripperCommand::kOpen; break;
       default:
-        throw PlanError("plan " + plan.id() + ": gripper event " + std::to_string(k) + " (t = " + Num(e.t()) +
+        throw PlanError("plan " + id + ": gripper event " + std::to_string(k) + " (t = " + Num(e.t()) +
                         " s) has no action (" + std::to_string(static_cast<int>(e.action())) + ")");
     }
-    // The point nearest the event's time (times increase where the checks pass; search them all anyway).
+    // The event's point as the plan gives it; without one, the point nearest its time.
     Eigen::Index best = 0;
-    for (Eigen::Index i = 1; i < n; ++i) {
-      if (std::abs(out.tool.t(i) - e.t()) < std::abs(out.tool.t(best) - e.t())) best = i;
+    if (e.has_point() && e.point() < static_cast<std::uint32_t>(n)) {
+      best = static_cast<Eigen::Index>(e.point());
+    } else {
+      for (Eigen::Index i = 1; i < n; ++i) {
+        if (std::abs(out.tool.t(i) - e.t()) < std::abs(out.tool.t(best) - e.t())) best = i;
+      }
     }
     // The server puts events on points' times exactly; allow for rounding only.
     if (!std::isfinite(e.t()) || !(std::abs(out.tool.t(best) - e.t()) <= std::max(1e-6, 1e-3 * dt))) {
-      throw PlanError("plan " + plan.id() + ": gripper event " + std::to_string(k) + " (" +
-                      GripperCommandName(event.command) + ", t = " + Num(e.t()) +
-                      " s) falls on no plan point (the nearest is point " + std::to_string(best) + " at t = " +
+      throw PlanError("plan " + id + ": gripper event " + std::to_string(k) + " (" +
+                      GripperCommandName(event.command) + ", t = " + Num(e.t()) + " s) falls on no plan point (" +
+                      (e.has_point() ? "its point " : "the nearest is point ") + std::to_string(best) + " at t = " +
                       Num(out.tool.t(best)) + " s, dt " + Num(dt) + " s)");
     }
     event.point = best;

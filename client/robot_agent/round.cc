@@ -99,7 +99,7 @@ PlanRequest BuildPlanRequest(const AgentOptions& o, AgentEnv& env, const RoundSc
 // The operations the plan leaves out, in its numbering: those whose goals the capture did not show (`unfound`)
 // and those the planner refused as beyond the arm (`refused`).
 void PlanSkips(const v1::Plan& proto, std::vector<OperationResult>* unfound, std::vector<OperationResult>* refused) {
-  for (const v1::OperationGoals& g : proto.goals().operations()) {
+  for (const v1::OperationGoals& g : proto.header().goals().operations()) {
     if (g.pick().found() && g.place().found()) continue;
     OperationResult r;
     r.operation = static_cast<int>(g.operation());
@@ -109,12 +109,12 @@ void PlanSkips(const v1::Plan& proto, std::vector<OperationResult>* unfound, std
     unfound->push_back(r);
   }
   // Operations the planner refused (a pick or place out of the arm's reach) are not in the points.
-  for (const v1::OperationArmCheck& c : proto.arm_checks()) {
+  for (const v1::OperationArmCheck& c : proto.header().arm_checks()) {
     if (c.planned()) continue;
     OperationResult r;
     r.operation = static_cast<int>(c.operation());
     r.outcome = Outcome::kFailed;
-    r.reason = "refused before motion by the planner (" + proto.robot_model() + "): " +
+    r.reason = "refused before motion by the planner (" + proto.header().robot_model() + "): " +
                (c.violations().empty() ? std::string("infeasible") : c.violations(0));
     Log().warn("operation {} {}", r.operation, r.reason);
     refused->push_back(r);
@@ -244,12 +244,12 @@ RoundResult RunRound(const AgentOptions& o, AgentEnv& env, const RoundScope& sco
     proto = ReadPlan(reader.get());
   }
   ThrowIfInterrupted(env);
-  round.summary.plan_id = proto.id();
+  round.summary.plan_id = proto.header().plan_id();
   std::vector<OperationResult> unfound;
   PlanSkips(proto, &unfound, &skipped);
   for (const OperationResult& r : unfound) round.unfound.push_back(to_task(r.operation));
   skipped.insert(skipped.end(), unfound.begin(), unfound.end());
-  if (proto.points_size() == 0) {
+  if (proto.columns().t_size() == 0) {
     Log().warn("nothing to execute: every operation's goals were rejected");
     finish({}, kExitFailed);
     return round;

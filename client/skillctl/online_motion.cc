@@ -1,4 +1,5 @@
 // skillctl's online commands that produce goals and motion: goals generalize (online form), plan, generate.
+#include <array>
 #include <chrono>
 #include <cinttypes>
 #include <cstdio>
@@ -182,16 +183,54 @@ const char* GripperName(v1::GripperAction a) {
   }
 }
 
-// The one CSV of planned points (plan, generate): t,x,y,z,vx,vy,vz,r,operation,phase.
-void PrintPointsCsv(const google::protobuf::RepeatedPtrField<v1::TrajectoryPoint>& points) {
+// The operation and phase of every one of n points, from segments in order holding each point once (a
+// trajectory's points beyond the last segment get the last's).
+struct PointLabels {
+  std::vector<std::uint32_t> operation;
+  std::vector<int> phase;
+};
+PointLabels LabelPoints(const google::protobuf::RepeatedPtrField<v1::TrajectorySegment>& segments, int n) {
+  PointLabels out{std::vector<std::uint32_t>(static_cast<std::size_t>(n), 0),
+                  std::vector<int>(static_cast<std::size_t>(n), v1::PHASE_UNSPECIFIED)};
+  for (const v1::TrajectorySegment& s : segments) {
+    for (std::uint64_t i = s.first(); i <= s.last() && i < static_cast<std::uint64_t>(n); ++i) {
+      out.operation[static_cast<std::size_t>(i)] = s.operation();
+      out.phase[static_cast<std::size_t>(i)] = s.phase();
+    }
+  }
+  return out;
+}
+
+// The one CSV of planned points (plan, generate): t,x,y,z,vx,vy,vz,r,operation,phase, from the trajectory's
+// columns (the velocities derived here, where they are printed).
+void PrintPointsCsv(const v1::TrajectoryChunk& c, const PointLabels& labels) {
+  const std::array<std::vector<double>, 3> v = codec::Velocities(c);
   std::printf("t,x,y,z,vx,vy,vz,r,operation,phase\n");
-  for (const v1::TrajectoryPoint& p : points) {
-    std::printf("%.6f,%.9f,%.9f,%.9f,%.9f,%.9f,%.9f", p.t(), p.position().x(), p.position().y(), p.position().z(),
-                p.velocity().x(), p.velocity().y(), p.velocity().z());
+  for (int i = 0; i < c.t_size(); ++i) {
+    const auto k = static_cast<std::size_t>(i);
+    std::printf("%.6f,%.9f,%.9f,%.9f,%.9f,%.9f,%.9f", c.t(i), c.x(i), c.y(i), c.z(i), v[0][k], v[1][k], v[2][k]);
     // + 0.0 prints a zero turn as 0, not -0.
-    std::printf(",%.9f,%u,%s", p.r() + 0.0, p.operation(), PhaseName(p.phase()));
+    const double r = c.r_size() > i ? c.r(i) : 0.0;
+    std::printf(",%.9f,%u,%s", r + 0.0, labels.operation[k], PhaseName(labels.phase[k]));
     std::printf("\n");
   }
+}
+
+// The points as `plan --json` and `generate --json` print them: one object per point (t, position, velocity, r,
+// operation, phase), as the stored plan held them before issue 16.
+nlohmann::json PointsJson(const v1::TrajectoryChunk& c, const PointLabels& labels) {
+  const std::array<std::vector<double>, 3> v = codec::Velocities(c);
+  nlohmann::json points = nlohmann::json::array();
+  for (int i = 0; i < c.t_size(); ++i) {
+    const auto k = static_cast<std::size_t>(i);
+    points.push_back({{"t", c.t(i)},
+                      {"position", {c.x(i), c.y(i), c.z(i)}},
+                      {"velocity", {v[0][k], v[1][k], v[2][k]}},
+                      {"r", c.r_size() > i ? c.r(i) : 0.0},
+                      {"operation", labels.operation[k]},
+                      {"phase", PhaseName(labels.phase[k])}});
+  }
+  return points;
 }
 
 int RunPlan(Client& c, const PlanOptions& o) {
@@ -223,20 +262,31 @@ int RunPlan(Client& c, const PlanOptions& o) {
   }
   auto ctx = c.Call();
   auto reader = c.stub().PlanTask(ctx.get(), req);
-  const v1::Plan plan = client::ReadPlan(reader.get());
+  const v1::Plan stored = client::ReadPlan(reader.get());
+  const v1::PlanHeader& plan = stored.header();
+  const v1::TrajectoryChunk& points = stored.columns();
+  const PointLabels labels = LabelPoints(plan.segments(), points.t_size());
 
   if (o.json) {
-    PrintJson(plan);
+    // The header's fields, with the points as one object each (the shape `plan --json` has printed since it
+    // printed the stored Plan: its id, the points' velocities, operations and phases).
+    nlohmann::json j = nlohmann::json::parse(codec::ToJson(plan));
+    j.erase("plan_id");
+    j["id"] = plan.plan_id();
+    j["points"] = PointsJson(points, labels);
+    NormaliseJson(j);
+    std::printf("%s\n", j.dump(2).c_str());
     return kExitOk;
   }
   if (o.csv) {
-    PrintPointsCsv(plan.points());
+    PrintPointsCsv(points, labels);
     return kExitOk;
   }
-  const double duration = plan.points_size() > 0 ? plan.points(plan.points_size() - 1).t() : 0.0;
+  const int n = points.t_size();
+  const double duration = n > 0 ? points.t(n - 1) : 0.0;
   std::printf("plan of task %s v%u with skill %s v%u: %d operations, %d points over %.2f s at dt %.4f s\n",
               plan.task().c_str(), plan.task_version(), plan.skill().c_str(), plan.skill_version(),
-              plan.goals().operations_size(), plan.points_size(), duration, plan.dt());
+              plan.goals().operations_size(), n, duration, plan.dt());
   for (const v1::OperationGoals& g : plan.goals().operations()) {
     std::printf("  operation %u: pick (%.4f, %.4f, %.4f) m, place (%.4f, %.4f, %.4f) m, gripper turn %.1f deg\n",
                 g.operation(), g.pick().point().x(), g.pick().point().y(), g.pick().point().z(), g.place().point().x(),
@@ -248,7 +298,7 @@ int RunPlan(Client& c, const PlanOptions& o) {
     std::printf("%s %s at %.2f s (op %u)", i ? "," : "", GripperName(e.action()), e.t(), e.operation());
   }
   std::printf("\n");
-  if (!plan.id().empty()) std::printf("  stored as plan %s\n", plan.id().c_str());
+  if (!plan.plan_id().empty()) std::printf("  stored as plan %s\n", plan.plan_id().c_str());
   std::printf("  (--csv prints the points, --json everything)\n");
   return kExitOk;
 }
@@ -288,34 +338,34 @@ int RunGenerate(Client& c, const GenerateOptions& o) {
   only->set_operation(1);
   only->set_phase(req.phase());
   only->set_last(std::numeric_limits<std::uint32_t>::max());
-  v1::Plan all;  // its points only
+  v1::TrajectoryChunk all;  // the columns of every chunk
   std::string malformed;
   v1::TrajectoryChunk chunk;
   while (reader->Read(&chunk)) {
     if (!malformed.empty()) continue;
     try {
-      codec::AppendPoints(chunk, phase, all.mutable_points());
+      codec::AppendColumns(chunk, &all);
     } catch (const learning::LearningError& e) {
       malformed = e.what();
     }
   }
   client::CheckStatus(reader->Finish());
   if (!malformed.empty()) client::CheckStatus(grpc::Status(grpc::StatusCode::DATA_LOSS, malformed));
+  const int n = all.t_size();
+  const PointLabels labels = LabelPoints(phase, n);
   if (o.json) {
     // {"points": [...]}, each point as plan --json has it.
-    nlohmann::json points = nlohmann::json::array();
-    for (const v1::TrajectoryPoint& p : all.points()) points.push_back(nlohmann::json::parse(codec::ToJson(p)));
-    nlohmann::json out{{"points", points}};
+    nlohmann::json out{{"points", PointsJson(all, labels)}};
     NormaliseJson(out);
     std::printf("%s\n", out.dump(2).c_str());
   } else if (o.csv) {
-    PrintPointsCsv(all.points());
+    PrintPointsCsv(all, labels);
   } else {
-    const double duration = all.points_size() > 0 ? all.points(all.points_size() - 1).t() : 0.0;
+    const double duration = n > 0 ? all.t(n - 1) : 0.0;
     std::printf("skill %s %s from (%s) to (%s): %d points over %.3f s\n", o.skill.c_str(), o.phase.c_str(),
-                o.start.c_str(), o.goal.c_str(), all.points_size(), duration);
-    for (const v1::TrajectoryPoint& p : all.points()) {
-      std::printf("%9.4f s  %10.5f %10.5f %10.5f m\n", p.t(), p.position().x(), p.position().y(), p.position().z());
+                o.start.c_str(), o.goal.c_str(), n, duration);
+    for (int i = 0; i < n; ++i) {
+      std::printf("%9.4f s  %10.5f %10.5f %10.5f m\n", all.t(i), all.x(i), all.y(i), all.z(i));
     }
   }
   return kExitOk;

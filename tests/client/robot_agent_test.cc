@@ -8,6 +8,8 @@
 
 #include <gtest/gtest.h>
 
+#include "codec/plan_codec.h"
+
 #include "client/robot_agent/execution.h"
 #include "client/robot_agent/flow.h"
 #include "client/robot_agent/plan.h"
@@ -25,37 +27,43 @@ constexpr double kDt = 0.02;
 
 // A one-operation plan as the server sends it: approach-pick from `initial` to `pick`, arrive-place to
 // `place`, withdraw to `initial`, each a minimum-jerk move of `phase_s` seconds at kDt, the tool at `yaw`;
-// close at the pick, open at the place.
+// close at the pick, open at the place (each event at its point). The header and the columns, as stored.
 v1::Plan MakePlan(double phase_s, Eigen::Vector3d initial = {0.25, 0.0, 0.15},
                   Eigen::Vector3d pick = {0.28, 0.08, 0.05}, Eigen::Vector3d place = {0.25, -0.08, 0.055},
                   double yaw = 0.0) {
   v1::Plan plan;
-  plan.set_id("plan-1");
-  plan.set_dt(kDt);
+  v1::PlanHeader& h = *plan.mutable_header();
+  v1::TrajectoryChunk& c = *plan.mutable_columns();
+  h.set_plan_id("plan-1");
+  h.set_dt(kDt);
   const Eigen::Vector3d ends[4] = {initial, pick, place, initial};
   const v1::Phase phases[3] = {v1::PHASE_APPROACH_PICK, v1::PHASE_ARRIVE_PLACE, v1::PHASE_WITHDRAW};
   const auto steps = static_cast<Eigen::Index>(std::llround(phase_s / kDt)) + 1;
   double t = 0.0;
   for (int ph = 0; ph < 3; ++ph) {
     const learning::Positions x = learning::QuinticRestToRest(ends[ph], ends[ph + 1], steps);
+    v1::TrajectorySegment* s = h.add_segments();
+    s->set_operation(1);
+    s->set_phase(phases[ph]);
+    s->set_first(static_cast<std::uint32_t>(c.t_size()));
     for (Eigen::Index k = ph == 0 ? 0 : 1; k < steps; ++k) {
-      v1::TrajectoryPoint* p = plan.add_points();
-      p->set_t(t);
-      p->mutable_position()->set_x(x(k, 0));
-      p->mutable_position()->set_y(x(k, 1));
-      p->mutable_position()->set_z(x(k, 2));
-      p->set_r(yaw);
-      p->set_operation(1);
-      p->set_phase(phases[ph]);
+      c.add_t(t);
+      c.add_x(x(k, 0));
+      c.add_y(x(k, 1));
+      c.add_z(x(k, 2));
+      c.add_r(yaw);
       t += kDt;
     }
+    s->set_last(static_cast<std::uint32_t>(c.t_size() - 1));
     if (ph < 2) {
-      v1::GripperEvent* e = plan.add_gripper_events();
+      v1::GripperEvent* e = h.add_gripper_events();
       e->set_t(t - kDt);
       e->set_action(ph == 0 ? v1::GRIPPER_CLOSE : v1::GRIPPER_OPEN);
       e->set_operation(1);
+      e->set_point(static_cast<std::uint32_t>(c.t_size() - 1));
     }
   }
+  h.set_points(static_cast<std::uint32_t>(c.t_size()));
   return plan;
 }
 
@@ -157,7 +165,7 @@ TEST(RobotAgentExecution, FeasiblePlanBecomesACheckedStreamWithDwells) {
 TEST(RobotAgentExecution, RefusesAPointOutsideTheWorkspaceNamingIt) {
   // Verifies that a point beyond the arm's reach refuses the whole plan before any motion, naming the point.
   v1::Plan proto = MakePlan(1.5);
-  proto.mutable_points(30)->mutable_position()->set_x(0.45);
+  proto.mutable_columns()->set_x(30, 0.45);
   const TaskPlan plan = TaskPlanFromProto(proto);
   ExpectRefused(plan, StartOf(plan), ExecutionOptions{}, {"point 30 ", "t = 0.6 s", "unreachable"});
 }
@@ -165,7 +173,7 @@ TEST(RobotAgentExecution, RefusesAPointOutsideTheWorkspaceNamingIt) {
 TEST(RobotAgentExecution, RefusesNaNNamingThePoint) {
   // Verifies that a non-finite coordinate refuses the plan, naming the point and the value.
   v1::Plan proto = MakePlan(1.5);
-  proto.mutable_points(17)->mutable_position()->set_y(std::numeric_limits<double>::quiet_NaN());
+  proto.mutable_columns()->set_y(17, std::numeric_limits<double>::quiet_NaN());
   const TaskPlan plan = TaskPlanFromProto(proto);
   ExpectRefused(plan, StartOf(plan), ExecutionOptions{}, {"point 17 ", "y = nan", "not finite"});
 }
@@ -212,7 +220,7 @@ TEST(RobotAgentExecution, RefusesATeleportingPoint) {
   // Verifies that a single point jumping 3 cm off an otherwise feasible path is refused, naming that point,
   // rather than the whole plan being slowed down to crawl through the jump.
   v1::Plan proto = MakePlan(1.5);
-  proto.mutable_points(25)->mutable_position()->set_x(proto.points(25).position().x() + 0.03);
+  proto.mutable_columns()->set_x(25, proto.columns().x(25) + 0.03);
   const TaskPlan plan = TaskPlanFromProto(proto);
   ExpectRefused(plan, StartOf(plan), ExecutionOptions{}, {"point 25 ", "jumps off the path"});
 }
@@ -275,15 +283,22 @@ TEST(RobotAgentExecution, MinimumJerkMoveStaysWithinItsFractionOfTheLimits) {
 TEST(RobotAgentPlan, YawIsUnwrappedAndEventsMustFallOnPoints) {
   // Verifies that the plan's yaw is unwrapped across +-pi and that a gripper event between points is refused.
   v1::Plan proto = MakePlan(1.5);
-  for (int i = 0; i < proto.points_size(); ++i) proto.mutable_points(i)->set_r(i < 40 ? 3.1 : -3.1);
+  for (int i = 0; i < proto.columns().t_size(); ++i) proto.mutable_columns()->set_r(i, i < 40 ? 3.1 : -3.1);
   const TaskPlan plan = TaskPlanFromProto(proto);
   EXPECT_NEAR(plan.tool.pose(41, 3), 2.0 * 3.14159265358979323846 - 3.1, 1e-12);
   ASSERT_EQ(plan.events.size(), 2u);
   EXPECT_EQ(plan.events[0].command, GripperCommand::kClose);
   EXPECT_EQ(plan.events[0].point, 75);
 
-  proto.mutable_gripper_events(0)->set_t(proto.gripper_events(0).t() + 0.013);
+  // An event whose time is not its point's, and (without a point) one between points.
+  v1::GripperEvent& close = *proto.mutable_header()->mutable_gripper_events(0);
+  close.set_t(close.t() + 0.013);
   EXPECT_THROW(TaskPlanFromProto(proto), PlanError);
+  close.clear_point();
+  EXPECT_THROW(TaskPlanFromProto(proto), PlanError);
+  // Without a point (a plan stored before issue 16), the event goes by its time.
+  close.set_t(close.t() - 0.013);
+  EXPECT_EQ(TaskPlanFromProto(proto).events[0].point, 75);
 }
 
 // A PlanTask stream from memory.
@@ -309,36 +324,10 @@ class FakePlanReader : public grpc::ClientReaderInterface<v1::PlanChunk> {
   std::size_t next_ = 0;
 };
 
+// The plan's stream in messages of 50 points, the header first (announcing `announced` points).
 std::vector<v1::PlanChunk> Chunks(const v1::Plan& plan, std::uint32_t announced) {
-  std::vector<v1::PlanChunk> out(1);
-  v1::PlanHeader* h = out[0].mutable_header();
-  h->set_plan_id(plan.id());
-  h->set_points(announced);
-  h->set_dt(plan.dt());
-  *h->mutable_gripper_events() = plan.gripper_events();
-  for (int k = 0; k < plan.points_size(); ++k) {
-    const v1::TrajectoryPoint& p = plan.points(k);
-    if (h->segments_size() == 0 || h->segments(h->segments_size() - 1).phase() != p.phase()) {
-      v1::TrajectorySegment* s = h->add_segments();
-      s->set_operation(p.operation());
-      s->set_phase(p.phase());
-      s->set_first(static_cast<std::uint32_t>(k));
-    }
-    h->mutable_segments(h->segments_size() - 1)->set_last(static_cast<std::uint32_t>(k));
-  }
-  for (int i = 0; i < plan.points_size(); i += 50) {
-    v1::PlanChunk c;
-    v1::TrajectoryChunk* columns = c.mutable_points();
-    for (int k = i; k < std::min(i + 50, plan.points_size()); ++k) {
-      const v1::TrajectoryPoint& p = plan.points(k);
-      columns->add_t(p.t());
-      columns->add_x(p.position().x());
-      columns->add_y(p.position().y());
-      columns->add_z(p.position().z());
-      columns->add_r(p.r());
-    }
-    out.push_back(std::move(c));
-  }
+  std::vector<v1::PlanChunk> out = codec::PlanMessages(plan, 50);
+  out[0].mutable_header()->set_points(announced);
   return out;
 }
 
@@ -346,16 +335,17 @@ TEST(RobotAgentPlan, ReadPlanAssemblesTheStreamAndChecksTheCount) {
   // Verifies that ReadPlan puts header and points together, and fails with DATA_LOSS when the header
   // announced another count, and with the call's status when the call failed.
   const v1::Plan sent = MakePlan(1.5);
-  FakePlanReader ok(Chunks(sent, static_cast<std::uint32_t>(sent.points_size())), grpc::Status::OK);
+  const auto n = static_cast<std::uint32_t>(sent.columns().t_size());
+  FakePlanReader ok(Chunks(sent, n), grpc::Status::OK);
   const v1::Plan got = ReadPlan(&ok);
-  EXPECT_EQ(got.id(), "plan-1");
-  EXPECT_EQ(got.points_size(), sent.points_size());
-  EXPECT_EQ(got.gripper_events_size(), 2);
-  EXPECT_DOUBLE_EQ(got.points(100).position().x(), sent.points(100).position().x());
-  EXPECT_EQ(got.points(100).operation(), 1u);
-  EXPECT_EQ(got.points(100).phase(), v1::PHASE_ARRIVE_PLACE);
+  EXPECT_EQ(got.SerializeAsString(), sent.SerializeAsString()) << "the plan as it was sent, in 5 messages";
+  EXPECT_EQ(got.header().plan_id(), "plan-1");
+  EXPECT_EQ(got.header().gripper_events_size(), 2);
+  const TaskPlan plan = TaskPlanFromProto(got);
+  EXPECT_EQ(plan.tool.pose(100, 0), sent.columns().x(100));
+  EXPECT_EQ(plan.operation[100], 1);
 
-  FakePlanReader short_stream(Chunks(sent, static_cast<std::uint32_t>(sent.points_size() + 1)), grpc::Status::OK);
+  FakePlanReader short_stream(Chunks(sent, n + 1), grpc::Status::OK);
   try {
     ReadPlan(&short_stream);
     ADD_FAILURE() << "no error";

@@ -188,11 +188,7 @@ v1::ExplicitGoals* CacheTest::goals_ = nullptr;
 
 // Whether two plans have the same points, bit for bit.
 bool SamePoints(const v1::Plan& a, const v1::Plan& b) {
-  if (a.points_size() != b.points_size()) return false;
-  for (int i = 0; i < a.points_size(); ++i) {
-    if (a.points(i).SerializeAsString() != b.points(i).SerializeAsString()) return false;
-  }
-  return true;
+  return a.columns().t_size() > 0 && a.columns().SerializeAsString() == b.columns().SerializeAsString();
 }
 
 TEST_F(CacheTest, VerifiesThatARevokedTokenIsRefusedOnTheVeryNextCall) {
@@ -228,24 +224,24 @@ TEST_F(CacheTest, VerifiesThatARevokedTokenIsRefusedOnTheVeryNextCall) {
 TEST_F(CacheTest, VerifiesThatSkillImportPinUnpinAndDeleteCountOnTheVeryNextPlan) {
   const Planned a = PlanTwice();
   ASSERT_TRUE(a.status.ok()) << a.status.error_message();
-  EXPECT_EQ(a.plan.skill_version(), 1u);
+  EXPECT_EQ(a.plan.header().skill_version(), 1u);
 
   // Relearning (an import here) adds version 2, which serves from the next call on.
   ASSERT_EQ(ImportSkill(*skill_b_).error_code(), StatusCode::OK);
   const Planned b = PlanTwice();
   ASSERT_TRUE(b.status.ok()) << b.status.error_message();
-  EXPECT_EQ(b.plan.skill_version(), 2u);
+  EXPECT_EQ(b.plan.header().skill_version(), 2u);
   EXPECT_FALSE(SamePoints(b.plan, a.plan)) << "two different skills planned the same points";
 
   // Pinning version 1 serves it again, with its own points; unpinning serves the latest.
   ASSERT_EQ(PinSkill(1).error_code(), StatusCode::OK);
   const Planned pinned = PlanTwice();
-  EXPECT_EQ(pinned.plan.skill_version(), 1u);
+  EXPECT_EQ(pinned.plan.header().skill_version(), 1u);
   EXPECT_TRUE(SamePoints(pinned.plan, a.plan)) << "the pinned version planned another skill's points";
-  EXPECT_EQ(PlanTwice(2).plan.skill_version(), 2u) << "an explicit version is served whatever is pinned";
+  EXPECT_EQ(PlanTwice(2).plan.header().skill_version(), 2u) << "an explicit version is served whatever is pinned";
   ASSERT_EQ(PinSkill(0).error_code(), StatusCode::OK);
   const Planned unpinned = PlanTwice();
-  EXPECT_EQ(unpinned.plan.skill_version(), 2u);
+  EXPECT_EQ(unpinned.plan.header().skill_version(), 2u);
   EXPECT_TRUE(SamePoints(unpinned.plan, b.plan)) << "the latest version planned another skill's points";
 
   // Deleting the name: the next plan does not find it. Imported again, it goes on at version 3 (issue 19: a number
@@ -264,7 +260,7 @@ TEST_F(CacheTest, VerifiesThatSkillImportPinUnpinAndDeleteCountOnTheVeryNextPlan
   ASSERT_EQ(ImportSkill(*skill_a_).error_code(), StatusCode::OK);
   const Planned again = PlanTwice();
   ASSERT_TRUE(again.status.ok()) << again.status.error_message();
-  EXPECT_EQ(again.plan.skill_version(), 3u);
+  EXPECT_EQ(again.plan.header().skill_version(), 3u);
   EXPECT_TRUE(SamePoints(again.plan, a.plan)) << "the new version 3 planned another skill's points";
   EXPECT_EQ(Plan(1).status.error_code(), StatusCode::NOT_FOUND) << "a deleted version number came back";
   EXPECT_EQ(Plan(2).status.error_code(), StatusCode::NOT_FOUND) << "a deleted version number came back";
@@ -276,7 +272,7 @@ TEST_F(CacheTest, VerifiesThatSkillImportPinUnpinAndDeleteCountOnTheVeryNextPlan
 TEST_F(CacheTest, VerifiesThatDeleteSkillWhilePlanningEndsEveryPlanCleanly) {
   const Planned stored = Plan(0, "", /*store=*/true);
   ASSERT_TRUE(stored.status.ok()) << stored.status.error_message();
-  ASSERT_FALSE(stored.plan.id().empty());
+  ASSERT_FALSE(stored.plan.header().plan_id().empty());
   constexpr int kPlanners = 4;
   std::vector<std::thread> planners;
   std::vector<int> ok(kPlanners, 0), gone(kPlanners, 0), other(kPlanners, 0);
@@ -289,7 +285,7 @@ TEST_F(CacheTest, VerifiesThatDeleteSkillWhilePlanningEndsEveryPlanCleanly) {
         const Planned p = Plan();
         if (p.status.ok()) {
           ++ok[i];
-          EXPECT_EQ(p.plan.points_size(), stored.plan.points_size()) << "a plan in flight came back torn";
+          EXPECT_EQ(p.plan.columns().t_size(), stored.plan.columns().t_size()) << "a plan in flight came back torn";
         } else if (p.status.error_code() == StatusCode::NOT_FOUND) {
           ++gone[i];
           if (after) return;
@@ -322,7 +318,7 @@ TEST_F(CacheTest, VerifiesThatDeleteSkillWhilePlanningEndsEveryPlanCleanly) {
   EXPECT_GE(total_ok, kPlanners) << "no plan was in flight when the skill was deleted";
 
   v1::ExecutionReport report;
-  report.set_plan_id(stored.plan.id());
+  report.set_plan_id(stored.plan.header().plan_id());
   report.set_cell("cell-1");
   report.add_operations()->set_outcome(v1::OUTCOME_SUCCEEDED);
   v1::ExecutionReport reported;
@@ -332,27 +328,27 @@ TEST_F(CacheTest, VerifiesThatDeleteSkillWhilePlanningEndsEveryPlanCleanly) {
     ASSERT_TRUE(s.ok()) << "a plan of a deleted skill no longer takes reports: " << s.error_message();
   }
   v1::ListExecutionsRequest list;
-  list.set_plan_id(stored.plan.id());
+  list.set_plan_id(stored.plan.header().plan_id());
   v1::ListExecutionsResponse listed;
   {
     auto ctx = Authorized(op_);
     ASSERT_TRUE(stub_->ListExecutions(ctx.get(), list, &listed).ok());
   }
   ASSERT_EQ(listed.executions_size(), 1);
-  EXPECT_EQ(listed.executions(0).plan_id(), stored.plan.id());
-  EXPECT_EQ(stored.plan.skill_version(), 1u);
+  EXPECT_EQ(listed.executions(0).plan_id(), stored.plan.header().plan_id());
+  EXPECT_EQ(stored.plan.header().skill_version(), 1u);
   ASSERT_EQ(ImportSkill(*skill_b_).error_code(), StatusCode::OK);
-  EXPECT_EQ(Plan().plan.skill_version(), 2u) << "the stored plan's version 1 would now name another model";
+  EXPECT_EQ(Plan().plan.header().skill_version(), 2u) << "the stored plan's version 1 would now name another model";
 }
 
 TEST_F(CacheTest, VerifiesThatTaskImportPinAndDeleteCountOnTheVeryNextPlan) {
-  ASSERT_EQ(PlanTwice().plan.task_version(), 1u);
+  ASSERT_EQ(PlanTwice().plan.header().task_version(), 1u);
   ASSERT_EQ(ImportTask().error_code(), StatusCode::OK);
-  EXPECT_EQ(PlanTwice().plan.task_version(), 2u);
+  EXPECT_EQ(PlanTwice().plan.header().task_version(), 2u);
   ASSERT_EQ(PinTask(1).error_code(), StatusCode::OK);
-  EXPECT_EQ(PlanTwice().plan.task_version(), 1u);
+  EXPECT_EQ(PlanTwice().plan.header().task_version(), 1u);
   ASSERT_EQ(PinTask(0).error_code(), StatusCode::OK);
-  EXPECT_EQ(PlanTwice().plan.task_version(), 2u);
+  EXPECT_EQ(PlanTwice().plan.header().task_version(), 2u);
   {
     v1::DeleteTaskRequest req;
     req.set_task("pegs");

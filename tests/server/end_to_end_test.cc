@@ -92,7 +92,10 @@ PlanResult Plan(v1::SkillService::Stub& stub, const std::string& token, const st
   EXPECT_TRUE(status.ok()) << status.error_message();
   if (!status.ok()) return out;
   const v1::Plan plan = assembler.Finish();
-  out.points.assign(plan.points().begin(), plan.points().end());
+  // One TrajectoryPoint per point (with the velocities readers derive) for the comparisons below.
+  google::protobuf::RepeatedPtrField<v1::TrajectoryPoint> points;
+  codec::AppendPoints(plan.columns(), plan.header().segments(), &points);
+  out.points.assign(points.begin(), points.end());
   return out;
 }
 
@@ -111,7 +114,10 @@ PlanResult PlanWith(v1::SkillService::Stub& stub, const std::string& token, cons
   EXPECT_TRUE(status.ok()) << status.error_message();
   if (!status.ok()) return out;
   const v1::Plan plan = assembler.Finish();
-  out.points.assign(plan.points().begin(), plan.points().end());
+  // One TrajectoryPoint per point (with the velocities readers derive) for the comparisons below.
+  google::protobuf::RepeatedPtrField<v1::TrajectoryPoint> points;
+  codec::AppendPoints(plan.columns(), plan.header().segments(), &points);
+  out.points.assign(points.begin(), points.end());
   return out;
 }
 
@@ -144,7 +150,10 @@ PlanResult PlanExplicit(v1::SkillService::Stub& stub, const std::string& token, 
   // 16384 points per message at most: a longer plan comes in several.
   EXPECT_EQ(messages, static_cast<int>((out.header.points() + 16383) / 16384));
   const v1::Plan plan = assembler.Finish();
-  out.points.assign(plan.points().begin(), plan.points().end());
+  // One TrajectoryPoint per point (with the velocities readers derive) for the comparisons below.
+  google::protobuf::RepeatedPtrField<v1::TrajectoryPoint> points;
+  codec::AppendPoints(plan.columns(), plan.header().segments(), &points);
+  out.points.assign(points.begin(), points.end());
   return out;
 }
 

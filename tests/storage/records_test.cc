@@ -5,7 +5,9 @@
 
 #include <gtest/gtest.h>
 
+#include "storage/database.h"
 #include "storage/skill_library.h"
+#include "storage/sql.h"
 #include "storage/validation.h"
 #include "tests/storage/storage_test_util.h"
 
@@ -330,25 +332,68 @@ TEST_F(RecordsTest, CalibrationLatestWinsWithHistory) {
   EXPECT_EQ(calibrations.List().size(), 1u);
 }
 
+// A plan as PlanTask streams it (issue 16: header and columns): 500 points, 4 operations.
 v1::Plan MakePlan(const std::string& id) {
   v1::Plan plan;
-  plan.set_id(id);
-  plan.set_task("four-pegs");
-  plan.set_task_version(2);
-  plan.set_skill("peg");
-  plan.set_skill_version(3);
-  plan.set_dt(0.01);
+  v1::PlanHeader& h = *plan.mutable_header();
+  h.set_plan_id(id);
+  h.set_task("four-pegs");
+  h.set_task_version(2);
+  h.set_skill("peg");
+  h.set_skill_version(3);
+  h.set_dt(0.01);
+  h.set_points(500);
+  v1::TrajectoryChunk& c = *plan.mutable_columns();
   for (int i = 0; i < 500; ++i) {
+    c.add_t(0.01 * i);
+    c.add_x(0.2 + 1e-4 * i);
+    c.add_y(-0.1 + 3e-4 * i);
+    c.add_z(0.15 - 1e-4 * i);
+    c.add_r(0.001 * i);
+  }
+  for (int op = 0; op < 4; ++op) {
+    v1::TrajectorySegment* s = h.add_segments();
+    s->set_operation(static_cast<std::uint32_t>(op + 1));
+    s->set_phase(v1::PHASE_ARRIVE_PLACE);
+    s->set_first(static_cast<std::uint32_t>(125 * op));
+    s->set_last(static_cast<std::uint32_t>(125 * op + 124));
+  }
+  v1::GripperEvent* e = h.add_gripper_events();
+  e->set_t(1.25);
+  e->set_action(v1::GRIPPER_CLOSE);
+  e->set_point(125);
+  h.mutable_goals()->add_operations()->set_operation(1);
+  return plan;
+}
+
+// The same plan in the form stored before issue 16: the header's fields one by one, one TrajectoryPoint per point
+// (with the velocities the server computed), the event without its point.
+v1::Plan MakeLegacyPlan(const std::string& id) {
+  const v1::Plan today = MakePlan(id);
+  const v1::PlanHeader& h = today.header();
+  const v1::TrajectoryChunk& c = today.columns();
+  v1::Plan plan;
+  plan.set_id(id);
+  plan.set_task(h.task());
+  plan.set_task_version(h.task_version());
+  plan.set_skill(h.skill());
+  plan.set_skill_version(h.skill_version());
+  plan.set_dt(h.dt());
+  for (int i = 0; i < c.t_size(); ++i) {
     v1::TrajectoryPoint* p = plan.add_points();
-    p->set_t(0.01 * i);
-    p->mutable_position()->set_x(0.2 + 1e-4 * i);
+    p->set_t(c.t(i));
+    p->mutable_position()->set_x(c.x(i));
+    p->mutable_position()->set_y(c.y(i));
+    p->mutable_position()->set_z(c.z(i));
+    p->mutable_velocity()->set_x(0.01);
+    p->set_r(c.r(i));
     p->set_operation(1 + i / 125);
     p->set_phase(v1::PHASE_ARRIVE_PLACE);
   }
-  v1::GripperEvent* e = plan.add_gripper_events();
-  e->set_t(1.25);
-  e->set_action(v1::GRIPPER_CLOSE);
-  plan.mutable_goals()->add_operations()->set_operation(1);
+  *plan.mutable_gripper_events() = h.gripper_events();
+  plan.mutable_gripper_events(0)->clear_point();
+  *plan.mutable_goals() = h.goals();
+  plan.set_created_at("2026-12-01T10:00:00Z");
   return plan;
 }
 
@@ -395,6 +440,43 @@ TEST_F(RecordsTest, PlansAndExecutionReports) {
   ExpectStorageError([&] { executions.ListForPlan("plan-1"); }, ErrorCode::kNotFound, "plan 'plan-1' not found");
   plans.Add(MakePlan("plan-1"));
   EXPECT_TRUE(executions.ListForPlan("plan-1").empty()) << "the old plan's reports went with it";
+}
+
+// Verifies that a plan stored before issue 16 (its record written into the plans table as the old server wrote
+// it, on the run's engine) is read as header and columns, the values as they were (velocities dropped: readers
+// derive them), segments from the points' operations and phases and the event's point from its time: the very
+// plan a new server stores. Add turns a plan given in the old form into the new one too.
+TEST(PlanStoreTest, APlanStoredInTheOldFormIsReadAsHeaderAndColumns) {
+  TempDir dir;
+  std::unique_ptr<Database> database =
+      testing::OnPostgres() ? OpenPostgres(testing::TestSchemaDsn(dir.File("legacy")))
+                            : std::unique_ptr<Database>(std::make_unique<SqliteDatabase>(dir.File("legacy.sqlite3")));
+  const v1::Plan legacy = MakeLegacyPlan("old-1");
+  const std::string record = legacy.SerializeAsString();
+  database->Write([&](internal::SqlSession& c) {
+    internal::SqlQuery insert(c,
+                              "INSERT INTO plans (id, task, task_version, skill, skill_version, created_at, record) "
+                              "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)");
+    insert.BindText(1, "old-1").BindText(2, "four-pegs").BindInt(3, 2).BindText(4, "peg").BindInt(5, 3);
+    insert.BindText(6, legacy.created_at()).BindBlob(7, record).Run();
+  });
+  SkillLibrary library(std::move(database));
+  v1::Plan expected = MakePlan("old-1");
+  expected.set_created_at(legacy.created_at());
+  const v1::Plan read = library.plans().Get("old-1");
+  EXPECT_EQ(read.SerializeAsString(), expected.SerializeAsString()) << read.DebugString().substr(0, 2000);
+  EXPECT_EQ(read.points_size(), 0);
+  // Its reports still attach to it.
+  v1::ExecutionReport report;
+  report.set_plan_id("old-1");
+  EXPECT_EQ(library.executions().Add(report).id(), 1u);
+
+  v1::Plan given = MakeLegacyPlan("old-2");
+  const v1::Plan stored = library.plans().Add(given);
+  EXPECT_EQ(stored.SerializeAsString(), given.SerializeAsString()) << "returned as given";
+  v1::Plan expected2 = MakePlan("old-2");
+  expected2.set_created_at(given.created_at());
+  EXPECT_EQ(library.plans().Get("old-2").SerializeAsString(), expected2.SerializeAsString());
 }
 
 // Verifies that tokens are found by their secret (and only by it), that the secret is not in the file,

@@ -368,11 +368,11 @@ class SkillClient:
             raise ValueError(f"phase: '{phase}', expected approach-pick, arrive-place or withdraw")
         request = service_pb2.GenerateTrajectoryRequest(skill=skill, skill_version=version, phase=codes[phase],
                                                         start=_vector(start), goal=_vector(goal), dt=dt)
-        segment = service_pb2.TrajectorySegment(operation=1, phase=codes[phase], first=0, last=2**32 - 1)
-        points: List[skill_pb2.TrajectoryPoint] = []
+        segment = skill_pb2.TrajectorySegment(operation=1, phase=codes[phase], first=0, last=2**32 - 1)
+        columns = skill_pb2.TrajectoryChunk()
         for chunk in self._stream("GenerateTrajectory", self._stub.GenerateTrajectory, request):
-            _append_points(chunk, [segment], points)
-        return trajectory_arrays(points)
+            _append_columns(chunk, columns, "GenerateTrajectory")
+        return _columns_arrays(columns, [segment])
 
     # ---- tasks -------------------------------------------------------------------------------------------------
 
@@ -430,17 +430,18 @@ class SkillClient:
 
     # ---- planning ----------------------------------------------------------------------------------------------
 
-    def plan_task_arrays(self, task: str, skill: str, **options: object) -> Tuple[service_pb2.PlanHeader, Trajectory]:
-        """plan_task with the points as a :class:`Trajectory` of numpy arrays (the same arguments)."""
-        header, points = self.plan_task(task, skill, **options)
-        return header, trajectory_arrays(points)
+    def plan_task_arrays(self, task: str, skill: str, **options: object) -> Tuple[skill_pb2.PlanHeader, Trajectory]:
+        """plan_task with the points as a :class:`Trajectory` of numpy arrays (the same arguments), decoded from
+        the stream's columns straight into the arrays."""
+        header, columns = self._plan_columns(task, skill, **options)
+        return header, _columns_arrays(columns, header.segments)
 
 
     def plan_task(self, task: str, skill: str, *, image_bytes: Optional[bytes] = None,
                   goals: Optional[Sequence[Tuple[Point, Point]]] = None,
                   gripper_rotations_rad: Optional[Sequence[float]] = None, dt: float = 0.02,
                   calibration: str = "", task_version: int = 0, skill_version: int = 0,
-                  store: bool = False) -> Tuple[service_pb2.PlanHeader, List[skill_pb2.TrajectoryPoint]]:
+                  store: bool = False) -> Tuple[skill_pb2.PlanHeader, List[skill_pb2.TrajectoryPoint]]:
         """Plans the whole task: every operation's approach-pick, arrive-place and withdraw, with gripper events.
 
         Give exactly one of:
@@ -456,6 +457,20 @@ class SkillClient:
         Returns (header, points): the header has the goals used, the gripper events and the point count; the
         points have t, position, velocity, R-axis set-point, operation and phase.
         """
+        header, columns = self._plan_columns(task, skill, image_bytes=image_bytes, goals=goals,
+                                             gripper_rotations_rad=gripper_rotations_rad, dt=dt,
+                                             calibration=calibration, task_version=task_version,
+                                             skill_version=skill_version, store=store)
+        points: List[skill_pb2.TrajectoryPoint] = []
+        _append_points(columns, header.segments, points)
+        return header, points
+
+    def _plan_columns(self, task: str, skill: str, *, image_bytes: Optional[bytes] = None,
+                      goals: Optional[Sequence[Tuple[Point, Point]]] = None,
+                      gripper_rotations_rad: Optional[Sequence[float]] = None, dt: float = 0.02,
+                      calibration: str = "", task_version: int = 0, skill_version: int = 0,
+                      store: bool = False) -> Tuple[skill_pb2.PlanHeader, skill_pb2.TrajectoryChunk]:
+        """The PlanTask stream read into its header and its points' columns (a stored plan's form)."""
         if (image_bytes is None) == (goals is None):
             raise ValueError("give exactly one of image_bytes and goals")
         request = service_pb2.PlanTaskRequest(task=task, task_version=task_version, skill=skill,
@@ -470,8 +485,8 @@ class SkillClient:
             operations = request.explicit_goals.operations
             for (pick, place), rotation in zip(goals, rotations):
                 operations.add(pick=_vector(pick), place=_vector(place), gripper_rotation_rad=rotation)
-        header: Optional[service_pb2.PlanHeader] = None
-        points: List[skill_pb2.TrajectoryPoint] = []
+        header: Optional[skill_pb2.PlanHeader] = None
+        columns = skill_pb2.TrajectoryChunk()
         for chunk in self._stream("PlanTask", self._stub.PlanTask, request):
             # The first message carries the header and (normally all) the points; later ones only points.
             if chunk.HasField("header"):
@@ -482,13 +497,14 @@ class SkillClient:
                 continue
             if header is None:
                 raise SkillServerError("DATA_LOSS", "the plan stream sent points before its header", "PlanTask")
-            _append_points(chunk.points, header.segments, points)
+            _append_columns(chunk.points, columns, "PlanTask")
         if header is None:
             raise SkillServerError("DATA_LOSS", "the plan stream carried no header", "PlanTask")
-        if header.points != len(points):
+        if header.points != len(columns.t):
             raise SkillServerError("DATA_LOSS", f"the plan stream announced {header.points} points, "
-                                   f"{len(points)} came", "PlanTask")
-        return header, points
+                                   f"{len(columns.t)} came", "PlanTask")
+        return header, columns
+
 
     # ---- plumbing ----------------------------------------------------------------------------------------------
 
@@ -511,7 +527,63 @@ def _vector(p: Sequence[float]) -> skill_pb2.Vector3:
     return skill_pb2.Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2]))
 
 
-def _append_points(chunk: service_pb2.TrajectoryChunk, segments: Sequence[service_pb2.TrajectorySegment],
+def _append_columns(chunk: skill_pb2.TrajectoryChunk, columns: skill_pb2.TrajectoryChunk, method: str) -> None:
+    """Appends the chunk's columns to ``columns`` (a trajectory read chunk by chunk), checking their lengths."""
+    n = len(chunk.t)
+    named = {"x": chunk.x, "y": chunk.y, "z": chunk.z}
+    if chunk.r:
+        named["r"] = chunk.r
+    for name, column in named.items():
+        if len(column) != n:
+            raise SkillServerError("DATA_LOSS", f"trajectory chunk: {len(column)} values of {name} for {n} of t",
+                                   method)
+    if n and len(columns.t) and bool(chunk.r) != bool(columns.r):
+        raise SkillServerError("DATA_LOSS", f"trajectory chunk: yaw (r) {'for' if chunk.r else 'missing for'} "
+                               f"points {len(columns.t)}..{len(columns.t) + n - 1} but not the points before", method)
+    for name in ("t", "x", "y", "z", "r"):
+        getattr(columns, name).extend(getattr(chunk, name))
+
+
+def _columns_arrays(columns: skill_pb2.TrajectoryChunk,
+                    segments: Sequence[skill_pb2.TrajectorySegment]) -> Trajectory:
+    """A trajectory's columns as a :class:`Trajectory`, straight into numpy: each point's operation and phase
+    from the segment holding it, its velocity the central difference of the positions (_velocities)."""
+    n = len(columns.t)
+    t = np.asarray(columns.t, dtype=float)
+    position = np.column_stack([np.asarray(columns.x, dtype=float), np.asarray(columns.y, dtype=float),
+                                np.asarray(columns.z, dtype=float)]).reshape(n, 3)
+    operation = np.zeros(n, dtype=np.int64)
+    phase = np.full(n, "", dtype=object)
+    covered = 0
+    for s in segments:
+        if s.first != covered or s.last < s.first:
+            break
+        end = min(n, s.last + 1)
+        operation[s.first:end] = s.operation
+        phase[s.first:end] = _PHASE_NAMES.get(s.phase, "")
+        covered = end
+        if covered == n:
+            break
+    if covered != n:
+        raise SkillServerError("DATA_LOSS", f"trajectory: point {covered} lies in no segment", "PlanTask")
+    r = np.asarray(columns.r, dtype=float) if len(columns.r) else np.zeros(n)
+    return Trajectory(t=t, position=position, velocity=_velocities(t, position), r=r, operation=operation,
+                      phase=phase)
+
+
+def _velocities(t: np.ndarray, position: np.ndarray) -> np.ndarray:
+    """Point i's velocity: (x[b] - x[a]) * (1 / (t[b] - t[a])) with a = max(0, i - 1), b = min(n - 1, i + 1), 0 for
+    a single point: skill::codec::CentralDifference's doubles (the same operations in the same order)."""
+    n = t.shape[0]
+    if n < 2:
+        return np.zeros((n, 3))
+    a = np.maximum(np.arange(n) - 1, 0)
+    b = np.minimum(np.arange(n) + 1, n - 1)
+    rate = 1.0 / (t[b] - t[a])
+    return (position[b] - position[a]) * rate[:, None]
+
+
+def _append_points(chunk: skill_pb2.TrajectoryChunk, segments: Sequence[skill_pb2.TrajectorySegment],
                    points: List[skill_pb2.TrajectoryPoint]) -> None:
     """Appends the chunk's columns to ``points`` as one TrajectoryPoint each, with the operation and phase of the
     header segment holding it (the chunk's first point is point ``len(points)`` of the plan), and sets the
