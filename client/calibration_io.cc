@@ -1,6 +1,8 @@
 #include "client/calibration_io.h"
 
 #include <fstream>
+#include <new>
+#include <stdexcept>
 
 #include <opencv2/core.hpp>
 #include <opencv2/core/eigen.hpp>
@@ -17,6 +19,19 @@ template <int R, int C>
 Eigen::Matrix<double, R, C> ReadMatrix(const cv::FileStorage& fs, const std::string& path, const char* key) {
   const cv::FileNode node = fs[key];
   if (node.empty()) Fail(path, std::string("missing key '") + key + "'");
+  // The declared shape before OpenCV allocates it (fuzz/fuzz_calibration_yaml: rows and cols asking for 48 GiB).
+  // A shape that is not two integers is refused too: OpenCV would read one anyway and allocate what it makes of it
+  // (a "rows:$3" key asked for 48 GiB under the fuzzer's ASan build).
+  if (node.isMap()) {
+    if (!node["rows"].isInt() || !node["cols"].isInt()) {
+      Fail(path, std::string("key '") + key + "': its rows and cols are not both integers");
+    }
+    const int rows = static_cast<int>(node["rows"]), cols = static_cast<int>(node["cols"]);
+    if (static_cast<long long>(rows) * cols != R * C) {
+      Fail(path, std::string("key '") + key + "' is " + std::to_string(rows) + "x" + std::to_string(cols) +
+                     ", expected " + std::to_string(R == 5 ? 1 : R) + "x" + std::to_string(R == 5 ? 5 : C));
+    }
+  }
   cv::Mat m;
   try {
     node >> m;
@@ -55,6 +70,12 @@ learning::CameraCalibration ReadCalibration(const std::string& path) {
     if (!fs.open(path, cv::FileStorage::READ)) Fail(path, "cannot open calibration file");
   } catch (const cv::Exception& e) {
     Fail(path, "not a calibration file (OpenCV FileStorage YAML): " + e.msg);
+  } catch (const std::length_error& e) {
+    // OpenCV's parser rethrows what its string handling throws on a crafted file (fuzz/fuzz_calibration_yaml found
+    // it: tests/data/fuzz/calibration_length_error.yaml); it used to end the program.
+    Fail(path, std::string("not a calibration file (OpenCV FileStorage YAML): ") + e.what());
+  } catch (const std::bad_alloc&) {
+    Fail(path, "not a calibration file (OpenCV FileStorage YAML): it asks for more memory than there is");
   }
   // A document whose top level is not a mapping makes every lookup throw (fuzz/fuzz_calibration_yaml found it).
   if (!fs.root().isMap()) Fail(path, "not a calibration file: the top level of the document is not a mapping of keys");

@@ -22,6 +22,9 @@ void Read(const YAML::Node& node, const std::string& key, const std::string& whe
 void RefuseUnknown(const YAML::Node& node, const std::set<std::string>& known, const std::string& where) {
   if (!node.IsMap()) throw ConfigError(where + ": expected a mapping");
   for (const auto& kv : node) {
+    // A complex key ("? {a: 1}: 2", which fuzz_server_config wrote) is no name; as<std::string> would throw
+    // YAML's BadConversion past ConfigError.
+    if (!kv.first.IsScalar()) throw ConfigError(where + ": a key is not a plain name: '" + YAML::Dump(kv.first) + "'");
     const std::string key = kv.first.as<std::string>();
     if (!known.count(key)) throw ConfigError(where + ": unknown key '" + key + "'");
   }
@@ -53,7 +56,7 @@ const std::vector<LimitSpec>& LimitTable() {
       {"max_dmp_knots", "knots", 100, 100000000, 1, nullptr, &Limits::max_dmp_knots},
       {"max_concurrent_streams", "streams", 1, 100000, 1, &Limits::max_concurrent_streams, nullptr},
       {"max_connection_idle_s", "s", 1, 86400 * 30, 1, &Limits::max_connection_idle_s, nullptr},
-      {"max_connection_age_s", "s", 60, 86400 * 365, 1, &Limits::max_connection_age_s, nullptr},
+      {"max_connection_age_s", "s", 1, 86400 * 365, 1, &Limits::max_connection_age_s, nullptr},
       {"handshake_timeout_s", "s", 1, 3600, 1, &Limits::handshake_timeout_s, nullptr},
       {"keepalive_s", "s", 1, 86400, 1, &Limits::keepalive_s, nullptr},
       {"max_queued_jobs", "jobs", 1, 1000000, 1, &Limits::max_queued_jobs, nullptr},

@@ -118,10 +118,11 @@ if(TARGET python_stubs)
     "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR};PYTHONPATH=${PROJECT_BINARY_DIR}/python")
 endif()
 
-# The README's offline commands exactly as written, in order, in a scratch directory; the others listed with the
-# reason they are not run there (issue 18, acceptance 1).
+# The README's commands exactly as written, in order, in a scratch directory, the online ones against a real
+# skill-server and scara-sim on free ports; the others listed with the reason they are not run there (issue 18,
+# acceptance 1). About 60 s of CPU, most of it `simulate scenes` and learning goals from its video.
 add_test(NAME readme_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/readme_test.py)
-set_tests_properties(readme_test PROPERTIES TIMEOUT 120 LABELS integration ENVIRONMENT "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR}")
+set_tests_properties(readme_test PROPERTIES TIMEOUT 600 LABELS e2e ENVIRONMENT "SKILL_BINARY_DIR=${PROJECT_BINARY_DIR}")
 
 # examples/ as written, with the build tree's programs on PATH (issue 18).
 if(TARGET python_stubs)
@@ -155,3 +156,8 @@ add_test(NAME dependency_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR
          skill_robot=$<TARGET_FILE:skill_robot> skill_sim=$<TARGET_FILE:skill_sim>
          skill_planning=$<TARGET_FILE:skill_planning>)
 set_tests_properties(dependency_test PROPERTIES TIMEOUT 60 LABELS unit)
+# The server on the supported gRPC and protobuf API only: no gRPC internals, no run-time symbol look-ups, no
+# hand-written wire format in server/ (tests/deps/supported_api_test.py).
+add_test(NAME supported_api_test COMMAND ${SKILL_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deps/supported_api_test.py
+         ${PROJECT_SOURCE_DIR})
+set_tests_properties(supported_api_test PROPERTIES TIMEOUT 30 LABELS unit)

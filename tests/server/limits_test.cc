@@ -3,9 +3,12 @@
 // limit's range is checked at start. One server with low limits from a --config file for the request limits.
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -298,6 +301,25 @@ TEST_F(LimitsTest, PointsPerRequest) {
   EXPECT_REFUSED(Generate(Trajectory(1e-4)), StatusCode::RESOURCE_EXHAUSTED, "over max_points_per_request = 10000");
 }
 
+// Verifies a plan near the points cap streams whole without stalls (issue 19, finding 4: large plans written from
+// the compute pool took 10-33 s, in steps of about 10 s, while gRPC's default executor was switched inline; the
+// server now uses supported API only, tests/deps/supported_api_test.py). Its messages are larger than HTTP/2's
+// initial flow-control window, so the stream must be resumed from the pool several times.
+TEST_F(LimitsTest, APlanNearThePointsCapStreamsWithoutStalls) {
+  double slowest = 0.0;
+  for (int round = 0; round < 3; ++round) {
+    int points = 0;
+    const auto start = std::chrono::steady_clock::now();
+    ASSERT_TRUE(Plan(Planning(1, 0.002), &points).ok());
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    slowest = std::max(slowest, seconds);
+    EXPECT_GT(points, 1000);
+    std::printf("plan of %d points (%.0f KiB of columns): %.3f s\n", points, points * 7 * 8 / 1024.0, seconds);
+  }
+  EXPECT_LT(slowest, 3.0);
+  RecordProperty("slowest_plan_s", std::to_string(slowest));
+}
+
 // Verifies max_coordinate_m: a goal 1e300 m away (accepted before) and one just past the bound are refused.
 TEST_F(LimitsTest, GoalCoordinatesFiniteAndBounded) {
   v1::PlanTaskRequest far = Planning(1);
@@ -443,8 +465,8 @@ std::vector<std::string> ReadmeLimitKeys() {
 
 // Verifies (issue 19, acceptance 4) that the README's limits table and the server's LimitTable() name the same
 // keys, and that every key has a test of this program that enforces it against the real process (looked up in
-// the registry of this binary, so a renamed or deleted test fails here). The settings gRPC itself applies and that
-// no test here exercises (a minute and more, or all connections' memory) are listed apart, checked at start only.
+// the registry of this binary, so a renamed or deleted test fails here). The one gRPC setting no test here
+// reaches (the memory quota of all connections) is listed apart, checked at start only.
 TEST(LimitsTableTest, EveryLimitOfTheReadmeTableIsEnforcedByATest) {
   const std::map<std::string, std::vector<std::string>> enforced_by = {
       {"max_message_mb", {"HardeningTest.UnauthenticatedLargeCallsAreRefusedBeforeTheirMessageIsRead",
@@ -472,12 +494,14 @@ TEST(LimitsTableTest, EveryLimitOfTheReadmeTableIsEnforcedByATest) {
       {"handshake_timeout_s", {"ConnectionsTest.SilentAndHalfSentConnectionsAreClosed"}},
       {"max_open_files", {"ConnectionsTest.FdExhaustionEndsInAnsweringOrExitingForARestart"}},
       {"watchdog_s", {"ConnectionsTest.FdExhaustionEndsInAnsweringOrExitingForARestart"}},
+      {"max_connection_age_s", {"ConnectionsTest.ConnectionsAreAskedToGoAwayAtTheirMaximumAge"}},
+      {"keepalive_s", {"ConnectionsTest.KeepalivePingsComeEveryKeepaliveSeconds"}},
       {"max_queued_jobs", {"QueueTest.AFullComputeQueueAnswersResourceExhausted"}},
       {"model_cache_mb", {"AdaptiveTest.TasksAreEvictedLeastRecentlyUsedWithinTheBudget"}},
   };
-  // gRPC's own settings with time or memory scales no CI test reaches (GOAWAY after >= 60 s; a ping unanswered
-  // for 20 s; the resource quota of all connections): their ranges are checked at start only.
-  const std::set<std::string> range_only = {"max_connection_age_s", "keepalive_s", "max_memory_mb"};
+  // gRPC's resource quota of all connections' buffers (at least 64 MiB of buffers in flight at once to reach it; no
+  // test here establishes what gRPC 1.51 does then): its range is checked at start only.
+  const std::set<std::string> range_only = {"max_memory_mb"};
 
   std::set<std::string> registered_tests;
   const ::testing::UnitTest& unit = *::testing::UnitTest::GetInstance();
