@@ -49,8 +49,8 @@ std::array<std::vector<double>, 3> Velocities(const v1::TrajectoryChunk& columns
 void AppendColumns(const v1::TrajectoryChunk& chunk, v1::TrajectoryChunk* all);
 
 /// Appends the points of `chunk` to `points`, one TrajectoryPoint each (r left 0 when the chunk carries no yaw),
-/// in the form a plan was stored in before issue 16 (Plan.points; the server fills it until its plans are stored as
-/// they are streamed, and storage::PlanStore turns it into the columns). The chunk's first point is point
+/// the per-point form a plan was stored in before issue 16 (Plan.points), for readers that want points (tests,
+/// printers). The chunk's first point is point
 /// points->size() of the whole trajectory; each point gets the operation and phase of the segment holding it (none
 /// given: operation 0, PHASE_UNSPECIFIED). Velocities are the CentralDifference of the points so far. Throws
 /// learning::LearningError naming the column and its length when the columns differ in length, or the point when

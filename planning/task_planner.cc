@@ -146,7 +146,6 @@ TaskPlan PlanTask(const PlanInputs& inputs, const PlanGoals& goals) {
   }
   result.trajectory = learning::GenerateTask(skill, points, *inputs.rollouts);
   result.trajectory.yaw = learning::ToolYawProfile(result.trajectory, yaws);
-  result.yaw = result.trajectory.yaw;
   for (learning::OperationArmCheck& check :
        learning::PlanTaskOnArm(&result.trajectory, result.trajectory.yaw, robot)) {
     check.operation = static_cast<int>(operation_numbers[static_cast<std::size_t>(check.operation - 1)]);

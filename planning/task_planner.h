@@ -69,9 +69,6 @@ struct TaskPlan {
   /// The planned operations' trajectory (shaped where the arm needed it), with the tool yaw of each of its rows
   /// (trajectory.yaw) and its gripper events by row.
   learning::TaskTrajectory trajectory;
-  /// A copy of trajectory.yaw for the server's encoder until it reads the trajectory's own (issue 16, step 2 of
-  /// the PlanTask transport); do not use in new code.
-  Eigen::VectorXd yaw;
   /// The goals of every operation considered (given: found, with their yaws; from the image: as found), in the
   /// task's order; the filter's and the reach's left-outs included.
   std::vector<learning::OperationGoals> goals;

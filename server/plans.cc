@@ -25,12 +25,9 @@ namespace {
 // Points per streamed chunk of a trajectory: 4 columns of doubles, 32 000 bytes, within the 64 KiB initial HTTP/2
 // window of a new stream.
 constexpr int kPointsPerChunk = 1000;
-// Points per message of a plan: 16384 points are 640 KiB (5 columns), under a sixth of gRPC's default receive
-// limit (4 MiB), so a plan (a four-operation plan at 50 Hz has 900 points without the approach clearance, 1400
-// with it) is one message, header included: one write, one read. A message over the stream's flow-control
-// window waits for the client's window update (gRPC grows the window with the connection's bandwidth-delay
-// product).
-constexpr int kPlanPointsPerMessage = 16384;
+// Points per message of a plan: codec::kPlanPointsPerMessage (the header with the first of them, one message for any
+// plan of the usual size).
+using codec::kPlanPointsPerMessage;
 
 // Explicit-goal plans at a dt of at least this many seconds are made on the RPC thread (a four-operation plan
 // at 2 ms has ~14 000 points, well under a millisecond of work); finer ones, plans from an image and plans to
@@ -79,6 +76,25 @@ std::vector<v1::PlanChunk> MakePlan(SkillServiceImpl& service, const v1::PlanTas
     InvalidArgument("goals: give an image or explicit_goals");
   }
   goals.skip_unfound = request.skip_unfound();
+  // The operations filter: the task's numbers (given goals: 1..n in order), each once.
+  const std::size_t known = request.has_explicit_goals() ? goals.given.size() : task->task().operations.size();
+  for (int i = 0; i < request.operations_size(); ++i) {
+    const std::uint32_t number = request.operations(i);
+    const std::string f = "operations[" + std::to_string(i) + "]";
+    if (number == 0) InvalidArgument(f + ": 0, operations are numbered from 1");
+    if (number > known) {
+      InvalidArgument(f + ": " + std::to_string(number) + ", beyond the " + std::to_string(known) + " operations of " +
+                      (request.has_explicit_goals() ? std::string("explicit_goals")
+                                                    : "task '" + task_served.name + "'"));
+    }
+    for (int j = 0; j < i; ++j) {
+      if (request.operations(j) == number) {
+        InvalidArgument(f + ": " + std::to_string(number) + " given twice (also operations[" + std::to_string(j) +
+                        "])");
+      }
+    }
+    goals.operations.push_back(number);
+  }
   learning::CameraCalibration calibration;
   cv::Mat image;
   if (request.goals_case() == v1::PlanTaskRequest::kImage) {
@@ -144,6 +160,11 @@ std::vector<v1::PlanChunk> MakePlan(SkillServiceImpl& service, const v1::PlanTas
     g->set_t(e.t);
     g->set_action(e.action == learning::GripperAction::kClose ? v1::GRIPPER_CLOSE : v1::GRIPPER_OPEN);
     g->set_operation(operation_numbers[static_cast<std::size_t>(e.operation - 1)]);
+    if (e.row < 0 || e.row >= n) {
+      Fail(StatusCode::INTERNAL, "plan: gripper event at t = " + std::to_string(e.t) + " s has no row (" +
+                                     std::to_string(e.row) + " of " + std::to_string(n) + ")");
+    }
+    g->set_point(static_cast<std::uint32_t>(e.row));
   }
   AddSegments(plan.trajectory.segments, operation_numbers, h->mutable_segments());
   h->set_robot_model(robot.model);
@@ -170,27 +191,20 @@ std::vector<v1::PlanChunk> MakePlan(SkillServiceImpl& service, const v1::PlanTas
     for (const std::string& v : check.violations) c->add_violations(v);
   }
   const learning::Trajectory& tr = plan.trajectory.trajectory;
-  if (request.store()) {
-    v1::Plan stored;
-    stored.set_id(std::to_string(std::chrono::system_clock::now().time_since_epoch().count()) + "-" +
-                  std::to_string(std::random_device{}() % 100000));
-    stored.set_task(h->task());
-    stored.set_task_version(h->task_version());
-    stored.set_skill(h->skill());
-    stored.set_skill_version(h->skill_version());
-    *stored.mutable_goals() = h->goals();
-    stored.set_dt(request.dt());
-    StreamPoints(tr, plan.yaw, kPlanPointsPerMessage, [&](const v1::TrajectoryChunk& c) {
-      codec::AppendPoints(c, h->segments(), stored.mutable_points());
-    });
-    *stored.mutable_gripper_events() = h->gripper_events();
-    stored.set_robot_model(h->robot_model());
-    *stored.mutable_arm_checks() = h->arm_checks();
-    h->set_plan_id(service.library().plans().Add(std::move(stored)).id());
-  }
+  const Eigen::VectorXd& yaw = plan.trajectory.yaw;
   for (Eigen::Index begin = 0; begin < n; begin += kPlanPointsPerMessage) {
-    FillPoints(tr, plan.yaw, begin, std::min<Eigen::Index>(n, begin + kPlanPointsPerMessage),
+    FillPoints(tr, yaw, begin, std::min<Eigen::Index>(n, begin + kPlanPointsPerMessage),
                messages[static_cast<std::size_t>(begin / kPlanPointsPerMessage)].mutable_points());
+  }
+  if (request.store()) {
+    // Stored as streamed (issue 16: one form): the header, plan_id set, and the messages' columns joined, the
+    // same doubles.
+    h->set_plan_id(std::to_string(std::chrono::system_clock::now().time_since_epoch().count()) + "-" +
+                   std::to_string(std::random_device{}() % 100000));
+    v1::Plan stored;
+    *stored.mutable_header() = *h;
+    for (const v1::PlanChunk& m : messages) codec::AppendColumns(m.points(), stored.mutable_columns());
+    service.library().plans().Add(std::move(stored));
   }
   return messages;
 }

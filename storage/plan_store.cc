@@ -93,21 +93,18 @@ void FromLegacy(v1::Plan* plan) {
 
 }  // namespace
 
-v1::Plan PlanStore::Add(v1::Plan given) {
-  // A plan in the old form is stored in today's and returned as given (its created_at set), for a caller that
-  // still writes the old form and reads its id back from it.
-  const bool legacy = IsLegacy(given);
-  v1::Plan converted;
-  if (legacy) {
-    converted = given;
-    FromLegacy(&converted);
+v1::Plan PlanStore::Add(v1::Plan plan) {
+  // One form is written (header and columns); the one before issue 16 is only read (Get).
+  if (!plan.id().empty() || plan.points_size() > 0) {
+    throw StorageError(ErrorCode::kInvalidArgument,
+                       Named(plan.id().empty() ? plan.header().plan_id() : plan.id()) +
+                           ": in the form before issue 16 (id " + Quoted(plan.id()) + ", " +
+                           std::to_string(plan.points_size()) + " points), which is read only; give header and columns");
   }
-  v1::Plan& plan = legacy ? converted : given;
   const std::string& id = plan.header().plan_id();
   CheckName("plan id", id);
   CheckTimestamp(Named(id), plan.created_at());
   if (plan.created_at().empty()) plan.set_created_at(NowRfc3339());
-  given.set_created_at(plan.created_at());
   const std::string blob = internal::SerializeRecord(plan, Named(id));
   database_.Write([&](Session& c) {
     if (PlanExists(c, id)) throw StorageError(ErrorCode::kAlreadyExists, Named(id) + " already exists");
@@ -124,7 +121,7 @@ v1::Plan PlanStore::Add(v1::Plan given) {
         .BindBlob(7, blob)
         .Run();
   });
-  return given;
+  return plan;
 }
 
 v1::Plan PlanStore::Get(const std::string& id) const {

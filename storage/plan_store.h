@@ -17,15 +17,14 @@ class PlanStore {
  public:
   explicit PlanStore(Database& database) : database_(database) {}
 
-  /// Stores `plan` (its header and points as PlanTask streamed them) durably under plan.header().plan_id() and
-  /// returns it as stored (`created_at` set to now unless given). A plan given in the form before issue 16 (the
-  /// header's fields one by one, one point per message) is stored in today's, as Get returns it, and returned as
-  /// given (created_at set): the server writes that form until it stores the stream it sent. kAlreadyExists if a
-  /// plan with that id exists. Preconditions (kInvalidArgument otherwise): the id is a valid name (CheckName); the record
-  /// serializes within kMaxRecordBytes.
+  /// Stores `plan` (its header and columns as PlanTask streamed them) durably under plan.header().plan_id() and
+  /// returns it as stored (`created_at` set to now unless given). kAlreadyExists if a plan with that id exists.
+  /// Preconditions (kInvalidArgument otherwise): the plan is in today's form (the old form's id and points empty:
+  /// that form is read, never written); the id is a valid name (CheckName); the record serializes within
+  /// kMaxRecordBytes.
   v1::Plan Add(v1::Plan plan);
 
-  /// The plan `id`, in today's form also when it was stored in the one before issue 16 (see Add); kNotFound if
+  /// The plan `id`, in today's form also when it was stored in the one before issue 16 (id, points, ...); kNotFound if
   /// there is none.
   v1::Plan Get(const std::string& id) const;
 

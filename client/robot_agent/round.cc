@@ -40,73 +40,38 @@ sv1::CaptureResponse Capture(AgentEnv& env) {
   return image;
 }
 
-// The plan request of a round, and (for an explicit round) the operations it plans and those whose goals this
-// capture did not show.
-struct PlanRequest {
-  v1::PlanTaskRequest request;
-  std::vector<int> task_operation;      // explicit plans: the task's number of the plan's operation k + 1
-  std::vector<OperationResult> unfound;  // task numbering
-};
-
-PlanRequest BuildPlanRequest(const AgentOptions& o, AgentEnv& env, const RoundScope& scope,
-                             const sv1::CaptureResponse& image) {
-  PlanRequest out;
-  v1::PlanTaskRequest& req = out.request;
+// The plan request of a round: the capture, every operation whose goals it shows (skip_unfound), and for a round
+// after a recovery only the operations left to do, by the task's numbers (PlanTaskRequest.operations): the same
+// path as the first plan, the server's goals and yaws (issue 16).
+v1::PlanTaskRequest BuildPlanRequest(const AgentOptions& o, const RoundScope& scope, const sv1::CaptureResponse& image) {
+  v1::PlanTaskRequest req;
   req.set_task(o.task);
   req.set_skill(o.skill);
   req.set_calibration(o.calibration);
   req.set_dt(o.dt);
   req.set_store(!o.dry_run);
-  if (scope.only.empty()) {
-    req.set_image(image.png());
-    req.set_skip_unfound(true);
-    return out;
-  }
-  v1::GeneralizeGoalsRequest greq;
-  greq.set_task(o.task);
-  greq.set_calibration(o.calibration);
-  greq.set_image(image.png());
-  v1::GeneralizedGoals goals;
-  {
-    auto ctx = env.session.Context(kPlanDeadline);
-    client::CheckStatus(env.session.stub().GeneralizeGoals(ctx.get(), greq, &goals));
-  }
-  for (int op : scope.only) {
-    const v1::OperationGoals* g = nullptr;
-    for (const v1::OperationGoals& candidate : goals.operations()) {
-      if (static_cast<int>(candidate.operation()) == op) g = &candidate;
-    }
-    if (g == nullptr || !g->pick().found() || !g->place().found()) {
-      const std::string why = g == nullptr ? "the task has no such operation"
-                              : !g->pick().found() ? "pick not found: " + g->pick().rejection()
-                                                   : "place not found: " + g->place().rejection();
-      out.unfound.push_back(OperationResult{op, Outcome::kSkipped, "match rejected " + scope.again + ": " + why, 0.0});
-      continue;
-    }
-    // The goals as explicit goals, with the yaws this capture found (an unknown pick yaw: the gripper's own).
-    v1::ExplicitGoal* e = req.mutable_explicit_goals()->add_operations();
-    *e->mutable_pick() = g->pick().point();
-    *e->mutable_place() = g->place().point();
-    const double pick_yaw = std::isfinite(g->pick_yaw_rad()) ? g->pick_yaw_rad() : 0.0;
-    e->set_pick_yaw_rad(pick_yaw);
-    e->set_gripper_rotation_rad(std::isfinite(g->place_yaw_rad()) ? g->place_yaw_rad() - pick_yaw
-                                                                  : g->gripper_rotation_rad());
-    out.task_operation.push_back(op);
-  }
-  return out;
+  req.set_image(image.png());
+  req.set_skip_unfound(true);
+  for (int op : scope.only) req.add_operations(static_cast<std::uint32_t>(op));
+  return req;
 }
 
-// The operations the plan leaves out, in its numbering: those whose goals the capture did not show (`unfound`)
-// and those the planner refused as beyond the arm (`refused`).
-void PlanSkips(const v1::Plan& proto, std::vector<OperationResult>* unfound, std::vector<OperationResult>* refused) {
+// "match rejected[ again]: pick|place not found: why" for an operation whose goals a capture did not show.
+std::string Unfound(const RoundScope& scope, const v1::OperationGoals& g) {
+  return "match rejected" + (scope.only.empty() ? std::string() : " " + scope.again) + ": " +
+         (g.pick().found() ? "place" : "pick") + " not found: " +
+         (g.pick().found() ? g.place().rejection() : g.pick().rejection());
+}
+
+// The operations the plan leaves out (the task's numbering): those of the round whose goals the capture did not
+// show (`unfound`) and those the planner refused as beyond the arm (`refused`).
+void PlanSkips(const v1::Plan& proto, const RoundScope& scope, std::vector<OperationResult>* unfound,
+               std::vector<OperationResult>* refused) {
   for (const v1::OperationGoals& g : proto.header().goals().operations()) {
     if (g.pick().found() && g.place().found()) continue;
-    OperationResult r;
-    r.operation = static_cast<int>(g.operation());
-    r.outcome = Outcome::kSkipped;
-    r.reason = std::string("match rejected: ") + (g.pick().found() ? "place" : "pick") + " not found: " +
-               (g.pick().found() ? g.place().rejection() : g.pick().rejection());
-    unfound->push_back(r);
+    const int op = static_cast<int>(g.operation());
+    if (!scope.only.empty() && std::find(scope.only.begin(), scope.only.end(), op) == scope.only.end()) continue;
+    unfound->push_back(OperationResult{op, Outcome::kSkipped, Unfound(scope, g), 0.0});
   }
   // Operations the planner refused (a pick or place out of the arm's reach) are not in the points.
   for (const v1::OperationArmCheck& c : proto.header().arm_checks()) {
@@ -209,17 +174,11 @@ RoundResult RunRound(const AgentOptions& o, AgentEnv& env, const RoundScope& sco
   const double rate = env.rate;
   // 1. Capture.
   const sv1::CaptureResponse image = Capture(env);
-  // 2. Plan.
-  PlanRequest planned = BuildPlanRequest(o, env, scope, image);
-  // The task's number of the plan's operation `k` (1-based).
-  const std::vector<int>& task_operation = planned.task_operation;
-  const auto to_task = [&](int k) {
-    return task_operation.empty() || k < 1 || k > static_cast<int>(task_operation.size()) ? k : task_operation[k - 1];
-  };
-  for (const OperationResult& r : planned.unfound) round.unfound.push_back(r.operation);
-  // Reports `ops` (the plan's numbering) with the operations the plan left out, sets the round's operations in
-  // the task's numbering and its code.
-  std::vector<OperationResult> skipped;  // the plan's numbering
+  // 2. Plan (a recovery: only the operations left, through the same call).
+  const v1::PlanTaskRequest request = BuildPlanRequest(o, scope, image);
+  // Reports `ops` with the operations the plan left out, sets the round's operations and its code.
+  std::vector<OperationResult> skipped;
+  std::vector<OperationResult> unplanned;  // no plan was made for them: in the round's summary, not reported
   auto finish = [&](std::vector<OperationResult> ops, int code_if_ok) {
     ops.insert(ops.end(), skipped.begin(), skipped.end());
     std::sort(ops.begin(), ops.end(), [](const OperationResult& a, const OperationResult& b) {
@@ -227,27 +186,32 @@ RoundResult RunRound(const AgentOptions& o, AgentEnv& env, const RoundScope& sco
     });
     round.summary.operations = ops;
     const bool reported = o.dry_run || ops.empty() || SendReport(env.session, env.cell, round.summary);
-    for (OperationResult& r : round.summary.operations) r.operation = to_task(r.operation);
-    round.summary.operations.insert(round.summary.operations.end(), planned.unfound.begin(), planned.unfound.end());
+    round.summary.operations.insert(round.summary.operations.end(), unplanned.begin(), unplanned.end());
     const int code = code_if_ok != kExitOk ? code_if_ok : ExitCode(round.summary.operations);
     round.code = code == kExitOk && !reported ? kExitRpc : code;
   };
-  if (!scope.only.empty() && task_operation.empty()) {
-    Log().warn("nothing left to execute: no remaining operation's goals were found");
+  v1::Plan proto;
+  try {
+    auto ctx = env.session.Context(kPlanDeadline);
+    auto reader = env.session.stub().PlanTask(ctx.get(), request);
+    proto = ReadPlan(reader.get());
+  } catch (const client::RpcError& e) {
+    // A recovery whose capture shows none of the operations left: each skipped with the server's reason.
+    if (scope.only.empty() || e.status().error_code() != grpc::StatusCode::FAILED_PRECONDITION) throw;
+    Log().warn("nothing left to execute: {}", e.status().error_message());
+    for (int op : scope.only) {
+      round.unfound.push_back(op);
+      unplanned.push_back(OperationResult{op, Outcome::kSkipped,
+                                        "match rejected " + scope.again + ": " + e.status().error_message(), 0.0});
+    }
     finish({}, kExitOk);
     return round;
-  }
-  v1::Plan proto;
-  {
-    auto ctx = env.session.Context(kPlanDeadline);
-    auto reader = env.session.stub().PlanTask(ctx.get(), planned.request);
-    proto = ReadPlan(reader.get());
   }
   ThrowIfInterrupted(env);
   round.summary.plan_id = proto.header().plan_id();
   std::vector<OperationResult> unfound;
-  PlanSkips(proto, &unfound, &skipped);
-  for (const OperationResult& r : unfound) round.unfound.push_back(to_task(r.operation));
+  PlanSkips(proto, scope, &unfound, &skipped);
+  for (const OperationResult& r : unfound) round.unfound.push_back(r.operation);
   skipped.insert(skipped.end(), unfound.begin(), unfound.end());
   if (proto.columns().t_size() == 0) {
     Log().warn("nothing to execute: every operation's goals were rejected");
@@ -360,7 +324,7 @@ RoundResult RunRound(const AgentOptions& o, AgentEnv& env, const RoundScope& sco
   if (round.code == kExitOk && (end == MotionEnd::kFault || end == MotionEnd::kLost)) round.code = kExitFailed;
   if (end == MotionEnd::kFault) {
     for (const OperationResult& r : results) {
-      if (r.outcome == Outcome::kSkipped) round.not_attempted.push_back(to_task(r.operation));
+      if (r.outcome == Outcome::kSkipped) round.not_attempted.push_back(r.operation);
     }
   }
   return round;

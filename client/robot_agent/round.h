@@ -24,10 +24,10 @@ struct RoundResult {
   std::vector<int> unfound;        ///< task operations skipped because this capture did not show their goals
 };
 
-/// Which operations a round plans. `only` empty: every operation, its goals found in a new capture by
-/// PlanTask; otherwise just these task operations, their goals found in a new capture (GeneralizeGoals) and
-/// planned as explicit goals. `again` says why they are tried again ("after recovery", ...), for the reason
-/// of an operation whose goals are still not found.
+/// Which operations a round plans: always from a new capture through PlanTask, the server finding the goals and
+/// their yaws (one path for a first plan and a recovery, issue 16). `only` empty: every operation; otherwise
+/// just these task operations (PlanTaskRequest.operations). `again` says why they are tried again ("after
+/// recovery", ...), for the reason of an operation whose goals are still not found.
 struct RoundScope {
   std::vector<int> only;
   std::string again;

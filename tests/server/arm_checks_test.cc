@@ -242,5 +242,84 @@ TEST_F(ArmChecksTest, GoalsTheArmCannotReachAreRefusedBeforeMotionWithTheirReaso
   EXPECT_GT(header.points(), 0u);
 }
 
+
+// Verifies the operations filter (issue 16: a recovery plans what is left through the same path): the named
+// operations of the given goals are planned, and their points are the very doubles of a plan of those goals alone
+// (only the numbering differs); 0, a number given twice and one beyond the task's operations are refused with
+// INVALID_ARGUMENT naming the field and the value.
+TEST_F(ArmChecksTest, TheOperationsFilterPlansTheNamedOperationsOnlyAndRefusesBadNumbers) {
+  v1::Task task;
+  grpc::Status s = Learn("filter-pegs", nullptr, nullptr, &task);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  const std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> goals = {
+      {{0.30, -0.10, 0.05}, {0.28, 0.08, 0.055}},
+      {{0.25, 0.12, 0.05}, {0.32, -0.05, 0.055}},
+      {{0.22, -0.15, 0.05}, {0.34, 0.02, 0.055}},
+  };
+  const auto request = [&](const std::vector<std::size_t>& which, const std::vector<std::uint32_t>& operations) {
+    v1::PlanTaskRequest req;
+    req.set_task("filter-pegs");
+    req.set_skill("peg");
+    req.set_dt(0.02);
+    for (std::size_t i : which) {
+      v1::ExplicitGoal* e = req.mutable_explicit_goals()->add_operations();
+      *e->mutable_pick() = codec::ToVector3(goals[i].first);
+      *e->mutable_place() = codec::ToVector3(goals[i].second);
+    }
+    for (std::uint32_t op : operations) req.add_operations(op);
+    return req;
+  };
+  const auto plan = [&](const v1::PlanTaskRequest& req, v1::PlanChunk* first) {
+    auto ctx = Authorized(*cell_);
+    auto reader = stub_->PlanTask(ctx.get(), req);
+    v1::PlanChunk chunk;
+    int messages = 0;
+    while (reader->Read(&chunk)) {
+      if (messages++ == 0) *first = chunk;
+    }
+    return reader->Finish();
+  };
+  v1::PlanChunk filtered, alone;
+  s = plan(request({0, 1, 2}, {3, 1}), &filtered);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  s = plan(request({0, 2}, {}), &alone);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  std::set<std::uint32_t> in_segments, in_checks;
+  for (const v1::TrajectorySegment& seg : filtered.header().segments()) in_segments.insert(seg.operation());
+  for (const v1::OperationArmCheck& c : filtered.header().arm_checks()) in_checks.insert(c.operation());
+  EXPECT_EQ(in_segments, (std::set<std::uint32_t>{1, 3}));
+  EXPECT_EQ(in_checks, (std::set<std::uint32_t>{1, 3}));
+  EXPECT_EQ(filtered.header().gripper_events_size(), 4);
+  EXPECT_EQ(filtered.header().goals().operations_size(), 3) << "every given operation's goals, as given";
+  ASSERT_GT(filtered.header().points(), 0u);
+  EXPECT_EQ(filtered.header().points(), alone.header().points());
+  EXPECT_EQ(filtered.points().SerializeAsString(), alone.points().SerializeAsString());
+  ASSERT_EQ(filtered.header().segments_size(), alone.header().segments_size());
+  for (int k = 0; k < alone.header().segments_size(); ++k) {
+    const v1::TrajectorySegment& a = alone.header().segments(k);
+    const v1::TrajectorySegment& f = filtered.header().segments(k);
+    EXPECT_EQ(f.operation(), a.operation() == 1 ? 1u : 3u);
+    EXPECT_EQ(f.first(), a.first());
+    EXPECT_EQ(f.last(), a.last());
+  }
+  for (int k = 0; k < alone.header().gripper_events_size(); ++k) {
+    EXPECT_EQ(filtered.header().gripper_events(k).point(), alone.header().gripper_events(k).point());
+    EXPECT_EQ(filtered.header().gripper_events(k).t(), alone.header().gripper_events(k).t());
+  }
+
+  const auto refused = [&](const v1::PlanTaskRequest& req, const std::string& message) {
+    v1::PlanChunk ignored;
+    const grpc::Status status = plan(req, &ignored);
+    EXPECT_EQ(status.error_code(), StatusCode::INVALID_ARGUMENT) << status.error_message();
+    EXPECT_EQ(status.error_message(), message);
+  };
+  refused(request({0, 1, 2}, {0}), "operations[0]: 0, operations are numbered from 1");
+  refused(request({0, 1, 2}, {2, 3, 2}), "operations[2]: 2 given twice (also operations[0])");
+  refused(request({0, 1, 2}, {1, 4}), "operations[1]: 4, beyond the 3 operations of explicit_goals");
+  v1::PlanTaskRequest image = request({}, {5});
+  image.set_image("checked after the filter");
+  refused(image, "operations[0]: 5, beyond the 4 operations of task 'filter-pegs'");
+}
+
 }  // namespace
 }  // namespace skill

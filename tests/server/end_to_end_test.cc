@@ -21,6 +21,8 @@
 #include "sim/cell.h"
 #include "sim/demonstrator.h"
 #include "sim/top_camera.h"
+#include "storage/database.h"
+#include "storage/skill_library.h"
 #include "tests/server/server_harness.h"
 
 namespace skill {
@@ -28,6 +30,14 @@ namespace {
 
 using testing::Authorized;
 using testing::ServerProcess;
+
+// The server's library opened beside the running server, on the engine the server uses.
+std::unique_ptr<storage::SkillLibrary> OpenLibraryOf(const std::filesystem::path& data_dir) {
+  if (testing::OnPostgres()) {
+    return std::make_unique<storage::SkillLibrary>(storage::OpenPostgres(testing::LibraryDsnFor(data_dir)));
+  }
+  return std::make_unique<storage::SkillLibrary>(storage::SkillLibrary::PathIn(data_dir.string()));
+}
 
 std::string Png(const cv::Mat& image) {
   std::vector<std::uint8_t> bytes;
@@ -71,6 +81,7 @@ v1::DemonstrationInfo Upload(v1::SkillService::Stub& stub, const std::string& to
 struct PlanResult {
   v1::PlanHeader header;
   std::vector<v1::TrajectoryPoint> points;
+  v1::Plan plan;  // the stream read into one (codec::PlanAssembler)
 };
 
 PlanResult Plan(v1::SkillService::Stub& stub, const std::string& token, const std::string& image, double dt) {
@@ -113,10 +124,10 @@ PlanResult PlanWith(v1::SkillService::Stub& stub, const std::string& token, cons
   const grpc::Status status = reader->Finish();
   EXPECT_TRUE(status.ok()) << status.error_message();
   if (!status.ok()) return out;
-  const v1::Plan plan = assembler.Finish();
+  out.plan = assembler.Finish();
   // One TrajectoryPoint per point (with the velocities readers derive) for the comparisons below.
   google::protobuf::RepeatedPtrField<v1::TrajectoryPoint> points;
-  codec::AppendPoints(plan.columns(), plan.header().segments(), &points);
+  codec::AppendPoints(out.plan.columns(), out.plan.header().segments(), &points);
   out.points.assign(points.begin(), points.end());
   return out;
 }
@@ -322,6 +333,23 @@ TEST_F(EndToEndTest, PlansThroughTheServerEqualTheLibrarysAndSurviveExportAndImp
     ASSERT_EQ(goals.size(), 4u);
     EXPECT_EQ(plan.header.arm_checks_size(), 4);
     EXPECT_FALSE(plan.header.plan_id().empty());
+    // Stored as streamed: the library's record (read beside the running server) is the stream's header and
+    // columns, the same bytes (so every double to the last bit), each gripper event at its point.
+    {
+      const v1::Plan stored = OpenLibraryOf(server.data_dir())->plans().Get(plan.header.plan_id());
+      EXPECT_EQ(stored.header().SerializeAsString(), plan.plan.header().SerializeAsString());
+      EXPECT_EQ(stored.columns().SerializeAsString(), plan.plan.columns().SerializeAsString());
+      EXPECT_EQ(stored.columns().t_size(), static_cast<int>(plan.header.points()));
+      EXPECT_EQ(stored.points_size(), 0);
+      EXPECT_TRUE(stored.id().empty());
+      EXPECT_FALSE(stored.created_at().empty());
+      ASSERT_GE(stored.header().gripper_events_size(), 2);
+      for (const v1::GripperEvent& e : stored.header().gripper_events()) {
+        ASSERT_TRUE(e.has_point());
+        ASSERT_LT(e.point(), static_cast<std::uint32_t>(stored.columns().t_size()));
+        EXPECT_EQ(stored.columns().t(static_cast<int>(e.point())), e.t()) << "the event's time is its point's";
+      }
+    }
 
     // Explicit goals: the header's goals carry the yaws the plan used (pick, and pick + the carrying turn).
     v1::PlanTaskRequest given;

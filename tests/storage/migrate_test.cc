@@ -30,11 +30,11 @@ void Fill(SkillLibrary& library) {
   calibration.set_image_height(1080);
   library.calibrations().Put(calibration);
   v1::Plan plan;
-  plan.set_id("plan-1");
-  plan.set_task("pegs");
-  plan.set_task_version(1);
-  plan.set_skill("peg");
-  plan.set_skill_version(1);
+  plan.mutable_header()->set_plan_id("plan-1");
+  plan.mutable_header()->set_task("pegs");
+  plan.mutable_header()->set_task_version(1);
+  plan.mutable_header()->set_skill("peg");
+  plan.mutable_header()->set_skill_version(1);
   library.plans().Add(plan);
   v1::ExecutionReport report;
   report.set_plan_id("plan-1");

@@ -445,7 +445,7 @@ TEST_F(RecordsTest, PlansAndExecutionReports) {
 // Verifies that a plan stored before issue 16 (its record written into the plans table as the old server wrote
 // it, on the run's engine) is read as header and columns, the values as they were (velocities dropped: readers
 // derive them), segments from the points' operations and phases and the event's point from its time: the very
-// plan a new server stores. Add turns a plan given in the old form into the new one too.
+// plan a new server stores. Add refuses the old form.
 TEST(PlanStoreTest, APlanStoredInTheOldFormIsReadAsHeaderAndColumns) {
   TempDir dir;
   std::unique_ptr<Database> database =
@@ -471,12 +471,12 @@ TEST(PlanStoreTest, APlanStoredInTheOldFormIsReadAsHeaderAndColumns) {
   report.set_plan_id("old-1");
   EXPECT_EQ(library.executions().Add(report).id(), 1u);
 
-  v1::Plan given = MakeLegacyPlan("old-2");
-  const v1::Plan stored = library.plans().Add(given);
-  EXPECT_EQ(stored.SerializeAsString(), given.SerializeAsString()) << "returned as given";
-  v1::Plan expected2 = MakePlan("old-2");
-  expected2.set_created_at(given.created_at());
-  EXPECT_EQ(library.plans().Get("old-2").SerializeAsString(), expected2.SerializeAsString());
+  // The old form is read, never written: Add refuses it, naming the plan and the form, and stores nothing.
+  ExpectStorageError([&] { library.plans().Add(MakeLegacyPlan("old-2")); }, ErrorCode::kInvalidArgument,
+                     "plan 'old-2': in the form before issue 16 (id 'old-2', " +
+                         std::to_string(MakeLegacyPlan("old-2").points_size()) +
+                         " points), which is read only; give header and columns");
+  ExpectStorageError([&] { library.plans().Get("old-2"); }, ErrorCode::kNotFound, "plan 'old-2' not found");
 }
 
 // Verifies that tokens are found by their secret (and only by it), that the secret is not in the file,

@@ -447,7 +447,8 @@ class SkillClient:
                   goals: Optional[Sequence[Tuple[Point, Point]]] = None,
                   gripper_rotations_rad: Optional[Sequence[float]] = None, dt: float = 0.02,
                   calibration: str = "", task_version: int = 0, skill_version: int = 0,
-                  store: bool = False) -> Tuple[skill_pb2.PlanHeader, List[skill_pb2.TrajectoryPoint]]:
+                  store: bool = False,
+                  operations: Sequence[int] = ()) -> Tuple[skill_pb2.PlanHeader, List[skill_pb2.TrajectoryPoint]]:
         """Plans the whole task: every operation's approach-pick, arrive-place and withdraw, with gripper events.
 
         Give exactly one of:
@@ -459,6 +460,8 @@ class SkillClient:
             dt: seconds between points (> 0; 0.02 is a 50 Hz stream).
             calibration: the stored calibration to use with an image ("" = "default").
             store: keep the plan on the server (its id in the header) for execution reports.
+            operations: plan only these operations, by the task's 1-based numbers (with goals: their numbers,
+                1..n in order); empty: all.
 
         Returns (header, points): the header has the goals used, the gripper events and the point count; the
         points have t, position, velocity, R-axis set-point, operation and phase.
@@ -466,7 +469,7 @@ class SkillClient:
         header, columns = self._plan_columns(task, skill, image_bytes=image_bytes, goals=goals,
                                              gripper_rotations_rad=gripper_rotations_rad, dt=dt,
                                              calibration=calibration, task_version=task_version,
-                                             skill_version=skill_version, store=store)
+                                             skill_version=skill_version, store=store, operations=operations)
         points: List[skill_pb2.TrajectoryPoint] = []
         _append_points(columns, header.segments, points)
         return header, points
@@ -475,13 +478,14 @@ class SkillClient:
                       goals: Optional[Sequence[Tuple[Point, Point]]] = None,
                       gripper_rotations_rad: Optional[Sequence[float]] = None, dt: float = 0.02,
                       calibration: str = "", task_version: int = 0, skill_version: int = 0,
-                      store: bool = False) -> Tuple[skill_pb2.PlanHeader, skill_pb2.TrajectoryChunk]:
+                      store: bool = False,
+                      operations: Sequence[int] = ()) -> Tuple[skill_pb2.PlanHeader, skill_pb2.TrajectoryChunk]:
         """The PlanTask stream read into its header and its points' columns (a stored plan's form)."""
         if (image_bytes is None) == (goals is None):
             raise ValueError("give exactly one of image_bytes and goals")
         request = service_pb2.PlanTaskRequest(task=task, task_version=task_version, skill=skill,
                                               skill_version=skill_version, calibration=calibration, dt=dt,
-                                              store=store)
+                                              store=store, operations=list(operations))
         if image_bytes is not None:
             request.image = image_bytes
         else:
