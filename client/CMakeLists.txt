@@ -50,7 +50,7 @@ add_library(skill::paper_tables ALIAS skill_paper_tables)
 target_include_directories(skill_paper_tables PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(skill_paper_tables PUBLIC skill::learning nlohmann_json::nlohmann_json PRIVATE skill::options)
 
-add_executable(skill-demo demo/main.cc)
+add_executable(skill-demo demo/main.cc demo/judge.cc)
 target_link_libraries(skill-demo PRIVATE skill::learning skill::vision skill::proto_codec skill::service_proto skill::scara_proto skill::scara_sim_proto
                       skill::client_process skill::cli skill::paper_tables CLI11::CLI11 nlohmann_json::nlohmann_json skill::options)
 
