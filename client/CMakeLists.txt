@@ -5,11 +5,12 @@ add_library(skill::client_io ALIAS skill_client_io)
 target_include_directories(skill_client_io PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(skill_client_io PUBLIC skill::core PRIVATE skill::options)
 
-# Calibration files (OpenCV FileStorage YAML) and images: skillctl's, on vision.
-add_library(skill_client_image_io STATIC calibration_io.cc image_io.cc)
+# Calibration files (OpenCV FileStorage YAML, read with yaml-cpp) and images: skillctl's, on vision.
+add_library(skill_client_image_io STATIC calibration_io.cc opencv_yaml.cc image_io.cc)
 add_library(skill::client_image_io ALIAS skill_client_image_io)
 target_include_directories(skill_client_image_io PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(skill_client_image_io PUBLIC skill::client_io skill::vision PRIVATE skill::media skill::options)
+target_link_libraries(skill_client_image_io PUBLIC skill::client_io skill::vision yaml-cpp PRIVATE skill::media
+                      skill::options)
 
 # The online client: channel, bearer token, deadlines, cancellation and status names (skillctl, the robot agent).
 add_library(skill_client_rpc STATIC skill_client.cc)

@@ -1,12 +1,13 @@
 #include "client/calibration_io.h"
 
-#include <fstream>
-#include <new>
-#include <stdexcept>
+#include <limits>
+#include <utility>
+#include <vector>
 
 #include <opencv2/core.hpp>
 #include <opencv2/core/eigen.hpp>
 
+#include "client/opencv_yaml.h"
 #include "client/trajectory_io.h"
 #include "core/error.h"
 
@@ -15,77 +16,36 @@ namespace {
 
 [[noreturn]] void Fail(const std::string& path, const std::string& why) { throw InputError(path + ": " + why); }
 
-template <int R, int C>
-Eigen::Matrix<double, R, C> ReadMatrix(const cv::FileStorage& fs, const std::string& path, const char* key) {
-  const cv::FileNode node = fs[key];
-  if (node.empty()) Fail(path, std::string("missing key '") + key + "'");
-  // The declared shape before OpenCV allocates it (fuzz/fuzz_calibration_yaml: rows and cols asking for 48 GiB).
-  // A shape that is not two integers is refused too: OpenCV would read one anyway and allocate what it makes of it
-  // (a "rows:$3" key asked for 48 GiB under the fuzzer's ASan build).
-  if (node.isMap()) {
-    if (!node["rows"].isInt() || !node["cols"].isInt()) {
-      Fail(path, std::string("key '") + key + "': its rows and cols are not both integers");
-    }
-    const int rows = static_cast<int>(node["rows"]), cols = static_cast<int>(node["cols"]);
-    if (static_cast<long long>(rows) * cols != R * C) {
-      Fail(path, std::string("key '") + key + "' is " + std::to_string(rows) + "x" + std::to_string(cols) +
-                     ", expected " + std::to_string(R == 5 ? 1 : R) + "x" + std::to_string(R == 5 ? 5 : C));
-    }
-  }
-  cv::Mat m;
-  try {
-    node >> m;
-  } catch (const cv::Exception& e) {
-    Fail(path, std::string("key '") + key + "' is not a matrix: " + e.msg);
-  }
-  if (m.empty() || m.rows * m.cols != R * C || (m.rows != R && !(R == 5 && m.rows == 1 && m.cols == 5))) {
-    Fail(path, std::string("key '") + key + "' is " + std::to_string(m.rows) + "x" + std::to_string(m.cols) +
-                   ", expected " + std::to_string(R == 5 ? 1 : R) + "x" + std::to_string(R == 5 ? 5 : C));
-  }
-  m.convertTo(m, CV_64F);
-  Eigen::Matrix<double, R, C> out;
-  m = m.reshape(1, R);
-  cv::cv2eigen(m, out);
-  return out;
-}
+// A calibration file is a few hundred bytes; this bounds what is read before parsing.
+constexpr std::size_t kMaxCalibrationBytes = 1 << 20;
 
-double ReadNumber(const cv::FileStorage& fs, const std::string& path, const char* key, bool required,
-                  double fallback) {
-  const cv::FileNode node = fs[key];
-  if (node.empty()) {
-    if (required) Fail(path, std::string("missing key '") + key + "'");
-    return fallback;
-  }
-  if (!node.isReal() && !node.isInt()) Fail(path, std::string("key '") + key + "' is not a number");
-  return static_cast<double>(node);
+template <int R, int C>
+Eigen::Matrix<double, R, C> ReadMatrix(const YAML::Node& root, const std::string& path, const char* key,
+                                       const std::vector<std::pair<int, int>>& shapes) {
+  const OpenCvMatrix m = ReadOpenCvMatrix(root[key], path, std::string("key '") + key + "'", shapes);
+  Eigen::Matrix<double, R, C> out;  // the values row-major, as OpenCV lays them out; a 1x5 row fills the 5x1 column
+  for (int i = 0; i < R * C; ++i) out(i / C, i % C) = m.data[static_cast<std::size_t>(i)];
+  return out;
 }
 
 }  // namespace
 
+// Parsed with yaml-cpp (client/opencv_yaml), not OpenCV's FileStorage: OpenCV 4.6's YAML parser never returns on
+// some crafted files (tests/data/fuzz/calibration_opencv_parser_hang.yaml).
 learning::CameraCalibration ReadCalibration(const std::string& path) {
-  // Checked here first: OpenCV would also log its own complaint to stderr.
-  if (!std::ifstream(path).good()) Fail(path, "cannot open calibration file");
-  cv::FileStorage fs;
-  try {
-    if (!fs.open(path, cv::FileStorage::READ)) Fail(path, "cannot open calibration file");
-  } catch (const cv::Exception& e) {
-    Fail(path, "not a calibration file (OpenCV FileStorage YAML): " + e.msg);
-  } catch (const std::length_error& e) {
-    // OpenCV's parser rethrows what its string handling throws on a crafted file (fuzz/fuzz_calibration_yaml found
-    // it: tests/data/fuzz/calibration_length_error.yaml); it used to end the program.
-    Fail(path, std::string("not a calibration file (OpenCV FileStorage YAML): ") + e.what());
-  } catch (const std::bad_alloc&) {
-    Fail(path, "not a calibration file (OpenCV FileStorage YAML): it asks for more memory than there is");
-  }
-  // A document whose top level is not a mapping makes every lookup throw (fuzz/fuzz_calibration_yaml found it).
-  if (!fs.root().isMap()) Fail(path, "not a calibration file: the top level of the document is not a mapping of keys");
+  const YAML::Node root = LoadOpenCvYaml(path, "calibration file", kMaxCalibrationBytes);
   learning::CameraCalibration c;
-  c.camera_matrix = ReadMatrix<3, 3>(fs, path, "camera_matrix");
-  c.distortion = ReadMatrix<5, 1>(fs, path, "distortion_coefficients");
-  c.base_T_camera.matrix() = ReadMatrix<4, 4>(fs, path, "base_T_camera");
-  c.table_z = ReadNumber(fs, path, "table_z", true, 0.0);
-  c.width = static_cast<int>(ReadNumber(fs, path, "image_width", false, 1920));
-  c.height = static_cast<int>(ReadNumber(fs, path, "image_height", false, 1080));
+  c.camera_matrix = ReadMatrix<3, 3>(root, path, "camera_matrix", {{3, 3}});
+  c.distortion = ReadMatrix<5, 1>(root, path, "distortion_coefficients", {{1, 5}, {5, 1}});
+  c.base_T_camera.matrix() = ReadMatrix<4, 4>(root, path, "base_T_camera", {{4, 4}});
+  c.table_z = ReadOpenCvNumber(root["table_z"], path, "key 'table_z'");
+  constexpr long long kMaxSide = std::numeric_limits<int>::max();
+  if (root["image_width"].IsDefined()) {
+    c.width = static_cast<int>(ReadOpenCvInteger(root["image_width"], path, "key 'image_width'", 1, kMaxSide));
+  }
+  if (root["image_height"].IsDefined()) {
+    c.height = static_cast<int>(ReadOpenCvInteger(root["image_height"], path, "key 'image_height'", 1, kMaxSide));
+  }
   try {
     c.CheckInvariants();
   } catch (const learning::LearningError& e) {

@@ -32,7 +32,9 @@ function(skill_fuzz_target name)
     string(REGEX REPLACE "^fuzz_([^_]+).*$" "\\1" prefix ${name})
     add_test(NAME fuzz.${name}.replay
              COMMAND ${name}_replay ${skill_fuzz_data}/corpus/${name} --prefix ${prefix}_ ${skill_fuzz_data})
-    set_tests_properties(fuzz.${name}.replay PROPERTIES LABELS "unit;fuzz" TIMEOUT 120)
+    # A replay takes a second or two; the timeout turns a reader that hangs (as OpenCV's YAML parser did on
+    # tests/data/fuzz/calibration_opencv_parser_hang.yaml) into a failed test.
+    set_tests_properties(fuzz.${name}.replay PROPERTIES LABELS "unit;fuzz" TIMEOUT 60)
   endif()
 endfunction()
 
@@ -41,11 +43,12 @@ skill_fuzz_target(fuzz_trajectory_reader
   SOURCES ${PROJECT_SOURCE_DIR}/client/trajectory_io.cc ${PROJECT_SOURCE_DIR}/core/trajectory.cc
   LIBS Eigen3::Eigen
   REPLAY_LIBS skill::client_io)
-# Calibration YAML (OpenCV FileStorage).
+# Calibration YAML (OpenCV FileStorage's form, read with yaml-cpp; written with FileStorage for the round trip).
 skill_fuzz_target(fuzz_calibration_yaml
-  SOURCES ${PROJECT_SOURCE_DIR}/client/calibration_io.cc ${PROJECT_SOURCE_DIR}/client/trajectory_io.cc
-          ${PROJECT_SOURCE_DIR}/core/trajectory.cc ${PROJECT_SOURCE_DIR}/vision/camera.cc
-  LIBS Eigen3::Eigen opencv_core opencv_calib3d opencv_imgproc
+  SOURCES ${PROJECT_SOURCE_DIR}/client/calibration_io.cc ${PROJECT_SOURCE_DIR}/client/opencv_yaml.cc
+          ${PROJECT_SOURCE_DIR}/client/trajectory_io.cc ${PROJECT_SOURCE_DIR}/core/trajectory.cc
+          ${PROJECT_SOURCE_DIR}/vision/camera.cc
+  LIBS Eigen3::Eigen opencv_core opencv_calib3d opencv_imgproc yaml-cpp
   REPLAY_LIBS skill::client_image_io skill::client_io)
 # Images: the header peek (size before decoding) and the decoder with its limits (libjpeg directly for JPEG).
 skill_fuzz_target(fuzz_image_decode
