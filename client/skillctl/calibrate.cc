@@ -13,6 +13,7 @@
 
 #include "client/calibration_io.h"
 #include "client/image_io.h"
+#include "client/opencv_yaml.h"
 #include "client/skillctl/commands.h"
 #include "client/trajectory_io.h"
 #include "vision/calibration.h"
@@ -130,31 +131,19 @@ struct HandEyeCommandOptions {
   throw client::InputError(path + ": " + why);
 }
 
-// A FileStorage sequence of 4x4 matrices under `key`; empty if the key is absent.
-std::vector<Eigen::Isometry3d> ReadTransforms(const cv::FileStorage& fs, const std::string& path, const char* key) {
-  const cv::FileNode node = fs[key];
+// A sequence of 4x4 !!opencv-matrix maps under `key`; empty if the key is absent.
+std::vector<Eigen::Isometry3d> ReadTransforms(const YAML::Node& root, const std::string& path, const char* key) {
+  const YAML::Node node = root[key];
   std::vector<Eigen::Isometry3d> out;
-  if (node.empty()) return out;
-  if (!node.isSeq()) PosesFail(path, std::string("key '") + key + "' must be a sequence of 4x4 matrices");
+  if (!node.IsDefined()) return out;
+  if (!node.IsSequence()) PosesFail(path, std::string("key '") + key + "' must be a sequence of 4x4 matrices");
   int index = 0;
-  for (cv::FileNodeIterator it = node.begin(); it != node.end(); ++it, ++index) {
-    const std::string where = std::string(key) + "[" + std::to_string(index) + "]";
-    if (!(*it).isMap()) PosesFail(path, where + " is not a matrix (expected a 4x4 !!opencv-matrix)");
-    cv::Mat m;
-    try {
-      (*it) >> m;
-    } catch (const cv::Exception& e) {
-      PosesFail(path, where + " is not a matrix: " + e.err);
-    }
-    if (m.rows != 4 || m.cols != 4 || m.channels() != 1) {
-      PosesFail(path, where + " is " + std::to_string(m.rows) + "x" + std::to_string(m.cols) +
-                          (m.empty() ? " (not a matrix)" : "") + ", expected a 4x4 matrix");
-    }
-    m.convertTo(m, CV_64F);
-    Eigen::Matrix4d e;
-    cv::cv2eigen(m, e);
+  for (const YAML::Node& item : node) {
+    const std::string where = std::string(key) + "[" + std::to_string(index++) + "]";
+    if (!item.IsMap()) PosesFail(path, where + " is not a matrix (expected a 4x4 !!opencv-matrix)");
+    const client::OpenCvMatrix m = client::ReadOpenCvMatrix(item, path, where, {{4, 4}});
     Eigen::Isometry3d t;
-    t.matrix() = e;
+    for (int i = 0; i < 16; ++i) t.matrix()(i / 4, i % 4) = m.data[static_cast<std::size_t>(i)];
     out.push_back(t);
   }
   return out;
@@ -165,18 +154,14 @@ struct PosesFile {
   std::vector<Eigen::Isometry3d> camera_T_target;
 };
 
+// Parsed with yaml-cpp (client/opencv_yaml.h), not OpenCV's FileStorage, whose YAML parser can hang on a crafted
+// file. 16 MiB holds some 20,000 poses.
 PosesFile ReadPosesFile(const std::string& path) {
-  if (!std::ifstream(path).good()) PosesFail(path, "cannot open poses file");
-  cv::FileStorage fs;
-  try {
-    if (!fs.open(path, cv::FileStorage::READ)) PosesFail(path, "cannot open poses file");
-  } catch (const cv::Exception& e) {
-    PosesFail(path, "not a poses file (OpenCV FileStorage YAML): " + e.err);
-  }
+  const YAML::Node root = client::LoadOpenCvYaml(path, "poses file", std::size_t{16} << 20);
   PosesFile p;
-  p.base_T_gripper = ReadTransforms(fs, path, "base_T_gripper");
+  p.base_T_gripper = ReadTransforms(root, path, "base_T_gripper");
   if (p.base_T_gripper.empty()) PosesFail(path, "missing key 'base_T_gripper' (a sequence of 4x4 matrices)");
-  p.camera_T_target = ReadTransforms(fs, path, "camera_T_target");
+  p.camera_T_target = ReadTransforms(root, path, "camera_T_target");
   return p;
 }
 
