@@ -44,14 +44,15 @@ add_dependencies(skill-paper skill-demo skill-server skillctl scara-sim robot-ag
 
 # The soak: 64 clients mixing every call for N minutes, RSS, open files, p50/p99 per window, a SIGKILL round.
 add_executable(skill-soak soak.cc)
-target_link_libraries(skill-soak PRIVATE skill::service_proto skill::learning skill::vision skill::sim skill::proto_codec opencv_imgcodecs
+target_link_libraries(skill-soak PRIVATE skill::service_proto skill::learning skill::vision skill::sim skill::proto_codec opencv_imgcodecs opencv_videoio
                       skill::task_codec CLI11::CLI11 skill::options PkgConfig::LIBPQ)  # libpq: tests/server's harness
 target_include_directories(skill-soak PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(skill-soak PRIVATE SKILL_BINARY_DIR="${PROJECT_BINARY_DIR}")
 add_dependencies(skill-soak skill-server)
 if(SKILL_BUILD_TESTS)
   # 15 s of CI: 32 clients, a SIGKILL and restart in the middle; nothing acknowledged may be lost.
-  add_test(NAME skill_soak_smoke COMMAND skill-soak --clients 32 --seconds 12 --window 3 --kill-at 6)
+  # --no-video: the video's set-up takes a minute; learning and imports stay in the mix.
+  add_test(NAME skill_soak_smoke COMMAND skill-soak --clients 32 --seconds 12 --window 3 --kill-at 6 --no-video)
   set_tests_properties(skill_soak_smoke PROPERTIES TIMEOUT 120 LABELS soak)
 endif()
 

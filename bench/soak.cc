@@ -4,12 +4,15 @@
 // server is SIGKILLed S seconds in and restarted on the same data directory; every upload acknowledged before
 // (or after) must be in the library at the end.
 //
-//   skill-soak [--clients 64] [--seconds 600] [--window 10] [--kill-at 0] [--seed 1]
+//   skill-soak [--clients 64] [--seconds 600] [--window 10] [--kill-at 0] [--seed 1] [--heavy-share 0.004] [--no-video]
 //
 // The mix per client call: health 20%, PlanTask with explicit goals 30%, GenerateTrajectory 10%, ListSkills and
 // GetSkill 10%, UploadDemonstration 10% (each acknowledged id remembered), ReportExecution 5%, a call without a
 // token 5% (expects UNAUTHENTICATED), an over-limit plan 5% (expects RESOURCE_EXHAUSTED), a malformed trajectory
-// request 5% (expects INVALID_ARGUMENT). Exit status 0 when there were no unexpected errors, the RSS after warm-up
+// request 5% (expects INVALID_ARGUMENT). Before that draw, a small share of the calls (--heavy-share, 0.4%: 0.1% each)
+// are the heavy ones: LearnSkill (relearning the soak skill), ImportSkill and ImportTask (the soak's own exports, as new versions) and
+// LearnTask from an MJPEG video, at most one of each kind in flight (a client that draws a busy kind makes an
+// ordinary call instead); they are counted as learn:, import-skill:, import-task: and video: statuses. Exit status 0 when there were no unexpected errors, the RSS after warm-up
 // stayed within --rss-tolerance of its first window, the open files did not grow by more than 16, and nothing
 // acknowledged was lost.
 #include <signal.h>
@@ -22,6 +25,7 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <iterator>
 #include <filesystem>
 #include <map>
 #include <mutex>
@@ -33,8 +37,10 @@
 
 #include <CLI/CLI.hpp>
 #include <grpcpp/grpcpp.h>
+#include <opencv2/videoio.hpp>
 
 #include "grpc/health/v1/health.grpc.pb.h"
+#include "codec/skill_codec.h"
 #include "codec/task_codec.h"
 #include "sim/cell.h"
 #include "sim/demonstrator.h"
@@ -82,7 +88,8 @@ struct Window {
 
 class Soak {
  public:
-  Soak(testing::ServerProcess& server, int clients, std::uint64_t seed) : server_(server), clients_(clients), seed_(seed) {}
+  Soak(testing::ServerProcess& server, int clients, std::uint64_t seed, double heavy_share, bool video)
+      : server_(server), clients_(clients), seed_(seed), heavy_share_(heavy_share), video_calls_(video) {}
 
   void SetUp() {
     auto stub = server_.Stub();
@@ -95,6 +102,7 @@ class Soak {
     }
     v1::Skill skill;
     if (!testing::LearnSkill(*stub, op_, "soak", &skill).ok()) throw std::runtime_error("cannot learn the soak skill");
+    skill_json_ = codec::ToJson(skill);
     // A task for PlanTask: the learned skill's task made from explicit goals needs a stored task; learn one from
     // the test camera's keyframes.
     const learning::CameraCalibration calibration = testing::TestCalibration();
@@ -104,13 +112,32 @@ class Soak {
     auto ctx = testing::Authorized(op_);
     if (!stub->PutCalibration(ctx.get(), put, &stored).ok()) throw std::runtime_error("cannot put the calibration");
     sim::TopCamera camera(calibration);
-    const sim::Demonstration demonstration(camera, sim::DemonstrationScene(1));
+    sim::Demonstration demonstration(camera, sim::DemonstrationScene(1));  // not const: Frame caches
     std::vector<std::string> keyframes;
     for (int k = 0; k < demonstration.keyframe_count(); ++k) keyframes.push_back(testing::Png(demonstration.Keyframe(k)));
     std::vector<v1::LearnTaskRequest> messages{testing::TaskHeader(
         "soak-task", v1::LearnTaskHeader::SOURCE_KEYFRAMES, static_cast<std::uint32_t>(keyframes.size()))};
     testing::AppendFiles(keyframes, &messages);
-    if (!testing::LearnTask(*stub, op_, messages).ok()) throw std::runtime_error("cannot learn the soak task");
+    v1::Task task;
+    if (!testing::LearnTask(*stub, op_, messages, &task).ok()) throw std::runtime_error("cannot learn the soak task");
+    task_json_ = codec::ToJson(task);
+    // The same demonstration as its video with the moving hand (MJPEG in AVI, OpenCV's writer) for LearnTask: about
+    // a minute to render and learn once, so --no-video (the CI smoke run) leaves it out.
+    if (!video_calls_) return;
+    const std::filesystem::path video = testing::TempDir("soak-video") / "demo.avi";
+    {
+      cv::VideoWriter writer(video.string(), cv::CAP_OPENCV_MJPEG, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'),
+                             demonstration.fps(), cv::Size(calibration.width, calibration.height));
+      if (!writer.isOpened()) throw std::runtime_error("cannot write the soak's video");
+      writer.set(cv::VIDEOWRITER_PROP_QUALITY, 40);  // at OpenCV's default of 95 the video is 87 MB
+      for (int i = 0; i < demonstration.frame_count(); ++i) writer.write(demonstration.Frame(i));
+    }
+    std::ifstream in(video, std::ios::binary);
+    video_.assign(std::istreambuf_iterator<char>(in), {});
+    std::filesystem::remove_all(video.parent_path());
+    std::printf("video: %d frames, %.1f MB\n", demonstration.frame_count(), video_.size() / 1e6);
+    const grpc::Status from_video = testing::LearnTask(*stub, op_, VideoMessages());
+    if (!from_video.ok()) throw std::runtime_error("cannot learn from the video: " + from_video.error_message());
   }
 
   void Run(double seconds, double window_s, double kill_at) {
@@ -229,6 +256,31 @@ class Soak {
     if (unexpected) ++window_.unexpected;
   }
 
+  std::vector<v1::LearnTaskRequest> VideoMessages() const {
+    std::vector<v1::LearnTaskRequest> messages{testing::TaskHeader("soak-video", v1::LearnTaskHeader::SOURCE_VIDEO, 0)};
+    testing::AppendFiles({video_}, &messages);
+    return messages;
+  }
+
+  // One of the heavy calls (kind 0 LearnSkill, 1 ImportSkill, 2 ImportTask, 3 LearnTask from the video).
+  grpc::Status Heavy(v1::SkillService::Stub& stub, int kind) {
+    if (kind == 0) return testing::LearnSkill(stub, op_, "soak");
+    if (kind == 3) return testing::LearnTask(stub, op_, VideoMessages());
+    auto ctx = testing::Authorized(op_);
+    if (kind == 1) {
+      v1::ImportSkillRequest req;
+      req.set_json(skill_json_);
+      req.set_rename("soak-import");
+      v1::Skill resp;
+      return stub.ImportSkill(ctx.get(), req, &resp);
+    }
+    v1::ImportTaskRequest req;
+    req.set_json(task_json_);
+    req.set_rename("soak-import");
+    v1::Task resp;
+    return stub.ImportTask(ctx.get(), req, &resp);
+  }
+
   void Client(int c) {
     std::mt19937_64 rng(seed_ * 1000003 + static_cast<std::uint64_t>(c));
     std::uniform_real_distribution<double> u(0.0, 1.0);
@@ -243,6 +295,26 @@ class Soak {
         }
       }
       auto stub = v1::SkillService::NewStub(channel);
+      const double heavy = u(rng);
+      if (heavy < heavy_share_) {
+        static const char* const kHeavyNames[] = {"learn:", "import-skill:", "import-task:", "video:"};
+        const int kind = std::min(video_calls_ ? 3 : 2, static_cast<int>(heavy / heavy_share_ * (video_calls_ ? 4 : 3)));
+        bool idle = false;
+        if (heavy_busy_[kind].compare_exchange_strong(idle, true)) {
+          const auto start = Clock::now();
+          const grpc::Status s = Heavy(*stub, kind);
+          heavy_busy_[kind] = false;
+          const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+          const bool around_kill = restarted_ && s.error_code() == StatusCode::UNAVAILABLE;
+          if (!s.ok() && !around_kill) {
+            std::fprintf(stderr, "%s %s: %s\n", kHeavyNames[kind], testing::StatusName(s.error_code()),
+                         s.error_message().c_str());
+          }
+          Record(std::string(kHeavyNames[kind]) + (around_kill ? "UNAVAILABLE(restart)" : testing::StatusName(s.error_code())),
+                 ms, !s.ok() && !around_kill);
+          continue;
+        }
+      }
       const double r = u(rng);
       const auto start = Clock::now();
       grpc::Status s;
@@ -338,7 +410,11 @@ class Soak {
   testing::ServerProcess& server_;
   int clients_;
   std::uint64_t seed_;
+  double heavy_share_;
+  bool video_calls_;
   std::string op_, cell_;
+  std::string skill_json_, task_json_, video_;  // the heavy calls' inputs
+  std::atomic<bool> heavy_busy_[4] = {false, false, false, false};
   std::atomic<bool> stop_{false};
   std::atomic<bool> restarted_{false};
   std::mutex window_mutex_, server_mutex_, acked_mutex_;
@@ -355,6 +431,8 @@ int main(int argc, char** argv) {
   int clients = 64;
   double seconds = 600, window = 10, kill_at = 0, rss_tolerance = 0.10, idle_s = 0;
   std::uint64_t seed = 1;
+  double heavy_share = 0.004;
+  bool video = true;
   app.add_option("--clients", clients, "concurrent clients")->capture_default_str()->check(CLI::Range(1, 1024));
   app.add_option("--seconds", seconds, "length of the soak")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--window", window, "seconds per reported window")->capture_default_str()->check(CLI::PositiveNumber);
@@ -362,6 +440,10 @@ int main(int argc, char** argv) {
   app.add_option("--rss-tolerance", rss_tolerance, "RSS growth allowed after warm-up")->capture_default_str();
   app.add_option("--idle", idle_s, "after the load, report the server's RSS once idle this long (0: not)");
   app.add_option("--seed", seed, "seed of the clients' draws")->capture_default_str();
+  app.add_option("--heavy-share", heavy_share, "share of calls that learn, import or learn from the video")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 0.1));
+  app.add_flag("!--no-video", video, "no LearnTask from a video (its set-up takes about a minute)");
   CLI11_PARSE(app, argc, argv);
   rlimit r{};
   getrlimit(RLIMIT_NOFILE, &r);
@@ -371,7 +453,7 @@ int main(int argc, char** argv) {
   int status = 1;
   try {
     testing::ServerProcess server(dir / "data");
-    Soak soak(server, clients, seed);
+    Soak soak(server, clients, seed, heavy_share, video);
     soak.SetUp();
     soak.Run(seconds, window, kill_at);
     status = soak.Report(rss_tolerance, idle_s);
