@@ -45,6 +45,7 @@ Scene PlanScene(const learning::SkillModel& skill, const learning::TaskRollouts&
   Scene out;
   out.task = learning::GenerateTask(skill, points, rollouts);
   out.yaw = learning::ToolYawProfile(out.task, yaws);
+  out.task.yaw = out.yaw;  // the trajectory carries its tool yaw by row (issue 16)
   return out;
 }
 
@@ -93,7 +94,7 @@ TEST(PlanTimingTest, VerifiesThatThePlannersCheckAndTheAgentAgreeOnAWithdrawEndi
     }
 
     // And the agent prepares every operation of the plan (from the controller's home, as robot-agent does).
-    const TaskPlan plan = TaskPlanFromTask(s.task, s.yaw, "scene-" + std::to_string(scene));
+    const TaskPlan plan = TaskPlanFromTask(s.task, "scene-" + std::to_string(scene));
     const std::vector<OperationExecution> prepared = PrepareOperations(
         plan, learning::JointState{0.0, 0.0, 0.15, 0.0}, eo, {Elbow::kRight, Elbow::kLeft});
     ASSERT_EQ(prepared.size(), checks.size());
@@ -124,7 +125,7 @@ TEST(PlanTimingTest, VerifiesThatAKinkWithinThePathToleranceIsNoJumpForTheAgent)
     const std::vector<learning::OperationArmCheck> checks = learning::PlanTaskOnArm(&s.task, s.yaw, profile);
     ExecutionOptions eo;
     eo.limit_fraction = 0.5;
-    const TaskPlan plan = TaskPlanFromTask(s.task, s.yaw, "scene");
+    const TaskPlan plan = TaskPlanFromTask(s.task, "scene");
     const std::vector<OperationExecution> prepared = PrepareOperations(
         plan, learning::JointState{0.0, 0.0, 0.15, 0.0}, eo, {Elbow::kRight, Elbow::kLeft});
     ASSERT_EQ(prepared.size(), checks.size());

@@ -279,8 +279,10 @@ TEST_F(CacheTest, VerifiesThatDeleteSkillWhilePlanningEndsEveryPlanCleanly) {
   std::atomic<bool> deleted{false};
   for (int i = 0; i < kPlanners; ++i) {
     planners.emplace_back([&, i] {
-      // Plans until one after the deletion has been refused.
-      for (int round = 0; round < 200; ++round) {
+      // Plans until one after the deletion has been refused (bounded in time, not in rounds: how many plans fit
+      // before the deletion depends on the machine and on the plan path's speed).
+      const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+      while (std::chrono::steady_clock::now() < give_up) {
         const bool after = deleted.load();
         const Planned p = Plan();
         if (p.status.ok()) {
