@@ -346,12 +346,14 @@ TEST(HardeningTest, LearningStopsAtTheClientsDeadline) {
 // Verifies (issue 19, finding 10: "SIGTERM during learning did not stop the server within 20 s") that a SIGTERM
 // while a heavy LearnSkill runs (no client deadline) ends the process within its stated grace: calls in flight get
 // 5 s, the process ends within 10 s of the signal (server/main.cc), and the learning client gets an error, not OK.
+// The run must outlast the grace: HeavyLearning over 12 demonstrations is about 7 s of work on a quiet machine (it
+// finished inside the 5 s grace and answered OK), so this test learns from 48 (about four times the work).
 TEST(HardeningTest, SigtermDuringLearningEndsTheProcessWithinItsGrace) {
   const std::filesystem::path dir = testing::TempDir("learn_sigterm");
   ServerProcess server(dir / "data");
   auto stub = server.Stub();
   const std::string op = server.operator_token();
-  for (const auto& d : sim::SimulateDemonstrations(12, 7)) {
+  for (const auto& d : sim::SimulateDemonstrations(48, 7)) {
     ASSERT_TRUE(testing::Upload(*stub, op, testing::UploadMessages("peg", testing::ToSamples(d.trajectory))).ok());
   }
   const v1::LearnSkillRequest heavy = HeavyLearning();
