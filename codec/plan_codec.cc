@@ -23,9 +23,10 @@ void CentralDifferences(const double* t, const double* const x[3], int n, double
   }
 }
 
-void AppendPoints(const v1::TrajectoryChunk& chunk,
-                  const google::protobuf::RepeatedPtrField<v1::TrajectorySegment>& segments,
-                  google::protobuf::RepeatedPtrField<v1::TrajectoryPoint>* points) {
+namespace {
+
+/// Checks that every column of `chunk` has one value per t (r: none, or one per t); returns whether it has yaw.
+bool CheckColumns(const v1::TrajectoryChunk& chunk) {
   const int n = chunk.t_size();
   const auto check = [n](const char* name, int size) {
     SKILL_THROW_UNLESS(size == n, "trajectory chunk: " << size << " values of " << name << " for " << n << " of t");
@@ -35,6 +36,16 @@ void AppendPoints(const v1::TrajectoryChunk& chunk,
   check("z", chunk.z_size());
   const bool yaw = chunk.r_size() > 0;
   if (yaw) check("r", chunk.r_size());
+  return yaw;
+}
+
+}  // namespace
+
+void AppendPoints(const v1::TrajectoryChunk& chunk,
+                  const google::protobuf::RepeatedPtrField<v1::TrajectorySegment>& segments,
+                  google::protobuf::RepeatedPtrField<v1::TrajectoryPoint>* points) {
+  const int n = chunk.t_size();
+  const bool yaw = CheckColumns(chunk);
   const std::uint64_t first = static_cast<std::uint64_t>(points->size());
   points->Reserve(points->size() + n);
   int segment = 0;
@@ -84,14 +95,7 @@ std::array<std::vector<double>, 3> Velocities(const v1::TrajectoryChunk& columns
 
 void AppendColumns(const v1::TrajectoryChunk& chunk, v1::TrajectoryChunk* all) {
   const int n = chunk.t_size();
-  const auto check = [n](const char* name, int size) {
-    SKILL_THROW_UNLESS(size == n, "trajectory chunk: " << size << " values of " << name << " for " << n << " of t");
-  };
-  check("x", chunk.x_size());
-  check("y", chunk.y_size());
-  check("z", chunk.z_size());
-  const bool yaw = chunk.r_size() > 0;
-  if (yaw) check("r", chunk.r_size());
+  const bool yaw = CheckColumns(chunk);
   if (n == 0) return;
   const int before = all->t_size();
   SKILL_THROW_UNLESS(before == 0 || yaw == (all->r_size() > 0),
