@@ -537,8 +537,8 @@ def _vector(p: Sequence[float]) -> skill_pb2.Vector3:
     return skill_pb2.Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2]))
 
 
-def _append_columns(chunk: skill_pb2.TrajectoryChunk, columns: skill_pb2.TrajectoryChunk, method: str) -> None:
-    """Appends the chunk's columns to ``columns`` (a trajectory read chunk by chunk), checking their lengths."""
+def _check_columns(chunk: skill_pb2.TrajectoryChunk, method: str) -> int:
+    """The chunk's point count, after checking that x, y, z (and r, if given) hold one value per t."""
     n = len(chunk.t)
     named = {"x": chunk.x, "y": chunk.y, "z": chunk.z}
     if chunk.r:
@@ -547,6 +547,12 @@ def _append_columns(chunk: skill_pb2.TrajectoryChunk, columns: skill_pb2.Traject
         if len(column) != n:
             raise SkillServerError("DATA_LOSS", f"trajectory chunk: {len(column)} values of {name} for {n} of t",
                                    method)
+    return n
+
+
+def _append_columns(chunk: skill_pb2.TrajectoryChunk, columns: skill_pb2.TrajectoryChunk, method: str) -> None:
+    """Appends the chunk's columns to ``columns`` (a trajectory read chunk by chunk), checking their lengths."""
+    n = _check_columns(chunk, method)
     if n and len(columns.t) and bool(chunk.r) != bool(columns.r):
         raise SkillServerError("DATA_LOSS", f"trajectory chunk: yaw (r) {'for' if chunk.r else 'missing for'} "
                                f"points {len(columns.t)}..{len(columns.t) + n - 1} but not the points before", method)
@@ -598,15 +604,8 @@ def _append_points(chunk: skill_pb2.TrajectoryChunk, segments: Sequence[skill_pb
     """Appends the chunk's columns to ``points`` as one TrajectoryPoint each, with the operation and phase of the
     header segment holding it (the chunk's first point is point ``len(points)`` of the plan), and sets the
     velocities of the new points and of the one before them (_set_velocities)."""
-    n = len(chunk.t)
+    n = _check_columns(chunk, "PlanTask")
     first = len(points)
-    columns = {"x": chunk.x, "y": chunk.y, "z": chunk.z}
-    if chunk.r:
-        columns["r"] = chunk.r
-    for name, column in columns.items():
-        if len(column) != n:
-            raise SkillServerError("DATA_LOSS", f"trajectory chunk: {len(column)} values of {name} for {n} of t",
-                                   "PlanTask")
     r = chunk.r if chunk.r else [0.0] * n
     segment = 0
     for k in range(n):
